@@ -1,0 +1,145 @@
+//! The cubic B-spline kernel of Monaghan & Lattanzio (paper eq. 14).
+
+use crate::Real;
+use nalgebra::SVector;
+
+/// The cubic B-spline kernel, eq. (14) of the paper,
+///
+/// ```text
+///            ⎧ 2/3 − ξ² + ξ³/2   0 ≤ ξ ≤ 1
+/// W(ξ) = C · ⎨ (2 − ξ)³ / 6       1 ≤ ξ ≤ 2        ξ = r / h
+///            ⎩ 0                  ξ ≥ 2
+/// ```
+///
+/// with `C = 1/h`, `15/(7π h²)`, `3/(2π h³)` in 1D, 2D, 3D, so that the
+/// kernel integrates to one. The dimension is the const parameter `D`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CubicBSpline<T, const D: usize> {
+    h: T,
+    norm: T,
+}
+
+impl<T: Real, const D: usize> CubicBSpline<T, D> {
+    /// A kernel with smoothing length `h` (m). Its support radius is `2h`.
+    ///
+    /// # Panics
+    /// If `D` is not 1, 2 or 3, or `h` is not positive and finite (callers
+    /// validate user input before; a non-positive `h` is a programming error).
+    pub fn new(h: T) -> Self {
+        assert!(h > T::zero() && h.is_finite(), "smoothing length must be > 0");
+        let pi = T::pi();
+        let norm = match D {
+            1 => T::one() / h,
+            2 => T::of(15.0) / (T::of(7.0) * pi * h * h),
+            3 => T::of(3.0) / (T::of(2.0) * pi * h * h * h),
+            _ => panic!("the cubic B-spline is defined for D = 1, 2, 3"),
+        };
+        Self { h, norm }
+    }
+
+    /// The smoothing length `h` (m).
+    pub fn smoothing_length(&self) -> T {
+        self.h
+    }
+
+    /// The radius beyond which the kernel vanishes, `2h` (m).
+    pub fn support_radius(&self) -> T {
+        T::of(2.0) * self.h
+    }
+
+    /// `W(r)` for a distance `r ≥ 0` (unit m⁻ᴰ).
+    #[inline]
+    pub fn value(&self, r: T) -> T {
+        let q = r / self.h;
+        let two = T::of(2.0);
+        if q < T::one() {
+            self.norm * (T::of(2.0 / 3.0) - q * q + T::of(0.5) * q * q * q)
+        } else if q < two {
+            let a = two - q;
+            self.norm * a * a * a / T::of(6.0)
+        } else {
+            T::zero()
+        }
+    }
+
+    /// `dW/dr` for a distance `r ≥ 0` (unit m⁻ᴰ⁻¹).
+    #[inline]
+    pub fn derivative(&self, r: T) -> T {
+        let q = r / self.h;
+        let two = T::of(2.0);
+        let d = if q < T::one() {
+            -T::of(2.0) * q + T::of(1.5) * q * q
+        } else if q < two {
+            let a = two - q;
+            -T::of(0.5) * a * a
+        } else {
+            T::zero()
+        };
+        self.norm * d / self.h
+    }
+
+    /// `∇_x W(|x − y|)`: the gradient with respect to the evaluation point
+    /// `x` of the kernel centred at `y` (eq. 17: `∇W_IJ = W'/h · X_IJ/|X_IJ|`).
+    #[inline]
+    pub fn gradient(&self, x: &SVector<T, D>, y: &SVector<T, D>) -> SVector<T, D> {
+        let d = x - y;
+        let r = d.norm();
+        if r <= T::zero() {
+            return SVector::zeros();
+        }
+        d * (self.derivative(r) / r)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Integrates `W` over its support numerically (midpoint rule on a
+    /// lattice) and checks that it is one in 1D, 2D and 3D.
+    fn integral<const D: usize>(n: usize) -> f64 {
+        let h = 0.7;
+        let k = CubicBSpline::<f64, D>::new(h);
+        let r = k.support_radius();
+        let dx = 2.0 * r / n as f64;
+        let mut sum = 0.0;
+        let total = n.pow(D as u32);
+        for idx in 0..total {
+            let mut p = SVector::<f64, D>::zeros();
+            let mut rem = idx;
+            for d in 0..D {
+                p[d] = -r + (rem % n) as f64 * dx + 0.5 * dx;
+                rem /= n;
+            }
+            sum += k.value(p.norm());
+        }
+        sum * dx.powi(D as i32)
+    }
+
+    #[test]
+    fn normalised_in_every_dimension() {
+        assert!((integral::<1>(4000) - 1.0).abs() < 1e-6);
+        assert!((integral::<2>(400) - 1.0).abs() < 1e-4);
+        assert!((integral::<3>(100) - 1.0).abs() < 2e-3);
+    }
+
+    #[test]
+    fn derivative_matches_finite_difference() {
+        let k = CubicBSpline::<f64, 2>::new(0.3);
+        for i in 1..60 {
+            let r = i as f64 * 0.01;
+            let eps = 1e-6;
+            let fd = (k.value(r + eps) - k.value(r - eps)) / (2.0 * eps);
+            assert!((fd - k.derivative(r)).abs() < 1e-6 * (1.0 + fd.abs()), "r = {r}");
+        }
+    }
+
+    #[test]
+    fn continuous_at_the_knots_and_zero_outside() {
+        let k = CubicBSpline::<f64, 1>::new(1.0);
+        assert!((k.value(1.0 - 1e-12) - k.value(1.0 + 1e-12)).abs() < 1e-10);
+        assert_eq!(k.value(2.0), 0.0);
+        assert_eq!(k.derivative(2.5), 0.0);
+        assert!((k.value(0.0) - 2.0 / 3.0).abs() < 1e-15);
+    }
+}

@@ -1,0 +1,363 @@
+//! Corrected SPH operators from a source particle set to a target set.
+//!
+//! Taylor-SPH evaluates fields of one particle set at the positions of the
+//! other (real → virtual in the first step, virtual → real in the second).
+//! With a Lagrangian kernel the neighbours and weights never change, so each
+//! operator is a sparse matrix built once from the reference configuration:
+//!
+//! * interpolation `f_I = Σ_J w_IJ f_J` with `w_IJ = W̃_IJ Ω_J` (eq. 18),
+//! * gradient `∇f_I = Σ_J g_IJ f_J` with `g_IJ = L_I ∇W̃_IJ Ω_J` (eq. 19–20
+//!   applied to the Shepard kernel, see [`Correction::Complete`]).
+
+use crate::{CellList, CubicBSpline, Real};
+use nalgebra::{SMatrix, SVector};
+use rayon::prelude::*;
+
+/// Which consistency corrections an operator applies.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Correction {
+    /// Shepard interpolation (eq. 18) and the matrix correction of eq. (20)
+    /// applied to the gradient of the Shepard kernel (Bonet & Lok 1999):
+    ///
+    /// ```text
+    /// a_IJ = ∇W_IJ − W̃_IJ Σ_K ∇W_IK Ω_K         (= S_I ∇W̃_IJ, Σ_J a_IJ Ω_J = 0)
+    /// L_I  = ( Σ_J a_IJ ⊗ (X_J − X_I) Ω_J )⁻¹
+    /// g_IJ = L_I a_IJ Ω_J
+    /// ```
+    ///
+    /// The interpolation reproduces constants and the gradient reproduces
+    /// constant and linear fields exactly at every target, boundary targets
+    /// included. This is the default and what `../shared/notes/method.md`
+    /// asks for.
+    #[default]
+    Complete,
+    /// Eq. (19)–(20) taken literally: Shepard interpolation and the matrix
+    /// correction of the raw kernel gradient, `g_IJ = M_I⁻¹ ∇W_IJ Ω_J` with
+    /// `M_I = Σ_J ∇W_IJ ⊗ (X_J − X_I) Ω_J`. Exact for linear fields only where
+    /// `Σ_J ∇W_IJ Ω_J = 0`, i.e. away from boundaries. Kept to show why the
+    /// complete correction is needed.
+    GradientMatrixOnly,
+    /// No correction: eq. (15) and the raw kernel gradient `Σ_J ∇W_IJ Ω_J f_J`.
+    None,
+}
+
+/// Errors raised while building an operator.
+#[derive(Debug, thiserror::Error, Clone, PartialEq)]
+pub enum OperatorError {
+    /// A target particle has no source particle within the support radius.
+    #[error(
+        "target particle {target} at {position:?} has no source particle within the support radius {radius} m; increase the smoothing length or check the particle layout"
+    )]
+    NoNeighbours {
+        /// Index of the target particle.
+        target: usize,
+        /// Its reference position (m).
+        position: Vec<f64>,
+        /// The search radius (m).
+        radius: f64,
+    },
+    /// The gradient correction matrix of a target is singular: its source
+    /// neighbours do not span the space (too few, or collinear in 2D).
+    #[error(
+        "the gradient correction matrix of target particle {target} at {position:?} is singular ({neighbours} source neighbours); increase the smoothing length or check the particle layout"
+    )]
+    SingularCorrection {
+        /// Index of the target particle.
+        target: usize,
+        /// Its reference position (m).
+        position: Vec<f64>,
+        /// Number of source neighbours found.
+        neighbours: usize,
+    },
+    /// Source positions and volumes differ in length.
+    #[error("{positions} source positions but {volumes} source volumes")]
+    LengthMismatch {
+        /// Number of positions.
+        positions: usize,
+        /// Number of volumes.
+        volumes: usize,
+    },
+}
+
+/// Parameters of an operator.
+#[derive(Clone, Copy, Debug)]
+pub struct OperatorSettings<T> {
+    /// Smoothing length `h` (m).
+    pub smoothing_length: T,
+    /// Neighbours are sources with `|X_J − X_I| ≤ κ h`; `κ` (dimensionless,
+    /// the paper's "κ", default 2 = the full support of the B-spline).
+    pub support_factor: T,
+    /// Which corrections to apply.
+    pub correction: Correction,
+}
+
+/// A sparse, precomputed, corrected SPH operator from `n_sources` source
+/// particles to `n_targets` target particles (compressed rows, one row per
+/// target, sources in increasing index order).
+#[derive(Clone, Debug)]
+pub struct Operator<T, const D: usize> {
+    n_sources: usize,
+    offsets: Vec<usize>,
+    sources: Vec<u32>,
+    weights: Vec<T>,
+    gradients: Vec<SVector<T, D>>,
+}
+
+/// One row of an [`Operator`]: the sources of one target and their weights.
+#[derive(Clone, Copy, Debug)]
+pub struct Row<'a, T, const D: usize> {
+    /// Source indices, increasing.
+    pub sources: &'a [u32],
+    /// Interpolation weights `w_IJ = W̃_IJ Ω_J` (dimensionless).
+    pub weights: &'a [T],
+    /// Gradient weights `g_IJ` (m⁻¹).
+    pub gradients: &'a [SVector<T, D>],
+}
+
+/// Inverts a small square matrix by Gauss–Jordan elimination with partial
+/// pivoting. Hand-written because nalgebra's `try_inverse` on a generic `D`
+/// needs `DimMin` bounds that would leak into every generic signature above
+/// this crate. Returns `None` when a pivot is below `tol` times the largest
+/// entry.
+pub fn try_inverse<T: Real, const D: usize>(m: &SMatrix<T, D, D>) -> Option<SMatrix<T, D, D>> {
+    let mut a = *m;
+    let mut inv = SMatrix::<T, D, D>::identity();
+    let scale = m.iter().fold(T::zero(), |s, x| s.max(x.abs()));
+    if scale <= T::zero() || !scale.is_finite() {
+        return None;
+    }
+    let tol = scale * T::default_epsilon() * T::of(1e3);
+    for col in 0..D {
+        let mut piv = col;
+        for r in col + 1..D {
+            if a[(r, col)].abs() > a[(piv, col)].abs() {
+                piv = r;
+            }
+        }
+        if a[(piv, col)].abs() <= tol {
+            return None;
+        }
+        a.swap_rows(col, piv);
+        inv.swap_rows(col, piv);
+        let p = a[(col, col)];
+        for c in 0..D {
+            a[(col, c)] /= p;
+            inv[(col, c)] /= p;
+        }
+        for r in 0..D {
+            if r != col {
+                let f = a[(r, col)];
+                if f != T::zero() {
+                    for c in 0..D {
+                        let ac = a[(col, c)];
+                        let ic = inv[(col, c)];
+                        a[(r, c)] -= f * ac;
+                        inv[(r, c)] -= f * ic;
+                    }
+                }
+            }
+        }
+    }
+    Some(inv)
+}
+
+impl<T: Real, const D: usize> Operator<T, D> {
+    /// Builds the operator from `sources` (reference positions, m, and
+    /// volumes `Ω_J = m_J/ρ_J`, mᴰ) to `targets` (reference positions, m).
+    ///
+    /// Work is O((N_s + N_t) · neighbours), parallel over targets, and the
+    /// result does not depend on the number of threads.
+    pub fn build(
+        source_positions: &[SVector<T, D>],
+        source_volumes: &[T],
+        target_positions: &[SVector<T, D>],
+        settings: &OperatorSettings<T>,
+    ) -> Result<Self, OperatorError> {
+        if source_positions.len() != source_volumes.len() {
+            return Err(OperatorError::LengthMismatch {
+                positions: source_positions.len(),
+                volumes: source_volumes.len(),
+            });
+        }
+        let kernel = CubicBSpline::<T, D>::new(settings.smoothing_length);
+        let radius = settings.support_factor * settings.smoothing_length;
+        let grid = CellList::new(source_positions, radius);
+        type RowData<T, const D: usize> = (Vec<u32>, Vec<T>, Vec<SVector<T, D>>);
+        let rows: Vec<Result<RowData<T, D>, OperatorError>> = target_positions
+            .par_iter()
+            .enumerate()
+            .map(|(i, x)| {
+                let mut nb = Vec::new();
+                grid.within(x, radius, &mut nb);
+                // A source exactly at the support edge has zero weight: drop it.
+                nb.retain(|&j| kernel.value((source_positions[j as usize] - x).norm()) > T::zero());
+                let pos = || x.iter().map(|v| v.to_f64()).collect::<Vec<_>>();
+                if nb.is_empty() {
+                    return Err(OperatorError::NoNeighbours {
+                        target: i,
+                        position: pos(),
+                        radius: radius.to_f64(),
+                    });
+                }
+                let w: Vec<T> = nb
+                    .iter()
+                    .map(|&j| kernel.value((source_positions[j as usize] - x).norm()))
+                    .collect();
+                let dw: Vec<SVector<T, D>> = nb
+                    .iter()
+                    .map(|&j| kernel.gradient(x, &source_positions[j as usize]))
+                    .collect();
+                let vol: Vec<T> = nb.iter().map(|&j| source_volumes[j as usize]).collect();
+                let shep: T = w.iter().zip(&vol).fold(T::zero(), |s, (w, v)| s + *w * *v);
+                let mut weights = Vec::with_capacity(nb.len());
+                let mut grads = Vec::with_capacity(nb.len());
+                match settings.correction {
+                    Correction::None => {
+                        for k in 0..nb.len() {
+                            weights.push(w[k] * vol[k]);
+                            grads.push(dw[k] * vol[k]);
+                        }
+                    }
+                    Correction::Complete | Correction::GradientMatrixOnly => {
+                        let dsum = dw
+                            .iter()
+                            .zip(&vol)
+                            .fold(SVector::<T, D>::zeros(), |s, (g, v)| s + g * *v);
+                        let a: Vec<SVector<T, D>> = if settings.correction == Correction::Complete {
+                            (0..nb.len()).map(|k| dw[k] - dsum * (w[k] / shep)).collect()
+                        } else {
+                            dw.clone()
+                        };
+                        let mut m = SMatrix::<T, D, D>::zeros();
+                        for k in 0..nb.len() {
+                            let dx = source_positions[nb[k] as usize] - x;
+                            m += a[k] * dx.transpose() * vol[k];
+                        }
+                        let l = try_inverse(&m).ok_or_else(|| OperatorError::SingularCorrection {
+                            target: i,
+                            position: pos(),
+                            neighbours: nb.len(),
+                        })?;
+                        for k in 0..nb.len() {
+                            weights.push(w[k] * vol[k] / shep);
+                            grads.push(l * a[k] * vol[k]);
+                        }
+                    }
+                }
+                Ok((nb, weights, grads))
+            })
+            .collect();
+        let mut offsets = Vec::with_capacity(target_positions.len() + 1);
+        offsets.push(0);
+        let mut sources = Vec::new();
+        let mut weights = Vec::new();
+        let mut gradients = Vec::new();
+        for r in rows {
+            let (nb, w, g) = r?;
+            sources.extend_from_slice(&nb);
+            weights.extend_from_slice(&w);
+            gradients.extend_from_slice(&g);
+            offsets.push(sources.len());
+        }
+        Ok(Self {
+            n_sources: source_positions.len(),
+            offsets,
+            sources,
+            weights,
+            gradients,
+        })
+    }
+
+    /// Number of target particles (rows).
+    pub fn n_targets(&self) -> usize {
+        self.offsets.len() - 1
+    }
+
+    /// Number of source particles (columns).
+    pub fn n_sources(&self) -> usize {
+        self.n_sources
+    }
+
+    /// Total number of stored source–target pairs.
+    pub fn n_pairs(&self) -> usize {
+        self.sources.len()
+    }
+
+    /// The row of target `i`.
+    #[inline]
+    pub fn row(&self, i: usize) -> Row<'_, T, D> {
+        let (a, b) = (self.offsets[i], self.offsets[i + 1]);
+        Row {
+            sources: &self.sources[a..b],
+            weights: &self.weights[a..b],
+            gradients: &self.gradients[a..b],
+        }
+    }
+
+    /// Corrected interpolation of any linear quantity (scalars, vectors,
+    /// tensors): `out[I] = Σ_J w_IJ f[J]`. Parallel over targets and
+    /// deterministic (each target sums its sources in a fixed order).
+    pub fn interpolate<V>(&self, f: &[V], zero: V, out: &mut [V])
+    where
+        V: Copy + Send + Sync + std::ops::Add<Output = V> + std::ops::Mul<T, Output = V>,
+    {
+        assert_eq!(f.len(), self.n_sources);
+        assert_eq!(out.len(), self.n_targets());
+        out.par_iter_mut().enumerate().for_each(|(i, o)| {
+            let r = self.row(i);
+            let mut s = zero;
+            for k in 0..r.sources.len() {
+                s = s + f[r.sources[k] as usize] * r.weights[k];
+            }
+            *o = s;
+        });
+    }
+
+    /// Corrected gradient of a scalar field: `out[I] = Σ_J g_IJ f[J]` (unit
+    /// of `f` per m).
+    pub fn gradient(&self, f: &[T], out: &mut [SVector<T, D>]) {
+        assert_eq!(f.len(), self.n_sources);
+        assert_eq!(out.len(), self.n_targets());
+        out.par_iter_mut().enumerate().for_each(|(i, o)| {
+            let r = self.row(i);
+            let mut s = SVector::<T, D>::zeros();
+            for k in 0..r.sources.len() {
+                s += r.gradients[k] * f[r.sources[k] as usize];
+            }
+            *o = s;
+        });
+    }
+
+    /// The largest deviation, over all targets, of the operator from exact
+    /// reproduction: returns `(max_I |Σ_J w_IJ − 1|, max_I ‖Σ_J g_IJ‖,
+    /// max_I ‖Σ_J g_IJ ⊗ (X_J − X_I) − 1‖)`, i.e. the errors in interpolating
+    /// a constant, differentiating a constant and differentiating a linear
+    /// field (the last two scaled by the support radius to be
+    /// dimensionless).
+    pub fn consistency_defects(
+        &self,
+        source_positions: &[SVector<T, D>],
+        target_positions: &[SVector<T, D>],
+        support_radius: T,
+    ) -> (T, T, T) {
+        let mut e0 = T::zero();
+        let mut e1 = T::zero();
+        let mut e2 = T::zero();
+        for (i, x) in target_positions.iter().enumerate() {
+            let r = self.row(i);
+            let mut ws = T::zero();
+            let mut gs = SVector::<T, D>::zeros();
+            let mut m = SMatrix::<T, D, D>::zeros();
+            for k in 0..r.sources.len() {
+                let dx = source_positions[r.sources[k] as usize] - x;
+                ws += r.weights[k];
+                gs += r.gradients[k];
+                m += r.gradients[k] * dx.transpose();
+            }
+            e0 = e0.max((ws - T::one()).abs());
+            e1 = e1.max(gs.norm() * support_radius);
+            e2 = e2.max((m - SMatrix::<T, D, D>::identity()).norm());
+        }
+        (e0, e1, e2)
+    }
+}

@@ -1,0 +1,189 @@
+//! Exactness of the corrected operators on uniform and jittered point sets,
+//! at every target, ends and corners included (property tests).
+
+use proptest::prelude::*;
+use tsph_kernels::nalgebra::SVector;
+use tsph_kernels::{Correction, Operator, OperatorSettings};
+
+/// A lattice of `n` points on [0, 1] (ends included) with each interior
+/// point moved by up to `jitter · Δx`, and trapezoid volumes.
+fn lattice_1d(n: usize, jitter: &[f64]) -> (Vec<SVector<f64, 1>>, Vec<f64>) {
+    let dx = 1.0 / (n - 1) as f64;
+    let mut x: Vec<f64> = (0..n).map(|i| i as f64 * dx).collect();
+    for i in 1..n - 1 {
+        x[i] += jitter[i % jitter.len()] * dx;
+    }
+    let vol = (0..n)
+        .map(|i| {
+            let l = if i > 0 { x[i] - x[i - 1] } else { 0.0 };
+            let r = if i + 1 < n { x[i + 1] - x[i] } else { 0.0 };
+            0.5 * (l + r)
+        })
+        .collect();
+    (x.into_iter().map(SVector::<f64, 1>::new).collect(), vol)
+}
+
+/// Midpoints of consecutive points, each volume the gap.
+fn midpoints(x: &[SVector<f64, 1>]) -> (Vec<SVector<f64, 1>>, Vec<f64>) {
+    let m = x.windows(2).map(|w| (w[0] + w[1]) * 0.5).collect();
+    let v = x.windows(2).map(|w| w[1][0] - w[0][0]).collect();
+    (m, v)
+}
+
+fn check_exact<const D: usize>(
+    src: &[SVector<f64, D>],
+    vol: &[f64],
+    tgt: &[SVector<f64, D>],
+    h: f64,
+    a: f64,
+    b: SVector<f64, D>,
+) -> Result<(), TestCaseError> {
+    let op = Operator::build(
+        src,
+        vol,
+        tgt,
+        &OperatorSettings {
+            smoothing_length: h,
+            support_factor: 2.0,
+            correction: Correction::Complete,
+        },
+    )
+    .map_err(|e| TestCaseError::fail(e.to_string()))?;
+    let f: Vec<f64> = src.iter().map(|x| a + b.dot(x)).collect();
+    let mut fi = vec![0.0; tgt.len()];
+    let mut gi = vec![SVector::<f64, D>::zeros(); tgt.len()];
+    let ones = vec![1.0; src.len()];
+    let mut pu = vec![0.0; tgt.len()];
+    op.interpolate(&ones, 0.0, &mut pu);
+    op.interpolate(&f, 0.0, &mut fi);
+    op.gradient(&f, &mut gi);
+    let scale = a.abs() + b.norm();
+    for (i, x) in tgt.iter().enumerate() {
+        prop_assert!((pu[i] - 1.0).abs() <= 1e-12, "partition of unity at target {i}: {}", pu[i]);
+        // interpolation reproduces constants only: test it on a = const
+        let mut gc = vec![SVector::<f64, D>::zeros(); tgt.len()];
+        op.gradient(&ones, &mut gc);
+        prop_assert!(gc[i].norm() * h <= 1e-12, "gradient of a constant at target {i}: {}", gc[i]);
+        prop_assert!((gi[i] - b).norm() <= 1e-12 * scale, "gradient of a linear field at target {i} {x:?}: {} vs {b}", gi[i]);
+        let _ = fi[i];
+    }
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    #[test]
+    fn corrected_1d_operators_are_exact_both_ways(
+        n in 5usize..80,
+        h_ratio in 0.9f64..2.0,
+        jitter in proptest::collection::vec(-0.3f64..0.3, 1..20),
+        a in -10.0f64..10.0,
+        b in -10.0f64..10.0,
+    ) {
+        let (real, rvol) = lattice_1d(n, &jitter);
+        let (virt, vvol) = midpoints(&real);
+        let dx = 1.0 / (n - 1) as f64;
+        let h = h_ratio * dx;
+        let b = SVector::<f64, 1>::new(b);
+        check_exact(&real, &rvol, &virt, h, a, b)?;
+        check_exact(&virt, &vvol, &real, h, a, b)?;
+    }
+
+    #[test]
+    fn corrected_2d_operators_are_exact_on_jittered_lattices(
+        nx in 3usize..12,
+        ny in 3usize..12,
+        h_ratio in 1.0f64..1.8,
+        seed in 0u64..1000,
+        b0 in -5.0f64..5.0,
+        b1 in -5.0f64..5.0,
+    ) {
+        let dx = 0.1;
+        let mut s = seed.wrapping_add(1);
+        let mut rnd = || { s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407); ((s >> 11) as f64 / (1u64 << 53) as f64) - 0.5 };
+        let mut real = Vec::new();
+        for j in 0..ny { for i in 0..nx {
+            let mut p = SVector::<f64, 2>::new(i as f64 * dx, j as f64 * dx);
+            if i > 0 && i + 1 < nx { p[0] += 0.4 * dx * rnd(); }
+            if j > 0 && j + 1 < ny { p[1] += 0.4 * dx * rnd(); }
+            real.push(p);
+        }}
+        let rvol = vec![dx * dx; real.len()];
+        let mut virt = Vec::new();
+        for j in 0..ny - 1 { for i in 0..nx - 1 {
+            virt.push(SVector::<f64, 2>::new((i as f64 + 0.5) * dx, (j as f64 + 0.5) * dx));
+        }}
+        let vvol = vec![dx * dx; virt.len()];
+        let h = h_ratio * dx;
+        let b = SVector::<f64, 2>::new(b0, b1);
+        check_exact(&real, &rvol, &virt, h, 1.0, b)?;
+        check_exact(&virt, &vvol, &real, h, 1.0, b)?;
+    }
+}
+
+#[test]
+fn corrected_3d_operators_are_exact_at_corners() {
+    let n = 4;
+    let dx = 0.5;
+    let mut real = Vec::new();
+    let mut virt = Vec::new();
+    for k in 0..n {
+        for j in 0..n {
+            for i in 0..n {
+                real.push(SVector::<f64, 3>::new(i as f64, j as f64, k as f64) * dx);
+                if i + 1 < n && j + 1 < n && k + 1 < n {
+                    virt.push(SVector::<f64, 3>::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5) * dx);
+                }
+            }
+        }
+    }
+    let rv = vec![dx.powi(3); real.len()];
+    let vv = vec![dx.powi(3); virt.len()];
+    let b = SVector::<f64, 3>::new(1.0, -2.0, 0.5);
+    check_exact(&real, &rv, &virt, 1.2 * dx, 3.0, b).unwrap();
+    check_exact(&virt, &vv, &real, 1.2 * dx, 3.0, b).unwrap();
+}
+
+/// The literal eq. (19)–(20) is exact in the interior but not at the ends,
+/// where the kernel gradients do not sum to zero; the complete correction is
+/// exact everywhere. This is why `Correction::Complete` is the default.
+#[test]
+fn incomplete_correction_fails_at_the_bar_ends() {
+    let (real, rvol) = lattice_1d(50, &[0.0]);
+    let (virt, _) = midpoints(&real);
+    let settings = |c| OperatorSettings {
+        smoothing_length: 1.2 / 49.0,
+        support_factor: 2.0,
+        correction: c,
+    };
+    let f: Vec<f64> = real.iter().map(|x| 2.0 + 3.0 * x[0]).collect();
+    let mut g = vec![SVector::<f64, 1>::zeros(); virt.len()];
+    let partial = Operator::build(&real, &rvol, &virt, &settings(Correction::GradientMatrixOnly)).unwrap();
+    partial.gradient(&f, &mut g);
+    assert!((g[24][0] - 3.0).abs() < 1e-10, "interior is exact");
+    assert!((g[0][0] - 3.0).abs() > 0.1, "end is not: {}", g[0][0]);
+    let complete = Operator::build(&real, &rvol, &virt, &settings(Correction::Complete)).unwrap();
+    complete.gradient(&f, &mut g);
+    assert!((g[0][0] - 3.0).abs() < 1e-12);
+    let (e0, e1, e2) = complete.consistency_defects(&real, &virt, 2.4 / 49.0);
+    assert!(e0 < 1e-13 && e1 < 1e-12 && e2 < 1e-12, "{e0} {e1} {e2}");
+}
+
+#[test]
+fn isolated_target_is_an_error_not_a_panic() {
+    let src = vec![SVector::<f64, 1>::new(0.0), SVector::<f64, 1>::new(0.1)];
+    let tgt = vec![SVector::<f64, 1>::new(5.0)];
+    let err = Operator::build(
+        &src,
+        &[0.1, 0.1],
+        &tgt,
+        &OperatorSettings {
+            smoothing_length: 0.1,
+            support_factor: 2.0,
+            correction: Correction::Complete,
+        },
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("no source particle"), "{err}");
+}

@@ -1,0 +1,214 @@
+//! Perzyna viscoplasticity with a Von Mises yield function (paper eq. 3).
+
+use crate::tensor::{Sym3, contract, deviator, von_mises};
+use tsph_kernels::Real;
+
+/// Errors in viscoplastic parameters.
+#[derive(Debug, thiserror::Error, Clone, PartialEq)]
+pub enum PerzynaError {
+    /// σY must be positive and finite.
+    #[error("yield stress σY = {0} Pa must be > 0")]
+    YieldStress(f64),
+    /// γ must be non-negative and finite.
+    #[error("fluidity γ = {0} 1/s must be >= 0")]
+    Fluidity(f64),
+    /// N must be non-negative and finite.
+    #[error("exponent N = {0} must be >= 0")]
+    Exponent(f64),
+    /// The floor ratio must lie in (0, 1].
+    #[error("yield floor ratio = {0} must lie in (0, 1]")]
+    Floor(f64),
+    /// H must be finite.
+    #[error("hardening modulus H = {0} Pa must be finite")]
+    Hardening(f64),
+}
+
+/// Perzyna's overstress law with a Von Mises yield function,
+///
+/// ```text
+/// ε̇vp = γ ⟨(F − F0)/F0⟩^N ∂F/∂σ,    F = sqrt(3 J2),   ∂F/∂σ = 3 s / (2F)
+/// F0(ε̄vp) = max(σY + H ε̄vp, r σY),  ε̄̇vp = sqrt(2/3 ε̇vp : ε̇vp)
+/// ```
+///
+/// (paper eq. 3; `../shared/notes/method.md`). `⟨x⟩` is the Macaulay
+/// bracket; `N = 0` is a step: the rate is `γ ∂F/∂σ` when `F > F0` and zero
+/// at or below yield. `H < 0` softens; the current yield stress is clipped at
+/// the floor `r σY` (`r` = [`Perzyna::floor_ratio`], default 0.1 as in the
+/// related codes), so that it never reaches zero.
+///
+/// With `∂F/∂σ` of unit equivalent norm, `ε̄̇vp = γ ⟨…⟩^N` exactly.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Perzyna<T> {
+    /// Initial yield stress `σY` (Pa).
+    pub yield_stress: T,
+    /// Linear hardening (> 0) or softening (< 0) modulus `H` (Pa).
+    pub hardening_modulus: T,
+    /// Fluidity `γ` (1/s).
+    pub fluidity: T,
+    /// Exponent `N ≥ 0` (dimensionless).
+    pub exponent: T,
+    /// Floor of the current yield stress as a fraction of `σY`.
+    pub floor_ratio: T,
+}
+
+/// The viscoplastic flow at one stress point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Flow<T> {
+    /// `ε̇vp` (1/s), tensor components in Voigt order.
+    pub strain_rate: Sym3<T>,
+    /// `ε̄̇vp` (1/s).
+    pub equivalent_rate: T,
+}
+
+impl<T: Real> Perzyna<T> {
+    /// Validated constructor with the default floor ratio 0.1.
+    pub fn new(yield_stress: T, hardening_modulus: T, fluidity: T, exponent: T) -> Result<Self, PerzynaError> {
+        Self::with_floor(yield_stress, hardening_modulus, fluidity, exponent, T::of(0.1))
+    }
+
+    /// Validated constructor with an explicit floor ratio `r ∈ (0, 1]`.
+    pub fn with_floor(
+        yield_stress: T,
+        hardening_modulus: T,
+        fluidity: T,
+        exponent: T,
+        floor_ratio: T,
+    ) -> Result<Self, PerzynaError> {
+        if !(yield_stress > T::zero() && yield_stress.is_finite()) {
+            return Err(PerzynaError::YieldStress(yield_stress.to_f64()));
+        }
+        if !(fluidity >= T::zero() && fluidity.is_finite()) {
+            return Err(PerzynaError::Fluidity(fluidity.to_f64()));
+        }
+        if !(exponent >= T::zero() && exponent.is_finite()) {
+            return Err(PerzynaError::Exponent(exponent.to_f64()));
+        }
+        if !(floor_ratio > T::zero() && floor_ratio <= T::one()) {
+            return Err(PerzynaError::Floor(floor_ratio.to_f64()));
+        }
+        if !hardening_modulus.is_finite() {
+            return Err(PerzynaError::Hardening(hardening_modulus.to_f64()));
+        }
+        Ok(Self {
+            yield_stress,
+            hardening_modulus,
+            fluidity,
+            exponent,
+            floor_ratio,
+        })
+    }
+
+    /// The current yield stress `F0(ε̄vp)` (Pa), floor included.
+    #[inline]
+    pub fn current_yield(&self, eq_strain: T) -> T {
+        (self.yield_stress + self.hardening_modulus * eq_strain).max(self.floor_ratio * self.yield_stress)
+    }
+
+    /// The overstress function `φ = ⟨(F − F0)/F0⟩^N` (dimensionless), with
+    /// `φ = 1` for `F > F0` and `0` otherwise when `N = 0`.
+    #[inline]
+    pub fn overstress(&self, f: T, f0: T) -> T {
+        if f <= f0 {
+            return T::zero();
+        }
+        if self.exponent == T::zero() {
+            T::one()
+        } else if self.exponent == T::one() {
+            (f - f0) / f0
+        } else {
+            ((f - f0) / f0).powf(self.exponent)
+        }
+    }
+
+    /// The flow at stress `σ` (Pa) and accumulated equivalent strain `ε̄vp`.
+    #[inline]
+    pub fn flow(&self, sigma: &Sym3<T>, eq_strain: T) -> Flow<T> {
+        let f = von_mises(sigma);
+        let f0 = self.current_yield(eq_strain);
+        let phi = self.overstress(f, f0);
+        if phi == T::zero() || self.fluidity == T::zero() {
+            return Flow {
+                strain_rate: Sym3::zeros(),
+                equivalent_rate: T::zero(),
+            };
+        }
+        let rate = self.fluidity * phi;
+        let s = deviator(sigma);
+        Flow {
+            strain_rate: s * (rate * T::of(1.5) / f),
+            equivalent_rate: rate,
+        }
+    }
+
+    /// The dissipation density rate `σ : ε̇vp` (W/m³) of a flow.
+    #[inline]
+    pub fn dissipation_rate(sigma: &Sym3<T>, flow: &Flow<T>) -> T {
+        contract(sigma, &flow.strain_rate)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tensor::contract;
+
+    fn model(n: f64) -> Perzyna<f64> {
+        Perzyna::new(4e5, -8e6, 1.0, n).unwrap()
+    }
+
+    #[test]
+    fn uniaxial_matches_the_1d_law() {
+        // 1D: ε̇vp = γ ⟨(|σ|-F0)/F0⟩^N sign σ
+        let m = model(1.0);
+        for s in [-9e5, -5e5, 6e5] {
+            let sig = Sym3::<f64>::from_column_slice(&[s, 0.0, 0.0, 0.0, 0.0, 0.0]);
+            let fl = m.flow(&sig, 0.0);
+            let want = (s.abs() - 4e5) / 4e5 * s.signum();
+            assert!((fl.strain_rate[0] - want).abs() < 1e-12);
+            assert!((fl.strain_rate[1] + 0.5 * want).abs() < 1e-12);
+            assert!((fl.equivalent_rate - want.abs()).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn step_exponent_is_zero_at_and_below_yield() {
+        let m = model(0.0);
+        let at = Sym3::<f64>::from_column_slice(&[-4e5, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        assert_eq!(m.flow(&at, 0.0).equivalent_rate, 0.0);
+        let above = Sym3::<f64>::from_column_slice(&[-4.0001e5, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        assert_eq!(m.flow(&above, 0.0).equivalent_rate, 1.0);
+        assert!((m.flow(&above, 0.0).strain_rate[0] + 1.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn pure_shear_and_equivalent_rate() {
+        // pure shear τ: F = sqrt(3) τ, ε̇vp_xy = γ φ 3τ/(2F)
+        let m = Perzyna::new(1e5, 0.0, 2.0, 1.0).unwrap();
+        let tau = 1e5;
+        let sig = Sym3::<f64>::from_column_slice(&[0.0, 0.0, 0.0, 0.0, 0.0, tau]);
+        let f = 3f64.sqrt() * tau;
+        let phi = (f - 1e5) / 1e5;
+        let fl = m.flow(&sig, 0.0);
+        assert!((fl.strain_rate[5] - 2.0 * phi * 1.5 * tau / f).abs() < 1e-12);
+        let eq = (2.0 / 3.0 * contract(&fl.strain_rate, &fl.strain_rate)).sqrt();
+        assert!((eq - fl.equivalent_rate).abs() < 1e-12);
+        // deviatoric flow: no volume change
+        assert!(crate::tensor::trace(&fl.strain_rate).abs() < 1e-15);
+    }
+
+    #[test]
+    fn softening_is_floored() {
+        let m = model(1.0);
+        assert_eq!(m.current_yield(0.0), 4e5);
+        assert!((m.current_yield(0.01) - (4e5 - 8e4)).abs() < 1e-9);
+        assert!((m.current_yield(10.0) - 4e4).abs() < 1e-9);
+    }
+
+    #[test]
+    fn rejects_bad_parameters() {
+        assert!(Perzyna::new(0.0, 0.0, 1.0, 1.0).is_err());
+        assert!(Perzyna::new(1.0, 0.0, -1.0, 1.0).is_err());
+        assert!(Perzyna::new(1.0, 0.0, 1.0, -1.0).is_err());
+        assert!(Perzyna::with_floor(1.0, 0.0, 1.0, 1.0, 0.0).is_err());
+    }
+}
