@@ -1,1 +1,162 @@
-//! placeholder
+//! # tsph-cli
+//!
+//! The `tsph` command line, as a library so that it can be tested: `main`
+//! only parses the arguments and calls [`run`].
+
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+/// Taylor-SPH solver for shock waves in elastic and viscoplastic solids.
+#[derive(Debug, Parser)]
+#[command(name = "tsph", version, about, long_about = None)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run a scene and write its results (VTK frames + .pvd, probes.csv,
+    /// energy.csv, summary.json) into an output folder.
+    Run {
+        /// The scene file (JSON; see docs/scene-reference.md).
+        scene: PathBuf,
+        /// Output folder (created if missing). It must not hold the results
+        /// of an earlier run unless --force is given.
+        #[arg(short, long)]
+        out: PathBuf,
+        /// Override a scene value before it is checked, e.g.
+        /// `--set discretisation.courant=0.4` or
+        /// `--set geometry.lattice.real_counts=[200]`. Repeatable. The value
+        /// is JSON, or a plain string.
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        overrides: Vec<String>,
+        /// Replace the results of an earlier run in the output folder (only
+        /// files tsph writes are removed).
+        #[arg(long)]
+        force: bool,
+        /// No progress bar (it is also off when stderr is not a terminal).
+        #[arg(short, long)]
+        quiet: bool,
+        /// Worker threads (default: all cores). Results do not depend on it.
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+    /// Check a scene without running it: parse, validate, build the
+    /// operators, and print the particle counts and the time step.
+    Check {
+        /// The scene file.
+        scene: PathBuf,
+        /// Overrides, as for `run`.
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        overrides: Vec<String>,
+    },
+}
+
+fn threads(n: Option<usize>) -> anyhow::Result<()> {
+    if let Some(n) = n {
+        if n == 0 {
+            anyhow::bail!("--threads must be at least 1");
+        }
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()
+            .map_err(|e| anyhow::anyhow!("cannot start {n} threads: {e}"))?;
+    }
+    Ok(())
+}
+
+/// Executes a parsed command line.
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Run {
+            scene,
+            out,
+            overrides,
+            force,
+            quiet,
+            threads: n,
+        } => {
+            threads(n)?;
+            let sc = tsph_io::load(&scene, &overrides)?;
+            let bar = if quiet || !std::io::stderr().is_terminal() {
+                ProgressBar::hidden()
+            } else {
+                let b = ProgressBar::with_draw_target(Some(0), ProgressDrawTarget::stderr());
+                b.set_style(
+                    ProgressStyle::with_template("{spinner} {msg} [{bar:40}] {pos}/{len} steps, {per_sec}, eta {eta}")
+                        .unwrap_or_else(|_| ProgressStyle::default_bar())
+                        .progress_chars("=> "),
+                );
+                b.set_message(sc.name.clone());
+                b
+            };
+            let mut progress = |k: u64, total: u64| {
+                if k == 0 {
+                    bar.set_length(total);
+                }
+                if k % 64 == 0 || k == total {
+                    bar.set_position(k);
+                }
+            };
+            let res = tsph_io::run_scene(&sc, &scene, &out, &tsph_io::RunOptions { force }, &mut progress);
+            bar.finish_and_clear();
+            let summary = res?;
+            if !quiet {
+                eprintln!(
+                    "{}: {} real / {} virtual particles, {} steps of {:.4e} s in {:.2} s; energy residual {:.3e} of the energy supplied. Results in {}",
+                    summary.scene,
+                    summary.real_particles,
+                    summary.virtual_particles,
+                    summary.steps,
+                    summary.dt,
+                    summary.wall_time_s,
+                    summary.energy.relative_residual,
+                    out.display()
+                );
+            }
+            Ok(())
+        }
+        Command::Check { scene, overrides } => {
+            let sc = tsph_io::load(&scene, &overrides)?;
+            let report = match sc.dimension {
+                1 => check::<1>(&sc, &scene)?,
+                2 => check::<2>(&sc, &scene)?,
+                3 => check::<3>(&sc, &scene)?,
+                d => anyhow::bail!("{}: field `dimension`: {d} is not allowed: must be 1, 2 or 3", scene.display()),
+            };
+            println!("{}", serde_json::to_string_pretty(&report)?);
+            Ok(())
+        }
+    }
+}
+
+fn check<const D: usize>(sc: &tsph_io::Scene, file: &std::path::Path) -> anyhow::Result<serde_json::Value> {
+    let built = tsph_io::build::<f64, D>(sc, file)?;
+    let solver = tsph_io::run::prepare_solver(built.setup, file)?;
+    Ok(serde_json::json!({
+        "scene": sc.name,
+        "real_particles": solver.particles().real.len(),
+        "virtual_particles": solver.particles().virt.len(),
+        "dt": solver.dt(),
+        "steps": solver.steps_to(built.end_time),
+        "smoothing_length": solver.smoothing_length(),
+        "wave_speed": solver.wave_speed(),
+        "pairs": solver.real_to_virtual().n_pairs() + solver.virtual_to_real().n_pairs(),
+    }))
+}
+
+/// Prints an error as one paragraph and returns the exit code.
+pub fn report(e: &anyhow::Error) -> i32 {
+    let mut msg = e.to_string();
+    for cause in e.chain().skip(1) {
+        msg.push_str(": ");
+        msg.push_str(&cause.to_string());
+    }
+    eprintln!("tsph: error: {msg}");
+    if e.downcast_ref::<tsph_io::RunError>().is_some_and(|r| matches!(r, tsph_io::RunError::Unstable { .. })) { 3 } else { 1 }
+}

@@ -1,1 +1,23 @@
-//! placeholder
+//! # tsph-io
+//!
+//! Scene files and outputs for Taylor-SPH:
+//!
+//! * [`scene`]: the JSON scene format (serde, unknown fields rejected,
+//!   errors that name the file and the field), with `--set PATH=VALUE`
+//!   overrides of any value;
+//! * [`build()`]: checking a scene and converting it into a
+//!   [`tsph_core::Setup`];
+//! * [`output`]: VTK XML `.vtu` frames (vtkio), the `.pvd` collection that
+//!   ParaView opens as an animation, CSV histories;
+//! * [`run()`]: the time loop with its outputs and `summary.json`.
+//!
+//! The scheme itself is in `tsph-core`; the command line in `tsph-cli`.
+
+pub mod build;
+pub mod output;
+pub mod run;
+pub mod scene;
+
+pub use build::{Built, build, parse_quantity};
+pub use run::{EnergySummary, RunError, RunOptions, Summary, prepare_output, run, run_scene};
+pub use scene::{Scene, SceneError, apply_override, load, parse};

@@ -1,0 +1,289 @@
+//! Boundary conditions imposed on real particles.
+//!
+//! As in the related stress-point codes (`../shared/notes/method.md`), a
+//! condition overwrites the values of the boundary real particles after each
+//! update; virtual particles are never constrained and only see boundary
+//! values through interpolation.
+
+use crate::TimeFunction;
+use crate::geometry::Particles;
+use tsph_kernels::Real;
+use tsph_materials::voigt_index;
+
+/// Which real particles a group applies to.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Selection {
+    /// The particles on a side of the generated box: `x_min`, `x_max`,
+    /// `y_min`, `y_max`, `z_min`, `z_max`. The side also gives the normal of
+    /// traction-free and symmetry conditions.
+    Side(String),
+    /// The particles whose reference position lies in the closed box
+    /// `[min, max]` (m; a tolerance of 1e-9 Δx is added on every side).
+    Box {
+        /// Lower corner (m), one entry per dimension.
+        min: Vec<f64>,
+        /// Upper corner (m), one entry per dimension.
+        max: Vec<f64>,
+    },
+    /// Explicit real-particle indices.
+    Indices(Vec<usize>),
+}
+
+/// A condition on the unknowns of the selected particles.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Condition {
+    /// All velocity components are zero.
+    Fixed,
+    /// Velocity component `component` (0 = x, 1 = y, 2 = z) is `function(t)`
+    /// (m/s).
+    Velocity {
+        /// Velocity component.
+        component: usize,
+        /// Prescribed value.
+        function: TimeFunction,
+    },
+    /// Traction free: the normal stress and the shear stresses on the face
+    /// are zero, `σ_nn = σ_nt = 0`; tangential normal stresses are kept.
+    /// `normal` is the axis of the face normal (from the side if `None`).
+    TractionFree {
+        /// Axis of the normal (0 = x, 1 = y, 2 = z).
+        normal: Option<usize>,
+    },
+    /// Symmetry plane: `v_n = 0` and `σ_nt = 0`.
+    Symmetry {
+        /// Axis of the normal (0 = x, 1 = y, 2 = z).
+        normal: Option<usize>,
+    },
+}
+
+/// A named group of real particles and the conditions imposed on them.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BoundaryGroup {
+    /// Name used in messages and output.
+    pub name: String,
+    /// Which particles.
+    pub selection: Selection,
+    /// What is imposed on them.
+    pub conditions: Vec<Condition>,
+}
+
+/// Errors in boundary groups.
+#[derive(Debug, thiserror::Error, Clone, PartialEq)]
+pub enum BoundaryError {
+    /// The selection selects nothing.
+    #[error("boundary group `{group}` selects no particle")]
+    Empty {
+        /// The group.
+        group: String,
+    },
+    /// An unknown side name.
+    #[error("boundary group `{group}`: unknown side `{side}` (allowed: {allowed})")]
+    UnknownSide {
+        /// The group.
+        group: String,
+        /// The name given.
+        side: String,
+        /// What is allowed.
+        allowed: String,
+    },
+    /// An index beyond the real particle count.
+    #[error("boundary group `{group}`: particle index {index} is out of range (there are {count} real particles)")]
+    Index {
+        /// The group.
+        group: String,
+        /// The index.
+        index: usize,
+        /// Number of real particles.
+        count: usize,
+    },
+    /// A component or axis beyond the dimension.
+    #[error("boundary group `{group}`: component/axis {component} is out of range for dimension {dim}")]
+    Component {
+        /// The group.
+        group: String,
+        /// The component.
+        component: usize,
+        /// Dimension.
+        dim: usize,
+    },
+    /// A box whose corners do not have one entry per dimension.
+    #[error("boundary group `{group}`: a box needs min and max with {dim} entries each")]
+    BoxShape {
+        /// The group.
+        group: String,
+        /// Dimension.
+        dim: usize,
+    },
+    /// A traction-free or symmetry condition without a normal on a
+    /// selection that is not a side.
+    #[error("boundary group `{group}`: a traction_free or symmetry condition needs `normal` unless the group selects a side")]
+    NoNormal {
+        /// The group.
+        group: String,
+    },
+    /// Two groups prescribe different values of the same velocity component
+    /// of one particle.
+    #[error(
+        "conflicting conditions: groups `{first}` and `{second}` prescribe different values of velocity component {component} at real particle {particle} ({position:?})"
+    )]
+    Conflict {
+        /// First group.
+        first: String,
+        /// Second group.
+        second: String,
+        /// Particle index.
+        particle: usize,
+        /// Its position (m).
+        position: Vec<f64>,
+        /// Component.
+        component: usize,
+    },
+    /// A time function with invalid parameters.
+    #[error("boundary group `{group}`: {message}")]
+    Function {
+        /// The group.
+        group: String,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// Boundary conditions compiled into flat lists for the time loop.
+#[derive(Clone, Debug, Default)]
+pub struct Constraints {
+    /// `(particle, component, function index)`: prescribed velocities.
+    pub velocity: Vec<(u32, u8, u16)>,
+    /// `(particle, Voigt index)`: stress components held at zero.
+    pub stress_zero: Vec<(u32, u8)>,
+    /// The distinct time functions.
+    pub functions: Vec<TimeFunction>,
+}
+
+impl Constraints {
+    /// Resolves `groups` against the particle layout, checking selections,
+    /// components and conflicts.
+    pub fn compile<T: Real, const D: usize>(groups: &[BoundaryGroup], particles: &Particles<T, D>) -> Result<Self, BoundaryError> {
+        let n = particles.real.len();
+        let mut out = Constraints::default();
+        // (group index, function index) per (particle, component)
+        let mut owner: Vec<Option<(usize, usize)>> = vec![None; n * D];
+        let tol = particles.spacing.to_f64() * 1e-9;
+        for (gi, g) in groups.iter().enumerate() {
+            let err_group = || g.name.clone();
+            let (sel, side_normal): (Vec<usize>, Option<usize>) = match &g.selection {
+                Selection::Side(s) => match particles.face(s) {
+                    Some(f) => {
+                        let axis = (0..D).find(|&d| f.normal[d] != T::zero());
+                        (f.particles.clone(), axis)
+                    }
+                    None => {
+                        return Err(BoundaryError::UnknownSide {
+                            group: err_group(),
+                            side: s.clone(),
+                            allowed: particles.faces.iter().map(|f| f.name.as_str()).collect::<Vec<_>>().join(", "),
+                        });
+                    }
+                },
+                Selection::Box { min, max } => {
+                    if min.len() != D || max.len() != D {
+                        return Err(BoundaryError::BoxShape { group: err_group(), dim: D });
+                    }
+                    let sel = (0..n)
+                        .filter(|&i| {
+                            let p = &particles.real.positions[i];
+                            (0..D).all(|d| p[d].to_f64() >= min[d] - tol && p[d].to_f64() <= max[d] + tol)
+                        })
+                        .collect();
+                    (sel, None)
+                }
+                Selection::Indices(ix) => {
+                    if let Some(&bad) = ix.iter().find(|&&i| i >= n) {
+                        return Err(BoundaryError::Index {
+                            group: err_group(),
+                            index: bad,
+                            count: n,
+                        });
+                    }
+                    (ix.clone(), None)
+                }
+            };
+            if sel.is_empty() {
+                return Err(BoundaryError::Empty { group: err_group() });
+            }
+            let mut prescribe = |component: usize, f: TimeFunction, out: &mut Constraints| -> Result<(), BoundaryError> {
+                if component >= D {
+                    return Err(BoundaryError::Component {
+                        group: err_group(),
+                        component,
+                        dim: D,
+                    });
+                }
+                f.validate().map_err(|message| BoundaryError::Function {
+                    group: err_group(),
+                    message,
+                })?;
+                let fi = match out.functions.iter().position(|x| *x == f) {
+                    Some(k) => k,
+                    None => {
+                        out.functions.push(f);
+                        out.functions.len() - 1
+                    }
+                };
+                for &p in &sel {
+                    match owner[p * D + component] {
+                        Some((_, k)) if k == fi => {}
+                        Some((other, _)) => {
+                            return Err(BoundaryError::Conflict {
+                                first: groups[other].name.clone(),
+                                second: g.name.clone(),
+                                particle: p,
+                                position: particles.real.positions[p].iter().map(|x| x.to_f64()).collect(),
+                                component,
+                            });
+                        }
+                        None => {
+                            owner[p * D + component] = Some((gi, fi));
+                            out.velocity.push((p as u32, component as u8, fi as u16));
+                        }
+                    }
+                }
+                Ok(())
+            };
+            for c in &g.conditions {
+                match c {
+                    Condition::Fixed => {
+                        for d in 0..D {
+                            prescribe(d, TimeFunction::Constant(0.0), &mut out)?;
+                        }
+                    }
+                    Condition::Velocity { component, function } => prescribe(*component, function.clone(), &mut out)?,
+                    Condition::TractionFree { normal } | Condition::Symmetry { normal } => {
+                        let axis = normal.or(side_normal).ok_or_else(|| BoundaryError::NoNormal { group: err_group() })?;
+                        if axis >= D {
+                            return Err(BoundaryError::Component {
+                                group: err_group(),
+                                component: axis,
+                                dim: D,
+                            });
+                        }
+                        let mut zero: Vec<usize> = (0..D).filter(|&t| t != axis).map(|t| voigt_index(axis, t)).collect();
+                        if matches!(c, Condition::TractionFree { .. }) {
+                            zero.push(voigt_index(axis, axis));
+                        } else {
+                            prescribe(axis, TimeFunction::Constant(0.0), &mut out)?;
+                        }
+                        for &p in &sel {
+                            for &k in &zero {
+                                out.stress_zero.push((p as u32, k as u8));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        out.stress_zero.sort_unstable();
+        out.stress_zero.dedup();
+        out.velocity.sort_unstable();
+        Ok(out)
+    }
+}

@@ -1,0 +1,41 @@
+//! The energy account of a run.
+
+/// Energies of the real particles and works accumulated since the start
+/// (J per unit section in 1D, per unit thickness in 2D, J in 3D).
+///
+/// The balance is
+///
+/// ```text
+/// initial + external_work = kinetic + elastic + dissipated + residual
+/// ```
+///
+/// where `residual` is what the scheme itself loses (numerical dissipation,
+/// positive) or gains (negative: a warning sign).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct EnergyAccount {
+    /// `Σ ½ ρ Ω |v|²` now.
+    pub kinetic: f64,
+    /// `Σ Ω ½ σ : C⁻¹ : σ` now.
+    pub elastic: f64,
+    /// `∫ Σ_virtual Ω σ : ε̇vp dt` since the start (midpoint in time).
+    pub dissipated: f64,
+    /// `∫ ∮ (σ·n)·v dA dt` since the start (trapezoid in time), the work
+    /// done on the body by its boundaries.
+    pub external_work: f64,
+    /// Kinetic + elastic energy at t = 0.
+    pub initial: f64,
+}
+
+impl EnergyAccount {
+    /// `initial + external_work − kinetic − elastic − dissipated`.
+    pub fn residual(&self) -> f64 {
+        self.initial + self.external_work - self.kinetic - self.elastic - self.dissipated
+    }
+
+    /// The residual relative to the energy that entered the body
+    /// (`initial + |external_work|`), or 0 when none did.
+    pub fn relative_residual(&self) -> f64 {
+        let scale = self.initial + self.external_work.abs();
+        if scale > 0.0 { self.residual() / scale } else { 0.0 }
+    }
+}

@@ -1,0 +1,694 @@
+//! The Taylor-SPH time step (paper eqs. 21–24, `../shared/notes/method.md`).
+
+use crate::boundary::{BoundaryError, BoundaryGroup, Constraints};
+use crate::energy::EnergyAccount;
+use crate::geometry::Particles;
+use rayon::prelude::*;
+use tsph_kernels::nalgebra::{SMatrix, SVector};
+use tsph_kernels::{Correction, Operator, OperatorError, OperatorSettings, Real};
+use tsph_materials::{Material, Perzyna, StressState, Sym3, voigt_index};
+
+/// Numerical parameters of the scheme.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Settings<T> {
+    /// Smoothing length over the smallest real spacing, `h/Δx` (default 1.0;
+    /// chosen by measurement on the bar, see `docs/scene-reference.md`).
+    pub smoothing_ratio: T,
+    /// Support radius over the smoothing length, `κ` (default 2).
+    pub support_factor: T,
+    /// Operator corrections (default complete).
+    pub correction: Correction,
+    /// Courant number `C` in `Δt = C Δx / c` (default 0.5).
+    pub courant: T,
+    /// An explicit time step (s) that overrides the Courant number.
+    pub time_step: Option<T>,
+    /// The run stops as unstable when the kinetic plus elastic energy exceeds
+    /// this many times the energy that entered the body (default 10).
+    pub energy_growth_limit: T,
+}
+
+impl<T: Real> Default for Settings<T> {
+    fn default() -> Self {
+        Self {
+            smoothing_ratio: T::one(),
+            support_factor: T::of(2.0),
+            correction: Correction::Complete,
+            courant: T::of(0.5),
+            time_step: None,
+            energy_growth_limit: T::of(10.0),
+        }
+    }
+}
+
+/// Everything that defines a run apart from its duration and outputs.
+#[derive(Clone, Debug)]
+pub struct Setup<T, const D: usize> {
+    /// Real and virtual particles and the boundary faces.
+    pub particles: Particles<T, D>,
+    /// The (homogeneous) material.
+    pub material: Material<T>,
+    /// The stress state; must belong to dimension `D`.
+    pub stress_state: StressState,
+    /// Boundary groups.
+    pub boundaries: Vec<BoundaryGroup>,
+    /// Numerical parameters.
+    pub settings: Settings<T>,
+}
+
+/// Errors raised while setting up a solver.
+#[derive(Debug, thiserror::Error)]
+pub enum SetupError {
+    /// The stress state does not belong to the dimension.
+    #[error("stress state {state:?} is for dimension {expected}, the particles are {dim}D")]
+    StressState {
+        /// The state given.
+        state: StressState,
+        /// Its dimension.
+        expected: usize,
+        /// The particle dimension.
+        dim: usize,
+    },
+    /// A parameter out of range.
+    #[error("{name} = {value}: {allowed}")]
+    Parameter {
+        /// Its name.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+        /// The allowed range.
+        allowed: &'static str,
+    },
+    /// Building an operator failed.
+    #[error("building the {which} operator: {source}")]
+    Operator {
+        /// `real→virtual` or `virtual→real`.
+        which: &'static str,
+        /// The cause.
+        source: OperatorError,
+    },
+    /// A boundary condition is invalid.
+    #[error(transparent)]
+    Boundary(#[from] BoundaryError),
+}
+
+/// The state carried by the real particles between steps, one array per
+/// field (structure of arrays).
+#[derive(Clone, Debug, PartialEq)]
+pub struct State<T, const D: usize> {
+    /// Velocity `v` (m/s).
+    pub velocity: Vec<SVector<T, D>>,
+    /// Cauchy stress `σ` (Pa, tension positive), Voigt order.
+    pub stress: Vec<Sym3<T>>,
+    /// Displacement `u = ∫ v dt` (m, trapezoid rule).
+    pub displacement: Vec<SVector<T, D>>,
+    /// Accumulated equivalent viscoplastic strain `ε̄vp`.
+    pub eq_vp_strain: Vec<T>,
+}
+
+impl<T: Real, const D: usize> State<T, D> {
+    /// A state at rest, unstressed, for `n` particles.
+    pub fn zeros(n: usize) -> Self {
+        Self {
+            velocity: vec![SVector::zeros(); n],
+            stress: vec![Sym3::zeros(); n],
+            displacement: vec![SVector::zeros(); n],
+            eq_vp_strain: vec![T::zero(); n],
+        }
+    }
+}
+
+/// Why a run was stopped as unstable.
+#[derive(Debug, Clone, PartialEq)]
+pub enum InstabilityKind {
+    /// A velocity or stress became NaN or infinite.
+    NonFinite {
+        /// The first real particle affected.
+        particle: usize,
+        /// Which field.
+        field: &'static str,
+    },
+    /// Kinetic + elastic energy grew beyond the limit.
+    EnergyGrowth {
+        /// Kinetic + elastic energy now (J).
+        energy: f64,
+        /// Energy that entered the body (J).
+        supplied: f64,
+    },
+}
+
+/// A diagnosis of an unstable run.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{}", self.describe())]
+pub struct Instability {
+    /// Step at which it was detected.
+    pub step: u64,
+    /// Time (s).
+    pub time: f64,
+    /// What happened.
+    pub kind: InstabilityKind,
+    /// The particle with the largest speed and that speed (m/s).
+    pub fastest: (usize, f64),
+    /// Its reference position (m).
+    pub fastest_position: Vec<f64>,
+    /// Courant number and `h/Δx` in use.
+    pub courant: f64,
+    /// `h/Δx` in use.
+    pub smoothing_ratio: f64,
+}
+
+impl Instability {
+    fn describe(&self) -> String {
+        let what = match &self.kind {
+            InstabilityKind::NonFinite { particle, field } => {
+                format!("the {field} of real particle {particle} became non-finite")
+            }
+            InstabilityKind::EnergyGrowth { energy, supplied } => format!(
+                "kinetic + elastic energy {energy:.4e} J exceeds the limit set by the energy supplied, {supplied:.4e} J"
+            ),
+        };
+        format!(
+            "the run became unstable at step {} (t = {:.6e} s): {what}; the fastest particle is {} at {:?} with |v| = {:.4e} m/s. Courant number {}, h/dx {}: reduce the Courant number, check the boundary conditions, or see the stability notes in ARCHITECTURE.md",
+            self.step, self.time, self.fastest.0, self.fastest_position, self.fastest.1, self.courant, self.smoothing_ratio
+        )
+    }
+}
+
+/// Values at the virtual particles, rebuilt every step (no state of their
+/// own between steps).
+#[derive(Clone, Debug)]
+struct Half<T, const D: usize> {
+    velocity: Vec<SVector<T, D>>,
+    stress: Vec<Sym3<T>>,
+    /// Viscoplastic stress source `S = −D:ε̇vp` at n+½ (Pa/s).
+    source: Vec<Sym3<T>>,
+    /// `ε̄̇vp` at n+½ (1/s).
+    eq_rate: Vec<T>,
+    /// `σ : ε̇vp` at n+½ (W/m³).
+    dissipation: Vec<T>,
+}
+
+/// A Taylor-SPH solver: the operators (built once), the state and every
+/// buffer the time loop needs (allocated once).
+#[derive(Debug)]
+pub struct Solver<T, const D: usize> {
+    particles: Particles<T, D>,
+    material: Material<T>,
+    stress_state: StressState,
+    settings: Settings<T>,
+    constraints: Constraints,
+    r2v: Operator<T, D>,
+    v2r: Operator<T, D>,
+    dt: T,
+    wave_speed: T,
+    h: T,
+    time: f64,
+    steps: u64,
+    state: State<T, D>,
+    next: State<T, D>,
+    half: Half<T, D>,
+    /// Stress source and `ε̄̇vp` at the real particles at t^n.
+    real_source: Vec<Sym3<T>>,
+    real_eq_rate: Vec<T>,
+    function_values: Vec<T>,
+    energy: EnergyAccount,
+    last_power: f64,
+}
+
+const CHUNK: usize = 4096;
+
+/// A sum over `0..n` that does not depend on the number of threads: fixed
+/// chunks summed in parallel, then the partial sums in order.
+fn det_sum<F: Fn(usize) -> f64 + Sync>(n: usize, f: F) -> f64 {
+    let nchunks = n.div_ceil(CHUNK);
+    let parts: Vec<f64> = (0..nchunks)
+        .into_par_iter()
+        .map(|c| (c * CHUNK..((c + 1) * CHUNK).min(n)).map(&f).sum())
+        .collect();
+    parts.iter().sum()
+}
+
+/// `ε̇ = sym(L)` of a `D × D` velocity gradient, as a 3D tensor.
+#[inline]
+fn strain_rate<T: Real, const D: usize>(l: &SMatrix<T, D, D>) -> Sym3<T> {
+    let mut e = Sym3::zeros();
+    let half = T::of(0.5);
+    for i in 0..D {
+        for j in i..D {
+            e[voigt_index(i, j)] = half * (l[(i, j)] + l[(j, i)]);
+        }
+    }
+    e
+}
+
+/// `(σ g)_i = Σ_k σ_ik g_k` for `i, k < D`: the contribution of one source to
+/// `div σ`.
+#[inline]
+fn stress_dot<T: Real, const D: usize>(s: &Sym3<T>, g: &SVector<T, D>) -> SVector<T, D> {
+    let mut r = SVector::<T, D>::zeros();
+    for i in 0..D {
+        let mut acc = T::zero();
+        for k in 0..D {
+            acc += s[voigt_index(i, k)] * g[k];
+        }
+        r[i] = acc;
+    }
+    r
+}
+
+/// Viscoplastic flow at a stress point: (stress source, `ε̄̇vp`, `σ:ε̇vp`).
+#[inline]
+fn plastic_source<T: Real>(vp: &Perzyna<T>, m: &Material<T>, st: StressState, sigma: &Sym3<T>, eq: T) -> (Sym3<T>, T, T) {
+    let fl = vp.flow(sigma, eq);
+    if fl.equivalent_rate == T::zero() {
+        return (Sym3::zeros(), T::zero(), T::zero());
+    }
+    let src = -st.stress_rate(&m.elastic, &fl.strain_rate);
+    (src, fl.equivalent_rate, Perzyna::dissipation_rate(sigma, &fl))
+}
+
+impl<T: Real, const D: usize> Solver<T, D> {
+    /// Checks the setup, builds the two operators and allocates every buffer.
+    pub fn new(setup: Setup<T, D>) -> Result<Self, SetupError> {
+        let Setup {
+            particles,
+            material,
+            stress_state,
+            boundaries,
+            settings,
+        } = setup;
+        if stress_state.dimension() != D {
+            return Err(SetupError::StressState {
+                state: stress_state,
+                expected: stress_state.dimension(),
+                dim: D,
+            });
+        }
+        let positive = |name: &'static str, v: T| {
+            if v > T::zero() && v.is_finite() {
+                Ok(())
+            } else {
+                Err(SetupError::Parameter {
+                    name,
+                    value: v.to_f64(),
+                    allowed: "must be > 0 and finite",
+                })
+            }
+        };
+        positive("density", material.density)?;
+        positive("smoothing_ratio", settings.smoothing_ratio)?;
+        positive("support_factor", settings.support_factor)?;
+        positive("courant", settings.courant)?;
+        positive("energy_growth_limit", settings.energy_growth_limit)?;
+        if let Some(dt) = settings.time_step {
+            positive("time_step", dt)?;
+        }
+        let constraints = Constraints::compile(&boundaries, &particles)?;
+        let h = settings.smoothing_ratio * particles.spacing;
+        let os = OperatorSettings {
+            smoothing_length: h,
+            support_factor: settings.support_factor,
+            correction: settings.correction,
+        };
+        let r2v = Operator::build(&particles.real.positions, &particles.real.volumes, &particles.virt.positions, &os)
+            .map_err(|source| SetupError::Operator {
+                which: "real→virtual",
+                source,
+            })?;
+        let v2r = Operator::build(&particles.virt.positions, &particles.virt.volumes, &particles.real.positions, &os)
+            .map_err(|source| SetupError::Operator {
+                which: "virtual→real",
+                source,
+            })?;
+        let wave_speed = stress_state.wave_speed(&material.elastic, material.density);
+        let dt = settings.time_step.unwrap_or(settings.courant * particles.spacing / wave_speed);
+        let nr = particles.real.len();
+        let nv = particles.virt.len();
+        let half = Half {
+            velocity: vec![SVector::zeros(); nv],
+            stress: vec![Sym3::zeros(); nv],
+            source: vec![Sym3::zeros(); nv],
+            eq_rate: vec![T::zero(); nv],
+            dissipation: vec![T::zero(); nv],
+        };
+        let nf = constraints.functions.len();
+        let mut s = Self {
+            particles,
+            material,
+            stress_state,
+            settings,
+            constraints,
+            r2v,
+            v2r,
+            dt,
+            wave_speed,
+            h,
+            time: 0.0,
+            steps: 0,
+            state: State::zeros(nr),
+            next: State::zeros(nr),
+            half,
+            real_source: vec![Sym3::zeros(); nr],
+            real_eq_rate: vec![T::zero(); nr],
+            function_values: vec![T::zero(); nf],
+            energy: EnergyAccount::default(),
+            last_power: 0.0,
+        };
+        s.reset_energy();
+        Ok(s)
+    }
+
+    /// Replaces the state (e.g. an initial velocity field); boundary
+    /// conditions at the current time are imposed on it and the energy
+    /// account restarts from it.
+    pub fn set_state(&mut self, state: State<T, D>) {
+        assert_eq!(state.velocity.len(), self.particles.real.len());
+        self.state = state;
+        self.next = self.state.clone();
+        self.reset_energy();
+    }
+
+    fn reset_energy(&mut self) {
+        let t = self.time;
+        Self::impose(&self.constraints, &mut self.function_values, &mut self.state, t);
+        let (k, e) = self.kinetic_elastic(&self.state);
+        self.energy = EnergyAccount {
+            kinetic: k,
+            elastic: e,
+            initial: k + e,
+            ..Default::default()
+        };
+        self.last_power = self.external_power(&self.state);
+    }
+
+    /// Time step `Δt` (s).
+    pub fn dt(&self) -> T {
+        self.dt
+    }
+    /// Current time (s).
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+    /// Steps taken.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+    /// The state of the real particles at the current time.
+    pub fn state(&self) -> &State<T, D> {
+        &self.state
+    }
+    /// The particle layout.
+    pub fn particles(&self) -> &Particles<T, D> {
+        &self.particles
+    }
+    /// The material.
+    pub fn material(&self) -> &Material<T> {
+        &self.material
+    }
+    /// The stress state.
+    pub fn stress_state(&self) -> StressState {
+        self.stress_state
+    }
+    /// The numerical settings.
+    pub fn settings(&self) -> &Settings<T> {
+        &self.settings
+    }
+    /// The smoothing length `h` (m).
+    pub fn smoothing_length(&self) -> T {
+        self.h
+    }
+    /// The fastest elastic wave speed `c` (m/s).
+    pub fn wave_speed(&self) -> T {
+        self.wave_speed
+    }
+    /// The energy account at the current time.
+    pub fn energy(&self) -> EnergyAccount {
+        self.energy
+    }
+    /// The real→virtual operator (first step).
+    pub fn real_to_virtual(&self) -> &Operator<T, D> {
+        &self.r2v
+    }
+    /// The virtual→real operator (second step).
+    pub fn virtual_to_real(&self) -> &Operator<T, D> {
+        &self.v2r
+    }
+    /// The compiled boundary conditions.
+    pub fn constraints(&self) -> &Constraints {
+        &self.constraints
+    }
+
+    /// The number of steps of size `Δt` needed to reach `end_time` (s): the
+    /// smallest `n` with `n Δt ≥ end_time` (up to rounding by 1e-9 Δt).
+    pub fn steps_to(&self, end_time: f64) -> u64 {
+        let dt = self.dt.to_f64();
+        let n = ((end_time - self.time) / dt - 1e-9).ceil();
+        if n > 0.0 { n as u64 } else { 0 }
+    }
+
+    fn impose(c: &Constraints, values: &mut [T], st: &mut State<T, D>, t: f64) {
+        for (v, f) in values.iter_mut().zip(&c.functions) {
+            *v = T::of(f.eval(t));
+        }
+        for &(p, comp, f) in &c.velocity {
+            st.velocity[p as usize][comp as usize] = values[f as usize];
+        }
+        for &(p, k) in &c.stress_zero {
+            st.stress[p as usize][k as usize] = T::zero();
+        }
+    }
+
+    fn kinetic_elastic(&self, st: &State<T, D>) -> (f64, f64) {
+        let rho = self.material.density;
+        let vol = &self.particles.real.volumes;
+        let el = &self.material.elastic;
+        let k = det_sum(vol.len(), |i| (T::of(0.5) * rho * vol[i] * st.velocity[i].norm_squared()).to_f64());
+        let e = det_sum(vol.len(), |i| (vol[i] * el.energy_density(&st.stress[i])).to_f64());
+        (k, e)
+    }
+
+    /// `∮ (σ·n)·v dA` over the faces (W per unit section/thickness).
+    fn external_power(&self, st: &State<T, D>) -> f64 {
+        let mut p = 0.0;
+        for f in &self.particles.faces {
+            for (&i, &m) in f.particles.iter().zip(&f.measures) {
+                let t = stress_dot(&st.stress[i], &f.normal);
+                p += (m * t.dot(&st.velocity[i])).to_f64();
+            }
+        }
+        p
+    }
+
+    /// Advances the solution by one step `Δt`:
+    ///
+    /// 1. at the virtual particles, `U^{n+½} = Ũ^n + Δt/2 (S̃^n − ∇̃·F^n)` from
+    ///    the real particles (eq. 22), and the sources `S^{n+½}` (eq. 3);
+    /// 2. at the real particles, `U^{n+1} = U^n + Δt (S̃^{n+½} − ∇̃·F^{n+½})`
+    ///    from the virtual particles (eq. 24), `ε̄vp` with the same rates;
+    /// 3. boundary conditions at `t^{n+1}`, displacement, energy account and
+    ///    a stability check.
+    ///
+    /// Allocates nothing. On instability the state is left at the failed
+    /// step so that it can be inspected or written out.
+    pub fn step(&mut self) -> Result<(), Instability> {
+        let dt = self.dt;
+        let half_dt = dt * T::of(0.5);
+        let rho_inv = T::one() / self.material.density;
+        let mat = self.material;
+        let st = self.stress_state;
+        let vp = mat.viscoplastic;
+
+        // Sources at the real particles at t^n.
+        if let Some(vp) = &vp {
+            let state = &self.state;
+            (self.real_source.par_iter_mut(), self.real_eq_rate.par_iter_mut())
+                .into_par_iter()
+                .enumerate()
+                .with_min_len(256)
+                .for_each(|(i, (s, r))| {
+                    let (src, rate, _) = plastic_source(vp, &mat, st, &state.stress[i], state.eq_vp_strain[i]);
+                    *s = src;
+                    *r = rate;
+                });
+        }
+
+        // First step: real → virtual (eq. 22).
+        {
+            let state = &self.state;
+            let r2v = &self.r2v;
+            let rs = &self.real_source;
+            let rr = &self.real_eq_rate;
+            let h = &mut self.half;
+            (
+                h.velocity.par_iter_mut(),
+                h.stress.par_iter_mut(),
+                h.source.par_iter_mut(),
+                h.eq_rate.par_iter_mut(),
+                h.dissipation.par_iter_mut(),
+            )
+                .into_par_iter()
+                .enumerate()
+                .with_min_len(128)
+                .for_each(|(i, (hv, hs, hsrc, hr, hd))| {
+                    let row = r2v.row(i);
+                    let mut v = SVector::<T, D>::zeros();
+                    let mut s = Sym3::<T>::zeros();
+                    let mut l = SMatrix::<T, D, D>::zeros();
+                    let mut div = SVector::<T, D>::zeros();
+                    for k in 0..row.sources.len() {
+                        let j = row.sources[k] as usize;
+                        let w = row.weights[k];
+                        let g = &row.gradients[k];
+                        let vj = &state.velocity[j];
+                        v += vj * w;
+                        s += state.stress[j] * w;
+                        l += vj * g.transpose();
+                        div += stress_dot(&state.stress[j], g);
+                    }
+                    let mut sig = s + st.stress_rate(&mat.elastic, &strain_rate(&l)) * half_dt;
+                    *hv = v + div * (rho_inv * half_dt);
+                    if let Some(vp) = &vp {
+                        let mut src = Sym3::<T>::zeros();
+                        let mut eq = T::zero();
+                        let mut eqr = T::zero();
+                        for k in 0..row.sources.len() {
+                            let j = row.sources[k] as usize;
+                            let w = row.weights[k];
+                            src += rs[j] * w;
+                            eq += state.eq_vp_strain[j] * w;
+                            eqr += rr[j] * w;
+                        }
+                        sig += src * half_dt;
+                        let eqh = eq + eqr * half_dt;
+                        let (s2, r2, d2) = plastic_source(vp, &mat, st, &sig, eqh);
+                        *hsrc = s2;
+                        *hr = r2;
+                        *hd = d2;
+                    }
+                    *hs = sig;
+                });
+        }
+
+        // Second step: virtual → real (eq. 24).
+        {
+            let state = &self.state;
+            let v2r = &self.v2r;
+            let h = &self.half;
+            let plastic = vp.is_some();
+            let next = &mut self.next;
+            (
+                next.velocity.par_iter_mut(),
+                next.stress.par_iter_mut(),
+                next.eq_vp_strain.par_iter_mut(),
+            )
+                .into_par_iter()
+                .enumerate()
+                .with_min_len(128)
+                .for_each(|(i, (nv, ns, ne))| {
+                    let row = v2r.row(i);
+                    let mut l = SMatrix::<T, D, D>::zeros();
+                    let mut div = SVector::<T, D>::zeros();
+                    for k in 0..row.sources.len() {
+                        let j = row.sources[k] as usize;
+                        let g = &row.gradients[k];
+                        l += h.velocity[j] * g.transpose();
+                        div += stress_dot(&h.stress[j], g);
+                    }
+                    *nv = state.velocity[i] + div * (rho_inv * dt);
+                    let mut sig = state.stress[i] + st.stress_rate(&mat.elastic, &strain_rate(&l)) * dt;
+                    let mut eq = state.eq_vp_strain[i];
+                    if plastic {
+                        let mut src = Sym3::<T>::zeros();
+                        let mut eqr = T::zero();
+                        for k in 0..row.sources.len() {
+                            let j = row.sources[k] as usize;
+                            let w = row.weights[k];
+                            src += h.source[j] * w;
+                            eqr += h.eq_rate[j] * w;
+                        }
+                        sig += src * dt;
+                        eq += eqr * dt;
+                    }
+                    *ns = sig;
+                    *ne = eq;
+                });
+        }
+
+        let t_new = self.time + dt.to_f64();
+        Self::impose(&self.constraints, &mut self.function_values, &mut self.next, t_new);
+        {
+            let v0 = &self.state.velocity;
+            let u0 = &self.state.displacement;
+            let next = &mut self.next;
+            (next.displacement.par_iter_mut(), next.velocity.par_iter())
+                .into_par_iter()
+                .enumerate()
+                .with_min_len(512)
+                .for_each(|(i, (u, v1))| {
+                    *u = u0[i] + (v0[i] + v1) * half_dt;
+                });
+        }
+        std::mem::swap(&mut self.state, &mut self.next);
+        self.time = t_new;
+        self.steps += 1;
+
+        // Energy account.
+        let dissipation = if vp.is_some() {
+            let vol = &self.particles.virt.volumes;
+            let d = &self.half.dissipation;
+            det_sum(vol.len(), |i| (vol[i] * d[i]).to_f64()) * dt.to_f64()
+        } else {
+            0.0
+        };
+        let power = self.external_power(&self.state);
+        let (k, e) = self.kinetic_elastic(&self.state);
+        self.energy.kinetic = k;
+        self.energy.elastic = e;
+        self.energy.dissipated += dissipation;
+        self.energy.external_work += 0.5 * (self.last_power + power) * dt.to_f64();
+        self.last_power = power;
+        self.check_stability()
+    }
+
+    fn check_stability(&self) -> Result<(), Instability> {
+        let energy = self.energy.kinetic + self.energy.elastic;
+        let supplied = self.energy.initial + self.energy.external_work.abs();
+        let mut kind = None;
+        if !energy.is_finite() {
+            let st = &self.state;
+            let bad = (0..st.velocity.len())
+                .find_map(|i| {
+                    if !st.velocity[i].iter().all(|x| x.is_finite()) {
+                        Some((i, "velocity"))
+                    } else if !st.stress[i].iter().all(|x| x.is_finite()) {
+                        Some((i, "stress"))
+                    } else {
+                        None
+                    }
+                })
+                .unwrap_or((0, "energy"));
+            kind = Some(InstabilityKind::NonFinite {
+                particle: bad.0,
+                field: bad.1,
+            });
+        } else if supplied > 0.0 && energy > self.settings.energy_growth_limit.to_f64() * supplied {
+            kind = Some(InstabilityKind::EnergyGrowth { energy, supplied });
+        }
+        let Some(kind) = kind else { return Ok(()) };
+        let (fi, fv) = self
+            .state
+            .velocity
+            .iter()
+            .enumerate()
+            .map(|(i, v)| (i, v.norm().to_f64()))
+            .fold((0, f64::NEG_INFINITY), |a, b| if !(b.1 <= a.1) { b } else { a });
+        Err(Instability {
+            step: self.steps,
+            time: self.time,
+            kind,
+            fastest: (fi, fv),
+            fastest_position: self.particles.real.positions[fi].iter().map(|x| x.to_f64()).collect(),
+            courant: (self.dt * self.wave_speed / self.particles.spacing).to_f64(),
+            smoothing_ratio: self.settings.smoothing_ratio.to_f64(),
+        })
+    }
+}

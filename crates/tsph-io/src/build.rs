@@ -1,0 +1,339 @@
+//! Turning a [`Scene`] into a [`tsph_core::Setup`], with every value
+//! checked and every error naming its field.
+
+use crate::scene::*;
+use std::path::{Path, PathBuf};
+use tsph_core::tsph_kernels::nalgebra::SVector;
+use tsph_core::tsph_kernels::{Correction, Real};
+use tsph_core::tsph_materials::{IsotropicElastic, Material, Perzyna, StressState, VOIGT_NAMES, voigt_index};
+use tsph_core::*;
+
+/// A scene checked and converted for dimension `D`.
+#[derive(Clone, Debug)]
+pub struct Built<T, const D: usize> {
+    /// The solver setup.
+    pub setup: Setup<T, D>,
+    /// The probes.
+    pub probes: Vec<Probe<T, D>>,
+    /// End time (s).
+    pub end_time: f64,
+    /// Output intervals.
+    pub frames: usize,
+    /// Probe cadence (steps).
+    pub probe_every: usize,
+}
+
+struct Ctx<'a> {
+    file: &'a Path,
+}
+
+impl Ctx<'_> {
+    fn err(&self, field: impl Into<String>, message: impl Into<String>) -> SceneError {
+        SceneError::Invalid {
+            file: PathBuf::from(self.file),
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+    fn positive(&self, field: &str, v: f64, unit: &str) -> Result<(), SceneError> {
+        if v > 0.0 && v.is_finite() {
+            Ok(())
+        } else {
+            Err(self.err(field, format!("{v} is not allowed: must be a finite number > 0 ({unit})")))
+        }
+    }
+    fn vector<T: Real, const D: usize>(&self, field: &str, v: &[f64]) -> Result<SVector<T, D>, SceneError> {
+        if v.len() != D {
+            return Err(self.err(field, format!("has {} entries; a {D}D scene needs {D}", v.len())));
+        }
+        if let Some(x) = v.iter().find(|x| !x.is_finite()) {
+            return Err(self.err(field, format!("{x} is not a finite coordinate")));
+        }
+        Ok(SVector::<T, D>::from_iterator(v.iter().map(|x| T::of(*x))))
+    }
+}
+
+/// Parses a probe quantity name.
+pub fn parse_quantity(name: &str, dim: usize) -> Result<Quantity, String> {
+    let axes = ["x", "y", "z"];
+    let allowed = || {
+        let mut v: Vec<String> = Vec::new();
+        for a in &axes[..dim] {
+            v.push(format!("velocity_{a}"));
+            v.push(format!("displacement_{a}"));
+        }
+        for (k, n) in VOIGT_NAMES.iter().enumerate() {
+            if stress_component_allowed(k, dim) {
+                v.push(format!("stress_{n}"));
+            }
+        }
+        v.push("von_mises_stress".into());
+        v.push("eq_vp_strain".into());
+        format!("unknown quantity `{name}` (allowed: {})", v.join(", "))
+    };
+    let axis = |s: &str| axes[..dim].iter().position(|a| *a == s);
+    if let Some(a) = name.strip_prefix("velocity_").and_then(axis) {
+        return Ok(Quantity::Velocity(a));
+    }
+    if let Some(a) = name.strip_prefix("displacement_").and_then(axis) {
+        return Ok(Quantity::Displacement(a));
+    }
+    if let Some(c) = name.strip_prefix("stress_") {
+        if let Some(k) = VOIGT_NAMES.iter().position(|n| *n == c) {
+            if stress_component_allowed(k, dim) {
+                return Ok(Quantity::Stress(k));
+            }
+        }
+        return Err(allowed());
+    }
+    match name {
+        "von_mises_stress" => Ok(Quantity::VonMises),
+        "eq_vp_strain" => Ok(Quantity::EqVpStrain),
+        _ => Err(allowed()),
+    }
+}
+
+fn stress_component_allowed(k: usize, dim: usize) -> bool {
+    match dim {
+        1 => k == 0,
+        2 => k != voigt_index(1, 2) && k != voigt_index(0, 2),
+        _ => true,
+    }
+}
+
+fn time_function(ctx: &Ctx, field: &str, f: &TimeFunctionSpec) -> Result<TimeFunction, SceneError> {
+    let tf = match f {
+        TimeFunctionSpec::Constant(v) => TimeFunction::Constant(*v),
+        TimeFunctionSpec::Step { value, start, end } => TimeFunction::Step {
+            value: *value,
+            start: *start,
+            end: end.unwrap_or(f64::INFINITY),
+        },
+        TimeFunctionSpec::Ramp { value, rise, end } => TimeFunction::Ramp {
+            value: *value,
+            rise: *rise,
+            end: end.unwrap_or(f64::INFINITY),
+        },
+        TimeFunctionSpec::Table(p) => TimeFunction::Table(p.iter().map(|a| (a[0], a[1])).collect()),
+    };
+    tf.validate().map_err(|m| ctx.err(field, m))?;
+    Ok(tf)
+}
+
+/// Checks `scene` and converts it for dimension `D` (`scene.dimension` must
+/// equal `D`). `file` is used in messages.
+pub fn build<T: Real, const D: usize>(scene: &Scene, file: &Path) -> Result<Built<T, D>, SceneError> {
+    let ctx = Ctx { file };
+    if scene.dimension != D {
+        return Err(ctx.err("dimension", format!("{} does not match the solver dimension {D}", scene.dimension)));
+    }
+    // Geometry.
+    let Geometry::Lattice(lat) = &scene.geometry;
+    let min = ctx.vector::<T, D>("geometry.lattice.min", &lat.min)?;
+    let max = ctx.vector::<T, D>("geometry.lattice.max", &lat.max)?;
+    if lat.real_counts.len() != D {
+        return Err(ctx.err("geometry.lattice.real_counts", format!("has {} entries; a {D}D scene needs {D}", lat.real_counts.len())));
+    }
+    let counts: [usize; D] = std::array::from_fn(|d| lat.real_counts[d]);
+    if let Some(c) = counts.iter().find(|c| **c < 2 || **c > 100_000_000) {
+        return Err(ctx.err("geometry.lattice.real_counts", format!("{c} is not allowed: each count must lie in 2..=100000000")));
+    }
+    for d in 0..D {
+        if !(lat.max[d] > lat.min[d]) {
+            return Err(ctx.err("geometry.lattice.max", format!("entry {d} ({}) must be greater than min ({})", lat.max[d], lat.min[d])));
+        }
+    }
+    let particles = Particles::lattice(min, max, counts).map_err(|e| ctx.err("geometry.lattice", e.to_string()))?;
+
+    // Material.
+    let m = &scene.material;
+    ctx.positive("material.density", m.density, "kg/m³")?;
+    let el = &m.elastic;
+    let elastic = match (el.youngs_modulus, el.poisson_ratio, el.lame_lambda, el.shear_modulus, el.bulk_modulus) {
+        (Some(e), nu, None, None, None) => {
+            ctx.positive("material.elastic.youngs_modulus", e, "Pa")?;
+            let nu = nu.unwrap_or(0.0);
+            if !(nu > -1.0 && nu < 0.5) {
+                return Err(ctx.err("material.elastic.poisson_ratio", format!("{nu} is not allowed: must lie in (-1, 0.5)")));
+            }
+            IsotropicElastic::new(T::of(e), T::of(nu))
+        }
+        (None, None, Some(l), Some(g), None) => IsotropicElastic::from_lame(T::of(l), T::of(g)),
+        (None, None, None, Some(g), Some(k)) => IsotropicElastic::from_bulk_shear(T::of(k), T::of(g)),
+        _ => {
+            return Err(ctx.err(
+                "material.elastic",
+                "give exactly one pair: youngs_modulus (+ poisson_ratio, default 0), lame_lambda + shear_modulus, or bulk_modulus + shear_modulus",
+            ));
+        }
+    }
+    .map_err(|e| ctx.err("material.elastic", e.to_string()))?;
+    let viscoplastic = match &m.viscoplastic {
+        None => None,
+        Some(p) => {
+            let f = "material.viscoplastic";
+            ctx.positive(&format!("{f}.yield_stress"), p.yield_stress, "Pa")?;
+            if !(p.fluidity >= 0.0 && p.fluidity.is_finite()) {
+                return Err(ctx.err(format!("{f}.fluidity"), format!("{} is not allowed: must be >= 0 (1/s)", p.fluidity)));
+            }
+            if !(p.exponent >= 0.0 && p.exponent.is_finite()) {
+                return Err(ctx.err(format!("{f}.exponent"), format!("{} is not allowed: must be >= 0", p.exponent)));
+            }
+            if !(p.yield_floor_ratio > 0.0 && p.yield_floor_ratio <= 1.0) {
+                return Err(ctx.err(format!("{f}.yield_floor_ratio"), format!("{} is not allowed: must lie in (0, 1]", p.yield_floor_ratio)));
+            }
+            if !p.hardening_modulus.is_finite() {
+                return Err(ctx.err(format!("{f}.hardening_modulus"), "must be finite (Pa)"));
+            }
+            Some(
+                Perzyna::with_floor(
+                    T::of(p.yield_stress),
+                    T::of(p.hardening_modulus),
+                    T::of(p.fluidity),
+                    T::of(p.exponent),
+                    T::of(p.yield_floor_ratio),
+                )
+                .map_err(|e| ctx.err(f, e.to_string()))?,
+            )
+        }
+    };
+    let material = Material {
+        density: T::of(m.density),
+        elastic,
+        viscoplastic,
+    };
+    let stress_state = match (scene.stress_state, D) {
+        (None, 1) | (Some(StressStateSpec::UniaxialStress), 1) => StressState::UniaxialStress,
+        (None, 2) | (Some(StressStateSpec::PlaneStrain), 2) => StressState::PlaneStrain,
+        (Some(StressStateSpec::PlaneStress), 2) => StressState::PlaneStress,
+        (None, 3) | (Some(StressStateSpec::ThreeD), 3) => StressState::ThreeD,
+        (Some(s), _) => {
+            let allowed = match D {
+                1 => "uniaxial_stress",
+                2 => "plane_strain, plane_stress",
+                _ => "three_d",
+            };
+            return Err(ctx.err("stress_state", format!("{s:?} is not a {D}D stress state (allowed: {allowed})")));
+        }
+        (None, _) => unreachable!("D is 1, 2 or 3"),
+    };
+
+    // Discretisation.
+    let dz = &scene.discretisation;
+    ctx.positive("discretisation.smoothing_ratio", dz.smoothing_ratio, "h/Δx, dimensionless")?;
+    if dz.smoothing_ratio > 10.0 {
+        return Err(ctx.err("discretisation.smoothing_ratio", format!("{} is not allowed: must lie in (0, 10]", dz.smoothing_ratio)));
+    }
+    ctx.positive("discretisation.support_factor", dz.support_factor, "dimensionless")?;
+    ctx.positive("discretisation.courant", dz.courant, "dimensionless")?;
+    if dz.courant > 10.0 {
+        return Err(ctx.err("discretisation.courant", format!("{} is not allowed: must lie in (0, 10]", dz.courant)));
+    }
+    if let Some(dt) = dz.time_step {
+        ctx.positive("discretisation.time_step", dt, "s")?;
+    }
+    ctx.positive("discretisation.energy_growth_limit", dz.energy_growth_limit, "dimensionless")?;
+    let settings = Settings {
+        smoothing_ratio: T::of(dz.smoothing_ratio),
+        support_factor: T::of(dz.support_factor),
+        correction: match dz.correction {
+            CorrectionSpec::Complete => Correction::Complete,
+            CorrectionSpec::GradientMatrixOnly => Correction::GradientMatrixOnly,
+            CorrectionSpec::None => Correction::None,
+        },
+        courant: T::of(dz.courant),
+        time_step: dz.time_step.map(T::of),
+        energy_growth_limit: T::of(dz.energy_growth_limit),
+    };
+
+    // Time.
+    ctx.positive("time.end", scene.time.end, "s")?;
+    if scene.time.frames == 0 || scene.time.frames > 1_000_000 {
+        return Err(ctx.err("time.frames", format!("{} is not allowed: must lie in 1..=1000000", scene.time.frames)));
+    }
+    if scene.time.probe_every == 0 {
+        return Err(ctx.err("time.probe_every", "0 is not allowed: must be >= 1"));
+    }
+
+    // Boundaries.
+    let mut boundaries = Vec::new();
+    for (gi, b) in scene.boundaries.iter().enumerate() {
+        let f = format!("boundaries.{gi}");
+        let s = &b.select;
+        let selection = match (&s.side, &s.region, &s.indices) {
+            (Some(side), None, None) => Selection::Side(side.clone()),
+            (None, Some(bx), None) => Selection::Box {
+                min: bx.min.clone(),
+                max: bx.max.clone(),
+            },
+            (None, None, Some(ix)) => Selection::Indices(ix.clone()),
+            _ => return Err(ctx.err(format!("{f}.select"), "give exactly one of `side`, `box`, `indices`")),
+        };
+        let mut conditions = Vec::new();
+        for (ci, c) in b.conditions.iter().enumerate() {
+            let cf = format!("{f}.conditions.{ci}");
+            let check_axis = |a: Axis, field: &str| {
+                if a.index() < D {
+                    Ok(a.index())
+                } else {
+                    Err(ctx.err(field.to_string(), format!("axis {a:?} does not exist in {D}D")))
+                }
+            };
+            conditions.push(match c {
+                ConditionSpec::Fixed {} => Condition::Fixed,
+                ConditionSpec::Velocity { component, value } => Condition::Velocity {
+                    component: check_axis(*component, &format!("{cf}.velocity.component"))?,
+                    function: time_function(&ctx, &format!("{cf}.velocity.value"), value)?,
+                },
+                ConditionSpec::TractionFree { normal } => Condition::TractionFree {
+                    normal: normal.map(|a| check_axis(a, &format!("{cf}.traction_free.normal"))).transpose()?,
+                },
+                ConditionSpec::Symmetry { normal } => Condition::Symmetry {
+                    normal: normal.map(|a| check_axis(a, &format!("{cf}.symmetry.normal"))).transpose()?,
+                },
+            });
+        }
+        boundaries.push(BoundaryGroup {
+            name: b.name.clone(),
+            selection,
+            conditions,
+        });
+    }
+    // Resolve now so that selection errors carry the file name.
+    Constraints::compile(&boundaries, &particles).map_err(|e| ctx.err("boundaries", e.to_string()))?;
+
+    // Probes.
+    let mut probes = Vec::new();
+    for (pi, p) in scene.probes.iter().enumerate() {
+        let f = format!("probes.{pi}");
+        if probes.iter().any(|q: &Probe<T, D>| q.name == p.name) || p.name.is_empty() || p.name.contains([',', '\n', '"']) {
+            return Err(ctx.err(format!("{f}.name"), format!("`{}`: probe names must be unique, non-empty and free of commas and quotes", p.name)));
+        }
+        let quantity = parse_quantity(&p.quantity, D).map_err(|m| ctx.err(format!("{f}.quantity"), m))?;
+        let position = ctx.vector::<T, D>(&format!("{f}.position"), &p.position)?;
+        for d in 0..D {
+            if p.position[d] < lat.min[d] - 1e-12 || p.position[d] > lat.max[d] + 1e-12 {
+                return Err(ctx.err(format!("{f}.position"), format!("{:?} lies outside the body {:?} .. {:?}", p.position, lat.min, lat.max)));
+            }
+        }
+        probes.push(Probe {
+            name: p.name.clone(),
+            quantity,
+            position,
+        });
+    }
+
+    Ok(Built {
+        setup: Setup {
+            particles,
+            material,
+            stress_state,
+            boundaries,
+            settings,
+        },
+        probes,
+        end_time: scene.time.end,
+        frames: scene.time.frames,
+        probe_every: scene.time.probe_every,
+    })
+}

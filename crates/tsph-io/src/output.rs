@@ -1,0 +1,214 @@
+//! Output files: VTK XML frames and their `.pvd` collection, CSV histories
+//! and the run summary. Every file that is replaced is written to a
+//! temporary name first and renamed, so a killed run never leaves a
+//! truncated frame, collection or summary behind.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use tsph_core::tsph_kernels::Real;
+use tsph_core::tsph_materials::{VOIGT_NAMES, voigt_index, von_mises};
+use tsph_core::{Solver, State};
+use vtkio::model::*;
+
+/// Writes `bytes` to `path` atomically (temporary file + rename).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let tmp = path.with_extension(format!(
+        "{}.tmp",
+        path.extension().and_then(|e| e.to_str()).unwrap_or("")
+    ));
+    {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_data()?;
+    }
+    std::fs::rename(&tmp, path)
+}
+
+/// Which stress components are meaningful in dimension `D`.
+pub fn stress_components(dim: usize) -> Vec<usize> {
+    match dim {
+        1 => vec![0],
+        2 => vec![0, 1, 2, 5],
+        _ => (0..6).collect(),
+    }
+}
+
+fn pad3<T: Real>(v: &[T]) -> [f64; 3] {
+    let mut a = [0.0; 3];
+    for (k, x) in v.iter().enumerate().take(3) {
+        a[k] = x.to_f64();
+    }
+    a
+}
+
+/// Builds the VTK model of the real particles at the solver's current time:
+/// points at the *reference* positions (use Warp By Vector on
+/// `displacement` for the deformed configuration), one vertex cell per
+/// particle, and the point fields `velocity`, `displacement` (3-vectors),
+/// `stress` (3 × 3 tensor), `stress_<ij>` for the meaningful components,
+/// `von_mises_stress`, `eq_vp_strain` and `volume`.
+pub fn frame_model<T: Real, const D: usize>(solver: &Solver<T, D>, title: &str) -> Vtk {
+    let p = solver.particles();
+    let st: &State<T, D> = solver.state();
+    let n = p.real.len();
+    let points: Vec<f64> = p.real.positions.iter().flat_map(|x| pad3(x.as_slice())).collect();
+    let vec3 = |f: &dyn Fn(usize) -> [f64; 3]| -> Vec<f64> { (0..n).flat_map(f).collect() };
+    let velocity = vec3(&|i| pad3(st.velocity[i].as_slice()));
+    let displacement = vec3(&|i| pad3(st.displacement[i].as_slice()));
+    let mut tensor = Vec::with_capacity(9 * n);
+    for s in &st.stress {
+        for i in 0..3 {
+            for j in 0..3 {
+                tensor.push(s[voigt_index(i, j)].to_f64());
+            }
+        }
+    }
+    let mut attrs = vec![
+        Attribute::DataArray(DataArray {
+            name: "velocity".into(),
+            elem: ElementType::Vectors,
+            data: velocity.into(),
+        }),
+        Attribute::DataArray(DataArray {
+            name: "displacement".into(),
+            elem: ElementType::Vectors,
+            data: displacement.into(),
+        }),
+        Attribute::DataArray(DataArray {
+            name: "stress".into(),
+            elem: ElementType::Tensors,
+            data: tensor.into(),
+        }),
+    ];
+    for k in stress_components(D) {
+        let v: Vec<f64> = st.stress.iter().map(|s| s[k].to_f64()).collect();
+        attrs.push(Attribute::DataArray(DataArray {
+            name: format!("stress_{}", VOIGT_NAMES[k]),
+            elem: ElementType::Scalars {
+                num_comp: 1,
+                lookup_table: None,
+            },
+            data: v.into(),
+        }));
+    }
+    let scalars: [(&str, Vec<f64>); 3] = [
+        ("von_mises_stress", st.stress.iter().map(|s| von_mises(s).to_f64()).collect()),
+        ("eq_vp_strain", st.eq_vp_strain.iter().map(|x| x.to_f64()).collect()),
+        ("volume", p.real.volumes.iter().map(|x| x.to_f64()).collect()),
+    ];
+    for (name, v) in scalars {
+        attrs.push(Attribute::DataArray(DataArray {
+            name: name.into(),
+            elem: ElementType::Scalars {
+                num_comp: 1,
+                lookup_table: None,
+            },
+            data: v.into(),
+        }));
+    }
+    Vtk {
+        version: Version::new_xml(1, 0),
+        title: title.to_string(),
+        byte_order: ByteOrder::LittleEndian,
+        file_path: None,
+        data: DataSet::inline(UnstructuredGridPiece {
+            points: points.into(),
+            cells: Cells {
+                cell_verts: VertexNumbers::XML {
+                    connectivity: (0..n as u64).collect(),
+                    offsets: (1..=n as u64).collect(),
+                },
+                types: vec![CellType::Vertex; n],
+            },
+            data: Attributes {
+                point: attrs,
+                cell: vec![],
+            },
+        }),
+    }
+}
+
+/// Serialises a VTK model as a zlib-compressed XML `.vtu`.
+pub fn vtu_bytes(vtk: Vtk) -> Result<Vec<u8>, vtkio::Error> {
+    let file = vtk.try_into_xml_format(vtkio::xml::Compressor::ZLib, 6)?;
+    let mut out = Vec::new();
+    file.write(&mut out)?;
+    Ok(out)
+}
+
+/// A `.pvd` collection: the frames written so far with their times.
+#[derive(Clone, Debug, Default)]
+pub struct Collection {
+    entries: Vec<(f64, String)>,
+}
+
+impl Collection {
+    /// Adds a frame (time in s, file name relative to the collection).
+    pub fn push(&mut self, time: f64, file: String) {
+        self.entries.push((time, file));
+    }
+    /// Number of frames.
+    pub fn len(&self) -> usize {
+        self.entries.len()
+    }
+    /// True when no frame was added.
+    pub fn is_empty(&self) -> bool {
+        self.entries.is_empty()
+    }
+    /// The XML text. Written by hand: vtkio has no PVD support, and the
+    /// format is four fixed lines around one element per frame.
+    pub fn xml(&self) -> String {
+        let mut s = String::from(
+            "<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\" byte_order=\"LittleEndian\">\n  <Collection>\n",
+        );
+        for (t, f) in &self.entries {
+            s.push_str(&format!("    <DataSet timestep=\"{t:e}\" group=\"\" part=\"0\" file=\"{f}\"/>\n"));
+        }
+        s.push_str("  </Collection>\n</VTKFile>\n");
+        s
+    }
+}
+
+/// Formats a row of a CSV history with full precision (Rust's shortest
+/// round-trip representation of each `f64`).
+pub fn csv_row(t: f64, values: &[f64]) -> String {
+    let mut s = format!("{t:e}");
+    for v in values {
+        s.push(',');
+        s.push_str(&format!("{v:e}"));
+    }
+    s.push('\n');
+    s
+}
+
+/// The file names that a run writes into its output folder.
+pub fn is_run_output(name: &str) -> bool {
+    name == "probes.csv"
+        || name == "energy.csv"
+        || name == "summary.json"
+        || name.ends_with(".pvd")
+        || (name.starts_with("frame_") && name.ends_with(".vtu"))
+        || name.ends_with(".tmp")
+}
+
+/// The path of frame `k`.
+pub fn frame_name(k: usize) -> String {
+    format!("frame_{k:05}.vtu")
+}
+
+/// Lists the earlier run outputs in `dir`.
+pub fn existing_outputs(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
+    let mut v = Vec::new();
+    if dir.is_dir() {
+        for e in std::fs::read_dir(dir)? {
+            let e = e?;
+            if let Some(n) = e.file_name().to_str() {
+                if is_run_output(n) {
+                    v.push(e.path());
+                }
+            }
+        }
+    }
+    v.sort();
+    Ok(v)
+}

@@ -1,0 +1,325 @@
+//! Running a scene: the time loop with its outputs.
+
+use crate::build::{Built, build};
+use crate::output::*;
+use crate::scene::{Scene, SceneError};
+use serde::Serialize;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+use tsph_core::tsph_kernels::Real;
+use tsph_core::{EnergyAccount, Instability, Probes, Solver};
+
+/// What a run reports in `summary.json`.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct Summary {
+    /// Scene name.
+    pub scene: String,
+    /// Scene file.
+    pub scene_file: String,
+    /// `completed` or `unstable`.
+    pub status: String,
+    /// The instability diagnosis, if any.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub diagnosis: Option<String>,
+    /// Dimension.
+    pub dimension: usize,
+    /// Real particles.
+    pub real_particles: usize,
+    /// Virtual particles.
+    pub virtual_particles: usize,
+    /// Steps taken.
+    pub steps: u64,
+    /// Δt (s).
+    pub dt: f64,
+    /// Final time (s).
+    pub end_time: f64,
+    /// Smallest real spacing Δx (m).
+    pub spacing: f64,
+    /// h (m).
+    pub smoothing_length: f64,
+    /// C = c Δt / Δx.
+    pub courant: f64,
+    /// Fastest elastic wave speed c (m/s).
+    pub wave_speed: f64,
+    /// Frames written.
+    pub frames: usize,
+    /// Threads used.
+    pub threads: usize,
+    /// Wall time of the time loop and outputs (s).
+    pub wall_time_s: f64,
+    /// Particle-steps per second of wall time.
+    pub particle_steps_per_s: f64,
+    /// The final energy account (J per unit section / thickness).
+    pub energy: EnergySummary,
+}
+
+/// The energy account as written to `summary.json`.
+#[derive(Clone, Copy, Debug, Serialize, PartialEq)]
+pub struct EnergySummary {
+    /// External work (J).
+    pub external_work: f64,
+    /// Kinetic energy (J).
+    pub kinetic: f64,
+    /// Elastic energy (J).
+    pub elastic: f64,
+    /// Viscoplastic dissipation (J).
+    pub dissipated: f64,
+    /// Initial kinetic + elastic energy (J).
+    pub initial: f64,
+    /// Numerical residual = initial + external − kinetic − elastic − dissipated (J).
+    pub residual: f64,
+    /// Residual / (initial + |external work|).
+    pub relative_residual: f64,
+}
+
+impl From<EnergyAccount> for EnergySummary {
+    fn from(e: EnergyAccount) -> Self {
+        Self {
+            external_work: e.external_work,
+            kinetic: e.kinetic,
+            elastic: e.elastic,
+            dissipated: e.dissipated,
+            initial: e.initial,
+            residual: e.residual(),
+            relative_residual: e.relative_residual(),
+        }
+    }
+}
+
+/// Errors of a run.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The scene is invalid.
+    #[error(transparent)]
+    Scene(#[from] SceneError),
+    /// The setup could not be built.
+    #[error("{file}: {message}")]
+    Setup {
+        /// Scene file.
+        file: PathBuf,
+        /// What failed.
+        message: String,
+    },
+    /// The output folder holds an earlier run.
+    #[error("{dir} already holds the results of a run ({first} and {count} more files); choose another --out folder or pass --force to replace them")]
+    OutputExists {
+        /// The folder.
+        dir: PathBuf,
+        /// One of the files.
+        first: String,
+        /// How many others.
+        count: usize,
+    },
+    /// Writing an output failed.
+    #[error("writing {path}: {message}")]
+    Output {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        message: String,
+    },
+    /// The run became unstable; outputs up to that point were written.
+    #[error("{instability} The outputs up to that step, including a last frame and summary.json, are in {dir}.")]
+    Unstable {
+        /// The diagnosis.
+        instability: Instability,
+        /// The output folder.
+        dir: PathBuf,
+        /// The summary written.
+        summary: Box<Summary>,
+    },
+}
+
+/// Options of a run.
+#[derive(Clone, Debug, Default)]
+pub struct RunOptions {
+    /// Replace the outputs of an earlier run in the output folder.
+    pub force: bool,
+}
+
+/// Receives progress: `(steps done, steps in total)`.
+pub type ProgressFn<'a> = dyn FnMut(u64, u64) + 'a;
+
+fn out_err(path: &Path) -> impl Fn(std::io::Error) -> RunError + '_ {
+    move |e| RunError::Output {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+/// Checks the output folder: refuses to overwrite an earlier run unless
+/// `force`, in which case its files (and only those) are removed.
+pub fn prepare_output(dir: &Path, force: bool) -> Result<(), RunError> {
+    let old = existing_outputs(dir).map_err(out_err(dir))?;
+    if !old.is_empty() {
+        if !force {
+            return Err(RunError::OutputExists {
+                dir: dir.to_path_buf(),
+                first: old[0].file_name().and_then(|s| s.to_str()).unwrap_or("?").to_string(),
+                count: old.len() - 1,
+            });
+        }
+        for f in &old {
+            std::fs::remove_file(f).map_err(out_err(f))?;
+        }
+    }
+    std::fs::create_dir_all(dir).map_err(out_err(dir))
+}
+
+/// Runs a parsed scene of any dimension into `out`.
+pub fn run_scene(scene: &Scene, file: &Path, out: &Path, opts: &RunOptions, progress: &mut ProgressFn) -> Result<Summary, RunError> {
+    match scene.dimension {
+        1 => run::<f64, 1>(scene, file, out, opts, progress),
+        2 => run::<f64, 2>(scene, file, out, opts, progress),
+        3 => run::<f64, 3>(scene, file, out, opts, progress),
+        d => Err(SceneError::Invalid {
+            file: file.to_path_buf(),
+            field: "dimension".into(),
+            message: format!("{d} is not allowed: must be 1, 2 or 3"),
+        }
+        .into()),
+    }
+}
+
+/// Builds the solver (operators included) for a checked setup.
+pub fn prepare_solver<T: Real, const D: usize>(setup: tsph_core::Setup<T, D>, file: &Path) -> Result<Solver<T, D>, RunError> {
+    Solver::new(setup).map_err(|e| RunError::Setup {
+        file: file.to_path_buf(),
+        message: e.to_string(),
+    })
+}
+
+/// Runs a scene in dimension `D` with float type `T`.
+///
+/// Everything is checked and the operators are built before the output
+/// folder is touched, so bad input never destroys earlier results. Frames
+/// and the collection are written atomically as the run goes; the CSV
+/// histories are flushed at each frame. On instability a last frame and
+/// the summary are written, then [`RunError::Unstable`] is returned.
+pub fn run<T: Real, const D: usize>(scene: &Scene, file: &Path, out: &Path, opts: &RunOptions, progress: &mut ProgressFn) -> Result<Summary, RunError> {
+    let Built {
+        setup,
+        probes,
+        end_time,
+        frames,
+        probe_every,
+    } = build::<T, D>(scene, file)?;
+    let setup_err = |message: String| RunError::Setup {
+        file: file.to_path_buf(),
+        message,
+    };
+    let mut solver = prepare_solver(setup, file)?;
+    let mut probes = Probes::new(probes, &solver).map_err(|e| setup_err(format!("probes: {e}")))?;
+    prepare_output(out, opts.force)?;
+
+    let started = Instant::now();
+    let total = solver.steps_to(end_time);
+    let pvd_path = out.join(format!("{}.pvd", sanitize(&scene.name)));
+    let mut collection = Collection::default();
+    let probe_path = out.join("probes.csv");
+    let energy_path = out.join("energy.csv");
+    let mut probe_csv = BufWriter::new(std::fs::File::create(&probe_path).map_err(out_err(&probe_path))?);
+    let mut energy_csv = BufWriter::new(std::fs::File::create(&energy_path).map_err(out_err(&energy_path))?);
+    let header: Vec<&str> = probes.probes().iter().map(|p| p.name.as_str()).collect();
+    writeln!(probe_csv, "t{}{}", if header.is_empty() { "" } else { "," }, header.join(",")).map_err(out_err(&probe_path))?;
+    writeln!(energy_csv, "t,external_work,kinetic,elastic,dissipated,residual").map_err(out_err(&energy_path))?;
+    let mut values = Vec::with_capacity(header.len());
+    let record = |solver: &Solver<T, D>, probes: &mut Probes<T, D>, pcsv: &mut BufWriter<std::fs::File>, ecsv: &mut BufWriter<std::fs::File>| -> Result<(), RunError> {
+        probes.sample(solver, &mut values);
+        pcsv.write_all(csv_row(solver.time(), &values).as_bytes()).map_err(out_err(&probe_path))?;
+        let e = solver.energy();
+        ecsv.write_all(csv_row(solver.time(), &[e.external_work, e.kinetic, e.elastic, e.dissipated, e.residual()]).as_bytes())
+            .map_err(out_err(&energy_path))?;
+        Ok(())
+    };
+    let write_frame = |solver: &Solver<T, D>, collection: &mut Collection| -> Result<(), RunError> {
+        let name = frame_name(collection.len());
+        let path = out.join(&name);
+        let bytes = vtu_bytes(frame_model(solver, &scene.name)).map_err(|e| RunError::Output {
+            path: path.clone(),
+            message: e.to_string(),
+        })?;
+        write_atomic(&path, &bytes).map_err(out_err(&path))?;
+        collection.push(solver.time(), name);
+        write_atomic(&pvd_path, collection.xml().as_bytes()).map_err(out_err(&pvd_path))
+    };
+
+    record(&solver, &mut probes, &mut probe_csv, &mut energy_csv)?;
+    write_frame(&solver, &mut collection)?;
+    let frame_dt = end_time / frames as f64;
+    let mut next_frame = 1usize;
+    let mut failure = None;
+    progress(0, total);
+    for k in 1..=total {
+        if let Err(e) = solver.step() {
+            failure = Some(e);
+            break;
+        }
+        let last = k == total;
+        if k % probe_every as u64 == 0 || last {
+            record(&solver, &mut probes, &mut probe_csv, &mut energy_csv)?;
+        }
+        let due = solver.time() >= next_frame as f64 * frame_dt - 1e-9 * solver.dt().to_f64();
+        if due || last {
+            write_frame(&solver, &mut collection)?;
+            while next_frame as f64 * frame_dt <= solver.time() + 1e-9 * solver.dt().to_f64() {
+                next_frame += 1;
+            }
+            probe_csv.flush().map_err(out_err(&probe_path))?;
+            energy_csv.flush().map_err(out_err(&energy_path))?;
+        }
+        progress(k, total);
+    }
+    if failure.is_some() {
+        record(&solver, &mut probes, &mut probe_csv, &mut energy_csv)?;
+        write_frame(&solver, &mut collection)?;
+    }
+    probe_csv.flush().map_err(out_err(&probe_path))?;
+    energy_csv.flush().map_err(out_err(&energy_path))?;
+    let wall = started.elapsed().as_secs_f64();
+    let p = solver.particles();
+    let summary = Summary {
+        scene: scene.name.clone(),
+        scene_file: file.display().to_string(),
+        status: if failure.is_some() { "unstable" } else { "completed" }.into(),
+        diagnosis: failure.as_ref().map(|e| e.to_string()),
+        dimension: D,
+        real_particles: p.real.len(),
+        virtual_particles: p.virt.len(),
+        steps: solver.steps(),
+        dt: solver.dt().to_f64(),
+        end_time: solver.time(),
+        spacing: p.spacing.to_f64(),
+        smoothing_length: solver.smoothing_length().to_f64(),
+        courant: (solver.dt() * solver.wave_speed() / p.spacing).to_f64(),
+        wave_speed: solver.wave_speed().to_f64(),
+        frames: collection.len(),
+        threads: rayon::current_num_threads(),
+        wall_time_s: wall,
+        particle_steps_per_s: if wall > 0.0 { p.real.len() as f64 * solver.steps() as f64 / wall } else { 0.0 },
+        energy: solver.energy().into(),
+    };
+    let sp = out.join("summary.json");
+    let text = serde_json::to_string_pretty(&summary).map_err(|e| RunError::Output {
+        path: sp.clone(),
+        message: e.to_string(),
+    })?;
+    write_atomic(&sp, text.as_bytes()).map_err(out_err(&sp))?;
+    match failure {
+        Some(instability) => Err(RunError::Unstable {
+            instability,
+            dir: out.to_path_buf(),
+            summary: Box::new(summary),
+        }),
+        None => Ok(summary),
+    }
+}
+
+fn sanitize(name: &str) -> String {
+    let s: String = name
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' })
+        .collect();
+    if s.is_empty() { "run".into() } else { s }
+}
