@@ -225,7 +225,7 @@ pub fn run<T: Real, const D: usize>(scene: &Scene, file: &Path, out: &Path, opts
     writeln!(probe_csv, "t{}{}", if header.is_empty() { "" } else { "," }, header.join(",")).map_err(out_err(&probe_path))?;
     writeln!(energy_csv, "t,external_work,kinetic,elastic,dissipated,residual").map_err(out_err(&energy_path))?;
     let mut values = Vec::with_capacity(header.len());
-    let record = |solver: &Solver<T, D>, probes: &mut Probes<T, D>, pcsv: &mut BufWriter<std::fs::File>, ecsv: &mut BufWriter<std::fs::File>| -> Result<(), RunError> {
+    let mut record = |solver: &Solver<T, D>, probes: &mut Probes<T, D>, pcsv: &mut BufWriter<std::fs::File>, ecsv: &mut BufWriter<std::fs::File>| -> Result<(), RunError> {
         probes.sample(solver, &mut values);
         pcsv.write_all(csv_row(solver.time(), &values).as_bytes()).map_err(out_err(&probe_path))?;
         let e = solver.energy();
