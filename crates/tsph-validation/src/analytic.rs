@@ -1,0 +1,130 @@
+//! Analytic solutions of the 1D bar (paper §4.1, `../shared/notes/validation-cases.md`).
+
+use tsph_io::scene::{ConditionSpec, Geometry, Scene, TimeFunctionSpec};
+
+/// The driven bar: `x = 0` pushed at `v0` for `0 ≤ t ≤ tf`, `x = L` fixed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Bar {
+    /// Density ρ (kg/m³).
+    pub density: f64,
+    /// Young's modulus E (Pa).
+    pub youngs_modulus: f64,
+    /// Length L (m).
+    pub length: f64,
+    /// Driving velocity v0 (m/s).
+    pub v0: f64,
+    /// Pulse duration tf (s).
+    pub pulse: f64,
+    /// Yield stress σY (Pa), `f64::INFINITY` if elastic.
+    pub yield_stress: f64,
+    /// Fluidity γ (1/s), 0 if elastic.
+    pub fluidity: f64,
+}
+
+impl Bar {
+    /// Reads the parameters of a 1D scene driven by a velocity step on
+    /// `x_min` (the shape of `scenes/bar-1d.json`).
+    pub fn from_scene(s: &Scene) -> anyhow::Result<Self> {
+        anyhow::ensure!(s.dimension == 1, "not a 1D scene");
+        let Geometry::Lattice(l) = &s.geometry;
+        let e = s.material.elastic.youngs_modulus.ok_or_else(|| anyhow::anyhow!("needs youngs_modulus"))?;
+        let mut drive = None;
+        for b in &s.boundaries {
+            for c in &b.conditions {
+                if let ConditionSpec::Velocity {
+                    value: TimeFunctionSpec::Step { value, start, end },
+                    ..
+                } = c
+                {
+                    anyhow::ensure!(*start == 0.0, "the step must start at t = 0");
+                    drive = Some((*value, end.ok_or_else(|| anyhow::anyhow!("the step needs an end"))?));
+                }
+            }
+        }
+        let (v0, pulse) = drive.ok_or_else(|| anyhow::anyhow!("no velocity step found"))?;
+        let (yield_stress, fluidity) = match &s.material.viscoplastic {
+            Some(p) => {
+                anyhow::ensure!(p.exponent == 0.0, "eq. 25 holds for N = 0 only");
+                (p.yield_stress, p.fluidity)
+            }
+            None => (f64::INFINITY, 0.0),
+        };
+        Ok(Self {
+            density: s.material.density,
+            youngs_modulus: e,
+            length: l.max[0] - l.min[0],
+            v0,
+            pulse,
+            yield_stress,
+            fluidity,
+        })
+    }
+
+    /// Wave speed `c = sqrt(E/ρ)` (m/s).
+    pub fn wave_speed(&self) -> f64 {
+        (self.youngs_modulus / self.density).sqrt()
+    }
+    /// Arrival time at the fixed end `t0 = L/c` (s).
+    pub fn t0(&self) -> f64 {
+        self.length / self.wave_speed()
+    }
+    /// End of the window of eq. 25, `tr = t0 + tf` (s).
+    pub fn tr(&self) -> f64 {
+        self.t0() + self.pulse
+    }
+    /// The elastic reflected stress `2 ρ c v0` (Pa), the normalisation of
+    /// the error `e`.
+    pub fn reflected(&self) -> f64 {
+        2.0 * self.density * self.wave_speed() * self.v0
+    }
+    /// True when eq. 25 applies: the incident wave is elastic and the
+    /// reflected one yields, `ρ c v0 ≤ σY < 2 ρ c v0`, and the relaxed stress
+    /// stays above yield until `tr`.
+    pub fn eq25_applies(&self) -> bool {
+        let inc = 0.5 * self.reflected();
+        inc <= self.yield_stress && self.yield_stress < 2.0 * inc && self.magnitude(self.tr() - 1e-12) > self.yield_stress
+    }
+
+    /// `|σ(L, t)|` (Pa) on `t0 < t < tr` (eq. 25):
+    /// `2 v0 sqrt(ρE) − ½ E γ (t − t0)` when the reflected wave yields,
+    /// `2 ρ c v0` (d'Alembert) when the bar is elastic; 0 before `t0`.
+    /// Outside the window eq. 25 does not apply and the value is not
+    /// defined (NaN).
+    pub fn magnitude(&self, t: f64) -> f64 {
+        let t0 = self.t0();
+        if t < t0 {
+            return 0.0;
+        }
+        if t > self.tr() {
+            return f64::NAN;
+        }
+        let el = 2.0 * self.v0 * (self.density * self.youngs_modulus).sqrt();
+        if self.yield_stress < el {
+            el - 0.5 * self.youngs_modulus * self.fluidity * (t - t0)
+        } else {
+            el
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paper_values() {
+        let b = Bar {
+            density: 2000.0,
+            youngs_modulus: 8e7,
+            length: 1.0,
+            v0: 1.0,
+            pulse: 2.5e-3,
+            yield_stress: 4e5,
+            fluidity: 1.0,
+        };
+        assert!((b.t0() - 5e-3).abs() < 1e-15);
+        assert!((b.magnitude(5e-3) - 8e5).abs() < 1e-6);
+        assert!((b.magnitude(7.5e-3) - 7e5).abs() < 1e-6);
+        assert!(b.eq25_applies());
+    }
+}

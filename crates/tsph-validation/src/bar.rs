@@ -1,0 +1,132 @@
+//! Running the bar scenes in memory and measuring σ(L, t).
+
+use crate::analytic::Bar;
+use std::path::Path;
+use tsph_core::{Probes, Solver};
+use tsph_io::{Scene, build, load};
+
+/// A time history `(t, value)` of one probe.
+pub type History = Vec<(f64, f64)>;
+
+/// The result of a bar run.
+#[derive(Clone, Debug)]
+pub struct BarRun {
+    /// The analytic problem of the scene.
+    pub bar: Bar,
+    /// `σ(L, t)` (Pa, tension positive), every step.
+    pub stress: History,
+    /// `(t, external work, residual)` (J), every step.
+    pub energy: Vec<(f64, f64, f64)>,
+    /// Δx (m).
+    pub spacing: f64,
+    /// Real particles.
+    pub real_particles: usize,
+}
+
+/// Loads `scene` with `overrides`, runs it to `end` (s) and records the
+/// probe named `probe` every step.
+pub fn run_bar(scene: &Path, overrides: &[String], probe: &str, end: f64) -> anyhow::Result<BarRun> {
+    let sc: Scene = load(scene, overrides)?;
+    let bar = Bar::from_scene(&sc)?;
+    let built = build::<f64, 1>(&sc, scene)?;
+    let spacing = built.setup.particles.spacing;
+    let n = built.setup.particles.real.len();
+    let mut solver = Solver::new(built.setup)?;
+    let k = built
+        .probes
+        .iter()
+        .position(|p| p.name == probe)
+        .ok_or_else(|| anyhow::anyhow!("no probe `{probe}`"))?;
+    let mut probes = Probes::new(built.probes, &solver)?;
+    let mut out = Vec::new();
+    let mut stress = Vec::new();
+    let mut energy = Vec::new();
+    for _ in 0..solver.steps_to(end) {
+        solver.step()?;
+        probes.sample(&solver, &mut out);
+        stress.push((solver.time(), out[k]));
+        let e = solver.energy();
+        energy.push((solver.time(), e.external_work, e.residual()));
+    }
+    Ok(BarRun {
+        bar,
+        stress,
+        energy,
+        spacing,
+        real_particles: n,
+    })
+}
+
+/// Mean of `f(t, |σ|)` over the samples with `a < t < b`.
+fn mean_over(h: &History, a: f64, b: f64, f: impl Fn(f64, f64) -> f64) -> f64 {
+    let v: Vec<f64> = h.iter().filter(|(t, _)| *t > a && *t < b).map(|(t, s)| f(*t, s.abs())).collect();
+    v.iter().sum::<f64>() / v.len() as f64
+}
+
+impl BarRun {
+    /// The error `e`: the mean over `t0 < t < tr` of
+    /// `| |σ(L,t)| − σ_exact(t) |`, divided by `2 ρ c v0`.
+    pub fn error(&self) -> f64 {
+        let b = &self.bar;
+        mean_over(&self.stress, b.t0(), b.tr(), |t, s| (s - b.magnitude(t)).abs()) / b.reflected()
+    }
+
+    /// The largest relative deviation from the analytic line over the
+    /// plateau `t0 + 1 ms < t < tr − 0.5 ms`.
+    pub fn plateau_max_deviation(&self) -> f64 {
+        let b = &self.bar;
+        self.stress
+            .iter()
+            .filter(|(t, _)| *t > b.t0() + 1e-3 && *t < b.tr() - 0.5e-3)
+            .map(|(t, s)| (s.abs() - b.magnitude(*t)).abs() / b.magnitude(*t))
+            .fold(0.0, f64::max)
+    }
+
+    /// Mean `|σ|` over the plateau `t0 + 1 ms < t < tr − 0.5 ms` (Pa).
+    pub fn plateau_mean(&self) -> f64 {
+        let b = &self.bar;
+        mean_over(&self.stress, b.t0() + 1e-3, b.tr() - 0.5e-3, |_, s| s)
+    }
+
+    /// The first time `|σ(L, t)|` reaches half the reflected stress (s),
+    /// linearly interpolated between samples.
+    pub fn half_height_arrival(&self) -> f64 {
+        let half = 0.5 * self.bar.magnitude(self.bar.t0());
+        let mut prev = (0.0, 0.0);
+        for &(t, s) in &self.stress {
+            if s.abs() >= half {
+                return prev.0 + (t - prev.0) * (half - prev.1) / (s.abs() - prev.1);
+            }
+            prev = (t, s.abs());
+        }
+        f64::NAN
+    }
+
+    /// The peak of `|σ|` in `t0 < t < tr` above the analytic value there,
+    /// relative to `2 ρ c v0` (the overshoot of the front).
+    pub fn overshoot(&self) -> f64 {
+        let b = &self.bar;
+        self.stress
+            .iter()
+            .filter(|(t, _)| *t > b.t0() && *t < b.tr())
+            .map(|(t, s)| (s.abs() - b.magnitude(*t)) / b.reflected())
+            .fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    /// Duration over which `|σ(L, t)|` rises from 10 % to 90 % of its
+    /// value at `t0` (s); times `c` gives the front width.
+    pub fn rise_time(&self) -> f64 {
+        let s0 = self.bar.magnitude(self.bar.t0());
+        let cross = |level: f64| self.stress.iter().find(|(_, s)| s.abs() >= level * s0).map(|p| p.0).unwrap_or(f64::NAN);
+        cross(0.9) - cross(0.1)
+    }
+
+    /// The largest `|residual| / external work` for `t_from ≤ t ≤ t_to`.
+    pub fn max_relative_residual(&self, t_from: f64, t_to: f64) -> f64 {
+        self.energy
+            .iter()
+            .filter(|(t, w, _)| *t >= t_from && *t <= t_to && *w > 0.0)
+            .map(|(_, w, r)| r.abs() / w)
+            .fold(0.0, f64::max)
+    }
+}
