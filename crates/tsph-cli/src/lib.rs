@@ -88,9 +88,11 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             } else {
                 let b = ProgressBar::with_draw_target(Some(0), ProgressDrawTarget::stderr());
                 b.set_style(
-                    ProgressStyle::with_template("{spinner} {msg} [{bar:40}] {pos}/{len} steps, {per_sec}, eta {eta}")
-                        .unwrap_or_else(|_| ProgressStyle::default_bar())
-                        .progress_chars("=> "),
+                    ProgressStyle::with_template(
+                        "{spinner} {msg} [{bar:40}] {pos}/{len} steps, {per_sec}, eta {eta}",
+                    )
+                    .unwrap_or_else(|_| ProgressStyle::default_bar())
+                    .progress_chars("=> "),
                 );
                 b.set_message(sc.name.clone());
                 b
@@ -99,11 +101,17 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 if k == 0 {
                     bar.set_length(total);
                 }
-                if k % 64 == 0 || k == total {
+                if k.is_multiple_of(64) || k == total {
                     bar.set_position(k);
                 }
             };
-            let res = tsph_io::run_scene(&sc, &scene, &out, &tsph_io::RunOptions { force }, &mut progress);
+            let res = tsph_io::run_scene(
+                &sc,
+                &scene,
+                &out,
+                &tsph_io::RunOptions { force },
+                &mut progress,
+            );
             bar.finish_and_clear();
             let summary = res?;
             if !quiet {
@@ -127,7 +135,10 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 1 => check::<1>(&sc, &scene)?,
                 2 => check::<2>(&sc, &scene)?,
                 3 => check::<3>(&sc, &scene)?,
-                d => anyhow::bail!("{}: field `dimension`: {d} is not allowed: must be 1, 2 or 3", scene.display()),
+                d => anyhow::bail!(
+                    "{}: field `dimension`: {d} is not allowed: must be 1, 2 or 3",
+                    scene.display()
+                ),
             };
             println!("{}", serde_json::to_string_pretty(&report)?);
             Ok(())
@@ -135,7 +146,10 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
-fn check<const D: usize>(sc: &tsph_io::Scene, file: &std::path::Path) -> anyhow::Result<serde_json::Value> {
+fn check<const D: usize>(
+    sc: &tsph_io::Scene,
+    file: &std::path::Path,
+) -> anyhow::Result<serde_json::Value> {
     let built = tsph_io::build::<f64, D>(sc, file)?;
     let solver = tsph_io::run::prepare_solver(built.setup, file)?;
     Ok(serde_json::json!({
@@ -158,5 +172,11 @@ pub fn report(e: &anyhow::Error) -> i32 {
         msg.push_str(&cause.to_string());
     }
     eprintln!("tsph: error: {msg}");
-    if e.downcast_ref::<tsph_io::RunError>().is_some_and(|r| matches!(r, tsph_io::RunError::Unstable { .. })) { 3 } else { 1 }
+    if e.downcast_ref::<tsph_io::RunError>()
+        .is_some_and(|r| matches!(r, tsph_io::RunError::Unstable { .. }))
+    {
+        3
+    } else {
+        1
+    }
 }

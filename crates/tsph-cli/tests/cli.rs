@@ -28,7 +28,10 @@ fn stderr(o: &Output) -> String {
 /// message containing every one of `needles`.
 fn assert_fails(o: &Output, needles: &[&str]) {
     let e = stderr(o);
-    assert!(!o.status.success(), "expected failure, got success; stderr: {e}");
+    assert!(
+        !o.status.success(),
+        "expected failure, got success; stderr: {e}"
+    );
     assert_ne!(o.status.code(), Some(101), "panicked: {e}");
     assert!(!e.contains("panicked"), "{e}");
     for n in needles {
@@ -40,22 +43,55 @@ fn assert_fails(o: &Output, needles: &[&str]) {
 fn run_writes_the_output_contract() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path().join("bar");
-    let o = run(&["run", scene("bar-1d.json").to_str().expect("utf8"), "--out", out.to_str().expect("utf8"), "--quiet"]);
+    let o = run(&[
+        "run",
+        scene("bar-1d.json").to_str().expect("utf8"),
+        "--out",
+        out.to_str().expect("utf8"),
+        "--quiet",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let pvds: Vec<_> = std::fs::read_dir(&out).expect("out").filter_map(|e| e.ok()).filter(|e| e.path().extension().is_some_and(|x| x == "pvd")).collect();
+    let pvds: Vec<_> = std::fs::read_dir(&out)
+        .expect("out")
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().extension().is_some_and(|x| x == "pvd"))
+        .collect();
     assert_eq!(pvds.len(), 1);
     let csv = std::fs::read_to_string(out.join("probes.csv")).expect("probes.csv");
     let mut lines = csv.lines();
-    assert_eq!(lines.next(), Some("t,stress_at_L,stress_at_mid,velocity_at_mid"));
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary")).expect("json");
+    assert_eq!(
+        lines.next(),
+        Some("t,stress_at_L,stress_at_mid,velocity_at_mid")
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary"))
+            .expect("json");
     let steps = summary["steps"].as_u64().expect("steps");
-    assert_eq!(lines.count() as u64, steps + 1, "one row per step plus t = 0");
-    for k in ["scene", "real_particles", "virtual_particles", "steps", "dt", "wall_time_s", "energy"] {
+    assert_eq!(
+        lines.count() as u64,
+        steps + 1,
+        "one row per step plus t = 0"
+    );
+    for k in [
+        "scene",
+        "real_particles",
+        "virtual_particles",
+        "steps",
+        "dt",
+        "wall_time_s",
+        "energy",
+    ] {
         assert!(!summary[k].is_null(), "summary lacks {k}");
     }
     assert_eq!(summary["real_particles"], 50);
     assert_eq!(summary["virtual_particles"], 49);
-    for k in ["external_work", "kinetic", "elastic", "dissipated", "residual"] {
+    for k in [
+        "external_work",
+        "kinetic",
+        "elastic",
+        "dissipated",
+        "residual",
+    ] {
         assert!(summary["energy"][k].is_f64(), "energy lacks {k}");
     }
     // full double precision: the values parse back to the same f64
@@ -78,21 +114,78 @@ fn bad_input_gives_a_clear_error_and_no_panic() {
     };
     let base = std::fs::read_to_string(scene("bar-1d.json")).expect("scene");
     let missing = dir.path().join("nope.json");
-    assert_fails(&run(&["run", missing.to_str().expect("utf8"), "--out", o]), &["nope.json", "cannot read"]);
+    assert_fails(
+        &run(&["run", missing.to_str().expect("utf8"), "--out", o]),
+        &["nope.json", "cannot read"],
+    );
     let bad = write("bad.json", "{ \"name\": ");
-    assert_fails(&run(&["run", bad.to_str().expect("utf8"), "--out", o]), &["bad.json", "invalid JSON", "line"]);
-    let unknown = write("unknown.json", &base.replacen("\"density\"", "\"densty\": 1.0, \"density\"", 1));
-    assert_fails(&run(&["run", unknown.to_str().expect("utf8"), "--out", o]), &["unknown.json", "material", "densty"]);
+    assert_fails(
+        &run(&["run", bad.to_str().expect("utf8"), "--out", o]),
+        &["bad.json", "invalid JSON", "line"],
+    );
+    let unknown = write(
+        "unknown.json",
+        &base.replacen("\"density\"", "\"densty\": 1.0, \"density\"", 1),
+    );
+    assert_fails(
+        &run(&["run", unknown.to_str().expect("utf8"), "--out", o]),
+        &["unknown.json", "material", "densty"],
+    );
     let sc = scene("bar-1d.json");
     let s = sc.to_str().expect("utf8");
-    assert_fails(&run(&["run", s, "--out", o, "--set", "material.density=-2000"]), &["bar-1d.json", "material.density", "> 0"]);
-    assert_fails(&run(&["run", s, "--out", o, "--set", "discretisation.courant=0"]), &["discretisation.courant", "> 0"]);
-    assert_fails(&run(&["run", s, "--out", o, "--set", "discretisation.courant=-1"]), &["discretisation.courant"]);
-    assert_fails(&run(&["run", s, "--out", o, "--set", "material.elastic.poisson_ratio=0.5"]), &["poisson_ratio", "(-1, 0.5)"]);
-    assert_fails(&run(&["run", s, "--out", o, "--set", "boundaries.0.select.side=x_mid"]), &["x_mid", "allowed"]);
-    assert_fails(&run(&["run", s, "--out", o, "--set", "probes.0.quantity=pressure"]), &["probes.0.quantity", "allowed"]);
-    assert_fails(&run(&["run", s, "--out", o, "--set", "geometry.lattice.real_counts=[1]"]), &["real_counts"]);
-    assert_fails(&run(&["run", s, "--out", o, "--set", "nonsense"]), &["nonsense", "PATH=VALUE"]);
+    assert_fails(
+        &run(&["run", s, "--out", o, "--set", "material.density=-2000"]),
+        &["bar-1d.json", "material.density", "> 0"],
+    );
+    assert_fails(
+        &run(&["run", s, "--out", o, "--set", "discretisation.courant=0"]),
+        &["discretisation.courant", "> 0"],
+    );
+    assert_fails(
+        &run(&["run", s, "--out", o, "--set", "discretisation.courant=-1"]),
+        &["discretisation.courant"],
+    );
+    assert_fails(
+        &run(&[
+            "run",
+            s,
+            "--out",
+            o,
+            "--set",
+            "material.elastic.poisson_ratio=0.5",
+        ]),
+        &["poisson_ratio", "(-1, 0.5)"],
+    );
+    assert_fails(
+        &run(&[
+            "run",
+            s,
+            "--out",
+            o,
+            "--set",
+            "boundaries.0.select.side=x_mid",
+        ]),
+        &["x_mid", "allowed"],
+    );
+    assert_fails(
+        &run(&["run", s, "--out", o, "--set", "probes.0.quantity=pressure"]),
+        &["probes.0.quantity", "allowed"],
+    );
+    assert_fails(
+        &run(&[
+            "run",
+            s,
+            "--out",
+            o,
+            "--set",
+            "geometry.lattice.real_counts=[1]",
+        ]),
+        &["real_counts"],
+    );
+    assert_fails(
+        &run(&["run", s, "--out", o, "--set", "nonsense"]),
+        &["nonsense", "PATH=VALUE"],
+    );
     assert!(!out.exists(), "no output folder is created for bad input");
 }
 
@@ -103,18 +196,41 @@ fn earlier_results_are_not_destroyed() {
     let o = out.to_str().expect("utf8");
     let sc = scene("bar-1d.json");
     let s = sc.to_str().expect("utf8");
-    assert!(run(&["run", s, "--out", o, "-q", "--set", "time.end=0.002"]).status.success());
+    assert!(
+        run(&["run", s, "--out", o, "-q", "--set", "time.end=0.002"])
+            .status
+            .success()
+    );
     let before = std::fs::read(out.join("summary.json")).expect("summary");
     // bad input into the same folder
-    assert_fails(&run(&["run", s, "--out", o, "--set", "material.density=0"]), &["material.density"]);
+    assert_fails(
+        &run(&["run", s, "--out", o, "--set", "material.density=0"]),
+        &["material.density"],
+    );
     // a good run into it without --force
-    assert_fails(&run(&["run", s, "--out", o, "-q"]), &["already holds", "--force"]);
-    assert_eq!(std::fs::read(out.join("summary.json")).expect("summary"), before);
+    assert_fails(
+        &run(&["run", s, "--out", o, "-q"]),
+        &["already holds", "--force"],
+    );
+    assert_eq!(
+        std::fs::read(out.join("summary.json")).expect("summary"),
+        before
+    );
     // --force replaces it, and leaves files that are not tsph's alone
     std::fs::write(out.join("notes.txt"), "mine").expect("write");
-    assert!(run(&["run", s, "--out", o, "-q", "--force"]).status.success());
-    assert_ne!(std::fs::read(out.join("summary.json")).expect("summary"), before);
-    assert_eq!(std::fs::read_to_string(out.join("notes.txt")).expect("notes"), "mine");
+    assert!(
+        run(&["run", s, "--out", o, "-q", "--force"])
+            .status
+            .success()
+    );
+    assert_ne!(
+        std::fs::read(out.join("summary.json")).expect("summary"),
+        before
+    );
+    assert_eq!(
+        std::fs::read_to_string(out.join("notes.txt")).expect("notes"),
+        "mine"
+    );
 }
 
 #[test]
@@ -122,13 +238,26 @@ fn an_unstable_run_stops_with_a_diagnosis() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path().join("o");
     let sc = scene("bar-1d-elastic.json");
-    let o = run(&["run", sc.to_str().expect("utf8"), "--out", out.to_str().expect("utf8"), "-q", "--set", "discretisation.courant=3"]);
+    let o = run(&[
+        "run",
+        sc.to_str().expect("utf8"),
+        "--out",
+        out.to_str().expect("utf8"),
+        "-q",
+        "--set",
+        "discretisation.courant=3",
+    ]);
     assert_fails(&o, &["unstable", "step", "Courant"]);
     assert_eq!(o.status.code(), Some(3));
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary")).expect("json");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary"))
+            .expect("json");
     assert_eq!(summary["status"], "unstable");
     let csv = std::fs::read_to_string(out.join("probes.csv")).expect("csv");
-    assert!(!csv.contains("NaN") && !csv.contains("inf"), "no NaN written");
+    assert!(
+        !csv.contains("NaN") && !csv.contains("inf"),
+        "no NaN written"
+    );
 }
 
 #[test]
@@ -149,8 +278,13 @@ fn vtk_reader_sees_the_solver_state() {
     let python = match std::env::var("TSPH_PYTHON") {
         Ok(p) => p,
         Err(_) => {
-            assert!(std::env::var("CI").is_err(), "CI must set TSPH_PYTHON to a Python with vtk (see .ci/run)");
-            eprintln!("NOT RUN: set TSPH_PYTHON to a Python with `vtk` (scripts/test does) to read the output with VTK");
+            assert!(
+                std::env::var("CI").is_err(),
+                "CI must set TSPH_PYTHON to a Python with vtk (see .ci/run)"
+            );
+            eprintln!(
+                "NOT RUN: set TSPH_PYTHON to a Python with `vtk` (scripts/test does) to read the output with VTK"
+            );
             return;
         }
     };
@@ -159,7 +293,21 @@ fn vtk_reader_sees_the_solver_state() {
     let sc = scene("bar-1d.json");
     let end = "time.end=0.006";
     let frames = "time.frames=10";
-    assert!(run(&["run", sc.to_str().expect("utf8"), "--out", out.to_str().expect("utf8"), "-q", "--set", end, "--set", frames]).status.success());
+    assert!(
+        run(&[
+            "run",
+            sc.to_str().expect("utf8"),
+            "--out",
+            out.to_str().expect("utf8"),
+            "-q",
+            "--set",
+            end,
+            "--set",
+            frames
+        ])
+        .status
+        .success()
+    );
     let o = Command::new(&python)
         .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/read_output.py"))
         .arg(&out)
@@ -185,15 +333,38 @@ fn vtk_reader_sees_the_solver_state() {
     assert_eq!(times[0].as_f64(), Some(0.0));
     assert!((times.last().and_then(|t| t.as_f64()).expect("t") - solver.time()).abs() < 1e-15);
     let arr = |name: &str| -> Vec<f64> {
-        v["arrays"][name]["values"].as_array().unwrap_or_else(|| panic!("no array {name}")).iter().map(|x| x.as_f64().expect("f64")).collect()
+        v["arrays"][name]["values"]
+            .as_array()
+            .unwrap_or_else(|| panic!("no array {name}"))
+            .iter()
+            .map(|x| x.as_f64().expect("f64"))
+            .collect()
     };
-    for name in ["velocity", "displacement", "stress", "stress_xx", "von_mises_stress", "eq_vp_strain", "volume"] {
+    for name in [
+        "velocity",
+        "displacement",
+        "stress",
+        "stress_xx",
+        "von_mises_stress",
+        "eq_vp_strain",
+        "volume",
+    ] {
         assert!(v["arrays"][name].is_object(), "missing {name}");
     }
     assert_eq!(v["arrays"]["stress"]["components"], 9);
     assert_eq!(v["arrays"]["velocity"]["components"], 3);
-    let (vel, sxx, disp, eq) = (arr("velocity"), arr("stress_xx"), arr("displacement"), arr("eq_vp_strain"));
-    let coords: Vec<f64> = v["coords"].as_array().expect("coords").iter().map(|x| x.as_f64().expect("f64")).collect();
+    let (vel, sxx, disp, eq) = (
+        arr("velocity"),
+        arr("stress_xx"),
+        arr("displacement"),
+        arr("eq_vp_strain"),
+    );
+    let coords: Vec<f64> = v["coords"]
+        .as_array()
+        .expect("coords")
+        .iter()
+        .map(|x| x.as_f64().expect("f64"))
+        .collect();
     for i in 0..n {
         assert_eq!(coords[3 * i], solver.particles().real.positions[i][0]);
         assert_eq!(vel[3 * i], st.velocity[i][0]);
@@ -201,5 +372,8 @@ fn vtk_reader_sees_the_solver_state() {
         assert_eq!(sxx[i], st.stress[i][0]);
         assert_eq!(eq[i], st.eq_vp_strain[i]);
     }
-    assert!(eq.iter().any(|x| *x > 0.0), "the frame at 6 ms has yielded particles");
+    assert!(
+        eq.iter().any(|x| *x > 0.0),
+        "the frame at 6 ms has yielded particles"
+    );
 }

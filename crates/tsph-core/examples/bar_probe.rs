@@ -27,7 +27,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 selection: Selection::Side("x_min".into()),
                 conditions: vec![Condition::Velocity {
                     component: 0,
-                    function: TimeFunction::Step { value: v0, start: 0.0, end: tf },
+                    function: TimeFunction::Step {
+                        value: v0,
+                        start: 0.0,
+                        end: tf,
+                    },
                 }],
             },
             BoundaryGroup {
@@ -61,7 +65,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         solver.step()?;
         probes.sample(&solver, &mut out);
         let t = solver.time();
-        if std::env::var("DUMP").is_ok() { println!("{t:.6e} {:.6e}", out[0]); }
+        if std::env::var("DUMP").is_ok() {
+            println!("{t:.6e} {:.6e}", out[0]);
+        }
         if t > t0 && t < tr {
             let exact = 2.0 * v0 * (rho * e).sqrt() - 0.5 * e * gamma * (t - t0);
             err += (out[0].abs() - exact).abs();
@@ -69,6 +75,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     let e_rel = err / count as f64 / (2.0 * rho * c * v0);
-    println!("n = {n}, h/dx = {ratio}, C = {courant}: e = {e_rel:.4}, energy {:?}, residual {:.3e}", solver.energy(), solver.energy().residual());
+    println!(
+        "n = {n}, h/dx = {ratio}, C = {courant}: e = {e_rel:.4}, energy {:?}, residual {:.3e}",
+        solver.energy(),
+        solver.energy().residual()
+    );
     Ok(())
 }

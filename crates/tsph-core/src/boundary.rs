@@ -87,7 +87,9 @@ pub enum BoundaryError {
         allowed: String,
     },
     /// An index beyond the real particle count.
-    #[error("boundary group `{group}`: particle index {index} is out of range (there are {count} real particles)")]
+    #[error(
+        "boundary group `{group}`: particle index {index} is out of range (there are {count} real particles)"
+    )]
     Index {
         /// The group.
         group: String,
@@ -97,7 +99,9 @@ pub enum BoundaryError {
         count: usize,
     },
     /// A component or axis beyond the dimension.
-    #[error("boundary group `{group}`: component/axis {component} is out of range for dimension {dim}")]
+    #[error(
+        "boundary group `{group}`: component/axis {component} is out of range for dimension {dim}"
+    )]
     Component {
         /// The group.
         group: String,
@@ -116,7 +120,9 @@ pub enum BoundaryError {
     },
     /// A traction-free or symmetry condition without a normal on a
     /// selection that is not a side.
-    #[error("boundary group `{group}`: a traction_free or symmetry condition needs `normal` unless the group selects a side")]
+    #[error(
+        "boundary group `{group}`: a traction_free or symmetry condition needs `normal` unless the group selects a side"
+    )]
     NoNormal {
         /// The group.
         group: String,
@@ -162,7 +168,10 @@ pub struct Constraints {
 impl Constraints {
     /// Resolves `groups` against the particle layout, checking selections,
     /// components and conflicts.
-    pub fn compile<T: Real, const D: usize>(groups: &[BoundaryGroup], particles: &Particles<T, D>) -> Result<Self, BoundaryError> {
+    pub fn compile<T: Real, const D: usize>(
+        groups: &[BoundaryGroup],
+        particles: &Particles<T, D>,
+    ) -> Result<Self, BoundaryError> {
         let n = particles.real.len();
         let mut out = Constraints::default();
         // (group index, function index) per (particle, component)
@@ -180,18 +189,28 @@ impl Constraints {
                         return Err(BoundaryError::UnknownSide {
                             group: err_group(),
                             side: s.clone(),
-                            allowed: particles.faces.iter().map(|f| f.name.as_str()).collect::<Vec<_>>().join(", "),
+                            allowed: particles
+                                .faces
+                                .iter()
+                                .map(|f| f.name.as_str())
+                                .collect::<Vec<_>>()
+                                .join(", "),
                         });
                     }
                 },
                 Selection::Box { min, max } => {
                     if min.len() != D || max.len() != D {
-                        return Err(BoundaryError::BoxShape { group: err_group(), dim: D });
+                        return Err(BoundaryError::BoxShape {
+                            group: err_group(),
+                            dim: D,
+                        });
                     }
                     let sel = (0..n)
                         .filter(|&i| {
                             let p = &particles.real.positions[i];
-                            (0..D).all(|d| p[d].to_f64() >= min[d] - tol && p[d].to_f64() <= max[d] + tol)
+                            (0..D).all(|d| {
+                                p[d].to_f64() >= min[d] - tol && p[d].to_f64() <= max[d] + tol
+                            })
                         })
                         .collect();
                     (sel, None)
@@ -210,7 +229,10 @@ impl Constraints {
             if sel.is_empty() {
                 return Err(BoundaryError::Empty { group: err_group() });
             }
-            let mut prescribe = |component: usize, f: TimeFunction, out: &mut Constraints| -> Result<(), BoundaryError> {
+            let mut prescribe = |component: usize,
+                                 f: TimeFunction,
+                                 out: &mut Constraints|
+             -> Result<(), BoundaryError> {
                 if component >= D {
                     return Err(BoundaryError::Component {
                         group: err_group(),
@@ -237,7 +259,10 @@ impl Constraints {
                                 first: groups[other].name.clone(),
                                 second: g.name.clone(),
                                 particle: p,
-                                position: particles.real.positions[p].iter().map(|x| x.to_f64()).collect(),
+                                position: particles.real.positions[p]
+                                    .iter()
+                                    .map(|x| x.to_f64())
+                                    .collect(),
                                 component,
                             });
                         }
@@ -256,9 +281,14 @@ impl Constraints {
                             prescribe(d, TimeFunction::Constant(0.0), &mut out)?;
                         }
                     }
-                    Condition::Velocity { component, function } => prescribe(*component, function.clone(), &mut out)?,
+                    Condition::Velocity {
+                        component,
+                        function,
+                    } => prescribe(*component, function.clone(), &mut out)?,
                     Condition::TractionFree { normal } | Condition::Symmetry { normal } => {
-                        let axis = normal.or(side_normal).ok_or_else(|| BoundaryError::NoNormal { group: err_group() })?;
+                        let axis = normal
+                            .or(side_normal)
+                            .ok_or_else(|| BoundaryError::NoNormal { group: err_group() })?;
                         if axis >= D {
                             return Err(BoundaryError::Component {
                                 group: err_group(),
@@ -266,7 +296,10 @@ impl Constraints {
                                 dim: D,
                             });
                         }
-                        let mut zero: Vec<usize> = (0..D).filter(|&t| t != axis).map(|t| voigt_index(axis, t)).collect();
+                        let mut zero: Vec<usize> = (0..D)
+                            .filter(|&t| t != axis)
+                            .map(|t| voigt_index(axis, t))
+                            .collect();
                         if matches!(c, Condition::TractionFree { .. }) {
                             zero.push(voigt_index(axis, axis));
                         } else {

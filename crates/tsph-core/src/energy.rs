@@ -36,6 +36,10 @@ impl EnergyAccount {
     /// (`initial + |external_work|`), or 0 when none did.
     pub fn relative_residual(&self) -> f64 {
         let scale = self.initial + self.external_work.abs();
-        if scale > 0.0 { self.residual() / scale } else { 0.0 }
+        if scale > 0.0 {
+            self.residual() / scale
+        } else {
+            0.0
+        }
     }
 }

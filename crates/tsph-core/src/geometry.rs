@@ -97,7 +97,11 @@ impl<T: Real, const D: usize> Particles<T, D> {
     /// particle `Π w_d` with `w_d = Δ_d`, halved on a side (so both sets
     /// fill exactly the box). Faces carry the trapezoid weights of the
     /// particles on them.
-    pub fn lattice(min: SVector<T, D>, max: SVector<T, D>, counts: [usize; D]) -> Result<Self, GeometryError> {
+    pub fn lattice(
+        min: SVector<T, D>,
+        max: SVector<T, D>,
+        counts: [usize; D],
+    ) -> Result<Self, GeometryError> {
         let mut dx = SVector::<T, D>::zeros();
         for d in 0..D {
             if counts[d] < 2 {
@@ -179,7 +183,11 @@ impl<T: Real, const D: usize> Particles<T, D> {
                 let mut measures = Vec::new();
                 let mut c = [0usize; D];
                 for _ in 0..n_real {
-                    let on = if side == 0 { c[axis] == 0 } else { c[axis] + 1 == counts[axis] };
+                    let on = if side == 0 {
+                        c[axis] == 0
+                    } else {
+                        c[axis] + 1 == counts[axis]
+                    };
                     if on {
                         particles.push(flat(&c));
                         let mut m = T::one();
@@ -232,21 +240,34 @@ mod tests {
 
     #[test]
     fn paper_counts_and_volumes() {
-        let p = Particles::<f64, 1>::lattice(SVector::from([0.0]), SVector::from([1.0]), [50]).unwrap();
+        let p =
+            Particles::<f64, 1>::lattice(SVector::from([0.0]), SVector::from([1.0]), [50]).unwrap();
         assert_eq!((p.real.len(), p.virt.len()), (50, 49));
         assert!((p.real.total_volume() - 1.0).abs() < 1e-14);
         assert!((p.virt.total_volume() - 1.0).abs() < 1e-14);
         assert_eq!(p.real.positions[49][0], 1.0);
-        let q = Particles::<f64, 2>::lattice(SVector::from([0.0, 0.0]), SVector::from([0.5, 1.0]), [21, 41]).unwrap();
+        let q = Particles::<f64, 2>::lattice(
+            SVector::from([0.0, 0.0]),
+            SVector::from([0.5, 1.0]),
+            [21, 41],
+        )
+        .unwrap();
         assert_eq!((q.real.len(), q.virt.len()), (861, 800));
         assert!((q.real.total_volume() - 0.5).abs() < 1e-14);
         let f = q.face("y_min").unwrap();
         assert_eq!(f.particles.len(), 21);
         let m: f64 = f.measures.iter().sum();
         assert!((m - 0.5).abs() < 1e-14);
-        let b = Particles::<f64, 2>::lattice(SVector::from([0.0, -0.01]), SVector::from([1.0, 0.01]), [21, 3]).unwrap();
+        let b = Particles::<f64, 2>::lattice(
+            SVector::from([0.0, -0.01]),
+            SVector::from([1.0, 0.01]),
+            [21, 3],
+        )
+        .unwrap();
         assert_eq!((b.real.len(), b.virt.len()), (63, 40));
         assert!((b.spacing - 0.01).abs() < 1e-15);
-        assert!(Particles::<f64, 1>::lattice(SVector::from([0.0]), SVector::from([1.0]), [1]).is_err());
+        assert!(
+            Particles::<f64, 1>::lattice(SVector::from([0.0]), SVector::from([1.0]), [1]).is_err()
+        );
     }
 }

@@ -54,7 +54,10 @@ impl<T: Real, const D: usize> Probes<T, D> {
     /// Compiles `probes`: each is evaluated at the real particle that sits at
     /// its position, or else by corrected interpolation from the real
     /// particles with the solver's kernel.
-    pub fn new(probes: Vec<Probe<T, D>>, solver: &Solver<T, D>) -> Result<Self, tsph_kernels::OperatorError> {
+    pub fn new(
+        probes: Vec<Probe<T, D>>,
+        solver: &Solver<T, D>,
+    ) -> Result<Self, tsph_kernels::OperatorError> {
         let parts = solver.particles();
         let tol = parts.spacing * T::of(1e-6);
         let mut interp = Vec::new();
@@ -90,7 +93,11 @@ impl<T: Real, const D: usize> Probes<T, D> {
                 },
             )?)
         };
-        Ok(Self { probes, sampling, op })
+        Ok(Self {
+            probes,
+            sampling,
+            op,
+        })
     }
 
     /// The probes.
@@ -120,7 +127,9 @@ impl<T: Real, const D: usize> Probes<T, D> {
             let v = match s {
                 Sampling::Particle(i) => value(*i),
                 Sampling::Interpolated(k) => {
-                    let Some(op) = &self.op else { unreachable!("interpolated probes have an operator") };
+                    let Some(op) = &self.op else {
+                        unreachable!("interpolated probes have an operator")
+                    };
                     let row = op.row(*k);
                     let mut acc = T::zero();
                     for (j, w) in row.sources.iter().zip(row.weights) {

@@ -168,7 +168,13 @@ impl Instability {
         };
         format!(
             "the run became unstable at step {} (t = {:.6e} s): {what}; the fastest particle is {} at {:?} with |v| = {:.4e} m/s. Courant number {}, h/dx {}: reduce the Courant number, check the boundary conditions, or see the stability notes in ARCHITECTURE.md",
-            self.step, self.time, self.fastest.0, self.fastest_position, self.fastest.1, self.courant, self.smoothing_ratio
+            self.step,
+            self.time,
+            self.fastest.0,
+            self.fastest_position,
+            self.fastest.1,
+            self.courant,
+            self.smoothing_ratio
         )
     }
 }
@@ -257,13 +263,23 @@ fn stress_dot<T: Real, const D: usize>(s: &Sym3<T>, g: &SVector<T, D>) -> SVecto
 
 /// Viscoplastic flow at a stress point: (stress source, `ε̄̇vp`, `σ:ε̇vp`).
 #[inline]
-fn plastic_source<T: Real>(vp: &Perzyna<T>, m: &Material<T>, st: StressState, sigma: &Sym3<T>, eq: T) -> (Sym3<T>, T, T) {
+fn plastic_source<T: Real>(
+    vp: &Perzyna<T>,
+    m: &Material<T>,
+    st: StressState,
+    sigma: &Sym3<T>,
+    eq: T,
+) -> (Sym3<T>, T, T) {
     let fl = vp.flow(sigma, eq);
     if fl.equivalent_rate == T::zero() {
         return (Sym3::zeros(), T::zero(), T::zero());
     }
     let src = -st.stress_rate(&m.elastic, &fl.strain_rate);
-    (src, fl.equivalent_rate, Perzyna::dissipation_rate(sigma, &fl))
+    (
+        src,
+        fl.equivalent_rate,
+        Perzyna::dissipation_rate(sigma, &fl),
+    )
 }
 
 impl<T: Real, const D: usize> Solver<T, D> {
@@ -309,18 +325,30 @@ impl<T: Real, const D: usize> Solver<T, D> {
             support_factor: settings.support_factor,
             correction: settings.correction,
         };
-        let r2v = Operator::build(&particles.real.positions, &particles.real.volumes, &particles.virt.positions, &os)
-            .map_err(|source| SetupError::Operator {
-                which: "real→virtual",
-                source,
-            })?;
-        let v2r = Operator::build(&particles.virt.positions, &particles.virt.volumes, &particles.real.positions, &os)
-            .map_err(|source| SetupError::Operator {
-                which: "virtual→real",
-                source,
-            })?;
+        let r2v = Operator::build(
+            &particles.real.positions,
+            &particles.real.volumes,
+            &particles.virt.positions,
+            &os,
+        )
+        .map_err(|source| SetupError::Operator {
+            which: "real→virtual",
+            source,
+        })?;
+        let v2r = Operator::build(
+            &particles.virt.positions,
+            &particles.virt.volumes,
+            &particles.real.positions,
+            &os,
+        )
+        .map_err(|source| SetupError::Operator {
+            which: "virtual→real",
+            source,
+        })?;
         let wave_speed = stress_state.wave_speed(&material.elastic, material.density);
-        let dt = settings.time_step.unwrap_or(settings.courant * particles.spacing / wave_speed);
+        let dt = settings
+            .time_step
+            .unwrap_or(settings.courant * particles.spacing / wave_speed);
         let nr = particles.real.len();
         let nv = particles.virt.len();
         let half = Half {
@@ -369,7 +397,12 @@ impl<T: Real, const D: usize> Solver<T, D> {
 
     fn reset_energy(&mut self) {
         let t = self.time;
-        Self::impose(&self.constraints, &mut self.function_values, &mut self.state, t);
+        Self::impose(
+            &self.constraints,
+            &mut self.function_values,
+            &mut self.state,
+            t,
+        );
         let (k, e) = self.kinetic_elastic(&self.state);
         self.energy = EnergyAccount {
             kinetic: k,
@@ -461,8 +494,12 @@ impl<T: Real, const D: usize> Solver<T, D> {
         let rho = self.material.density;
         let vol = &self.particles.real.volumes;
         let el = &self.material.elastic;
-        let k = det_sum(vol.len(), |i| (T::of(0.5) * rho * vol[i] * st.velocity[i].norm_squared()).to_f64());
-        let e = det_sum(vol.len(), |i| (vol[i] * el.energy_density(&st.stress[i])).to_f64());
+        let k = det_sum(vol.len(), |i| {
+            (T::of(0.5) * rho * vol[i] * st.velocity[i].norm_squared()).to_f64()
+        });
+        let e = det_sum(vol.len(), |i| {
+            (vol[i] * el.energy_density(&st.stress[i])).to_f64()
+        });
         (k, e)
     }
 
@@ -500,12 +537,16 @@ impl<T: Real, const D: usize> Solver<T, D> {
         // Sources at the real particles at t^n.
         if let Some(vp) = &vp {
             let state = &self.state;
-            (self.real_source.par_iter_mut(), self.real_eq_rate.par_iter_mut())
+            (
+                self.real_source.par_iter_mut(),
+                self.real_eq_rate.par_iter_mut(),
+            )
                 .into_par_iter()
                 .enumerate()
                 .with_min_len(256)
                 .for_each(|(i, (s, r))| {
-                    let (src, rate, _) = plastic_source(vp, &mat, st, &state.stress[i], state.eq_vp_strain[i]);
+                    let (src, rate, _) =
+                        plastic_source(vp, &mat, st, &state.stress[i], state.eq_vp_strain[i]);
                     *s = src;
                     *r = rate;
                 });
@@ -594,7 +635,8 @@ impl<T: Real, const D: usize> Solver<T, D> {
                         div += stress_dot(&h.stress[j], g);
                     }
                     *nv = state.velocity[i] + div * (rho_inv * dt);
-                    let mut sig = state.stress[i] + st.stress_rate(&mat.elastic, &strain_rate(&l)) * dt;
+                    let mut sig =
+                        state.stress[i] + st.stress_rate(&mat.elastic, &strain_rate(&l)) * dt;
                     let mut eq = state.eq_vp_strain[i];
                     if plastic {
                         let mut src = Sym3::<T>::zeros();
@@ -614,7 +656,12 @@ impl<T: Real, const D: usize> Solver<T, D> {
         }
 
         let t_new = self.time + dt.to_f64();
-        Self::impose(&self.constraints, &mut self.function_values, &mut self.next, t_new);
+        Self::impose(
+            &self.constraints,
+            &mut self.function_values,
+            &mut self.next,
+            t_new,
+        );
         {
             let v0 = &self.state.velocity;
             let u0 = &self.state.displacement;
@@ -680,13 +727,19 @@ impl<T: Real, const D: usize> Solver<T, D> {
             .iter()
             .enumerate()
             .map(|(i, v)| (i, v.norm().to_f64()))
-            .fold((0, f64::NEG_INFINITY), |a, b| if !(b.1 <= a.1) { b } else { a });
+            .fold(
+                (0, f64::NEG_INFINITY),
+                |a, b| if !(b.1 <= a.1) { b } else { a },
+            );
         Err(Instability {
             step: self.steps,
             time: self.time,
             kind,
             fastest: (fi, fv),
-            fastest_position: self.particles.real.positions[fi].iter().map(|x| x.to_f64()).collect(),
+            fastest_position: self.particles.real.positions[fi]
+                .iter()
+                .map(|x| x.to_f64())
+                .collect(),
             courant: (self.dt * self.wave_speed / self.particles.spacing).to_f64(),
             smoothing_ratio: self.settings.smoothing_ratio.to_f64(),
         })

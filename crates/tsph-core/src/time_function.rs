@@ -140,7 +140,19 @@ mod tests {
         assert_eq!(t.eval(0.5), 1.0);
         assert_eq!(t.eval(1.5), 1.0);
         assert_eq!(t.eval(9.0), 0.0);
-        assert!(TimeFunction::Table(vec![(1.0, 0.0), (1.0, 1.0)]).validate().is_err());
-        assert!(TimeFunction::Ramp { value: 1.0, rise: 0.0, end: 1.0 }.validate().is_err());
+        assert!(
+            TimeFunction::Table(vec![(1.0, 0.0), (1.0, 1.0)])
+                .validate()
+                .is_err()
+        );
+        assert!(
+            TimeFunction::Ramp {
+                value: 1.0,
+                rise: 0.0,
+                end: 1.0
+            }
+            .validate()
+            .is_err()
+        );
     }
 }

@@ -5,7 +5,9 @@ use crate::scene::*;
 use std::path::{Path, PathBuf};
 use tsph_core::tsph_kernels::nalgebra::SVector;
 use tsph_core::tsph_kernels::{Correction, Real};
-use tsph_core::tsph_materials::{IsotropicElastic, Material, Perzyna, StressState, VOIGT_NAMES, voigt_index};
+use tsph_core::tsph_materials::{
+    IsotropicElastic, Material, Perzyna, StressState, VOIGT_NAMES, voigt_index,
+};
 use tsph_core::*;
 
 /// A scene checked and converted for dimension `D`.
@@ -39,12 +41,22 @@ impl Ctx<'_> {
         if v > 0.0 && v.is_finite() {
             Ok(())
         } else {
-            Err(self.err(field, format!("{v} is not allowed: must be a finite number > 0 ({unit})")))
+            Err(self.err(
+                field,
+                format!("{v} is not allowed: must be a finite number > 0 ({unit})"),
+            ))
         }
     }
-    fn vector<T: Real, const D: usize>(&self, field: &str, v: &[f64]) -> Result<SVector<T, D>, SceneError> {
+    fn vector<T: Real, const D: usize>(
+        &self,
+        field: &str,
+        v: &[f64],
+    ) -> Result<SVector<T, D>, SceneError> {
         if v.len() != D {
-            return Err(self.err(field, format!("has {} entries; a {D}D scene needs {D}", v.len())));
+            return Err(self.err(
+                field,
+                format!("has {} entries; a {D}D scene needs {D}", v.len()),
+            ));
         }
         if let Some(x) = v.iter().find(|x| !x.is_finite()) {
             return Err(self.err(field, format!("{x} is not a finite coordinate")));
@@ -79,10 +91,10 @@ pub fn parse_quantity(name: &str, dim: usize) -> Result<Quantity, String> {
         return Ok(Quantity::Displacement(a));
     }
     if let Some(c) = name.strip_prefix("stress_") {
-        if let Some(k) = VOIGT_NAMES.iter().position(|n| *n == c) {
-            if stress_component_allowed(k, dim) {
-                return Ok(Quantity::Stress(k));
-            }
+        if let Some(k) = VOIGT_NAMES.iter().position(|n| *n == c)
+            && stress_component_allowed(k, dim)
+        {
+            return Ok(Quantity::Stress(k));
         }
         return Err(allowed());
     }
@@ -122,28 +134,53 @@ fn time_function(ctx: &Ctx, field: &str, f: &TimeFunctionSpec) -> Result<TimeFun
 
 /// Checks `scene` and converts it for dimension `D` (`scene.dimension` must
 /// equal `D`). `file` is used in messages.
-pub fn build<T: Real, const D: usize>(scene: &Scene, file: &Path) -> Result<Built<T, D>, SceneError> {
+pub fn build<T: Real, const D: usize>(
+    scene: &Scene,
+    file: &Path,
+) -> Result<Built<T, D>, SceneError> {
     let ctx = Ctx { file };
     if scene.dimension != D {
-        return Err(ctx.err("dimension", format!("{} does not match the solver dimension {D}", scene.dimension)));
+        return Err(ctx.err(
+            "dimension",
+            format!(
+                "{} does not match the solver dimension {D}",
+                scene.dimension
+            ),
+        ));
     }
     // Geometry.
     let Geometry::Lattice(lat) = &scene.geometry;
     let min = ctx.vector::<T, D>("geometry.lattice.min", &lat.min)?;
     let max = ctx.vector::<T, D>("geometry.lattice.max", &lat.max)?;
     if lat.real_counts.len() != D {
-        return Err(ctx.err("geometry.lattice.real_counts", format!("has {} entries; a {D}D scene needs {D}", lat.real_counts.len())));
+        return Err(ctx.err(
+            "geometry.lattice.real_counts",
+            format!(
+                "has {} entries; a {D}D scene needs {D}",
+                lat.real_counts.len()
+            ),
+        ));
     }
     let counts: [usize; D] = std::array::from_fn(|d| lat.real_counts[d]);
     if let Some(c) = counts.iter().find(|c| **c < 2 || **c > 100_000_000) {
-        return Err(ctx.err("geometry.lattice.real_counts", format!("{c} is not allowed: each count must lie in 2..=100000000")));
+        return Err(ctx.err(
+            "geometry.lattice.real_counts",
+            format!("{c} is not allowed: each count must lie in 2..=100000000"),
+        ));
     }
     for d in 0..D {
         if !(lat.max[d] > lat.min[d]) {
-            return Err(ctx.err("geometry.lattice.max", format!("entry {d} ({}) must be greater than min ({})", lat.max[d], lat.min[d])));
+            return Err(ctx.err(
+                "geometry.lattice.max",
+                format!(
+                    "entry {d} ({}) must be greater than min ({})",
+                    lat.max[d], lat.min[d]
+                ),
+            ));
         }
     }
-    let particles = Particles::lattice(min, max, counts).map_err(|e| ctx.err("geometry.lattice", e.to_string()))?;
+    let particles = Particles::lattice(min, max, counts)
+        .map_err(|e| ctx.err("geometry.lattice", e.to_string()))?;
 
     // Material.
     let m = &scene.material;
@@ -174,13 +211,22 @@ pub fn build<T: Real, const D: usize>(scene: &Scene, file: &Path) -> Result<Buil
             let f = "material.viscoplastic";
             ctx.positive(&format!("{f}.yield_stress"), p.yield_stress, "Pa")?;
             if !(p.fluidity >= 0.0 && p.fluidity.is_finite()) {
-                return Err(ctx.err(format!("{f}.fluidity"), format!("{} is not allowed: must be >= 0 (1/s)", p.fluidity)));
+                return Err(ctx.err(
+                    format!("{f}.fluidity"),
+                    format!("{} is not allowed: must be >= 0 (1/s)", p.fluidity),
+                ));
             }
             if !(p.exponent >= 0.0 && p.exponent.is_finite()) {
-                return Err(ctx.err(format!("{f}.exponent"), format!("{} is not allowed: must be >= 0", p.exponent)));
+                return Err(ctx.err(
+                    format!("{f}.exponent"),
+                    format!("{} is not allowed: must be >= 0", p.exponent),
+                ));
             }
             if !(p.yield_floor_ratio > 0.0 && p.yield_floor_ratio <= 1.0) {
-                return Err(ctx.err(format!("{f}.yield_floor_ratio"), format!("{} is not allowed: must lie in (0, 1]", p.yield_floor_ratio)));
+                return Err(ctx.err(
+                    format!("{f}.yield_floor_ratio"),
+                    format!("{} is not allowed: must lie in (0, 1]", p.yield_floor_ratio),
+                ));
             }
             if !p.hardening_modulus.is_finite() {
                 return Err(ctx.err(format!("{f}.hardening_modulus"), "must be finite (Pa)"));
@@ -213,26 +259,47 @@ pub fn build<T: Real, const D: usize>(scene: &Scene, file: &Path) -> Result<Buil
                 2 => "plane_strain, plane_stress",
                 _ => "three_d",
             };
-            return Err(ctx.err("stress_state", format!("{s:?} is not a {D}D stress state (allowed: {allowed})")));
+            return Err(ctx.err(
+                "stress_state",
+                format!("{s:?} is not a {D}D stress state (allowed: {allowed})"),
+            ));
         }
         (None, _) => unreachable!("D is 1, 2 or 3"),
     };
 
     // Discretisation.
     let dz = &scene.discretisation;
-    ctx.positive("discretisation.smoothing_ratio", dz.smoothing_ratio, "h/Δx, dimensionless")?;
+    ctx.positive(
+        "discretisation.smoothing_ratio",
+        dz.smoothing_ratio,
+        "h/Δx, dimensionless",
+    )?;
     if dz.smoothing_ratio > 10.0 {
-        return Err(ctx.err("discretisation.smoothing_ratio", format!("{} is not allowed: must lie in (0, 10]", dz.smoothing_ratio)));
+        return Err(ctx.err(
+            "discretisation.smoothing_ratio",
+            format!("{} is not allowed: must lie in (0, 10]", dz.smoothing_ratio),
+        ));
     }
-    ctx.positive("discretisation.support_factor", dz.support_factor, "dimensionless")?;
+    ctx.positive(
+        "discretisation.support_factor",
+        dz.support_factor,
+        "dimensionless",
+    )?;
     ctx.positive("discretisation.courant", dz.courant, "dimensionless")?;
     if dz.courant > 10.0 {
-        return Err(ctx.err("discretisation.courant", format!("{} is not allowed: must lie in (0, 10]", dz.courant)));
+        return Err(ctx.err(
+            "discretisation.courant",
+            format!("{} is not allowed: must lie in (0, 10]", dz.courant),
+        ));
     }
     if let Some(dt) = dz.time_step {
         ctx.positive("discretisation.time_step", dt, "s")?;
     }
-    ctx.positive("discretisation.energy_growth_limit", dz.energy_growth_limit, "dimensionless")?;
+    ctx.positive(
+        "discretisation.energy_growth_limit",
+        dz.energy_growth_limit,
+        "dimensionless",
+    )?;
     let settings = Settings {
         smoothing_ratio: T::of(dz.smoothing_ratio),
         support_factor: T::of(dz.support_factor),
@@ -249,7 +316,13 @@ pub fn build<T: Real, const D: usize>(scene: &Scene, file: &Path) -> Result<Buil
     // Time.
     ctx.positive("time.end", scene.time.end, "s")?;
     if scene.time.frames == 0 || scene.time.frames > 1_000_000 {
-        return Err(ctx.err("time.frames", format!("{} is not allowed: must lie in 1..=1000000", scene.time.frames)));
+        return Err(ctx.err(
+            "time.frames",
+            format!(
+                "{} is not allowed: must lie in 1..=1000000",
+                scene.time.frames
+            ),
+        ));
     }
     if scene.time.probe_every == 0 {
         return Err(ctx.err("time.probe_every", "0 is not allowed: must be >= 1"));
@@ -267,7 +340,12 @@ pub fn build<T: Real, const D: usize>(scene: &Scene, file: &Path) -> Result<Buil
                 max: bx.max.clone(),
             },
             (None, None, Some(ix)) => Selection::Indices(ix.clone()),
-            _ => return Err(ctx.err(format!("{f}.select"), "give exactly one of `side`, `box`, `indices`")),
+            _ => {
+                return Err(ctx.err(
+                    format!("{f}.select"),
+                    "give exactly one of `side`, `box`, `indices`",
+                ));
+            }
         };
         let mut conditions = Vec::new();
         for (ci, c) in b.conditions.iter().enumerate() {
@@ -276,7 +354,10 @@ pub fn build<T: Real, const D: usize>(scene: &Scene, file: &Path) -> Result<Buil
                 if a.index() < D {
                     Ok(a.index())
                 } else {
-                    Err(ctx.err(field.to_string(), format!("axis {a:?} does not exist in {D}D")))
+                    Err(ctx.err(
+                        field.to_string(),
+                        format!("axis {a:?} does not exist in {D}D"),
+                    ))
                 }
             };
             conditions.push(match c {
@@ -286,10 +367,14 @@ pub fn build<T: Real, const D: usize>(scene: &Scene, file: &Path) -> Result<Buil
                     function: time_function(&ctx, &format!("{cf}.velocity.value"), value)?,
                 },
                 ConditionSpec::TractionFree { normal } => Condition::TractionFree {
-                    normal: normal.map(|a| check_axis(a, &format!("{cf}.traction_free.normal"))).transpose()?,
+                    normal: normal
+                        .map(|a| check_axis(a, &format!("{cf}.traction_free.normal")))
+                        .transpose()?,
                 },
                 ConditionSpec::Symmetry { normal } => Condition::Symmetry {
-                    normal: normal.map(|a| check_axis(a, &format!("{cf}.symmetry.normal"))).transpose()?,
+                    normal: normal
+                        .map(|a| check_axis(a, &format!("{cf}.symmetry.normal")))
+                        .transpose()?,
                 },
             });
         }
@@ -300,20 +385,37 @@ pub fn build<T: Real, const D: usize>(scene: &Scene, file: &Path) -> Result<Buil
         });
     }
     // Resolve now so that selection errors carry the file name.
-    Constraints::compile(&boundaries, &particles).map_err(|e| ctx.err("boundaries", e.to_string()))?;
+    Constraints::compile(&boundaries, &particles)
+        .map_err(|e| ctx.err("boundaries", e.to_string()))?;
 
     // Probes.
     let mut probes = Vec::new();
     for (pi, p) in scene.probes.iter().enumerate() {
         let f = format!("probes.{pi}");
-        if probes.iter().any(|q: &Probe<T, D>| q.name == p.name) || p.name.is_empty() || p.name.contains([',', '\n', '"']) {
-            return Err(ctx.err(format!("{f}.name"), format!("`{}`: probe names must be unique, non-empty and free of commas and quotes", p.name)));
+        if probes.iter().any(|q: &Probe<T, D>| q.name == p.name)
+            || p.name.is_empty()
+            || p.name.contains([',', '\n', '"'])
+        {
+            return Err(ctx.err(
+                format!("{f}.name"),
+                format!(
+                    "`{}`: probe names must be unique, non-empty and free of commas and quotes",
+                    p.name
+                ),
+            ));
         }
-        let quantity = parse_quantity(&p.quantity, D).map_err(|m| ctx.err(format!("{f}.quantity"), m))?;
+        let quantity =
+            parse_quantity(&p.quantity, D).map_err(|m| ctx.err(format!("{f}.quantity"), m))?;
         let position = ctx.vector::<T, D>(&format!("{f}.position"), &p.position)?;
         for d in 0..D {
             if p.position[d] < lat.min[d] - 1e-12 || p.position[d] > lat.max[d] + 1e-12 {
-                return Err(ctx.err(format!("{f}.position"), format!("{:?} lies outside the body {:?} .. {:?}", p.position, lat.min, lat.max)));
+                return Err(ctx.err(
+                    format!("{f}.position"),
+                    format!(
+                        "{:?} lies outside the body {:?} .. {:?}",
+                        p.position, lat.min, lat.max
+                    ),
+                ));
             }
         }
         probes.push(Probe {

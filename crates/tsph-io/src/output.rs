@@ -51,7 +51,12 @@ pub fn frame_model<T: Real, const D: usize>(solver: &Solver<T, D>, title: &str) 
     let p = solver.particles();
     let st: &State<T, D> = solver.state();
     let n = p.real.len();
-    let points: Vec<f64> = p.real.positions.iter().flat_map(|x| pad3(x.as_slice())).collect();
+    let points: Vec<f64> = p
+        .real
+        .positions
+        .iter()
+        .flat_map(|x| pad3(x.as_slice()))
+        .collect();
     let vec3 = |f: &dyn Fn(usize) -> [f64; 3]| -> Vec<f64> { (0..n).flat_map(f).collect() };
     let velocity = vec3(&|i| pad3(st.velocity[i].as_slice()));
     let displacement = vec3(&|i| pad3(st.displacement[i].as_slice()));
@@ -92,9 +97,18 @@ pub fn frame_model<T: Real, const D: usize>(solver: &Solver<T, D>, title: &str) 
         }));
     }
     let scalars: [(&str, Vec<f64>); 3] = [
-        ("von_mises_stress", st.stress.iter().map(|s| von_mises(s).to_f64()).collect()),
-        ("eq_vp_strain", st.eq_vp_strain.iter().map(|x| x.to_f64()).collect()),
-        ("volume", p.real.volumes.iter().map(|x| x.to_f64()).collect()),
+        (
+            "von_mises_stress",
+            st.stress.iter().map(|s| von_mises(s).to_f64()).collect(),
+        ),
+        (
+            "eq_vp_strain",
+            st.eq_vp_strain.iter().map(|x| x.to_f64()).collect(),
+        ),
+        (
+            "volume",
+            p.real.volumes.iter().map(|x| x.to_f64()).collect(),
+        ),
     ];
     for (name, v) in scalars {
         attrs.push(Attribute::DataArray(DataArray {
@@ -162,7 +176,9 @@ impl Collection {
             "<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\" byte_order=\"LittleEndian\">\n  <Collection>\n",
         );
         for (t, f) in &self.entries {
-            s.push_str(&format!("    <DataSet timestep=\"{t:e}\" group=\"\" part=\"0\" file=\"{f}\"/>\n"));
+            s.push_str(&format!(
+                "    <DataSet timestep=\"{t:e}\" group=\"\" part=\"0\" file=\"{f}\"/>\n"
+            ));
         }
         s.push_str("  </Collection>\n</VTKFile>\n");
         s
@@ -202,10 +218,10 @@ pub fn existing_outputs(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
     if dir.is_dir() {
         for e in std::fs::read_dir(dir)? {
             let e = e?;
-            if let Some(n) = e.file_name().to_str() {
-                if is_run_output(n) {
-                    v.push(e.path());
-                }
+            if let Some(n) = e.file_name().to_str()
+                && is_run_output(n)
+            {
+                v.push(e.path());
             }
         }
     }

@@ -102,7 +102,9 @@ pub enum RunError {
         message: String,
     },
     /// The output folder holds an earlier run.
-    #[error("{dir} already holds the results of a run ({first} and {count} more files); choose another --out folder or pass --force to replace them")]
+    #[error(
+        "{dir} already holds the results of a run ({first} and {count} more files); choose another --out folder or pass --force to replace them"
+    )]
     OutputExists {
         /// The folder.
         dir: PathBuf,
@@ -120,10 +122,12 @@ pub enum RunError {
         message: String,
     },
     /// The run became unstable; outputs up to that point were written.
-    #[error("{instability} The outputs up to that step, including a last frame and summary.json, are in {dir}.")]
+    #[error(
+        "{instability} The outputs up to that step, including a last frame and summary.json, are in {dir}."
+    )]
     Unstable {
         /// The diagnosis.
-        instability: Instability,
+        instability: Box<Instability>,
         /// The output folder.
         dir: PathBuf,
         /// The summary written.
@@ -156,7 +160,11 @@ pub fn prepare_output(dir: &Path, force: bool) -> Result<(), RunError> {
         if !force {
             return Err(RunError::OutputExists {
                 dir: dir.to_path_buf(),
-                first: old[0].file_name().and_then(|s| s.to_str()).unwrap_or("?").to_string(),
+                first: old[0]
+                    .file_name()
+                    .and_then(|s| s.to_str())
+                    .unwrap_or("?")
+                    .to_string(),
                 count: old.len() - 1,
             });
         }
@@ -168,7 +176,13 @@ pub fn prepare_output(dir: &Path, force: bool) -> Result<(), RunError> {
 }
 
 /// Runs a parsed scene of any dimension into `out`.
-pub fn run_scene(scene: &Scene, file: &Path, out: &Path, opts: &RunOptions, progress: &mut ProgressFn) -> Result<Summary, RunError> {
+pub fn run_scene(
+    scene: &Scene,
+    file: &Path,
+    out: &Path,
+    opts: &RunOptions,
+    progress: &mut ProgressFn,
+) -> Result<Summary, RunError> {
     match scene.dimension {
         1 => run::<f64, 1>(scene, file, out, opts, progress),
         2 => run::<f64, 2>(scene, file, out, opts, progress),
@@ -183,7 +197,10 @@ pub fn run_scene(scene: &Scene, file: &Path, out: &Path, opts: &RunOptions, prog
 }
 
 /// Builds the solver (operators included) for a checked setup.
-pub fn prepare_solver<T: Real, const D: usize>(setup: tsph_core::Setup<T, D>, file: &Path) -> Result<Solver<T, D>, RunError> {
+pub fn prepare_solver<T: Real, const D: usize>(
+    setup: tsph_core::Setup<T, D>,
+    file: &Path,
+) -> Result<Solver<T, D>, RunError> {
     Solver::new(setup).map_err(|e| RunError::Setup {
         file: file.to_path_buf(),
         message: e.to_string(),
@@ -197,7 +214,13 @@ pub fn prepare_solver<T: Real, const D: usize>(setup: tsph_core::Setup<T, D>, fi
 /// and the collection are written atomically as the run goes; the CSV
 /// histories are flushed at each frame. On instability a last frame and
 /// the summary are written, then [`RunError::Unstable`] is returned.
-pub fn run<T: Real, const D: usize>(scene: &Scene, file: &Path, out: &Path, opts: &RunOptions, progress: &mut ProgressFn) -> Result<Summary, RunError> {
+pub fn run<T: Real, const D: usize>(
+    scene: &Scene,
+    file: &Path,
+    out: &Path,
+    opts: &RunOptions,
+    progress: &mut ProgressFn,
+) -> Result<Summary, RunError> {
     let Built {
         setup,
         probes,
@@ -219,21 +242,52 @@ pub fn run<T: Real, const D: usize>(scene: &Scene, file: &Path, out: &Path, opts
     let mut collection = Collection::default();
     let probe_path = out.join("probes.csv");
     let energy_path = out.join("energy.csv");
-    let mut probe_csv = BufWriter::new(std::fs::File::create(&probe_path).map_err(out_err(&probe_path))?);
-    let mut energy_csv = BufWriter::new(std::fs::File::create(&energy_path).map_err(out_err(&energy_path))?);
+    let mut probe_csv =
+        BufWriter::new(std::fs::File::create(&probe_path).map_err(out_err(&probe_path))?);
+    let mut energy_csv =
+        BufWriter::new(std::fs::File::create(&energy_path).map_err(out_err(&energy_path))?);
     let header: Vec<&str> = probes.probes().iter().map(|p| p.name.as_str()).collect();
-    writeln!(probe_csv, "t{}{}", if header.is_empty() { "" } else { "," }, header.join(",")).map_err(out_err(&probe_path))?;
-    writeln!(energy_csv, "t,external_work,kinetic,elastic,dissipated,residual").map_err(out_err(&energy_path))?;
+    writeln!(
+        probe_csv,
+        "t{}{}",
+        if header.is_empty() { "" } else { "," },
+        header.join(",")
+    )
+    .map_err(out_err(&probe_path))?;
+    writeln!(
+        energy_csv,
+        "t,external_work,kinetic,elastic,dissipated,residual"
+    )
+    .map_err(out_err(&energy_path))?;
     let mut values = Vec::with_capacity(header.len());
-    let mut record = |solver: &Solver<T, D>, probes: &mut Probes<T, D>, pcsv: &mut BufWriter<std::fs::File>, ecsv: &mut BufWriter<std::fs::File>| -> Result<(), RunError> {
+    let mut record = |solver: &Solver<T, D>,
+                      probes: &mut Probes<T, D>,
+                      pcsv: &mut BufWriter<std::fs::File>,
+                      ecsv: &mut BufWriter<std::fs::File>|
+     -> Result<(), RunError> {
         probes.sample(solver, &mut values);
-        pcsv.write_all(csv_row(solver.time(), &values).as_bytes()).map_err(out_err(&probe_path))?;
+        pcsv.write_all(csv_row(solver.time(), &values).as_bytes())
+            .map_err(out_err(&probe_path))?;
         let e = solver.energy();
-        ecsv.write_all(csv_row(solver.time(), &[e.external_work, e.kinetic, e.elastic, e.dissipated, e.residual()]).as_bytes())
-            .map_err(out_err(&energy_path))?;
+        ecsv.write_all(
+            csv_row(
+                solver.time(),
+                &[
+                    e.external_work,
+                    e.kinetic,
+                    e.elastic,
+                    e.dissipated,
+                    e.residual(),
+                ],
+            )
+            .as_bytes(),
+        )
+        .map_err(out_err(&energy_path))?;
         Ok(())
     };
-    let write_frame = |solver: &Solver<T, D>, collection: &mut Collection| -> Result<(), RunError> {
+    let write_frame = |solver: &Solver<T, D>,
+                       collection: &mut Collection|
+     -> Result<(), RunError> {
         let name = frame_name(collection.len());
         let path = out.join(&name);
         let bytes = vtu_bytes(frame_model(solver, &scene.name)).map_err(|e| RunError::Output {
@@ -257,7 +311,7 @@ pub fn run<T: Real, const D: usize>(scene: &Scene, file: &Path, out: &Path, opts
             break;
         }
         let last = k == total;
-        if k % probe_every as u64 == 0 || last {
+        if k.is_multiple_of(probe_every as u64) || last {
             record(&solver, &mut probes, &mut probe_csv, &mut energy_csv)?;
         }
         let due = solver.time() >= next_frame as f64 * frame_dt - 1e-9 * solver.dt().to_f64();
@@ -282,7 +336,12 @@ pub fn run<T: Real, const D: usize>(scene: &Scene, file: &Path, out: &Path, opts
     let summary = Summary {
         scene: scene.name.clone(),
         scene_file: file.display().to_string(),
-        status: if failure.is_some() { "unstable" } else { "completed" }.into(),
+        status: if failure.is_some() {
+            "unstable"
+        } else {
+            "completed"
+        }
+        .into(),
         diagnosis: failure.as_ref().map(|e| e.to_string()),
         dimension: D,
         real_particles: p.real.len(),
@@ -297,7 +356,11 @@ pub fn run<T: Real, const D: usize>(scene: &Scene, file: &Path, out: &Path, opts
         frames: collection.len(),
         threads: rayon::current_num_threads(),
         wall_time_s: wall,
-        particle_steps_per_s: if wall > 0.0 { p.real.len() as f64 * solver.steps() as f64 / wall } else { 0.0 },
+        particle_steps_per_s: if wall > 0.0 {
+            p.real.len() as f64 * solver.steps() as f64 / wall
+        } else {
+            0.0
+        },
         energy: solver.energy().into(),
     };
     let sp = out.join("summary.json");
@@ -308,7 +371,7 @@ pub fn run<T: Real, const D: usize>(scene: &Scene, file: &Path, out: &Path, opts
     write_atomic(&sp, text.as_bytes()).map_err(out_err(&sp))?;
     match failure {
         Some(instability) => Err(RunError::Unstable {
-            instability,
+            instability: Box::new(instability),
             dir: out.to_path_buf(),
             summary: Box::new(summary),
         }),
@@ -319,7 +382,13 @@ pub fn run<T: Real, const D: usize>(scene: &Scene, file: &Path, out: &Path, opts
 fn sanitize(name: &str) -> String {
     let s: String = name
         .chars()
-        .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' })
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
         .collect();
     if s.is_empty() { "run".into() } else { s }
 }

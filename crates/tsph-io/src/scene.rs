@@ -384,7 +384,8 @@ pub fn parse(text: &str, path: &Path, overrides: &[String]) -> Result<Scene, Sce
         field,
         message,
     };
-    let mut value: serde_json::Value = serde_json::from_str(text).map_err(|e| perr(String::new(), format!("invalid JSON: {e}")))?;
+    let mut value: serde_json::Value = serde_json::from_str(text)
+        .map_err(|e| perr(String::new(), format!("invalid JSON: {e}")))?;
     for o in overrides {
         apply_override(&mut value, o)?;
     }
@@ -401,8 +402,11 @@ pub fn parse(text: &str, path: &Path, overrides: &[String]) -> Result<Scene, Sce
 /// missing object key is created, so optional fields can be set.
 pub fn apply_override(doc: &mut serde_json::Value, spec: &str) -> Result<(), SceneError> {
     let bad = |m: &str| SceneError::Override(spec.to_string(), m.to_string());
-    let (path, raw) = spec.split_once('=').ok_or_else(|| bad("expected PATH=VALUE"))?;
-    let value: serde_json::Value = serde_json::from_str(raw).unwrap_or_else(|_| serde_json::Value::String(raw.to_string()));
+    let (path, raw) = spec
+        .split_once('=')
+        .ok_or_else(|| bad("expected PATH=VALUE"))?;
+    let value: serde_json::Value =
+        serde_json::from_str(raw).unwrap_or_else(|_| serde_json::Value::String(raw.to_string()));
     let mut cur = doc;
     let segs: Vec<&str> = path.split('.').collect();
     if segs.iter().any(|s| s.is_empty()) {
@@ -416,19 +420,28 @@ pub fn apply_override(doc: &mut serde_json::Value, spec: &str) -> Result<(), Sce
                     map.insert(seg.to_string(), value);
                     return Ok(());
                 }
-                map.entry(seg.to_string()).or_insert_with(|| serde_json::Value::Object(Default::default()))
+                map.entry(seg.to_string())
+                    .or_insert_with(|| serde_json::Value::Object(Default::default()))
             }
             serde_json::Value::Array(arr) => {
-                let i: usize = seg.parse().map_err(|_| bad(&format!("`{seg}` is not an array index")))?;
+                let i: usize = seg
+                    .parse()
+                    .map_err(|_| bad(&format!("`{seg}` is not an array index")))?;
                 let len = arr.len();
-                let slot = arr.get_mut(i).ok_or_else(|| bad(&format!("index {i} out of range (length {len})")))?;
+                let slot = arr
+                    .get_mut(i)
+                    .ok_or_else(|| bad(&format!("index {i} out of range (length {len})")))?;
                 if last {
                     *slot = value;
                     return Ok(());
                 }
                 slot
             }
-            _ => return Err(bad(&format!("`{seg}` is inside a value that is neither an object nor an array"))),
+            _ => {
+                return Err(bad(&format!(
+                    "`{seg}` is inside a value that is neither an object nor an array"
+                )));
+            }
         };
     }
     Err(bad("empty path"))

@@ -26,7 +26,10 @@ impl<T: Real, const D: usize> CubicBSpline<T, D> {
     /// If `D` is not 1, 2 or 3, or `h` is not positive and finite (callers
     /// validate user input before; a non-positive `h` is a programming error).
     pub fn new(h: T) -> Self {
-        assert!(h > T::zero() && h.is_finite(), "smoothing length must be > 0");
+        assert!(
+            h > T::zero() && h.is_finite(),
+            "smoothing length must be > 0"
+        );
         let pi = T::pi();
         let norm = match D {
             1 => T::one() / h,
@@ -130,7 +133,10 @@ mod tests {
             let r = i as f64 * 0.01;
             let eps = 1e-6;
             let fd = (k.value(r + eps) - k.value(r - eps)) / (2.0 * eps);
-            assert!((fd - k.derivative(r)).abs() < 1e-6 * (1.0 + fd.abs()), "r = {r}");
+            assert!(
+                (fd - k.derivative(r)).abs() < 1e-6 * (1.0 + fd.abs()),
+                "r = {r}"
+            );
         }
     }
 

@@ -152,9 +152,13 @@ mod tests {
         let mut pts = Vec::new();
         let mut s = 12345u64;
         for _ in 0..500 {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             let a = (s >> 11) as f64 / (1u64 << 53) as f64;
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             let b = (s >> 11) as f64 / (1u64 << 53) as f64;
             pts.push(SVector::<f64, 2>::new(a * 3.0, b));
         }

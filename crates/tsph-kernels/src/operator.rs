@@ -224,7 +224,9 @@ impl<T: Real, const D: usize> Operator<T, D> {
                             .zip(&vol)
                             .fold(SVector::<T, D>::zeros(), |s, (g, v)| s + g * *v);
                         let a: Vec<SVector<T, D>> = if settings.correction == Correction::Complete {
-                            (0..nb.len()).map(|k| dw[k] - dsum * (w[k] / shep)).collect()
+                            (0..nb.len())
+                                .map(|k| dw[k] - dsum * (w[k] / shep))
+                                .collect()
                         } else {
                             dw.clone()
                         };
@@ -233,11 +235,12 @@ impl<T: Real, const D: usize> Operator<T, D> {
                             let dx = source_positions[nb[k] as usize] - x;
                             m += a[k] * dx.transpose() * vol[k];
                         }
-                        let l = try_inverse(&m).ok_or_else(|| OperatorError::SingularCorrection {
-                            target: i,
-                            position: pos(),
-                            neighbours: nb.len(),
-                        })?;
+                        let l =
+                            try_inverse(&m).ok_or_else(|| OperatorError::SingularCorrection {
+                                target: i,
+                                position: pos(),
+                                neighbours: nb.len(),
+                            })?;
                         for k in 0..nb.len() {
                             weights.push(w[k] * vol[k] / shep);
                             grads.push(l * a[k] * vol[k]);

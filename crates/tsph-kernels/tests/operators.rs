@@ -59,12 +59,24 @@ fn check_exact<const D: usize>(
     op.gradient(&f, &mut gi);
     let scale = a.abs() + b.norm();
     for (i, x) in tgt.iter().enumerate() {
-        prop_assert!((pu[i] - 1.0).abs() <= 1e-12, "partition of unity at target {i}: {}", pu[i]);
+        prop_assert!(
+            (pu[i] - 1.0).abs() <= 1e-12,
+            "partition of unity at target {i}: {}",
+            pu[i]
+        );
         // interpolation reproduces constants only: test it on a = const
         let mut gc = vec![SVector::<f64, D>::zeros(); tgt.len()];
         op.gradient(&ones, &mut gc);
-        prop_assert!(gc[i].norm() * h <= 1e-12, "gradient of a constant at target {i}: {}", gc[i]);
-        prop_assert!((gi[i] - b).norm() <= 1e-12 * scale, "gradient of a linear field at target {i} {x:?}: {} vs {b}", gi[i]);
+        prop_assert!(
+            gc[i].norm() * h <= 1e-12,
+            "gradient of a constant at target {i}: {}",
+            gc[i]
+        );
+        prop_assert!(
+            (gi[i] - b).norm() <= 1e-12 * scale,
+            "gradient of a linear field at target {i} {x:?}: {} vs {b}",
+            gi[i]
+        );
         let _ = fi[i];
     }
     Ok(())
@@ -133,7 +145,9 @@ fn corrected_3d_operators_are_exact_at_corners() {
             for i in 0..n {
                 real.push(SVector::<f64, 3>::new(i as f64, j as f64, k as f64) * dx);
                 if i + 1 < n && j + 1 < n && k + 1 < n {
-                    virt.push(SVector::<f64, 3>::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5) * dx);
+                    virt.push(
+                        SVector::<f64, 3>::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5) * dx,
+                    );
                 }
             }
         }
@@ -159,7 +173,13 @@ fn incomplete_correction_fails_at_the_bar_ends() {
     };
     let f: Vec<f64> = real.iter().map(|x| 2.0 + 3.0 * x[0]).collect();
     let mut g = vec![SVector::<f64, 1>::zeros(); virt.len()];
-    let partial = Operator::build(&real, &rvol, &virt, &settings(Correction::GradientMatrixOnly)).unwrap();
+    let partial = Operator::build(
+        &real,
+        &rvol,
+        &virt,
+        &settings(Correction::GradientMatrixOnly),
+    )
+    .unwrap();
     partial.gradient(&f, &mut g);
     assert!((g[24][0] - 3.0).abs() < 1e-10, "interior is exact");
     assert!((g[0][0] - 3.0).abs() > 0.1, "end is not: {}", g[0][0]);

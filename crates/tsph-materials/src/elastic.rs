@@ -42,7 +42,11 @@ impl<T: Real> IsotropicElastic<T> {
     /// From the Lamé constants `λ` and `G` (Pa).
     pub fn from_lame(lambda: T, shear: T) -> Result<Self, ElasticError> {
         if !(shear > T::zero()) || !(lambda + shear > T::zero()) {
-            return Err(ElasticError::Moduli(format!("λ = {}, G = {}", lambda.to_f64(), shear.to_f64())));
+            return Err(ElasticError::Moduli(format!(
+                "λ = {}, G = {}",
+                lambda.to_f64(),
+                shear.to_f64()
+            )));
         }
         let e = shear * (T::of(3.0) * lambda + T::of(2.0) * shear) / (lambda + shear);
         let nu = lambda / (T::of(2.0) * (lambda + shear));
@@ -52,10 +56,15 @@ impl<T: Real> IsotropicElastic<T> {
     /// From the bulk modulus `K` and the shear modulus `G` (Pa).
     pub fn from_bulk_shear(bulk: T, shear: T) -> Result<Self, ElasticError> {
         if !(bulk > T::zero()) || !(shear > T::zero()) {
-            return Err(ElasticError::Moduli(format!("K = {}, G = {}", bulk.to_f64(), shear.to_f64())));
+            return Err(ElasticError::Moduli(format!(
+                "K = {}, G = {}",
+                bulk.to_f64(),
+                shear.to_f64()
+            )));
         }
         let e = T::of(9.0) * bulk * shear / (T::of(3.0) * bulk + shear);
-        let nu = (T::of(3.0) * bulk - T::of(2.0) * shear) / (T::of(2.0) * (T::of(3.0) * bulk + shear));
+        let nu =
+            (T::of(3.0) * bulk - T::of(2.0) * shear) / (T::of(2.0) * (T::of(3.0) * bulk + shear));
         Self::new(e, nu)
     }
 
@@ -168,7 +177,9 @@ impl StressState {
     pub fn wave_speed<T: Real>(&self, el: &IsotropicElastic<T>, rho: T) -> T {
         let m = match self {
             StressState::UniaxialStress => el.youngs_modulus,
-            StressState::PlaneStress => el.youngs_modulus / (T::one() - el.poisson_ratio * el.poisson_ratio),
+            StressState::PlaneStress => {
+                el.youngs_modulus / (T::one() - el.poisson_ratio * el.poisson_ratio)
+            }
             StressState::PlaneStrain | StressState::ThreeD => el.constrained_modulus(),
         };
         (m / rho).sqrt()

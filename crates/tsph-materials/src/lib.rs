@@ -24,7 +24,6 @@ pub use elastic::{ElasticError, IsotropicElastic, StressState};
 pub use perzyna::{Flow, Perzyna, PerzynaError};
 pub use tensor::{Sym3, VOIGT_NAMES, contract, deviator, trace, voigt_index, von_mises};
 
-
 /// A homogeneous material: density, isotropic elasticity and, if the scene
 /// requires it, Perzyna viscoplasticity (`None` = purely elastic, and the
 /// solver then skips every source-term computation).

@@ -62,8 +62,19 @@ pub struct Flow<T> {
 
 impl<T: Real> Perzyna<T> {
     /// Validated constructor with the default floor ratio 0.1.
-    pub fn new(yield_stress: T, hardening_modulus: T, fluidity: T, exponent: T) -> Result<Self, PerzynaError> {
-        Self::with_floor(yield_stress, hardening_modulus, fluidity, exponent, T::of(0.1))
+    pub fn new(
+        yield_stress: T,
+        hardening_modulus: T,
+        fluidity: T,
+        exponent: T,
+    ) -> Result<Self, PerzynaError> {
+        Self::with_floor(
+            yield_stress,
+            hardening_modulus,
+            fluidity,
+            exponent,
+            T::of(0.1),
+        )
     }
 
     /// Validated constructor with an explicit floor ratio `r ∈ (0, 1]`.
@@ -101,7 +112,8 @@ impl<T: Real> Perzyna<T> {
     /// The current yield stress `F0(ε̄vp)` (Pa), floor included.
     #[inline]
     pub fn current_yield(&self, eq_strain: T) -> T {
-        (self.yield_stress + self.hardening_modulus * eq_strain).max(self.floor_ratio * self.yield_stress)
+        (self.yield_stress + self.hardening_modulus * eq_strain)
+            .max(self.floor_ratio * self.yield_stress)
     }
 
     /// The overstress function `φ = ⟨(F − F0)/F0⟩^N` (dimensionless), with

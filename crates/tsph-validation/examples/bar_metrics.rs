@@ -14,7 +14,9 @@ fn main() -> anyhow::Result<()> {
             counts.push(a.parse::<usize>()?);
         }
     }
-    println!("n,e,plateau_mean/2rcv0,plateau_max_dev,arrival-t0 (dx/c),overshoot,rise_time*c/dx,residual@t0");
+    println!(
+        "n,e,plateau_mean/2rcv0,plateau_max_dev,arrival-t0 (dx/c),overshoot,rise_time*c/dx,residual@t0"
+    );
     for n in counts {
         let mut o = sets.clone();
         o.push(format!("geometry.lattice.real_counts=[{n}]"));

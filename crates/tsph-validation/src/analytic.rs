@@ -27,7 +27,11 @@ impl Bar {
     pub fn from_scene(s: &Scene) -> anyhow::Result<Self> {
         anyhow::ensure!(s.dimension == 1, "not a 1D scene");
         let Geometry::Lattice(l) = &s.geometry;
-        let e = s.material.elastic.youngs_modulus.ok_or_else(|| anyhow::anyhow!("needs youngs_modulus"))?;
+        let e = s
+            .material
+            .elastic
+            .youngs_modulus
+            .ok_or_else(|| anyhow::anyhow!("needs youngs_modulus"))?;
         let mut drive = None;
         for b in &s.boundaries {
             for c in &b.conditions {
@@ -37,7 +41,10 @@ impl Bar {
                 } = c
                 {
                     anyhow::ensure!(*start == 0.0, "the step must start at t = 0");
-                    drive = Some((*value, end.ok_or_else(|| anyhow::anyhow!("the step needs an end"))?));
+                    drive = Some((
+                        *value,
+                        end.ok_or_else(|| anyhow::anyhow!("the step needs an end"))?,
+                    ));
                 }
             }
         }
@@ -82,7 +89,9 @@ impl Bar {
     /// stays above yield until `tr`.
     pub fn eq25_applies(&self) -> bool {
         let inc = 0.5 * self.reflected();
-        inc <= self.yield_stress && self.yield_stress < 2.0 * inc && self.magnitude(self.tr() - 1e-12) > self.yield_stress
+        inc <= self.yield_stress
+            && self.yield_stress < 2.0 * inc
+            && self.magnitude(self.tr() - 1e-12) > self.yield_stress
     }
 
     /// `|σ(L, t)|` (Pa) on `t0 < t < tr` (eq. 25):

@@ -25,7 +25,12 @@ pub struct BarRun {
 
 /// Loads `scene` with `overrides`, runs it to `end` (s) and records the
 /// probe named `probe` every step.
-pub fn run_bar(scene: &Path, overrides: &[String], probe: &str, end: f64) -> anyhow::Result<BarRun> {
+pub fn run_bar(
+    scene: &Path,
+    overrides: &[String],
+    probe: &str,
+    end: f64,
+) -> anyhow::Result<BarRun> {
     let sc: Scene = load(scene, overrides)?;
     let bar = Bar::from_scene(&sc)?;
     let built = build::<f64, 1>(&sc, scene)?;
@@ -59,7 +64,11 @@ pub fn run_bar(scene: &Path, overrides: &[String], probe: &str, end: f64) -> any
 
 /// Mean of `f(t, |σ|)` over the samples with `a < t < b`.
 fn mean_over(h: &History, a: f64, b: f64, f: impl Fn(f64, f64) -> f64) -> f64 {
-    let v: Vec<f64> = h.iter().filter(|(t, _)| *t > a && *t < b).map(|(t, s)| f(*t, s.abs())).collect();
+    let v: Vec<f64> = h
+        .iter()
+        .filter(|(t, _)| *t > a && *t < b)
+        .map(|(t, s)| f(*t, s.abs()))
+        .collect();
     v.iter().sum::<f64>() / v.len() as f64
 }
 
@@ -68,7 +77,9 @@ impl BarRun {
     /// `| |σ(L,t)| − σ_exact(t) |`, divided by `2 ρ c v0`.
     pub fn error(&self) -> f64 {
         let b = &self.bar;
-        mean_over(&self.stress, b.t0(), b.tr(), |t, s| (s - b.magnitude(t)).abs()) / b.reflected()
+        mean_over(&self.stress, b.t0(), b.tr(), |t, s| {
+            (s - b.magnitude(t)).abs()
+        }) / b.reflected()
     }
 
     /// The largest relative deviation from the analytic line over the
@@ -117,7 +128,13 @@ impl BarRun {
     /// value at `t0` (s); times `c` gives the front width.
     pub fn rise_time(&self) -> f64 {
         let s0 = self.bar.magnitude(self.bar.t0());
-        let cross = |level: f64| self.stress.iter().find(|(_, s)| s.abs() >= level * s0).map(|p| p.0).unwrap_or(f64::NAN);
+        let cross = |level: f64| {
+            self.stress
+                .iter()
+                .find(|(_, s)| s.abs() >= level * s0)
+                .map(|p| p.0)
+                .unwrap_or(f64::NAN)
+        };
         cross(0.9) - cross(0.1)
     }
 

@@ -43,7 +43,10 @@ fn viscoplastic_bar_at_the_papers_resolution() {
 
 #[test]
 fn viscoplastic_bar_converges_under_refinement() {
-    let es: Vec<f64> = [50, 100, 200, 400].iter().map(|&n| run("bar-1d.json", n, &[]).error()).collect();
+    let es: Vec<f64> = [50, 100, 200, 400]
+        .iter()
+        .map(|&n| run("bar-1d.json", n, &[]).error())
+        .collect();
     eprintln!("bar-1d e at 50/100/200/400: {es:.4?}");
     for w in es.windows(2) {
         assert!(w[1] < w[0], "e must decrease under refinement: {es:?}");
@@ -66,7 +69,11 @@ fn another_parameter_set_meets_the_same_bounds() {
     assert!((r.bar.t0() - 1.5 / (2e8f64 / 2500.0).sqrt()).abs() < 1e-12);
     assert!(r.error() <= 0.15, "e = {}", r.error());
     let r = run("bar-1d.json", 200, OTHER);
-    assert!(r.plateau_max_deviation() <= 0.02, "{}", r.plateau_max_deviation());
+    assert!(
+        r.plateau_max_deviation() <= 0.02,
+        "{}",
+        r.plateau_max_deviation()
+    );
 }
 
 /// The checks are not blind: a solver whose relaxation rate differs from
@@ -77,8 +84,16 @@ fn another_parameter_set_meets_the_same_bounds() {
 fn the_bar_checks_fail_when_the_physics_breaks() {
     let mut r = run("bar-1d.json", 200, &["material.viscoplastic.fluidity=1.6"]);
     r.bar.fluidity = 1.0;
-    assert!(r.plateau_max_deviation() > 0.02, "{}", r.plateau_max_deviation());
-    let r = run("bar-1d.json", 50, &["discretisation.correction=gradient_matrix_only"]);
+    assert!(
+        r.plateau_max_deviation() > 0.02,
+        "{}",
+        r.plateau_max_deviation()
+    );
+    let r = run(
+        "bar-1d.json",
+        50,
+        &["discretisation.correction=gradient_matrix_only"],
+    );
     assert!(r.error() > 0.15, "{}", r.error());
 }
 
@@ -101,7 +116,10 @@ fn elastic_bar_plateau_arrival_and_overshoot() {
         if n == 50 {
             assert!((r.plateau_mean() / b.reflected() - 1.0).abs() <= 0.01);
         }
-        assert!(lag.abs() <= 5.0 * r.spacing / c, "arrival lag {lag} s at {n}");
+        assert!(
+            lag.abs() <= 5.0 * r.spacing / c,
+            "arrival lag {lag} s at {n}"
+        );
         // The front of a second-order scheme overshoots (Gibbs); measured
         // 6–19 % from 50 to 400 particles. 25 % flags a change of scheme.
         assert!(over < 0.25, "overshoot {over} at {n}");
@@ -133,7 +151,10 @@ fn elastic_bar_energy_residual_is_small_and_falls() {
 #[test]
 fn results_do_not_depend_on_the_number_of_threads() {
     let go = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("pool");
         pool.install(|| run("bar-1d.json", 5000, &["time.end=2e-4"]).stress)
     };
     let a = go(1);

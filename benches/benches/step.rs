@@ -1,0 +1,43 @@
+//! Throughput of the time step (particle-steps per second) and cost of
+//! building the operators, in 1D and 2D.
+
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use tsph_benches::{bar, block};
+use tsph_core::Solver;
+
+fn steps(c: &mut Criterion) {
+    let mut g = c.benchmark_group("step");
+    for n in [10_000usize, 100_000] {
+        let mut s = Solver::new(bar(n)).expect("solver");
+        g.throughput(Throughput::Elements(n as u64));
+        g.bench_with_input(BenchmarkId::new("bar_1d_viscoplastic", n), &n, |b, _| {
+            b.iter(|| s.step().expect("stable"))
+        });
+    }
+    for (nx, ny, plastic) in [(101usize, 201usize, false), (101, 201, true)] {
+        let mut s = Solver::new(block(nx, ny, plastic)).expect("solver");
+        let n = (nx * ny) as u64;
+        g.throughput(Throughput::Elements(n));
+        let name = if plastic {
+            "block_2d_viscoplastic"
+        } else {
+            "block_2d_elastic"
+        };
+        g.bench_with_input(BenchmarkId::new(name, n), &n, |b, _| {
+            b.iter(|| s.step().expect("stable"))
+        });
+    }
+    g.finish();
+}
+
+fn build(c: &mut Criterion) {
+    let mut g = c.benchmark_group("build");
+    g.sample_size(10);
+    g.bench_function("operators_2d_101x201", |b| {
+        b.iter(|| Solver::new(block(101, 201, false)).expect("solver"))
+    });
+    g.finish();
+}
+
+criterion_group!(benches, steps, build);
+criterion_main!(benches);
