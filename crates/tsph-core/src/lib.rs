@@ -20,12 +20,13 @@ mod energy;
 mod geometry;
 mod probe;
 mod solver;
+pub mod stability;
 mod time_function;
 
 pub use boundary::{BoundaryError, BoundaryGroup, Condition, Constraints, Selection};
 pub use energy::EnergyAccount;
 pub use geometry::{Face, GeometryError, ParticleSet, Particles, SIDE_NAMES};
-pub use probe::{Probe, Probes, Quantity, Sampling};
+pub use probe::{Probe, Probes, Quantity, Sampling, carried_components};
 pub use solver::{Instability, InstabilityKind, Settings, Setup, SetupError, Solver, State};
 pub use time_function::TimeFunction;
 pub use tsph_kernels;

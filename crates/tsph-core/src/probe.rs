@@ -142,3 +142,14 @@ impl<T: Real, const D: usize> Probes<T, D> {
         }
     }
 }
+
+/// The Voigt components a stress state carries (the others stay zero).
+pub fn carried_components(st: tsph_materials::StressState) -> Vec<usize> {
+    use tsph_materials::StressState::*;
+    match st {
+        UniaxialStress => vec![0],
+        PlaneStrain => vec![0, 1, 2, 5],
+        PlaneStress => vec![0, 1, 5],
+        ThreeD => (0..6).collect(),
+    }
+}

@@ -1,0 +1,154 @@
+//! Measuring the growth of the linear scheme: the per-step amplification of
+//! its dominant mode, by power iteration.
+
+use crate::boundary::Condition;
+use crate::solver::{Setup, SetupError, Solver, State};
+use crate::time_function::TimeFunction;
+use tsph_kernels::Real;
+use tsph_kernels::nalgebra::DMatrix;
+
+/// The homogeneous version of a setup: every prescribed velocity becomes
+/// zero and the material elastic, so that one step is a linear map of the
+/// state.
+pub fn homogeneous<T: Real, const D: usize>(mut setup: Setup<T, D>) -> Setup<T, D> {
+    setup.material.viscoplastic = None;
+    for g in &mut setup.boundaries {
+        for c in &mut g.conditions {
+            if let Condition::Velocity { function, .. } = c {
+                *function = TimeFunction::Constant(0.0);
+            }
+        }
+    }
+    setup
+}
+
+/// The matrix of one step of the homogeneous linear scheme (see
+/// [`homogeneous`]) acting on the state vector `x = (v, σ/Z)` of the real
+/// particles, `Z = sqrt(ρE)` (the stress components the stress state
+/// carries; particle-major order). Built column by column by stepping unit
+/// states, so its size is the number of unknowns squared: for small
+/// lattices.
+pub fn step_matrix<T: Real, const D: usize>(
+    setup: Setup<T, D>,
+) -> Result<DMatrix<f64>, SetupError> {
+    let mut solver = Solver::new(homogeneous(setup))?;
+    let n = solver.particles().real.len();
+    let keep = crate::probe::carried_components(solver.stress_state());
+    let m = solver.material();
+    let z = T::of((m.elastic.youngs_modulus() * m.density).to_f64().sqrt());
+    let per = D + keep.len();
+    let nu = n * per;
+    let mut a = DMatrix::<f64>::zeros(nu, nu);
+    let unit = |k: usize| {
+        let mut st = State::<T, D>::zeros(n);
+        let (i, c) = (k / per, k % per);
+        if c < D {
+            st.velocity[i][c] = T::one();
+        } else {
+            st.stress[i][keep[c - D]] = z;
+        }
+        st
+    };
+    for k in 0..nu {
+        solver.set_state(unit(k));
+        if solver.step().is_err() {
+            // a unit state cannot blow up in one step unless Δt is absurd;
+            // report it as an infinite column
+            a.column_mut(k).fill(f64::INFINITY);
+            continue;
+        }
+        let st = solver.state();
+        for i in 0..n {
+            for c in 0..per {
+                a[(i * per + c, k)] = if c < D {
+                    st.velocity[i][c].to_f64()
+                } else {
+                    (st.stress[i][keep[c - D]] / z).to_f64()
+                };
+            }
+        }
+    }
+    Ok(a)
+}
+
+/// The spectral radius of [`step_matrix`]: the largest modulus of its
+/// eigenvalues (real Schur decomposition). Above 1 there is a growing mode.
+pub fn spectral_radius<T: Real, const D: usize>(setup: Setup<T, D>) -> Result<f64, SetupError> {
+    let a = step_matrix(setup)?;
+    if a.iter().any(|x| !x.is_finite()) {
+        return Ok(f64::INFINITY);
+    }
+    Ok(a.complex_eigenvalues()
+        .iter()
+        .map(|l| l.norm())
+        .fold(0.0, f64::max))
+}
+
+/// Estimates the spectral radius of one step of the homogeneous linear
+/// scheme (see [`homogeneous`]) by power iteration in the energy norm
+/// `sqrt(kinetic + elastic)`: from a pseudo-random state (seeded, so
+/// repeatable) it takes `iterations` steps, renormalising after each, and
+/// returns `exp(mean log(‖x_{k+1}‖/‖x_k‖))` over the second half. A value
+/// above 1 is a growing mode; for a stable, dissipative scheme it is below 1.
+/// For large lattices, where [`spectral_radius`] is too expensive. The
+/// estimate of a neutral mode is biased upwards by O(1/iterations) (the
+/// energy norm of a rotating mode oscillates): compare runs of different
+/// lengths before calling a result growth.
+pub fn amplification<T: Real, const D: usize>(
+    setup: Setup<T, D>,
+    iterations: usize,
+    seed: u64,
+) -> Result<f64, SetupError> {
+    let mut solver = Solver::new(homogeneous(setup))?;
+    let n = solver.particles().real.len();
+    let mut s = seed
+        .wrapping_mul(2862933555777941757)
+        .wrapping_add(3037000493);
+    let mut rnd = || {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        T::of(((s >> 11) as f64 / (1u64 << 53) as f64) - 0.5)
+    };
+    let m = solver.material();
+    let scale = (m.elastic.youngs_modulus() * m.density).sqrt();
+    let mut st = State::<T, D>::zeros(n);
+    for i in 0..n {
+        for d in 0..D {
+            st.velocity[i][d] = rnd();
+        }
+        for k in 0..6 {
+            st.stress[i][k] = rnd() * scale;
+        }
+    }
+    // keep only the stress components the stress state carries
+    let keep = crate::probe::carried_components(solver.stress_state());
+    for x in &mut st.stress {
+        for k in 0..6 {
+            if !keep.contains(&k) {
+                x[k] = T::zero();
+            }
+        }
+    }
+    solver.set_state(st);
+    let mut logs = Vec::with_capacity(iterations);
+    for _ in 0..iterations {
+        let e0 = solver.energy().kinetic + solver.energy().elastic;
+        if solver.step().is_err() {
+            return Ok(f64::INFINITY);
+        }
+        let e1 = solver.energy().kinetic + solver.energy().elastic;
+        logs.push(0.5 * (e1 / e0).ln());
+        let f = T::of((1.0 / e1).sqrt());
+        let mut st = solver.state().clone();
+        for v in &mut st.velocity {
+            *v *= f;
+        }
+        for x in &mut st.stress {
+            *x *= f;
+        }
+        solver.set_state(st);
+    }
+    let tail = &logs[iterations / 2..];
+    Ok((tail.iter().sum::<f64>() / tail.len() as f64).exp())
+}

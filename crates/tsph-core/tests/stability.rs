@@ -1,0 +1,102 @@
+//! Spectral radius of one linear elastic step (the assembled step matrix)
+//! for the 1D bar with every combination of end conditions the scenes use.
+
+use tsph_core::stability::{amplification, spectral_radius, step_matrix};
+use tsph_core::tsph_kernels::nalgebra::Complex;
+use tsph_core::tsph_kernels::nalgebra::SVector;
+use tsph_core::tsph_materials::{IsotropicElastic, Material, StressState};
+use tsph_core::*;
+
+fn bar(a: Condition, b: Condition, h: f64, c: f64, n: usize) -> Setup<f64, 1> {
+    Setup {
+        particles: Particles::lattice(SVector::from([0.0]), SVector::from([1.0]), [n])
+            .expect("lattice"),
+        material: Material {
+            density: 2000.0,
+            elastic: IsotropicElastic::new(8e7, 0.0).expect("elastic"),
+            viscoplastic: None,
+        },
+        stress_state: StressState::UniaxialStress,
+        boundaries: vec![
+            BoundaryGroup {
+                name: "a".into(),
+                selection: Selection::Side("x_min".into()),
+                conditions: vec![a],
+            },
+            BoundaryGroup {
+                name: "b".into(),
+                selection: Selection::Side("x_max".into()),
+                conditions: vec![b],
+            },
+        ],
+        settings: Settings {
+            smoothing_ratio: h,
+            courant: c,
+            ..Default::default()
+        },
+    }
+}
+
+#[test]
+fn the_1d_scheme_has_no_growing_mode() {
+    let driven = || Condition::Velocity {
+        component: 0,
+        function: TimeFunction::Step {
+            value: 1.0,
+            start: 0.0,
+            end: 1.0,
+        },
+    };
+    let free = || Condition::TractionFree { normal: None };
+    for (h, c) in [(0.9, 0.8), (1.0, 0.5), (1.2, 0.9)] {
+        for (name, a, b) in [
+            ("driven/fixed", driven(), Condition::Fixed),
+            ("fixed/fixed", Condition::Fixed, Condition::Fixed),
+            ("free/fixed", free(), Condition::Fixed),
+            ("free/free", free(), free()),
+        ] {
+            let ev: Vec<Complex<f64>> = step_matrix(bar(a, b, h, c, 40))
+                .expect("setup")
+                .complex_eigenvalues()
+                .iter()
+                .copied()
+                .collect();
+            let rho = ev.iter().map(|l| l.norm()).fold(0.0, f64::max);
+            eprintln!("1D {name}, h/dx {h}, C {c}: spectral radius {rho:.12}");
+            // Where the bar has a zero-frequency mode (uniform stress between
+            // fixed ends, rigid translation between free ends) the eigenvalue
+            // 1 is defective, and a floating-point eigensolver splits it into
+            // 1 ± δ with δ ~ sqrt(ε)‖A‖ (measured 1.3e-8). Such a pair is not
+            // growth; a growing mode has no decaying mirror image.
+            for l in ev.iter().filter(|l| l.norm() > 1.0 + 1e-9) {
+                let d = l.norm() - 1.0;
+                assert!(
+                    d < 1e-7,
+                    "{name}, h/dx {h}, C {c}: growing mode |λ| = {}",
+                    l.norm()
+                );
+                let mirrored = ev.iter().any(|m| ((1.0 - m.norm()) - d).abs() < 1e-3 * d);
+                assert!(
+                    mirrored,
+                    "{name}, h/dx {h}, C {c}: |λ| = 1 + {d:e} without a mirror 1 - δ"
+                );
+            }
+        }
+    }
+}
+
+/// The check can fail: far beyond the 1D Courant limit there is a growing
+/// mode, found by both the assembled matrix and the power iteration.
+#[test]
+fn a_courant_number_beyond_the_limit_is_detected() {
+    let rho =
+        spectral_radius(bar(Condition::Fixed, Condition::Fixed, 1.0, 2.0, 40)).expect("setup");
+    assert!(rho > 1.01, "{rho}");
+    let est = amplification(
+        bar(Condition::Fixed, Condition::Fixed, 1.0, 2.0, 40),
+        400,
+        3,
+    )
+    .expect("setup");
+    assert!(est > 1.01, "{est}");
+}
