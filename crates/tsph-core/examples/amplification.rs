@@ -60,6 +60,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let sym = |s| group(s, s, Condition::Symmetry { normal: None });
     let free = |s| group(s, s, Condition::TractionFree { normal: None });
     let fixed = |s| group(s, s, Condition::Fixed);
+    let vy = |s| {
+        group(
+            s,
+            s,
+            Condition::Velocity {
+                component: 1,
+                function: TimeFunction::Constant(0.0),
+            },
+        )
+    };
     let cases: Vec<(&str, Vec<BoundaryGroup>)> = vec![
         ("no conditions", vec![]),
         (
@@ -81,41 +91,42 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ),
         (
             "shear band",
-            vec![
-                fixed("y_min"),
-                sym("x_min"),
-                free("x_max"),
-                group(
-                    "top",
-                    "y_max",
-                    Condition::Velocity {
-                        component: 1,
-                        function: TimeFunction::Constant(0.0),
-                    },
-                ),
-            ],
+            vec![fixed("y_min"), sym("x_min"), free("x_max"), vy("y_max")],
+        ),
+        (
+            "confined column",
+            vec![fixed("y_min"), sym("x_min"), sym("x_max"), vy("y_max")],
         ),
     ];
+    let n2: usize = std::env::var("N2")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(7);
     for (name, bcs) in cases {
-        let setup = Setup::<f64, 2> {
-            particles: Particles::lattice(
-                SVector::from([0.0, 0.0]),
-                SVector::from([1.0, 1.0]),
-                [11, 11],
-            )?,
-            material: mat(0.3),
-            stress_state: StressState::PlaneStrain,
-            boundaries: bcs,
-            settings: Settings {
-                smoothing_ratio: 1.2,
-                courant: 0.5,
-                ..Default::default()
-            },
-        };
-        println!(
-            "2D 11x11 {name:>13}, h/dx 1.2, C 0.5: spectral radius = {:.6}",
-            spectral_radius(setup)?
-        );
+        for treatment in [BoundaryTreatment::Direct, BoundaryTreatment::Mirror] {
+            for (h, c) in [(1.2, 0.5), (1.0, 0.8)] {
+                let setup = Setup::<f64, 2> {
+                    particles: Particles::lattice(
+                        SVector::from([0.0, 0.0]),
+                        SVector::from([1.0, 1.0]),
+                        [n2, n2],
+                    )?,
+                    material: mat(0.3),
+                    stress_state: StressState::PlaneStrain,
+                    boundaries: bcs.clone(),
+                    settings: Settings {
+                        smoothing_ratio: h,
+                        courant: c,
+                        boundary_treatment: treatment,
+                        ..Default::default()
+                    },
+                };
+                println!(
+                    "2D {n2}x{n2} {name:>15} {treatment:?}, h/dx {h}, C {c}: spectral radius = {:.10}",
+                    spectral_radius(setup)?
+                );
+            }
+        }
     }
     Ok(())
 }

@@ -18,6 +18,7 @@
 mod boundary;
 mod energy;
 mod geometry;
+pub mod mirror;
 mod probe;
 mod solver;
 pub mod stability;
@@ -27,7 +28,9 @@ pub use boundary::{BoundaryError, BoundaryGroup, Condition, Constraints, Selecti
 pub use energy::EnergyAccount;
 pub use geometry::{Face, GeometryError, ParticleSet, Particles, SIDE_NAMES};
 pub use probe::{Probe, Probes, Quantity, Sampling, carried_components};
-pub use solver::{Instability, InstabilityKind, Settings, Setup, SetupError, Solver, State};
+pub use solver::{
+    BoundaryTreatment, Instability, InstabilityKind, Settings, Setup, SetupError, Solver, State,
+};
 pub use time_function::TimeFunction;
 pub use tsph_kernels;
 pub use tsph_materials;

@@ -3,6 +3,7 @@
 use crate::boundary::{BoundaryError, BoundaryGroup, Constraints};
 use crate::energy::EnergyAccount;
 use crate::geometry::Particles;
+use crate::mirror::{Ghosts, MirrorKind, MirrorSide};
 use rayon::prelude::*;
 use tsph_kernels::nalgebra::{SMatrix, SVector};
 use tsph_kernels::{Correction, Operator, OperatorError, OperatorSettings, Real};
@@ -25,6 +26,24 @@ pub struct Settings<T> {
     /// The run stops as unstable when the kinetic plus elastic energy exceeds
     /// this many times the energy that entered the body (default 10).
     pub energy_growth_limit: T,
+    /// How symmetry and traction-free sides close the operators (default
+    /// [`BoundaryTreatment::Mirror`]).
+    pub boundary_treatment: BoundaryTreatment,
+}
+
+/// How the operators are closed at symmetry and traction-free sides.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum BoundaryTreatment {
+    /// Mirror particles across every side selected by a `Side` group with a
+    /// symmetry or traction-free condition (see [`crate::mirror`]), plus the
+    /// conditions imposed on the boundary particles. Removes the growing
+    /// modes of the direct treatment at those sides.
+    #[default]
+    Mirror,
+    /// The scheme as published: conditions imposed on the boundary
+    /// particles only. Has growing modes in 2D at symmetry and
+    /// traction-free edges; kept to show the difference.
+    Direct,
 }
 
 impl<T: Real> Default for Settings<T> {
@@ -36,6 +55,7 @@ impl<T: Real> Default for Settings<T> {
             courant: T::of(0.5),
             time_step: None,
             energy_growth_limit: T::of(10.0),
+            boundary_treatment: BoundaryTreatment::Mirror,
         }
     }
 }
@@ -89,6 +109,9 @@ pub enum SetupError {
     /// A boundary condition is invalid.
     #[error(transparent)]
     Boundary(#[from] BoundaryError),
+    /// A side is both a symmetry plane and a traction-free face.
+    #[error("side `{0}` is given both a symmetry and a traction-free condition")]
+    MirrorConflict(String),
 }
 
 /// The state carried by the real particles between steps, one array per
@@ -204,6 +227,11 @@ pub struct Solver<T, const D: usize> {
     constraints: Constraints,
     r2v: Operator<T, D>,
     v2r: Operator<T, D>,
+    /// Images of the real particles (sources of `r2v` beyond the real ones).
+    ghost_real: Ghosts<T, D>,
+    /// Images of the virtual particles (sources of `v2r` beyond the virtual ones).
+    ghost_virt: Ghosts<T, D>,
+    mirror_sides: Vec<MirrorSide<T>>,
     dt: T,
     wave_speed: T,
     h: T,
@@ -259,6 +287,82 @@ fn stress_dot<T: Real, const D: usize>(s: &Sym3<T>, g: &SVector<T, D>) -> SVecto
         r[i] = acc;
     }
     r
+}
+
+/// The velocity and stress of source `j` of an operator whose first `n`
+/// sources are particles and the rest the images `g` of them.
+#[inline(always)]
+fn source<T: Real, const D: usize>(
+    j: usize,
+    n: usize,
+    vel: &[SVector<T, D>],
+    sig: &[Sym3<T>],
+    g: &Ghosts<T, D>,
+) -> (SVector<T, D>, Sym3<T>) {
+    if j < n {
+        (vel[j], sig[j])
+    } else {
+        let k = j - n;
+        let p = g.parent[k] as usize;
+        (
+            vel[p].component_mul(&g.velocity_sign[k]),
+            sig[p].component_mul(&g.stress_sign[k]),
+        )
+    }
+}
+
+/// The mirrored sides implied by the boundary groups: every `Side`
+/// selection with a symmetry or traction-free condition on that side's
+/// normal.
+fn mirror_sides<T: Real, const D: usize>(
+    groups: &[BoundaryGroup],
+    particles: &Particles<T, D>,
+) -> Result<Vec<MirrorSide<T>>, SetupError> {
+    let mut out: Vec<(String, MirrorSide<T>)> = Vec::new();
+    for g in groups {
+        let crate::boundary::Selection::Side(name) = &g.selection else {
+            continue;
+        };
+        let Some(face) = particles.face(name) else {
+            continue;
+        };
+        let Some(axis) = (0..D).find(|&d| face.normal[d] != T::zero()) else {
+            continue;
+        };
+        let side = usize::from(face.normal[axis] > T::zero());
+        let at = particles.real.positions[face.particles[0]][axis];
+        for c in &g.conditions {
+            let kind = match c {
+                crate::boundary::Condition::Symmetry { normal }
+                    if normal.is_none_or(|n| n == axis) =>
+                {
+                    MirrorKind::Symmetry
+                }
+                crate::boundary::Condition::TractionFree { normal }
+                    if normal.is_none_or(|n| n == axis) =>
+                {
+                    MirrorKind::TractionFree
+                }
+                _ => continue,
+            };
+            match out.iter().find(|(n, _)| n == name) {
+                Some((_, m)) if m.kind != kind => {
+                    return Err(SetupError::MirrorConflict(name.clone()));
+                }
+                Some(_) => {}
+                None => out.push((
+                    name.clone(),
+                    MirrorSide {
+                        axis,
+                        side,
+                        at,
+                        kind,
+                    },
+                )),
+            }
+        }
+    }
+    Ok(out.into_iter().map(|(_, m)| m).collect())
 }
 
 /// Viscoplastic flow at a stress point: (stress source, `ε̄̇vp`, `σ:ε̇vp`).
@@ -325,25 +429,46 @@ impl<T: Real, const D: usize> Solver<T, D> {
             support_factor: settings.support_factor,
             correction: settings.correction,
         };
-        let r2v = Operator::build(
+        let mirror_sides = match settings.boundary_treatment {
+            BoundaryTreatment::Direct => Vec::new(),
+            BoundaryTreatment::Mirror => mirror_sides(&boundaries, &particles)?,
+        };
+        let reach = settings.support_factor * h;
+        let tol = particles.spacing * T::of(1e-9);
+        let ghost_real = Ghosts::build(
             &particles.real.positions,
             &particles.real.volumes,
-            &particles.virt.positions,
-            &os,
-        )
-        .map_err(|source| SetupError::Operator {
-            which: "real→virtual",
-            source,
-        })?;
-        let v2r = Operator::build(
+            &mirror_sides,
+            reach,
+            tol,
+        );
+        let ghost_virt = Ghosts::build(
             &particles.virt.positions,
             &particles.virt.volumes,
-            &particles.real.positions,
-            &os,
-        )
-        .map_err(|source| SetupError::Operator {
-            which: "virtual→real",
-            source,
+            &mirror_sides,
+            reach,
+            tol,
+        );
+        let ext = |set: &crate::geometry::ParticleSet<T, D>, g: &Ghosts<T, D>| {
+            let mut p = set.positions.clone();
+            p.extend_from_slice(&g.positions);
+            let mut v = set.volumes.clone();
+            v.extend_from_slice(&g.volumes);
+            (p, v)
+        };
+        let (rp, rv) = ext(&particles.real, &ghost_real);
+        let (vp, vv) = ext(&particles.virt, &ghost_virt);
+        let r2v = Operator::build(&rp, &rv, &particles.virt.positions, &os).map_err(|source| {
+            SetupError::Operator {
+                which: "real→virtual",
+                source,
+            }
+        })?;
+        let v2r = Operator::build(&vp, &vv, &particles.real.positions, &os).map_err(|source| {
+            SetupError::Operator {
+                which: "virtual→real",
+                source,
+            }
         })?;
         let wave_speed = stress_state.wave_speed(&material.elastic, material.density);
         let dt = settings
@@ -367,6 +492,9 @@ impl<T: Real, const D: usize> Solver<T, D> {
             constraints,
             r2v,
             v2r,
+            ghost_real,
+            ghost_virt,
+            mirror_sides,
             dt,
             wave_speed,
             h,
@@ -465,6 +593,14 @@ impl<T: Real, const D: usize> Solver<T, D> {
     pub fn virtual_to_real(&self) -> &Operator<T, D> {
         &self.v2r
     }
+    /// The mirrored sides (empty with [`BoundaryTreatment::Direct`]).
+    pub fn mirror_sides(&self) -> &[MirrorSide<T>] {
+        &self.mirror_sides
+    }
+    /// The images of the real and of the virtual particles.
+    pub fn ghosts(&self) -> (&Ghosts<T, D>, &Ghosts<T, D>) {
+        (&self.ghost_real, &self.ghost_virt)
+    }
     /// The compiled boundary conditions.
     pub fn constraints(&self) -> &Constraints {
         &self.constraints
@@ -558,6 +694,8 @@ impl<T: Real, const D: usize> Solver<T, D> {
             let r2v = &self.r2v;
             let rs = &self.real_source;
             let rr = &self.real_eq_rate;
+            let gr = &self.ghost_real;
+            let nr = state.velocity.len();
             let h = &mut self.half;
             (
                 h.velocity.par_iter_mut(),
@@ -579,11 +717,11 @@ impl<T: Real, const D: usize> Solver<T, D> {
                         let j = row.sources[k] as usize;
                         let w = row.weights[k];
                         let g = &row.gradients[k];
-                        let vj = &state.velocity[j];
+                        let (vj, sj) = source(j, nr, &state.velocity, &state.stress, gr);
                         v += vj * w;
-                        s += state.stress[j] * w;
+                        s += sj * w;
                         l += vj * g.transpose();
-                        div += stress_dot(&state.stress[j], g);
+                        div += stress_dot(&sj, g);
                     }
                     let mut sig = s + st.stress_rate(&mat.elastic, &strain_rate(&l)) * half_dt;
                     *hv = v + div * (rho_inv * half_dt);
@@ -594,9 +732,14 @@ impl<T: Real, const D: usize> Solver<T, D> {
                         for k in 0..row.sources.len() {
                             let j = row.sources[k] as usize;
                             let w = row.weights[k];
-                            src += rs[j] * w;
-                            eq += state.eq_vp_strain[j] * w;
-                            eqr += rr[j] * w;
+                            let (p, sign) = if j < nr {
+                                (j, None)
+                            } else {
+                                (gr.parent[j - nr] as usize, Some(&gr.stress_sign[j - nr]))
+                            };
+                            src += sign.map_or(rs[p], |sg| rs[p].component_mul(sg)) * w;
+                            eq += state.eq_vp_strain[p] * w;
+                            eqr += rr[p] * w;
                         }
                         sig += src * half_dt;
                         let eqh = eq + eqr * half_dt;
@@ -614,6 +757,8 @@ impl<T: Real, const D: usize> Solver<T, D> {
             let state = &self.state;
             let v2r = &self.v2r;
             let h = &self.half;
+            let gv = &self.ghost_virt;
+            let n_virt = h.velocity.len();
             let plastic = vp.is_some();
             let next = &mut self.next;
             (
@@ -631,8 +776,9 @@ impl<T: Real, const D: usize> Solver<T, D> {
                     for k in 0..row.sources.len() {
                         let j = row.sources[k] as usize;
                         let g = &row.gradients[k];
-                        l += h.velocity[j] * g.transpose();
-                        div += stress_dot(&h.stress[j], g);
+                        let (vj, sj) = source(j, n_virt, &h.velocity, &h.stress, gv);
+                        l += vj * g.transpose();
+                        div += stress_dot(&sj, g);
                     }
                     *nv = state.velocity[i] + div * (rho_inv * dt);
                     let mut sig =
@@ -644,8 +790,16 @@ impl<T: Real, const D: usize> Solver<T, D> {
                         for k in 0..row.sources.len() {
                             let j = row.sources[k] as usize;
                             let w = row.weights[k];
-                            src += h.source[j] * w;
-                            eqr += h.eq_rate[j] * w;
+                            let (p, sign) = if j < n_virt {
+                                (j, None)
+                            } else {
+                                (
+                                    gv.parent[j - n_virt] as usize,
+                                    Some(&gv.stress_sign[j - n_virt]),
+                                )
+                            };
+                            src += sign.map_or(h.source[p], |sg| h.source[p].component_mul(sg)) * w;
+                            eqr += h.eq_rate[p] * w;
                         }
                         sig += src * dt;
                         eq += eqr * dt;

@@ -5,7 +5,7 @@ use crate::boundary::Condition;
 use crate::solver::{Setup, SetupError, Solver, State};
 use crate::time_function::TimeFunction;
 use tsph_kernels::Real;
-use tsph_kernels::nalgebra::DMatrix;
+use tsph_kernels::nalgebra::{Complex, DMatrix, Schur};
 
 /// The homogeneous version of a setup: every prescribed velocity becomes
 /// zero and the material elastic, so that one step is a linear map of the
@@ -71,17 +71,27 @@ pub fn step_matrix<T: Real, const D: usize>(
     Ok(a)
 }
 
+/// The eigenvalues of a step matrix by the real Schur decomposition, with
+/// an iteration cap (nalgebra's uncapped `complex_eigenvalues` can loop
+/// forever on clustered eigenvalues, and does not converge at machine
+/// epsilon; 1e-12 converges and gives the same radius as 1e-10 and 1e-13 on
+/// the 2D blocks); `None` if it did not converge or the matrix is not finite.
+pub fn eigenvalues(a: &DMatrix<f64>) -> Option<Vec<Complex<f64>>> {
+    if a.iter().any(|x| !x.is_finite()) {
+        return None;
+    }
+    let schur = Schur::try_new(a.clone(), 1e-12, 1000 * a.nrows().max(1))?;
+    Some(schur.complex_eigenvalues().iter().copied().collect())
+}
+
 /// The spectral radius of [`step_matrix`]: the largest modulus of its
-/// eigenvalues (real Schur decomposition). Above 1 there is a growing mode.
+/// eigenvalues. Above 1 there is a growing mode; `f64::INFINITY` when the
+/// step is not finite or the eigenvalues did not converge.
 pub fn spectral_radius<T: Real, const D: usize>(setup: Setup<T, D>) -> Result<f64, SetupError> {
     let a = step_matrix(setup)?;
-    if a.iter().any(|x| !x.is_finite()) {
-        return Ok(f64::INFINITY);
-    }
-    Ok(a.complex_eigenvalues()
-        .iter()
-        .map(|l| l.norm())
-        .fold(0.0, f64::max))
+    Ok(eigenvalues(&a).map_or(f64::INFINITY, |ev| {
+        ev.iter().map(|l| l.norm()).fold(0.0, f64::max)
+    }))
 }
 
 /// Estimates the spectral radius of one step of the homogeneous linear

@@ -1,7 +1,7 @@
 //! Spectral radius of one linear elastic step (the assembled step matrix)
 //! for the 1D bar with every combination of end conditions the scenes use.
 
-use tsph_core::stability::{amplification, spectral_radius, step_matrix};
+use tsph_core::stability::{amplification, eigenvalues, spectral_radius, step_matrix};
 use tsph_core::tsph_kernels::nalgebra::Complex;
 use tsph_core::tsph_kernels::nalgebra::SVector;
 use tsph_core::tsph_materials::{IsotropicElastic, Material, StressState};
