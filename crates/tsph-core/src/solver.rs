@@ -449,10 +449,21 @@ impl<T: Real, const D: usize> Solver<T, D> {
             reach,
             tol,
         );
+        // A particle on a mirrored side is its own image: in the extended
+        // (mirrored) set it stands for itself and its image, so its
+        // operator volume is doubled per mirrored side it lies on. This keeps
+        // the extended lattice uniform across the side.
         let ext = |set: &crate::geometry::ParticleSet<T, D>, g: &Ghosts<T, D>| {
             let mut p = set.positions.clone();
             p.extend_from_slice(&g.positions);
             let mut v = set.volumes.clone();
+            for (x, vol) in set.positions.iter().zip(v.iter_mut()) {
+                for m in &mirror_sides {
+                    if (x[m.axis] - m.at).abs() <= tol {
+                        *vol *= T::of(2.0);
+                    }
+                }
+            }
             v.extend_from_slice(&g.volumes);
             (p, v)
         };

@@ -1,6 +1,7 @@
 //! Spectral radius of one linear elastic step (the assembled step matrix)
 //! for the 1D bar with every combination of end conditions the scenes use.
 
+use tsph_core::BoundaryTreatment;
 use tsph_core::stability::{amplification, eigenvalues, spectral_radius, step_matrix};
 use tsph_core::tsph_kernels::nalgebra::Complex;
 use tsph_core::tsph_kernels::nalgebra::SVector;
@@ -34,6 +35,155 @@ fn bar(a: Condition, b: Condition, h: f64, c: f64, n: usize) -> Setup<f64, 1> {
             courant: c,
             ..Default::default()
         },
+    }
+}
+
+/// No eigenvalue above 1 + 1e-7. Where the body has zero-frequency modes
+/// (uniform stress between fixed ends, rigid motions and discrete null
+/// modes of a free block: 84 eigenvalues within 1e-4 of 1 on a free 7 × 7
+/// block) the eigenvalue 1 is defective, and a floating-point eigensolver
+/// moves its copies off 1 by up to ~sqrt(ε)‖A‖ ≈ 1.5e-8 (measured up to
+/// 1.3e-8, some above 1). 1e-7 is the smallest bound this measurement
+/// resolves; a mode growing by 1e-7 per step would need 10⁷ steps to grow by
+/// a factor e. The direct treatment's growing modes are 1e-3 to 5e-2.
+fn assert_no_growing_mode(ev: &[Complex<f64>], what: &str) {
+    for l in ev {
+        assert!(
+            l.norm() <= 1.0 + 1e-7,
+            "{what}: growing mode λ = {l}, |λ| = {}",
+            l.norm()
+        );
+    }
+}
+
+fn block(
+    size: [f64; 2],
+    counts: [usize; 2],
+    groups: Vec<BoundaryGroup>,
+    h: f64,
+    c: f64,
+    t: BoundaryTreatment,
+) -> Setup<f64, 2> {
+    Setup {
+        particles: Particles::lattice(SVector::from([0.0, 0.0]), SVector::from(size), counts)
+            .expect("lattice"),
+        material: Material {
+            density: 2000.0,
+            elastic: IsotropicElastic::new(8e7, 0.3).expect("elastic"),
+            viscoplastic: None,
+        },
+        stress_state: StressState::PlaneStrain,
+        boundaries: groups,
+        settings: Settings {
+            smoothing_ratio: h,
+            courant: c,
+            boundary_treatment: t,
+            ..Default::default()
+        },
+    }
+}
+
+fn side(s: &str, c: Condition) -> BoundaryGroup {
+    BoundaryGroup {
+        name: s.into(),
+        selection: Selection::Side(s.into()),
+        conditions: vec![c],
+    }
+}
+
+fn driven_y(s: &str) -> BoundaryGroup {
+    side(
+        s,
+        Condition::Velocity {
+            component: 1,
+            function: TimeFunction::Step {
+                value: -1.0,
+                start: 0.0,
+                end: 0.008,
+            },
+        },
+    )
+}
+
+/// The boundary sets of the 2D scenes, on small lattices of their shapes
+/// and with their h/Δx and Courant numbers: no growing mode with mirrors,
+/// growing modes with the published direct treatment.
+#[test]
+fn the_2d_scenes_have_no_growing_mode_with_mirrors() {
+    let free = || Condition::TractionFree { normal: None };
+    let sym = || Condition::Symmetry { normal: None };
+    let cases: Vec<(&str, [f64; 2], [usize; 2], Vec<BoundaryGroup>, f64, f64)> = vec![
+        (
+            "free block",
+            [1.0, 1.0],
+            [7, 7],
+            ["x_min", "x_max", "y_min", "y_max"]
+                .iter()
+                .map(|s| side(s, free()))
+                .collect(),
+            1.2,
+            0.5,
+        ),
+        (
+            "symmetry block",
+            [1.0, 1.0],
+            [7, 7],
+            ["x_min", "x_max", "y_min", "y_max"]
+                .iter()
+                .map(|s| side(s, sym()))
+                .collect(),
+            1.0,
+            0.8,
+        ),
+        (
+            "shear band",
+            [0.5, 1.0],
+            [7, 13],
+            vec![
+                side("y_min", Condition::Fixed),
+                side("x_min", sym()),
+                side("x_max", free()),
+                driven_y("y_max"),
+            ],
+            1.2,
+            0.5,
+        ),
+        (
+            "confined column",
+            [4.0 / 15.0, 1.0],
+            [5, 16],
+            vec![
+                side("y_min", Condition::Fixed),
+                side("x_min", sym()),
+                side("x_max", sym()),
+                driven_y("y_max"),
+            ],
+            0.9,
+            0.8,
+        ),
+    ];
+    for (name, size, counts, groups, h, c) in cases {
+        let ev = eigenvalues(
+            &step_matrix(block(
+                size,
+                counts,
+                groups.clone(),
+                h,
+                c,
+                BoundaryTreatment::Mirror,
+            ))
+            .expect("setup"),
+        )
+        .expect("eigenvalues converge");
+        let rho = ev.iter().map(|l| l.norm()).fold(0.0, f64::max);
+        let direct = spectral_radius(block(size, counts, groups, h, c, BoundaryTreatment::Direct))
+            .expect("setup");
+        eprintln!("2D {name}: spectral radius {rho:.12} with mirrors, {direct:.6} direct");
+        assert_no_growing_mode(&ev, name);
+        assert!(
+            direct > 1.001,
+            "{name}: the direct treatment was expected to grow: {direct}"
+        );
     }
 }
 

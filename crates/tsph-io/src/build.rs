@@ -311,6 +311,10 @@ pub fn build<T: Real, const D: usize>(
         courant: T::of(dz.courant),
         time_step: dz.time_step.map(T::of),
         energy_growth_limit: T::of(dz.energy_growth_limit),
+        boundary_treatment: match dz.boundary_treatment {
+            BoundaryTreatmentSpec::Mirror => BoundaryTreatment::Mirror,
+            BoundaryTreatmentSpec::Direct => BoundaryTreatment::Direct,
+        },
     };
 
     // Time.

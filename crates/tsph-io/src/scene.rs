@@ -165,6 +165,21 @@ pub struct Discretisation {
     /// Stop as unstable when kinetic + elastic energy exceeds this multiple
     /// of the energy supplied (> 0). Default 10.
     pub energy_growth_limit: f64,
+    /// `mirror` (default): ghost particles across symmetry and traction-free
+    /// sides; `direct`: the published treatment (conditions on the boundary
+    /// particles only).
+    pub boundary_treatment: BoundaryTreatmentSpec,
+}
+
+/// Boundary treatments.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum BoundaryTreatmentSpec {
+    /// Mirror particles at symmetry and traction-free sides.
+    #[default]
+    Mirror,
+    /// Conditions imposed on boundary particles only.
+    Direct,
 }
 
 impl Default for Discretisation {
@@ -176,6 +191,7 @@ impl Default for Discretisation {
             courant: 0.5,
             time_step: None,
             energy_growth_limit: 10.0,
+            boundary_treatment: BoundaryTreatmentSpec::Mirror,
         }
     }
 }

@@ -6,6 +6,7 @@
 
 pub mod analytic;
 pub mod bar;
+pub mod column;
 
 /// The workspace root (for locating `scenes/`).
 pub fn workspace_root() -> std::path::PathBuf {
