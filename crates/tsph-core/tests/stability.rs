@@ -105,6 +105,9 @@ fn driven_y(s: &str) -> BoundaryGroup {
     )
 }
 
+/// A 2D case: name, box size, counts, groups, h/Δx, Courant number.
+type Case = (&'static str, [f64; 2], [usize; 2], Vec<BoundaryGroup>, f64, f64);
+
 /// The boundary sets of the 2D scenes, on small lattices of their shapes
 /// and with their h/Δx and Courant numbers: no growing mode with mirrors,
 /// growing modes with the published direct treatment.
@@ -112,7 +115,7 @@ fn driven_y(s: &str) -> BoundaryGroup {
 fn the_2d_scenes_have_no_growing_mode_with_mirrors() {
     let free = || Condition::TractionFree { normal: None };
     let sym = || Condition::Symmetry { normal: None };
-    let cases: Vec<(&str, [f64; 2], [usize; 2], Vec<BoundaryGroup>, f64, f64)> = vec![
+    let cases: Vec<Case> = vec![
         (
             "free block",
             [1.0, 1.0],
