@@ -29,7 +29,8 @@ pub use energy::EnergyAccount;
 pub use geometry::{Face, GeometryError, ParticleSet, Particles, SIDE_NAMES};
 pub use probe::{Probe, Probes, Quantity, Sampling, carried_components};
 pub use solver::{
-    BoundaryTreatment, Instability, InstabilityKind, Settings, Setup, SetupError, Solver, State,
+    BoundaryTreatment, Instability, InstabilityKind, Settings, Setup, SetupError, Solver,
+    SourceUpdate, State,
 };
 pub use time_function::TimeFunction;
 pub use tsph_kernels;

@@ -29,6 +29,23 @@ pub struct Settings<T> {
     /// How symmetry and traction-free sides close the operators (default
     /// [`BoundaryTreatment::Mirror`]).
     pub boundary_treatment: BoundaryTreatment,
+    /// How the viscoplastic source is evaluated (default
+    /// [`SourceUpdate::Explicit`], as published).
+    pub source_update: SourceUpdate,
+}
+
+/// How the viscoplastic source `S = −D:ε̇vp` is evaluated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum SourceUpdate {
+    /// The rate of eq. (3) at the current stress (the published scheme).
+    /// Stiff when `E γ Δt / σY` is not small.
+    #[default]
+    Explicit,
+    /// The rate of a backward-Euler update of the overstress over the time
+    /// the source acts (Δt/2 at the real particles for the first step, Δt
+    /// at the virtual particles for the second), see
+    /// [`tsph_materials::Perzyna::flow_implicit`]: bounded for any γ and N.
+    Implicit,
 }
 
 /// How the operators are closed at symmetry and traction-free sides.
@@ -56,6 +73,7 @@ impl<T: Real> Default for Settings<T> {
             time_step: None,
             energy_growth_limit: T::of(10.0),
             boundary_treatment: BoundaryTreatment::Mirror,
+            source_update: SourceUpdate::Explicit,
         }
     }
 }
@@ -366,6 +384,7 @@ fn mirror_sides<T: Real, const D: usize>(
 }
 
 /// Viscoplastic flow at a stress point: (stress source, `ε̄̇vp`, `σ:ε̇vp`).
+/// With `implicit = Some(dt)` the backward-Euler rate over `dt`.
 #[inline]
 fn plastic_source<T: Real>(
     vp: &Perzyna<T>,
@@ -373,17 +392,31 @@ fn plastic_source<T: Real>(
     st: StressState,
     sigma: &Sym3<T>,
     eq: T,
+    implicit: Option<T>,
 ) -> (Sym3<T>, T, T) {
-    let fl = vp.flow(sigma, eq);
+    let fl = match implicit {
+        None => vp.flow(sigma, eq),
+        Some(dt) => {
+            let f = tsph_materials::von_mises(sigma);
+            if f <= vp.current_yield(eq) {
+                return (Sym3::zeros(), T::zero(), T::zero());
+            }
+            let n = tsph_materials::deviator(sigma) * (T::of(1.5) / f);
+            let k = tsph_materials::contract(&n, &st.stress_rate(&m.elastic, &n));
+            vp.flow_implicit(sigma, eq, dt, k)
+        }
+    };
     if fl.equivalent_rate == T::zero() {
         return (Sym3::zeros(), T::zero(), T::zero());
     }
     let src = -st.stress_rate(&m.elastic, &fl.strain_rate);
-    (
-        src,
-        fl.equivalent_rate,
-        Perzyna::dissipation_rate(sigma, &fl),
-    )
+    // the dissipation at the stress the flow acts on: with the implicit rate,
+    // midway through the relaxation it causes over `dt`
+    let at = match implicit {
+        None => *sigma,
+        Some(dt) => sigma + src * (T::of(0.5) * dt),
+    };
+    (src, fl.equivalent_rate, Perzyna::dissipation_rate(&at, &fl))
 }
 
 impl<T: Real, const D: usize> Solver<T, D> {
@@ -680,6 +713,9 @@ impl<T: Real, const D: usize> Solver<T, D> {
         let mat = self.material;
         let st = self.stress_state;
         let vp = mat.viscoplastic;
+        let implicit = self.settings.source_update == SourceUpdate::Implicit;
+        let first_dt = implicit.then_some(half_dt);
+        let second_dt = implicit.then_some(dt);
 
         // Sources at the real particles at t^n.
         if let Some(vp) = &vp {
@@ -692,8 +728,14 @@ impl<T: Real, const D: usize> Solver<T, D> {
                 .enumerate()
                 .with_min_len(256)
                 .for_each(|(i, (s, r))| {
-                    let (src, rate, _) =
-                        plastic_source(vp, &mat, st, &state.stress[i], state.eq_vp_strain[i]);
+                    let (src, rate, _) = plastic_source(
+                        vp,
+                        &mat,
+                        st,
+                        &state.stress[i],
+                        state.eq_vp_strain[i],
+                        first_dt,
+                    );
                     *s = src;
                     *r = rate;
                 });
@@ -754,7 +796,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
                         }
                         sig += src * half_dt;
                         let eqh = eq + eqr * half_dt;
-                        let (s2, r2, d2) = plastic_source(vp, &mat, st, &sig, eqh);
+                        let (s2, r2, d2) = plastic_source(vp, &mat, st, &sig, eqh, second_dt);
                         *hsrc = s2;
                         *hr = r2;
                         *hd = d2;

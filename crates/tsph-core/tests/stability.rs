@@ -106,7 +106,14 @@ fn driven_y(s: &str) -> BoundaryGroup {
 }
 
 /// A 2D case: name, box size, counts, groups, h/Δx, Courant number.
-type Case = (&'static str, [f64; 2], [usize; 2], Vec<BoundaryGroup>, f64, f64);
+type Case = (
+    &'static str,
+    [f64; 2],
+    [usize; 2],
+    Vec<BoundaryGroup>,
+    f64,
+    f64,
+);
 
 /// The boundary sets of the 2D scenes, on small lattices of their shapes
 /// and with their h/Δx and Courant numbers: no growing mode with mirrors,

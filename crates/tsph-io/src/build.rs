@@ -315,6 +315,10 @@ pub fn build<T: Real, const D: usize>(
             BoundaryTreatmentSpec::Mirror => BoundaryTreatment::Mirror,
             BoundaryTreatmentSpec::Direct => BoundaryTreatment::Direct,
         },
+        source_update: match dz.source_update {
+            SourceUpdateSpec::Explicit => SourceUpdate::Explicit,
+            SourceUpdateSpec::Implicit => SourceUpdate::Implicit,
+        },
     };
 
     // Time.

@@ -45,6 +45,11 @@ pub struct Summary {
     pub courant: f64,
     /// Fastest elastic wave speed c (m/s).
     pub wave_speed: f64,
+    /// `explicit` or `implicit` viscoplastic source.
+    pub source_update: String,
+    /// The stiffness of the viscoplastic source, `E γ Δt / σY` (0 if
+    /// elastic): the explicit source is accurate only when it is small.
+    pub source_stiffness: f64,
     /// Frames written.
     pub frames: usize,
     /// Threads used.
@@ -356,6 +361,12 @@ pub fn run<T: Real, const D: usize>(
         smoothing_length: solver.smoothing_length().to_f64(),
         courant: (solver.dt() * solver.wave_speed() / p.spacing).to_f64(),
         wave_speed: solver.wave_speed().to_f64(),
+        source_update: format!("{:?}", solver.settings().source_update).to_lowercase(),
+        source_stiffness: solver.material().viscoplastic.map_or(0.0, |vp| {
+            (solver.material().elastic.youngs_modulus() * vp.fluidity * solver.dt()
+                / vp.yield_stress)
+                .to_f64()
+        }),
         frames: collection.len(),
         threads: rayon::current_num_threads(),
         wall_time_s: wall,

@@ -169,6 +169,20 @@ pub struct Discretisation {
     /// sides; `direct`: the published treatment (conditions on the boundary
     /// particles only).
     pub boundary_treatment: BoundaryTreatmentSpec,
+    /// `explicit` (default, as published) or `implicit` (backward-Euler
+    /// overstress: bounded for stiff sources).
+    pub source_update: SourceUpdateSpec,
+}
+
+/// Viscoplastic source updates.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum SourceUpdateSpec {
+    /// Eq. (3) at the current stress.
+    #[default]
+    Explicit,
+    /// Backward-Euler overstress.
+    Implicit,
 }
 
 /// Boundary treatments.
@@ -192,6 +206,7 @@ impl Default for Discretisation {
             time_step: None,
             energy_growth_limit: 10.0,
             boundary_treatment: BoundaryTreatmentSpec::Mirror,
+            source_update: SourceUpdateSpec::Explicit,
         }
     }
 }

@@ -152,6 +152,64 @@ impl<T: Real> Perzyna<T> {
         }
     }
 
+    /// The flow over a step `dt` (s) by a backward-Euler update of the
+    /// overstress: the equivalent increment `Δε̄` solves
+    ///
+    /// ```text
+    /// Δε̄ = dt γ φ(F − k Δε̄, F0(ε̄ + Δε̄))
+    /// ```
+    ///
+    /// where `k = n : D : n` (Pa) is the rate at which flow along
+    /// `n = ∂F/∂σ` lowers `F` under the elastic law of the stress state
+    /// (`3G` in 3D and plane strain, `E` in a bar), passed in by the caller.
+    /// The returned rate is `Δε̄/dt` along `n`. For `dt γ k / F0 → 0` it
+    /// tends to [`Perzyna::flow`]; for a stiff source (large γ, large N) it
+    /// stays bounded: the stress cannot be pushed through the yield surface
+    /// in one step, whatever γ and N. The root is bracketed in
+    /// `[0, (F − r σY)/k]` and found by bisection to 1e-14 relative (60
+    /// halvings), so it exists and is unique for H ≤ 0 and H > 0 alike.
+    pub fn flow_implicit(&self, sigma: &Sym3<T>, eq_strain: T, dt: T, k: T) -> Flow<T> {
+        let f = von_mises(sigma);
+        let f0 = self.current_yield(eq_strain);
+        if f <= f0 || self.fluidity == T::zero() || !(k > T::zero()) || !(dt > T::zero()) {
+            return Flow {
+                strain_rate: Sym3::zeros(),
+                equivalent_rate: T::zero(),
+            };
+        }
+        let g = |de: T| {
+            de - dt
+                * self.fluidity
+                * self.overstress(f - k * de, self.current_yield(eq_strain + de))
+        };
+        let mut lo = T::zero();
+        let mut hi = (f - self.floor_ratio * self.yield_stress).max(T::zero()) / k;
+        if g(hi) < T::zero() {
+            // cannot happen (φ = 0 once F has dropped to the floor), but keep
+            // the explicit bound as a safe answer
+            hi = dt * self.fluidity * self.overstress(f, f0);
+            lo = hi;
+        }
+        for _ in 0..60 {
+            let mid = (lo + hi) * T::of(0.5);
+            if g(mid) > T::zero() {
+                hi = mid;
+            } else {
+                lo = mid;
+            }
+            if hi - lo <= T::of(1e-14) * hi {
+                break;
+            }
+        }
+        let de = (lo + hi) * T::of(0.5);
+        let rate = de / dt;
+        let s = deviator(sigma);
+        Flow {
+            strain_rate: s * (rate * T::of(1.5) / f),
+            equivalent_rate: rate,
+        }
+    }
+
     /// The dissipation density rate `σ : ε̇vp` (W/m³) of a flow.
     #[inline]
     pub fn dissipation_rate(sigma: &Sym3<T>, flow: &Flow<T>) -> T {
@@ -206,6 +264,35 @@ mod tests {
         assert!((eq - fl.equivalent_rate).abs() < 1e-12);
         // deviatoric flow: no volume change
         assert!(crate::tensor::trace(&fl.strain_rate).abs() < 1e-15);
+    }
+
+    #[test]
+    fn implicit_flow_tends_to_the_explicit_one_and_stays_bounded() {
+        let m = Perzyna::new(5e5, -8e6, 25.0, 1.0).unwrap();
+        let sig = Sym3::<f64>::from_column_slice(&[-7e5, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let e = 8e7;
+        let ex = m.flow(&sig, 0.0);
+        let im = m.flow_implicit(&sig, 0.0, 1e-9, e);
+        assert!((im.equivalent_rate / ex.equivalent_rate - 1.0).abs() < 1e-4);
+        // a huge step: the relaxed stress stays above the (softened) yield
+        // stress, never below it, and the explicit rate would overshoot
+        let dt = 1.0;
+        let im = m.flow_implicit(&sig, 0.0, dt, e);
+        let de = im.equivalent_rate * dt;
+        let f_after = 7e5 - e * de;
+        assert!(f_after >= m.current_yield(de) - 1e-6, "{f_after}");
+        assert!(
+            ex.equivalent_rate * dt * e > 7e5,
+            "explicit would overshoot"
+        );
+        // the residual of the scalar equation vanishes
+        let phi = m.overstress(f_after, m.current_yield(de));
+        assert!((de - dt * 25.0 * phi).abs() < 1e-10 * de.max(1e-300));
+        // N = 0: the step law returns to the surface when the rate would cross it
+        let m0 = Perzyna::new(4e5, 0.0, 1.0, 0.0).unwrap();
+        let s0 = Sym3::<f64>::from_column_slice(&[-4.1e5, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let r = m0.flow_implicit(&s0, 0.0, 1.0, e);
+        assert!(((4.1e5 - e * r.equivalent_rate) - 4e5).abs() < 1e-3);
     }
 
     #[test]

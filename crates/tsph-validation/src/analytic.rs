@@ -19,6 +19,8 @@ pub struct Bar {
     pub yield_stress: f64,
     /// Fluidity γ (1/s), 0 if elastic.
     pub fluidity: f64,
+    /// Perzyna exponent N (eq. 25 needs N = 0).
+    pub exponent: f64,
 }
 
 impl Bar {
@@ -49,12 +51,9 @@ impl Bar {
             }
         }
         let (v0, pulse) = drive.ok_or_else(|| anyhow::anyhow!("no velocity step found"))?;
-        let (yield_stress, fluidity) = match &s.material.viscoplastic {
-            Some(p) => {
-                anyhow::ensure!(p.exponent == 0.0, "eq. 25 holds for N = 0 only");
-                (p.yield_stress, p.fluidity)
-            }
-            None => (f64::INFINITY, 0.0),
+        let (yield_stress, fluidity, exponent) = match &s.material.viscoplastic {
+            Some(p) => (p.yield_stress, p.fluidity, p.exponent),
+            None => (f64::INFINITY, 0.0, 0.0),
         };
         Ok(Self {
             density: s.material.density,
@@ -64,6 +63,7 @@ impl Bar {
             pulse,
             yield_stress,
             fluidity,
+            exponent,
         })
     }
 
@@ -86,10 +86,11 @@ impl Bar {
     }
     /// True when eq. 25 applies: the incident wave is elastic and the
     /// reflected one yields, `ρ c v0 ≤ σY < 2 ρ c v0`, and the relaxed stress
-    /// stays above yield until `tr`.
+    /// stays above yield until `tr`, with `N = 0`.
     pub fn eq25_applies(&self) -> bool {
         let inc = 0.5 * self.reflected();
-        inc <= self.yield_stress
+        self.exponent == 0.0
+            && inc <= self.yield_stress
             && self.yield_stress < 2.0 * inc
             && self.magnitude(self.tr() - 1e-12) > self.yield_stress
     }
@@ -97,14 +98,14 @@ impl Bar {
     /// `|σ(L, t)|` (Pa) on `t0 < t < tr` (eq. 25):
     /// `2 v0 sqrt(ρE) − ½ E γ (t − t0)` when the reflected wave yields,
     /// `2 ρ c v0` (d'Alembert) when the bar is elastic; 0 before `t0`.
-    /// Outside the window eq. 25 does not apply and the value is not
-    /// defined (NaN).
+    /// Outside the window, or for a yielding bar with `N ≠ 0`, eq. 25 does
+    /// not apply and the value is not defined (NaN).
     pub fn magnitude(&self, t: f64) -> f64 {
         let t0 = self.t0();
         if t < t0 {
             return 0.0;
         }
-        if t > self.tr() {
+        if t > self.tr() || (self.exponent != 0.0 && self.yield_stress < self.reflected()) {
             return f64::NAN;
         }
         let el = 2.0 * self.v0 * (self.density * self.youngs_modulus).sqrt();
@@ -130,6 +131,7 @@ mod tests {
             pulse: 2.5e-3,
             yield_stress: 4e5,
             fluidity: 1.0,
+            exponent: 0.0,
         };
         assert!((b.t0() - 5e-3).abs() < 1e-15);
         assert!((b.magnitude(5e-3) - 8e5).abs() < 1e-6);

@@ -163,3 +163,62 @@ fn results_do_not_depend_on_the_number_of_threads() {
     assert_eq!(a, b);
     assert_eq!(a, c);
 }
+
+/// The backward-Euler source meets the same bounds on the paper's bar
+/// (measured e = 0.128, 0.089, 0.055, 0.037 at 50–400).
+#[test]
+fn implicit_source_meets_the_bar_bounds() {
+    let o = ["discretisation.source_update=implicit"];
+    let es: Vec<f64> = [50, 100, 200, 400]
+        .iter()
+        .map(|&n| run("bar-1d.json", n, &o).error())
+        .collect();
+    eprintln!("bar-1d, implicit source, e at 50/100/200/400: {es:.4?}");
+    assert!(es[0] <= 0.15 && es[3] <= 0.05, "{es:?}");
+    for w in es.windows(2) {
+        assert!(w[1] < w[0], "{es:?}");
+    }
+}
+
+/// A stiff source (E γ Δt / σY = 16, N = 1): the explicit source is
+/// stopped with a diagnosis, the implicit one completes with bounded values.
+#[test]
+fn a_stiff_source_is_stopped_explicitly_and_bounded_implicitly() {
+    let stiff = [
+        "material.viscoplastic.fluidity=1000",
+        "material.viscoplastic.exponent=1",
+    ];
+    let sc = |extra: &str| {
+        let mut o: Vec<String> = stiff.iter().map(|s| s.to_string()).collect();
+        o.push(extra.to_string());
+        o
+    };
+    let path = scene("bar-1d.json");
+    let explicit = run_bar(
+        &path,
+        &sc("discretisation.source_update=explicit"),
+        "stress_at_L",
+        0.0085,
+    );
+    let err = explicit
+        .expect_err("the explicit stiff source must be stopped")
+        .to_string();
+    assert!(err.contains("unstable"), "{err}");
+    let implicit = run_bar(
+        &path,
+        &sc("discretisation.source_update=implicit"),
+        "stress_at_L",
+        0.0085,
+    )
+    .expect("implicit completes");
+    let peak = implicit
+        .stress
+        .iter()
+        .map(|(_, s)| s.abs())
+        .fold(0.0, f64::max);
+    eprintln!("stiff source, implicit: peak |σ(L)| = {peak:.4e} Pa");
+    assert!(
+        peak.is_finite() && peak <= implicit.bar.reflected(),
+        "{peak}"
+    );
+}
