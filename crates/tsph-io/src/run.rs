@@ -60,6 +60,110 @@ pub struct Summary {
     pub particle_steps_per_s: f64,
     /// The final energy account (J per unit section / thickness).
     pub energy: EnergySummary,
+    /// Statistics of the equivalent viscoplastic strain at the end (absent
+    /// for elastic runs).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub localisation: Option<Localisation>,
+}
+
+/// Where and how strongly the equivalent viscoplastic strain `ε̄vp` has
+/// localised (real particles, final state).
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct Localisation {
+    /// Median of ε̄vp.
+    pub median: f64,
+    /// 99th percentile of ε̄vp.
+    pub p99: f64,
+    /// Largest ε̄vp.
+    pub max: f64,
+    /// Reference position of the particle with the largest ε̄vp (m).
+    pub max_at: Vec<f64>,
+    /// `p99 / median` (infinite when the median is 0).
+    pub p99_over_median: f64,
+    /// The band: the particles with ε̄vp ≥ the 95th percentile, weighted by
+    /// ε̄vp; their centroid (m).
+    pub band_centroid: Vec<f64>,
+    /// 2D only: inclination of the band's principal axis from the x axis
+    /// (degrees, in (−90, 90]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub band_inclination_deg: Option<f64>,
+    /// 2D only: ratio of the band's principal extents (long / short; large
+    /// for a band, near 1 for a blob).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub band_aspect: Option<f64>,
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let k = ((sorted.len() - 1) as f64 * p).round() as usize;
+    sorted[k]
+}
+
+/// The localisation statistics of a state (`None` when nothing yielded).
+pub fn localisation<T: Real, const D: usize>(solver: &Solver<T, D>) -> Option<Localisation> {
+    solver.material().viscoplastic?;
+    let st = solver.state();
+    let pos = &solver.particles().real.positions;
+    let eq: Vec<f64> = st.eq_vp_strain.iter().map(|x| x.to_f64()).collect();
+    let mut sorted = eq.clone();
+    sorted.sort_by(f64::total_cmp);
+    let max = *sorted.last()?;
+    let imax = eq.iter().position(|x| *x == max)?;
+    let median = percentile(&sorted, 0.5);
+    let p99 = percentile(&sorted, 0.99);
+    let p95 = percentile(&sorted, 0.95);
+    let band: Vec<usize> = (0..eq.len())
+        .filter(|&i| eq[i] >= p95 && eq[i] > 0.0)
+        .collect();
+    let wsum: f64 = band.iter().map(|&i| eq[i]).sum();
+    let mut c = vec![0.0; D];
+    for &i in &band {
+        for d in 0..D {
+            c[d] += eq[i] * pos[i][d].to_f64() / wsum.max(f64::MIN_POSITIVE);
+        }
+    }
+    let (mut inc, mut aspect) = (None, None);
+    if D == 2 && band.len() >= 3 {
+        let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
+        for &i in &band {
+            let dx = pos[i][0].to_f64() - c[0];
+            let dy = pos[i][1].to_f64() - c[1];
+            sxx += eq[i] * dx * dx;
+            syy += eq[i] * dy * dy;
+            sxy += eq[i] * dx * dy;
+        }
+        let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+        let tr = sxx + syy;
+        let det = sxx * syy - sxy * sxy;
+        let disc = (0.25 * tr * tr - det).max(0.0).sqrt();
+        let (l1, l2) = (0.5 * tr + disc, (0.5 * tr - disc).max(0.0));
+        let mut deg = angle.to_degrees();
+        if deg <= -90.0 {
+            deg += 180.0;
+        }
+        inc = Some(deg);
+        aspect = Some(if l2 > 0.0 {
+            (l1 / l2).sqrt()
+        } else {
+            f64::INFINITY
+        });
+    }
+    Some(Localisation {
+        median,
+        p99,
+        max,
+        max_at: pos[imax].iter().map(|x| x.to_f64()).collect(),
+        p99_over_median: if median > 0.0 {
+            p99 / median
+        } else {
+            f64::INFINITY
+        },
+        band_centroid: c,
+        band_inclination_deg: inc,
+        band_aspect: aspect,
+    })
 }
 
 /// The energy account as written to `summary.json`.
@@ -376,6 +480,7 @@ pub fn run<T: Real, const D: usize>(
             0.0
         },
         energy: solver.energy().into(),
+        localisation: localisation(&solver),
     };
     let sp = out.join("summary.json");
     let text = serde_json::to_string_pretty(&summary).map_err(|e| RunError::Output {
