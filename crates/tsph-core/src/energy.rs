@@ -17,7 +17,10 @@ pub struct EnergyAccount {
     pub kinetic: f64,
     /// `Σ Ω ½ σ : C⁻¹ : σ` now.
     pub elastic: f64,
-    /// `∫ Σ_virtual Ω σ : ε̇vp dt` since the start (midpoint in time).
+    /// Energy removed by the viscoplastic source terms since the start:
+    /// `Σ_steps Σ_real −Ω σ_mid : C⁻¹ : (Δt S̃)`, with `S̃` the source the
+    /// real particle receives (eq. 24) and `σ_mid` the mean of its stress
+    /// before and after the step — the discrete `∫ σ : ε̇vp dt`.
     pub dissipated: f64,
     /// `∫ ∮ (σ·n)·v dA dt` since the start (trapezoid in time), the work
     /// done on the body by its boundaries.

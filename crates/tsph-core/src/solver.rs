@@ -230,8 +230,6 @@ struct Half<T, const D: usize> {
     source: Vec<Sym3<T>>,
     /// `ε̄̇vp` at n+½ (1/s).
     eq_rate: Vec<T>,
-    /// `σ : ε̇vp` at n+½ (W/m³).
-    dissipation: Vec<T>,
 }
 
 /// A Taylor-SPH solver: the operators (built once), the state and every
@@ -261,6 +259,9 @@ pub struct Solver<T, const D: usize> {
     /// Stress source and `ε̄̇vp` at the real particles at t^n.
     real_source: Vec<Sym3<T>>,
     real_eq_rate: Vec<T>,
+    /// Energy removed by the viscoplastic source in the last step, per real
+    /// particle (J per unit section / thickness).
+    real_dissipation: Vec<T>,
     function_values: Vec<T>,
     energy: EnergyAccount,
     last_power: f64,
@@ -383,7 +384,7 @@ fn mirror_sides<T: Real, const D: usize>(
     Ok(out.into_iter().map(|(_, m)| m).collect())
 }
 
-/// Viscoplastic flow at a stress point: (stress source, `ε̄̇vp`, `σ:ε̇vp`).
+/// Viscoplastic flow at a stress point: (stress source `−D:ε̇vp`, `ε̄̇vp`).
 /// With `implicit = Some(dt)` the backward-Euler rate over `dt`.
 #[inline]
 fn plastic_source<T: Real>(
@@ -393,13 +394,13 @@ fn plastic_source<T: Real>(
     sigma: &Sym3<T>,
     eq: T,
     implicit: Option<T>,
-) -> (Sym3<T>, T, T) {
+) -> (Sym3<T>, T) {
     let fl = match implicit {
         None => vp.flow(sigma, eq),
         Some(dt) => {
             let f = tsph_materials::von_mises(sigma);
             if f <= vp.current_yield(eq) {
-                return (Sym3::zeros(), T::zero(), T::zero());
+                return (Sym3::zeros(), T::zero());
             }
             let n = tsph_materials::deviator(sigma) * (T::of(1.5) / f);
             let k = tsph_materials::contract(&n, &st.stress_rate(&m.elastic, &n));
@@ -407,16 +408,12 @@ fn plastic_source<T: Real>(
         }
     };
     if fl.equivalent_rate == T::zero() {
-        return (Sym3::zeros(), T::zero(), T::zero());
+        return (Sym3::zeros(), T::zero());
     }
-    let src = -st.stress_rate(&m.elastic, &fl.strain_rate);
-    // the dissipation at the stress the flow acts on: with the implicit rate,
-    // midway through the relaxation it causes over `dt`
-    let at = match implicit {
-        None => *sigma,
-        Some(dt) => sigma + src * (T::of(0.5) * dt),
-    };
-    (src, fl.equivalent_rate, Perzyna::dissipation_rate(&at, &fl))
+    (
+        -st.stress_rate(&m.elastic, &fl.strain_rate),
+        fl.equivalent_rate,
+    )
 }
 
 impl<T: Real, const D: usize> Solver<T, D> {
@@ -525,7 +522,6 @@ impl<T: Real, const D: usize> Solver<T, D> {
             stress: vec![Sym3::zeros(); nv],
             source: vec![Sym3::zeros(); nv],
             eq_rate: vec![T::zero(); nv],
-            dissipation: vec![T::zero(); nv],
         };
         let nf = constraints.functions.len();
         let mut s = Self {
@@ -549,6 +545,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
             half,
             real_source: vec![Sym3::zeros(); nr],
             real_eq_rate: vec![T::zero(); nr],
+            real_dissipation: vec![T::zero(); nr],
             function_values: vec![T::zero(); nf],
             energy: EnergyAccount::default(),
             last_power: 0.0,
@@ -728,7 +725,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
                 .enumerate()
                 .with_min_len(256)
                 .for_each(|(i, (s, r))| {
-                    let (src, rate, _) = plastic_source(
+                    let (src, rate) = plastic_source(
                         vp,
                         &mat,
                         st,
@@ -755,12 +752,11 @@ impl<T: Real, const D: usize> Solver<T, D> {
                 h.stress.par_iter_mut(),
                 h.source.par_iter_mut(),
                 h.eq_rate.par_iter_mut(),
-                h.dissipation.par_iter_mut(),
             )
                 .into_par_iter()
                 .enumerate()
                 .with_min_len(128)
-                .for_each(|(i, (hv, hs, hsrc, hr, hd))| {
+                .for_each(|(i, (hv, hs, hsrc, hr))| {
                     let row = r2v.row(i);
                     let mut v = SVector::<T, D>::zeros();
                     let mut s = Sym3::<T>::zeros();
@@ -796,10 +792,9 @@ impl<T: Real, const D: usize> Solver<T, D> {
                         }
                         sig += src * half_dt;
                         let eqh = eq + eqr * half_dt;
-                        let (s2, r2, d2) = plastic_source(vp, &mat, st, &sig, eqh, second_dt);
+                        let (s2, r2) = plastic_source(vp, &mat, st, &sig, eqh, second_dt);
                         *hsrc = s2;
                         *hr = r2;
-                        *hd = d2;
                     }
                     *hs = sig;
                 });
@@ -814,15 +809,17 @@ impl<T: Real, const D: usize> Solver<T, D> {
             let n_virt = h.velocity.len();
             let plastic = vp.is_some();
             let next = &mut self.next;
+            let vol = &self.particles.real.volumes;
             (
                 next.velocity.par_iter_mut(),
                 next.stress.par_iter_mut(),
                 next.eq_vp_strain.par_iter_mut(),
+                self.real_dissipation.par_iter_mut(),
             )
                 .into_par_iter()
                 .enumerate()
                 .with_min_len(128)
-                .for_each(|(i, (nv, ns, ne))| {
+                .for_each(|(i, (nv, ns, ne, nd))| {
                     let row = v2r.row(i);
                     let mut l = SMatrix::<T, D, D>::zeros();
                     let mut div = SVector::<T, D>::zeros();
@@ -856,6 +853,10 @@ impl<T: Real, const D: usize> Solver<T, D> {
                         }
                         sig += src * dt;
                         eq += eqr * dt;
+                        // the energy this source removes from the particle:
+                        // −Ω σ_mid : C⁻¹ : (Δt S̃), σ_mid = (σ^n + σ^{n+1})/2
+                        let mid = (state.stress[i] + sig) * T::of(0.5);
+                        *nd = -vol[i] * mat.elastic.energy_bilinear(&mid, &(src * dt));
                     }
                     *ns = sig;
                     *ne = eq;
@@ -887,9 +888,8 @@ impl<T: Real, const D: usize> Solver<T, D> {
 
         // Energy account.
         let dissipation = if vp.is_some() {
-            let vol = &self.particles.virt.volumes;
-            let d = &self.half.dissipation;
-            det_sum(vol.len(), |i| (vol[i] * d[i]).to_f64()) * dt.to_f64()
+            let d = &self.real_dissipation;
+            det_sum(d.len(), |i| d[i].to_f64())
         } else {
             0.0
         };

@@ -94,6 +94,18 @@ impl<T: Real> IsotropicElastic<T> {
         self.lame_lambda() + T::of(2.0) * self.shear_modulus()
     }
 
+    /// `a : C⁻¹ : b` (J/m³ for stresses in Pa): the symmetric bilinear form
+    /// of [`Self::energy_density`], `energy_density(σ) = ½ σ:C⁻¹:σ`.
+    pub fn energy_bilinear(&self, a: &Sym3<T>, b: &Sym3<T>) -> T {
+        let e = self.youngs_modulus;
+        let nu = self.poisson_ratio;
+        let ab = a[0] * b[0]
+            + a[1] * b[1]
+            + a[2] * b[2]
+            + T::of(2.0) * (a[3] * b[3] + a[4] * b[4] + a[5] * b[5]);
+        ((T::one() + nu) * ab - nu * trace(a) * trace(b)) / e
+    }
+
     /// `½ σ : C⁻¹ : σ` (J/m³), the elastic energy density of the full 3D
     /// stress `σ`. Valid for every [`StressState`], because each of them is a
     /// 3D stress state with some components constrained.
