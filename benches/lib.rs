@@ -32,6 +32,7 @@ pub fn bar(n: usize) -> Setup<f64, 1> {
                 conditions: vec![Condition::Fixed],
             },
         ],
+        loads: vec![],
         settings: Settings {
             smoothing_ratio: 0.9,
             courant: 0.8,
@@ -71,6 +72,7 @@ pub fn block(nx: usize, ny: usize, plastic: bool) -> Setup<f64, 2> {
                 }],
             },
         ],
+        loads: vec![],
         settings: Settings {
             smoothing_ratio: 1.2,
             courant: 0.3,

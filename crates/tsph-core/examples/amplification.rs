@@ -44,6 +44,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     group("a", "x_min", a.clone()),
                     group("b", "x_max", b.clone()),
                 ],
+                loads: vec![],
                 settings: Settings {
                     smoothing_ratio: h,
                     courant: c,
@@ -114,6 +115,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     material: mat(0.3),
                     stress_state: StressState::PlaneStrain,
                     boundaries: bcs.clone(),
+                    loads: vec![],
                     settings: Settings {
                         smoothing_ratio: h,
                         courant: c,

@@ -40,6 +40,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 conditions: vec![Condition::Fixed],
             },
         ],
+        loads: vec![],
         settings: Settings {
             smoothing_ratio: ratio,
             courant,

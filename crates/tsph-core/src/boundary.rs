@@ -165,6 +165,67 @@ pub struct Constraints {
     pub functions: Vec<TimeFunction>,
 }
 
+/// The real particles a selection picks, and the normal axis of the side
+/// when it is a side. Errors name `group`.
+pub fn select<T: Real, const D: usize>(
+    group: &str,
+    selection: &Selection,
+    particles: &Particles<T, D>,
+) -> Result<(Vec<usize>, Option<usize>), BoundaryError> {
+    let n = particles.real.len();
+    let tol = particles.spacing.to_f64() * 1e-9;
+    let err_group = || group.to_string();
+    let (sel, side_normal): (Vec<usize>, Option<usize>) = match selection {
+        Selection::Side(s) => match particles.face(s) {
+            Some(f) => {
+                let axis = (0..D).find(|&d| f.normal[d] != T::zero());
+                (f.particles.clone(), axis)
+            }
+            None => {
+                return Err(BoundaryError::UnknownSide {
+                    group: err_group(),
+                    side: s.clone(),
+                    allowed: particles
+                        .faces
+                        .iter()
+                        .map(|f| f.name.as_str())
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                });
+            }
+        },
+        Selection::Box { min, max } => {
+            if min.len() != D || max.len() != D {
+                return Err(BoundaryError::BoxShape {
+                    group: err_group(),
+                    dim: D,
+                });
+            }
+            let sel = (0..n)
+                .filter(|&i| {
+                    let p = &particles.real.positions[i];
+                    (0..D).all(|d| p[d].to_f64() >= min[d] - tol && p[d].to_f64() <= max[d] + tol)
+                })
+                .collect();
+            (sel, None)
+        }
+        Selection::Indices(ix) => {
+            if let Some(&bad) = ix.iter().find(|&&i| i >= n) {
+                return Err(BoundaryError::Index {
+                    group: err_group(),
+                    index: bad,
+                    count: n,
+                });
+            }
+            (ix.clone(), None)
+        }
+    };
+    if sel.is_empty() {
+        return Err(BoundaryError::Empty { group: err_group() });
+    }
+    Ok((sel, side_normal))
+}
+
 impl Constraints {
     /// Resolves `groups` against the particle layout, checking selections,
     /// components and conflicts.
@@ -176,56 +237,9 @@ impl Constraints {
         let mut out = Constraints::default();
         // (group index, function index) per (particle, component)
         let mut owner: Vec<Option<(usize, usize)>> = vec![None; n * D];
-        let tol = particles.spacing.to_f64() * 1e-9;
         for (gi, g) in groups.iter().enumerate() {
             let err_group = || g.name.clone();
-            let (sel, side_normal): (Vec<usize>, Option<usize>) = match &g.selection {
-                Selection::Side(s) => match particles.face(s) {
-                    Some(f) => {
-                        let axis = (0..D).find(|&d| f.normal[d] != T::zero());
-                        (f.particles.clone(), axis)
-                    }
-                    None => {
-                        return Err(BoundaryError::UnknownSide {
-                            group: err_group(),
-                            side: s.clone(),
-                            allowed: particles
-                                .faces
-                                .iter()
-                                .map(|f| f.name.as_str())
-                                .collect::<Vec<_>>()
-                                .join(", "),
-                        });
-                    }
-                },
-                Selection::Box { min, max } => {
-                    if min.len() != D || max.len() != D {
-                        return Err(BoundaryError::BoxShape {
-                            group: err_group(),
-                            dim: D,
-                        });
-                    }
-                    let sel = (0..n)
-                        .filter(|&i| {
-                            let p = &particles.real.positions[i];
-                            (0..D).all(|d| {
-                                p[d].to_f64() >= min[d] - tol && p[d].to_f64() <= max[d] + tol
-                            })
-                        })
-                        .collect();
-                    (sel, None)
-                }
-                Selection::Indices(ix) => {
-                    if let Some(&bad) = ix.iter().find(|&&i| i >= n) {
-                        return Err(BoundaryError::Index {
-                            group: err_group(),
-                            index: bad,
-                            count: n,
-                        });
-                    }
-                    (ix.clone(), None)
-                }
-            };
+            let (sel, side_normal) = select(&g.name, &g.selection, particles)?;
             if sel.is_empty() {
                 return Err(BoundaryError::Empty { group: err_group() });
             }

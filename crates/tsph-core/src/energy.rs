@@ -6,7 +6,7 @@
 /// The balance is
 ///
 /// ```text
-/// initial + external_work = kinetic + elastic + dissipated + residual
+/// initial + external_work = kinetic + elastic + dissipated + damped + residual
 /// ```
 ///
 /// where `residual` is what the scheme itself loses (numerical dissipation,
@@ -23,16 +23,23 @@ pub struct EnergyAccount {
     /// before and after the step — the discrete `∫ σ : ε̇vp dt`.
     pub dissipated: f64,
     /// `∫ ∮ (σ·n)·v dA dt` since the start (trapezoid in time), the work
-    /// done on the body by its boundaries.
+    /// done on the body by its boundaries, plus the work of the loads
+    /// `Σ Ω b·(v^n + v^{n+1})/2 Δt`.
     pub external_work: f64,
     /// Kinetic + elastic energy at t = 0.
     pub initial: f64,
+    /// Energy removed by mass-proportional damping since the start.
+    pub damped: f64,
 }
 
 impl EnergyAccount {
-    /// `initial + external_work − kinetic − elastic − dissipated`.
+    /// `initial + external_work − kinetic − elastic − dissipated − damped`.
     pub fn residual(&self) -> f64 {
-        self.initial + self.external_work - self.kinetic - self.elastic - self.dissipated
+        self.initial + self.external_work
+            - self.kinetic
+            - self.elastic
+            - self.dissipated
+            - self.damped
     }
 
     /// The residual relative to the energy that entered the body

@@ -24,12 +24,12 @@ mod solver;
 pub mod stability;
 mod time_function;
 
-pub use boundary::{BoundaryError, BoundaryGroup, Condition, Constraints, Selection};
+pub use boundary::{BoundaryError, BoundaryGroup, Condition, Constraints, Selection, select};
 pub use energy::EnergyAccount;
 pub use geometry::{Face, GeometryError, ParticleSet, Particles, SIDE_NAMES};
 pub use probe::{Probe, Probes, Quantity, Sampling, carried_components};
 pub use solver::{
-    BoundaryTreatment, Instability, InstabilityKind, Settings, Setup, SetupError, Solver,
+    BoundaryTreatment, Instability, InstabilityKind, Load, Settings, Setup, SetupError, Solver,
     SourceUpdate, State,
 };
 pub use time_function::TimeFunction;

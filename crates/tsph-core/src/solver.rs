@@ -32,6 +32,10 @@ pub struct Settings<T> {
     /// How the viscoplastic source is evaluated (default
     /// [`SourceUpdate::Explicit`], as published).
     pub source_update: SourceUpdate,
+    /// Mass-proportional damping `α` (1/s, default 0): each step ends with
+    /// `v ← v e^{−α Δt}`. It vanishes at rest, so it does not change a static
+    /// answer; the energy it removes is the account's `damped` term.
+    pub mass_damping: T,
 }
 
 /// How the viscoplastic source `S = −D:ε̇vp` is evaluated.
@@ -74,6 +78,7 @@ impl<T: Real> Default for Settings<T> {
             energy_growth_limit: T::of(10.0),
             boundary_treatment: BoundaryTreatment::Mirror,
             source_update: SourceUpdate::Explicit,
+            mass_damping: T::zero(),
         }
     }
 }
@@ -89,8 +94,31 @@ pub struct Setup<T, const D: usize> {
     pub stress_state: StressState,
     /// Boundary groups.
     pub boundaries: Vec<BoundaryGroup>,
+    /// Loads on particle groups.
+    pub loads: Vec<Load>,
     /// Numerical parameters.
     pub settings: Settings<T>,
+}
+
+/// A load on a group of real particles: a body force in one direction,
+/// distributed over the group in proportion to the particle volumes, so that
+/// it integrates exactly to `total · function(t)`:
+/// `b_i = total f(t) / Σ_group Ω` (N/mᴰ), the same on every particle of the
+/// group. It enters the momentum equation as the source `b/ρ`; each step
+/// uses `f(t^{n+½})` (exact for constant loads).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Load {
+    /// Name used in messages.
+    pub name: String,
+    /// Which particles.
+    pub selection: crate::boundary::Selection,
+    /// Force component (0 = x, 1 = y, 2 = z).
+    pub component: usize,
+    /// Total force (N per unit thickness in 2D, N per unit section in 1D, N
+    /// in 3D).
+    pub total: f64,
+    /// Multiplier as a function of time.
+    pub function: crate::TimeFunction,
 }
 
 /// Errors raised while setting up a solver.
@@ -263,6 +291,15 @@ pub struct Solver<T, const D: usize> {
     /// particle (J per unit section / thickness).
     real_dissipation: Vec<T>,
     function_values: Vec<T>,
+    /// Compiled loads: particles, component, force density per unit
+    /// multiplier `total / Σ Ω` (N/mᴰ), time function.
+    loads: Vec<(Vec<u32>, usize, T, crate::TimeFunction)>,
+    /// The real particles some load acts on, sorted, each once.
+    loaded: Vec<u32>,
+    /// Body force density at the real particles for the current step (N/mᴰ).
+    body: Vec<SVector<T, D>>,
+    /// Kinetic energy removed by damping in the last step, per real particle.
+    real_damped: Vec<T>,
     energy: EnergyAccount,
     last_power: f64,
 }
@@ -424,6 +461,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
             material,
             stress_state,
             boundaries,
+            loads,
             settings,
         } = setup;
         if stress_state.dimension() != D {
@@ -453,6 +491,39 @@ impl<T: Real, const D: usize> Solver<T, D> {
             positive("time_step", dt)?;
         }
         let constraints = Constraints::compile(&boundaries, &particles)?;
+        if !(settings.mass_damping >= T::zero() && settings.mass_damping.is_finite()) {
+            return Err(SetupError::Parameter {
+                name: "mass_damping",
+                value: settings.mass_damping.to_f64(),
+                allowed: "must be >= 0 and finite (1/s)",
+            });
+        }
+        let mut compiled_loads = Vec::new();
+        for l in &loads {
+            let (sel, _) = crate::boundary::select(&l.name, &l.selection, &particles)?;
+            if l.component >= D || !l.total.is_finite() {
+                return Err(SetupError::Parameter {
+                    name: "load component/total",
+                    value: l.component as f64,
+                    allowed: "component must be an axis of the dimension and total finite",
+                });
+            }
+            l.function.validate().map_err(|m| {
+                SetupError::Boundary(BoundaryError::Function {
+                    group: l.name.clone(),
+                    message: m,
+                })
+            })?;
+            let vol = sel
+                .iter()
+                .fold(T::zero(), |a, &i| a + particles.real.volumes[i]);
+            compiled_loads.push((
+                sel.iter().map(|&i| i as u32).collect::<Vec<u32>>(),
+                l.component,
+                T::of(l.total) / vol,
+                l.function.clone(),
+            ));
+        }
         let h = settings.smoothing_ratio * particles.spacing;
         let os = OperatorSettings {
             smoothing_length: h,
@@ -546,6 +617,18 @@ impl<T: Real, const D: usize> Solver<T, D> {
             real_source: vec![Sym3::zeros(); nr],
             real_eq_rate: vec![T::zero(); nr],
             real_dissipation: vec![T::zero(); nr],
+            loaded: {
+                let mut v: Vec<u32> = compiled_loads
+                    .iter()
+                    .flat_map(|l| l.0.iter().copied())
+                    .collect();
+                v.sort_unstable();
+                v.dedup();
+                v
+            },
+            loads: compiled_loads,
+            body: vec![SVector::zeros(); nr],
+            real_damped: vec![T::zero(); nr],
             function_values: vec![T::zero(); nf],
             energy: EnergyAccount::default(),
             last_power: 0.0,
@@ -711,6 +794,24 @@ impl<T: Real, const D: usize> Solver<T, D> {
         let st = self.stress_state;
         let vp = mat.viscoplastic;
         let implicit = self.settings.source_update == SourceUpdate::Implicit;
+        let has_loads = !self.loads.is_empty();
+        if has_loads {
+            let t_mid = self.time + 0.5 * dt.to_f64();
+            for &p in &self.loaded {
+                self.body[p as usize] = SVector::zeros();
+            }
+            for (parts, comp, density, f) in &self.loads {
+                let b = *density * T::of(f.eval(t_mid));
+                for &p in parts {
+                    self.body[p as usize][*comp] += b;
+                }
+            }
+        }
+        let decay = if self.settings.mass_damping > T::zero() {
+            (-self.settings.mass_damping * dt).exp()
+        } else {
+            T::one()
+        };
         let first_dt = implicit.then_some(half_dt);
         let second_dt = implicit.then_some(dt);
 
@@ -746,6 +847,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
             let rr = &self.real_eq_rate;
             let gr = &self.ghost_real;
             let nr = state.velocity.len();
+            let body = &self.body;
             let h = &mut self.half;
             (
                 h.velocity.par_iter_mut(),
@@ -773,6 +875,19 @@ impl<T: Real, const D: usize> Solver<T, D> {
                         div += stress_dot(&sj, g);
                     }
                     let mut sig = s + st.stress_rate(&mat.elastic, &strain_rate(&l)) * half_dt;
+                    if has_loads {
+                        // b is a vector: its images carry the velocity parity
+                        for k in 0..row.sources.len() {
+                            let j = row.sources[k] as usize;
+                            let (p, sign) = if j < nr {
+                                (j, None)
+                            } else {
+                                (gr.parent[j - nr] as usize, Some(&gr.velocity_sign[j - nr]))
+                            };
+                            div += sign.map_or(body[p], |sg| body[p].component_mul(sg))
+                                * row.weights[k];
+                        }
+                    }
                     *hv = v + div * (rho_inv * half_dt);
                     if let Some(vp) = &vp {
                         let mut src = Sym3::<T>::zeros();
@@ -810,16 +925,19 @@ impl<T: Real, const D: usize> Solver<T, D> {
             let plastic = vp.is_some();
             let next = &mut self.next;
             let vol = &self.particles.real.volumes;
+            let body = &self.body;
+            let rho = mat.density;
             (
                 next.velocity.par_iter_mut(),
                 next.stress.par_iter_mut(),
                 next.eq_vp_strain.par_iter_mut(),
                 self.real_dissipation.par_iter_mut(),
+                self.real_damped.par_iter_mut(),
             )
                 .into_par_iter()
                 .enumerate()
                 .with_min_len(128)
-                .for_each(|(i, (nv, ns, ne, nd))| {
+                .for_each(|(i, (nv, ns, ne, nd, ndamp))| {
                     let row = v2r.row(i);
                     let mut l = SMatrix::<T, D, D>::zeros();
                     let mut div = SVector::<T, D>::zeros();
@@ -830,7 +948,17 @@ impl<T: Real, const D: usize> Solver<T, D> {
                         l += vj * g.transpose();
                         div += stress_dot(&sj, g);
                     }
-                    *nv = state.velocity[i] + div * (rho_inv * dt);
+                    let mut v1 = state.velocity[i] + div * (rho_inv * dt);
+                    if has_loads {
+                        v1 += body[i] * (rho_inv * dt);
+                    }
+                    if decay < T::one() {
+                        let v2 = v1 * decay;
+                        *ndamp =
+                            T::of(0.5) * rho * vol[i] * (v1.norm_squared() - v2.norm_squared());
+                        v1 = v2;
+                    }
+                    *nv = v1;
                     let mut sig =
                         state.stress[i] + st.stress_rate(&mat.elastic, &strain_rate(&l)) * dt;
                     let mut eq = state.eq_vp_strain[i];
@@ -882,6 +1010,12 @@ impl<T: Real, const D: usize> Solver<T, D> {
                     *u = u0[i] + (v0[i] + v1) * half_dt;
                 });
         }
+        let mut load_work = 0.0;
+        for &p in &self.loaded {
+            let p = p as usize;
+            let v = (self.state.velocity[p] + self.next.velocity[p]) * half_dt;
+            load_work += (self.particles.real.volumes[p] * self.body[p].dot(&v)).to_f64();
+        }
         std::mem::swap(&mut self.state, &mut self.next);
         self.time = t_new;
         self.steps += 1;
@@ -898,7 +1032,11 @@ impl<T: Real, const D: usize> Solver<T, D> {
         self.energy.kinetic = k;
         self.energy.elastic = e;
         self.energy.dissipated += dissipation;
-        self.energy.external_work += 0.5 * (self.last_power + power) * dt.to_f64();
+        self.energy.external_work += 0.5 * (self.last_power + power) * dt.to_f64() + load_work;
+        if decay < T::one() {
+            let d = &self.real_damped;
+            self.energy.damped += det_sum(d.len(), |i| d[i].to_f64());
+        }
         self.last_power = power;
         self.check_stability()
     }

@@ -30,6 +30,7 @@ fn bar(a: Condition, b: Condition, h: f64, c: f64, n: usize) -> Setup<f64, 1> {
                 conditions: vec![b],
             },
         ],
+        loads: vec![],
         settings: Settings {
             smoothing_ratio: h,
             courant: c,
@@ -74,6 +75,7 @@ fn block(
         },
         stress_state: StressState::PlaneStrain,
         boundaries: groups,
+        loads: vec![],
         settings: Settings {
             smoothing_ratio: h,
             courant: c,

@@ -23,6 +23,8 @@ pub struct Built<T, const D: usize> {
     pub frames: usize,
     /// Probe cadence (steps).
     pub probe_every: usize,
+    /// The rest criterion, if any: `(kinetic ratio, earliest time)`.
+    pub stop_at_rest: Option<(f64, f64)>,
 }
 
 struct Ctx<'a> {
@@ -315,6 +317,7 @@ pub fn build<T: Real, const D: usize>(
             BoundaryTreatmentSpec::Mirror => BoundaryTreatment::Mirror,
             BoundaryTreatmentSpec::Direct => BoundaryTreatment::Direct,
         },
+        mass_damping: T::of(dz.mass_damping),
         source_update: match dz.source_update {
             SourceUpdateSpec::Explicit => SourceUpdate::Explicit,
             SourceUpdateSpec::Implicit => SourceUpdate::Implicit,
@@ -335,6 +338,25 @@ pub fn build<T: Real, const D: usize>(
     if scene.time.probe_every == 0 {
         return Err(ctx.err("time.probe_every", "0 is not allowed: must be >= 1"));
     }
+
+    let stop_at_rest = match scene.time.stop_at_rest {
+        None => None,
+        Some(r) => {
+            if !(r.kinetic_ratio > 0.0 && r.kinetic_ratio < 1.0) {
+                return Err(ctx.err(
+                    "time.stop_at_rest.kinetic_ratio",
+                    format!("{} is not allowed: must lie in (0, 1)", r.kinetic_ratio),
+                ));
+            }
+            if !(r.after >= 0.0 && r.after.is_finite()) {
+                return Err(ctx.err(
+                    "time.stop_at_rest.after",
+                    format!("{} is not allowed: must be >= 0 (s)", r.after),
+                ));
+            }
+            Some((r.kinetic_ratio, r.after))
+        }
+    };
 
     // Boundaries.
     let mut boundaries = Vec::new();
@@ -396,6 +418,49 @@ pub fn build<T: Real, const D: usize>(
     Constraints::compile(&boundaries, &particles)
         .map_err(|e| ctx.err("boundaries", e.to_string()))?;
 
+    // Loads.
+    let mut loads = Vec::new();
+    for (li, l) in scene.loads.iter().enumerate() {
+        let f = format!("loads.{li}");
+        let s = &l.select;
+        let selection = match (&s.side, &s.region, &s.indices) {
+            (Some(side), None, None) => Selection::Side(side.clone()),
+            (None, Some(bx), None) => Selection::Box {
+                min: bx.min.clone(),
+                max: bx.max.clone(),
+            },
+            (None, None, Some(ix)) => Selection::Indices(ix.clone()),
+            _ => {
+                return Err(ctx.err(
+                    format!("{f}.select"),
+                    "give exactly one of `side`, `box`, `indices`",
+                ));
+            }
+        };
+        if l.component.index() >= D {
+            return Err(ctx.err(
+                format!("{f}.component"),
+                format!("axis {:?} does not exist in {D}D", l.component),
+            ));
+        }
+        if !l.total.is_finite() {
+            return Err(ctx.err(format!("{f}.total"), "must be a finite force (N)"));
+        }
+        let function = match &l.value {
+            None => TimeFunction::Constant(1.0),
+            Some(v) => time_function(&ctx, &format!("{f}.value"), v)?,
+        };
+        tsph_core::select(&l.name, &selection, &particles)
+            .map_err(|e| ctx.err(format!("{f}.select"), e.to_string()))?;
+        loads.push(Load {
+            name: l.name.clone(),
+            selection,
+            component: l.component.index(),
+            total: l.total,
+            function,
+        });
+    }
+
     // Probes.
     let mut probes = Vec::new();
     for (pi, p) in scene.probes.iter().enumerate() {
@@ -439,11 +504,13 @@ pub fn build<T: Real, const D: usize>(
             material,
             stress_state,
             boundaries,
+            loads,
             settings,
         },
         probes,
         end_time: scene.time.end,
         frames: scene.time.frames,
         probe_every: scene.time.probe_every,
+        stop_at_rest,
     })
 }

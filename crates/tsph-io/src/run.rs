@@ -20,7 +20,8 @@ pub struct Summary {
     pub scene: String,
     /// Scene file.
     pub scene_file: String,
-    /// `completed` or `unstable`.
+    /// `completed`, `at_rest` (stopped early by `time.stop_at_rest`) or
+    /// `unstable`.
     pub status: String,
     /// The instability diagnosis, if any.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -177,6 +178,8 @@ pub struct EnergySummary {
     pub elastic: f64,
     /// Viscoplastic dissipation (J).
     pub dissipated: f64,
+    /// Energy removed by mass damping (J).
+    pub damped: f64,
     /// Initial kinetic + elastic energy (J).
     pub initial: f64,
     /// Numerical residual = initial + external − kinetic − elastic − dissipated (J).
@@ -192,6 +195,7 @@ impl From<EnergyAccount> for EnergySummary {
             kinetic: e.kinetic,
             elastic: e.elastic,
             dissipated: e.dissipated,
+            damped: e.damped,
             initial: e.initial,
             residual: e.residual(),
             relative_residual: e.relative_residual(),
@@ -339,6 +343,7 @@ pub fn run<T: Real, const D: usize>(
         end_time,
         frames,
         probe_every,
+        stop_at_rest,
     } = build::<T, D>(scene, file)?;
     let setup_err = |message: String| RunError::Setup {
         file: file.to_path_buf(),
@@ -416,13 +421,18 @@ pub fn run<T: Real, const D: usize>(
     let frame_dt = end_time / frames as f64;
     let mut next_frame = 1usize;
     let mut failure = None;
+    let mut stopped_at_rest = false;
     progress(0, total);
     for k in 1..=total {
         if let Err(e) = solver.step() {
             failure = Some(e);
             break;
         }
-        let last = k == total;
+        let e = solver.energy();
+        let at_rest = stop_at_rest.is_some_and(|(ratio, after)| {
+            solver.time() >= after && e.kinetic <= ratio * (e.initial + e.external_work.abs())
+        });
+        let last = k == total || at_rest;
         if k.is_multiple_of(probe_every as u64) || last {
             record(&solver, &mut probes, &mut probe_csv, &mut energy_csv)?;
         }
@@ -436,6 +446,10 @@ pub fn run<T: Real, const D: usize>(
             energy_csv.flush().map_err(out_err(&energy_path))?;
         }
         progress(k, total);
+        if at_rest {
+            stopped_at_rest = true;
+            break;
+        }
     }
     if failure.is_some() {
         record(&solver, &mut probes, &mut probe_csv, &mut energy_csv)?;
@@ -450,6 +464,8 @@ pub fn run<T: Real, const D: usize>(
         scene_file: file.display().to_string(),
         status: if failure.is_some() {
             "unstable"
+        } else if stopped_at_rest {
+            "at_rest"
         } else {
             "completed"
         }

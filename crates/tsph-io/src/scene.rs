@@ -34,9 +34,32 @@ pub struct Scene {
     /// Boundary groups.
     #[serde(default)]
     pub boundaries: Vec<BoundarySpec>,
+    /// Loads (body forces on particle groups).
+    #[serde(default)]
+    pub loads: Vec<LoadSpec>,
     /// Probes.
     #[serde(default)]
     pub probes: Vec<ProbeSpec>,
+}
+
+/// A load: a force in one direction spread over a particle group in
+/// proportion to the particle volumes, integrating exactly to
+/// `total · value(t)`.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct LoadSpec {
+    /// Name used in messages.
+    pub name: String,
+    /// Which real particles (as for boundaries).
+    pub select: SelectSpec,
+    /// Direction: `x`, `y` or `z`.
+    pub component: Axis,
+    /// Total force (N per unit thickness in 2D, per unit section in 1D, N in 3D).
+    pub total: f64,
+    /// Multiplier as a function of time. Default: constant 1 (a suddenly
+    /// applied load).
+    #[serde(default)]
+    pub value: Option<TimeFunctionSpec>,
 }
 
 /// The particle layout.
@@ -172,6 +195,8 @@ pub struct Discretisation {
     /// `explicit` (default, as published) or `implicit` (backward-Euler
     /// overstress: bounded for stiff sources).
     pub source_update: SourceUpdateSpec,
+    /// Mass-proportional damping α (1/s, ≥ 0). Default 0.
+    pub mass_damping: f64,
 }
 
 /// Viscoplastic source updates.
@@ -207,6 +232,7 @@ impl Default for Discretisation {
             energy_growth_limit: 10.0,
             boundary_treatment: BoundaryTreatmentSpec::Mirror,
             source_update: SourceUpdateSpec::Explicit,
+            mass_damping: 0.0,
         }
     }
 }
@@ -225,6 +251,22 @@ pub struct TimeSpec {
     /// Default 1.
     #[serde(default = "one")]
     pub probe_every: usize,
+    /// Stop before `end` once the body is at rest (for quasi-static results
+    /// with `mass_damping`). Default: run to `end`.
+    #[serde(default)]
+    pub stop_at_rest: Option<RestSpec>,
+}
+
+/// The rest criterion: after `after` (s), stop when the kinetic energy is
+/// below `kinetic_ratio` times the energy supplied.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RestSpec {
+    /// Kinetic energy / (initial + |external work|), in (0, 1).
+    pub kinetic_ratio: f64,
+    /// Earliest time to stop (s, ≥ 0).
+    #[serde(default)]
+    pub after: f64,
 }
 
 fn default_frames() -> usize {
