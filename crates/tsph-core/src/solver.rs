@@ -32,6 +32,10 @@ pub struct Settings<T> {
     /// How the viscoplastic source is evaluated (default
     /// [`SourceUpdate::Explicit`], as published).
     pub source_update: SourceUpdate,
+    /// An absolute smoothing length `h` (m) that overrides
+    /// `smoothing_ratio` (for lattices whose spacings differ much per axis,
+    /// e.g. the paper's beam: 0.05 m along, 0.01 m across). Default none.
+    pub smoothing_length: Option<T>,
     /// Mass-proportional damping `α` (1/s, default 0): each step ends with
     /// `v ← v e^{−α Δt}`. It vanishes at rest, so it does not change a static
     /// answer; the energy it removes is the account's `damped` term.
@@ -79,6 +83,7 @@ impl<T: Real> Default for Settings<T> {
             boundary_treatment: BoundaryTreatment::Mirror,
             source_update: SourceUpdate::Explicit,
             mass_damping: T::zero(),
+            smoothing_length: None,
         }
     }
 }
@@ -524,7 +529,12 @@ impl<T: Real, const D: usize> Solver<T, D> {
                 l.function.clone(),
             ));
         }
-        let h = settings.smoothing_ratio * particles.spacing;
+        if let Some(h) = settings.smoothing_length {
+            positive("smoothing_length", h)?;
+        }
+        let h = settings
+            .smoothing_length
+            .unwrap_or(settings.smoothing_ratio * particles.spacing);
         let os = OperatorSettings {
             smoothing_length: h,
             support_factor: settings.support_factor,
@@ -1086,7 +1096,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
                 .map(|x| x.to_f64())
                 .collect(),
             courant: (self.dt * self.wave_speed / self.particles.spacing).to_f64(),
-            smoothing_ratio: self.settings.smoothing_ratio.to_f64(),
+            smoothing_ratio: (self.h / self.particles.spacing).to_f64(),
         })
     }
 }

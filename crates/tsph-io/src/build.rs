@@ -297,6 +297,9 @@ pub fn build<T: Real, const D: usize>(
     if let Some(dt) = dz.time_step {
         ctx.positive("discretisation.time_step", dt, "s")?;
     }
+    if let Some(h) = dz.smoothing_length {
+        ctx.positive("discretisation.smoothing_length", h, "m")?;
+    }
     ctx.positive(
         "discretisation.energy_growth_limit",
         dz.energy_growth_limit,
@@ -318,6 +321,7 @@ pub fn build<T: Real, const D: usize>(
             BoundaryTreatmentSpec::Direct => BoundaryTreatment::Direct,
         },
         mass_damping: T::of(dz.mass_damping),
+        smoothing_length: dz.smoothing_length.map(T::of),
         source_update: match dz.source_update {
             SourceUpdateSpec::Explicit => SourceUpdate::Explicit,
             SourceUpdateSpec::Implicit => SourceUpdate::Implicit,

@@ -197,6 +197,9 @@ pub struct Discretisation {
     pub source_update: SourceUpdateSpec,
     /// Mass-proportional damping α (1/s, ≥ 0). Default 0.
     pub mass_damping: f64,
+    /// Absolute smoothing length h (m, > 0) overriding `smoothing_ratio`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub smoothing_length: Option<f64>,
 }
 
 /// Viscoplastic source updates.
@@ -233,6 +236,7 @@ impl Default for Discretisation {
             boundary_treatment: BoundaryTreatmentSpec::Mirror,
             source_update: SourceUpdateSpec::Explicit,
             mass_damping: 0.0,
+            smoothing_length: None,
         }
     }
 }
