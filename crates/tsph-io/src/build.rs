@@ -115,6 +115,19 @@ fn stress_component_allowed(k: usize, dim: usize) -> bool {
     }
 }
 
+/// A selection: exactly one of `side`, `box`, `indices`.
+fn selection(ctx: &Ctx, field: &str, s: &SelectSpec) -> Result<Selection, SceneError> {
+    match (&s.side, &s.region, &s.indices) {
+        (Some(side), None, None) => Ok(Selection::Side(side.clone())),
+        (None, Some(bx), None) => Ok(Selection::Box {
+            min: bx.min.clone(),
+            max: bx.max.clone(),
+        }),
+        (None, None, Some(ix)) => Ok(Selection::Indices(ix.clone())),
+        _ => Err(ctx.err(field, "give exactly one of `side`, `box`, `indices`")),
+    }
+}
+
 fn time_function(ctx: &Ctx, field: &str, f: &TimeFunctionSpec) -> Result<TimeFunction, SceneError> {
     let tf = match f {
         TimeFunctionSpec::Constant(v) => TimeFunction::Constant(*v),
@@ -366,21 +379,7 @@ pub fn build<T: Real, const D: usize>(
     let mut boundaries = Vec::new();
     for (gi, b) in scene.boundaries.iter().enumerate() {
         let f = format!("boundaries.{gi}");
-        let s = &b.select;
-        let selection = match (&s.side, &s.region, &s.indices) {
-            (Some(side), None, None) => Selection::Side(side.clone()),
-            (None, Some(bx), None) => Selection::Box {
-                min: bx.min.clone(),
-                max: bx.max.clone(),
-            },
-            (None, None, Some(ix)) => Selection::Indices(ix.clone()),
-            _ => {
-                return Err(ctx.err(
-                    format!("{f}.select"),
-                    "give exactly one of `side`, `box`, `indices`",
-                ));
-            }
-        };
+        let selection = selection(&ctx, &format!("{f}.select"), &b.select)?;
         let mut conditions = Vec::new();
         for (ci, c) in b.conditions.iter().enumerate() {
             let cf = format!("{f}.conditions.{ci}");
@@ -426,21 +425,7 @@ pub fn build<T: Real, const D: usize>(
     let mut loads = Vec::new();
     for (li, l) in scene.loads.iter().enumerate() {
         let f = format!("loads.{li}");
-        let s = &l.select;
-        let selection = match (&s.side, &s.region, &s.indices) {
-            (Some(side), None, None) => Selection::Side(side.clone()),
-            (None, Some(bx), None) => Selection::Box {
-                min: bx.min.clone(),
-                max: bx.max.clone(),
-            },
-            (None, None, Some(ix)) => Selection::Indices(ix.clone()),
-            _ => {
-                return Err(ctx.err(
-                    format!("{f}.select"),
-                    "give exactly one of `side`, `box`, `indices`",
-                ));
-            }
-        };
+        let selection = selection(&ctx, &format!("{f}.select"), &l.select)?;
         if l.component.index() >= D {
             return Err(ctx.err(
                 format!("{f}.component"),

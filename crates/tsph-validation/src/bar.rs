@@ -3,7 +3,7 @@
 use crate::analytic::Bar;
 use std::path::Path;
 use tsph_core::{Probes, Solver};
-use tsph_io::{Scene, build, load};
+use tsph_io::{build, load};
 
 /// A time history `(t, value)` of one probe.
 pub type History = Vec<(f64, f64)>;
@@ -23,19 +23,35 @@ pub struct BarRun {
     pub real_particles: usize,
 }
 
-/// Loads `scene` with `overrides`, runs it to `end` (s) and records the
-/// probe named `probe` every step.
-pub fn run_bar(
+/// A run recorded every step.
+#[derive(Clone, Debug)]
+pub struct Recording {
+    /// The probe's history.
+    pub probe: History,
+    /// `(t, external work, residual)` (J).
+    pub energy: Vec<(f64, f64, f64)>,
+    /// Δt (s).
+    pub dt: f64,
+    /// Smallest lattice spacing Δx (m).
+    pub spacing: f64,
+    /// Real particles.
+    pub real_particles: usize,
+}
+
+/// Loads `scene` with `overrides`, runs it in dimension `D` to `end` (s;
+/// the scene's end time if `None`) and records the probe named `probe` and
+/// the energy account every step.
+pub fn record<const D: usize>(
     scene: &Path,
     overrides: &[String],
     probe: &str,
-    end: f64,
-) -> anyhow::Result<BarRun> {
-    let sc: Scene = load(scene, overrides)?;
-    let bar = Bar::from_scene(&sc)?;
-    let built = build::<f64, 1>(&sc, scene)?;
+    end: Option<f64>,
+) -> anyhow::Result<Recording> {
+    let sc = load(scene, overrides)?;
+    let built = build::<f64, D>(&sc, scene)?;
+    let end = end.unwrap_or(built.end_time);
     let spacing = built.setup.particles.spacing;
-    let n = built.setup.particles.real.len();
+    let real_particles = built.setup.particles.real.len();
     let mut solver = Solver::new(built.setup)?;
     let k = built
         .probes
@@ -44,21 +60,40 @@ pub fn run_bar(
         .ok_or_else(|| anyhow::anyhow!("no probe `{probe}`"))?;
     let mut probes = Probes::new(built.probes, &solver)?;
     let mut out = Vec::new();
-    let mut stress = Vec::new();
-    let mut energy = Vec::new();
+    let mut rec = Recording {
+        probe: Vec::new(),
+        energy: Vec::new(),
+        dt: solver.dt(),
+        spacing,
+        real_particles,
+    };
     for _ in 0..solver.steps_to(end) {
         solver.step()?;
         probes.sample(&solver, &mut out);
-        stress.push((solver.time(), out[k]));
+        rec.probe.push((solver.time(), out[k]));
         let e = solver.energy();
-        energy.push((solver.time(), e.external_work, e.residual()));
+        rec.energy
+            .push((solver.time(), e.external_work, e.residual()));
     }
+    Ok(rec)
+}
+
+/// Loads `scene` with `overrides`, runs it to `end` (s) and records the
+/// probe named `probe` every step.
+pub fn run_bar(
+    scene: &Path,
+    overrides: &[String],
+    probe: &str,
+    end: f64,
+) -> anyhow::Result<BarRun> {
+    let bar = Bar::from_scene(&load(scene, overrides)?)?;
+    let r = record::<1>(scene, overrides, probe, Some(end))?;
     Ok(BarRun {
         bar,
-        stress,
-        energy,
-        spacing,
-        real_particles: n,
+        stress: r.probe,
+        energy: r.energy,
+        spacing: r.spacing,
+        real_particles: r.real_particles,
     })
 }
 

@@ -155,7 +155,12 @@ fn results_do_not_depend_on_the_number_of_threads() {
             .num_threads(threads)
             .build()
             .expect("pool");
-        pool.install(|| run("bar-1d.json", 5000, &["time.end=2e-4"]).stress)
+        pool.install(|| {
+            let o = vec!["geometry.lattice.real_counts=[5000]".to_string()];
+            run_bar(&scene("bar-1d.json"), &o, "stress_at_L", 2e-4)
+                .expect("runs")
+                .stress
+        })
     };
     let a = go(1);
     let b = go(2);

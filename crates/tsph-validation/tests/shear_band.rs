@@ -36,3 +36,41 @@ fn elastic_shear_band_configuration_stays_bounded_for_ten_end_times() {
     assert!(max_after <= first * (1.0 + 1e-9), "{max_after} > {first}");
     assert!(e.kinetic + e.elastic <= e.initial + e.external_work);
 }
+
+/// The whole 2D state (viscoplastic, mirrored sides, 7381 particles: more
+/// than one reduction chunk) and the energy account are bit-identical for
+/// 1, 2 and 3 threads.
+#[test]
+fn the_2d_viscoplastic_state_does_not_depend_on_the_number_of_threads() {
+    let go = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("pool");
+        pool.install(|| {
+            let path = scene("shear-band.json");
+            let sc = load(
+                &path,
+                &["geometry.lattice.real_counts=[61, 121]".to_string()],
+            )
+            .expect("scene");
+            let built = build::<f64, 2>(&sc, &path).expect("build");
+            let mut solver = Solver::new(built.setup).expect("solver");
+            for _ in 0..150 {
+                solver.step().expect("stable");
+            }
+            let e = solver.energy();
+            (
+                solver.state().clone(),
+                [e.kinetic, e.elastic, e.dissipated, e.external_work],
+            )
+        })
+    };
+    let (a, ea) = go(1);
+    assert!(a.eq_vp_strain.iter().any(|x| *x > 0.0) || a.velocity.iter().any(|v| v.norm() > 0.0));
+    for t in [2, 3] {
+        let (b, eb) = go(t);
+        assert!(a == b, "state differs with {t} threads");
+        assert_eq!(ea, eb, "energy differs with {t} threads");
+    }
+}
