@@ -372,6 +372,17 @@ fn source<T: Real, const D: usize>(
     }
 }
 
+/// The particle whose values source `j` carries, and the image index when
+/// `j` is an image (the first `n` sources are particles, the rest images).
+#[inline(always)]
+fn image<T: Real, const D: usize>(j: usize, n: usize, g: &Ghosts<T, D>) -> (usize, Option<usize>) {
+    if j < n {
+        (j, None)
+    } else {
+        (g.parent[j - n] as usize, Some(j - n))
+    }
+}
+
 /// The mirrored sides implied by the boundary groups: every `Side`
 /// selection with a symmetry or traction-free condition on that side's
 /// normal.
@@ -889,12 +900,9 @@ impl<T: Real, const D: usize> Solver<T, D> {
                         // b is a vector: its images carry the velocity parity
                         for k in 0..row.sources.len() {
                             let j = row.sources[k] as usize;
-                            let (p, sign) = if j < nr {
-                                (j, None)
-                            } else {
-                                (gr.parent[j - nr] as usize, Some(&gr.velocity_sign[j - nr]))
-                            };
-                            div += sign.map_or(body[p], |sg| body[p].component_mul(sg))
+                            let (p, g) = image(j, nr, gr);
+                            div += g
+                                .map_or(body[p], |g| body[p].component_mul(&gr.velocity_sign[g]))
                                 * row.weights[k];
                         }
                     }
@@ -906,12 +914,8 @@ impl<T: Real, const D: usize> Solver<T, D> {
                         for k in 0..row.sources.len() {
                             let j = row.sources[k] as usize;
                             let w = row.weights[k];
-                            let (p, sign) = if j < nr {
-                                (j, None)
-                            } else {
-                                (gr.parent[j - nr] as usize, Some(&gr.stress_sign[j - nr]))
-                            };
-                            src += sign.map_or(rs[p], |sg| rs[p].component_mul(sg)) * w;
+                            let (p, g) = image(j, nr, gr);
+                            src += g.map_or(rs[p], |g| rs[p].component_mul(&gr.stress_sign[g])) * w;
                             eq += state.eq_vp_strain[p] * w;
                             eqr += rr[p] * w;
                         }
@@ -978,15 +982,10 @@ impl<T: Real, const D: usize> Solver<T, D> {
                         for k in 0..row.sources.len() {
                             let j = row.sources[k] as usize;
                             let w = row.weights[k];
-                            let (p, sign) = if j < n_virt {
-                                (j, None)
-                            } else {
-                                (
-                                    gv.parent[j - n_virt] as usize,
-                                    Some(&gv.stress_sign[j - n_virt]),
-                                )
-                            };
-                            src += sign.map_or(h.source[p], |sg| h.source[p].component_mul(sg)) * w;
+                            let (p, g) = image(j, n_virt, gv);
+                            src += g.map_or(h.source[p], |g| {
+                                h.source[p].component_mul(&gv.stress_sign[g])
+                            }) * w;
                             eqr += h.eq_rate[p] * w;
                         }
                         sig += src * dt;
