@@ -377,3 +377,23 @@ fn vtk_reader_sees_the_solver_state() {
         "the frame at 6 ms has yielded particles"
     );
 }
+
+#[test]
+fn check_reports_the_setup_without_running() {
+    let sc = scene("shear-band.json");
+    let o = run(&["check", sc.to_str().expect("utf8")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
+    assert_eq!(v["real_particles"], 861);
+    assert_eq!(v["virtual_particles"], 800);
+    assert!(v["dt"].as_f64().expect("dt") > 0.0);
+    assert_fails(
+        &run(&[
+            "check",
+            sc.to_str().expect("utf8"),
+            "--set",
+            "material.elastic.poisson_ratio=0.6",
+        ]),
+        &["poisson_ratio"],
+    );
+}
