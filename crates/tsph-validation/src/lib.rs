@@ -7,6 +7,7 @@
 pub mod analytic;
 pub mod bar;
 pub mod column;
+pub mod figures;
 
 /// The workspace root (for locating `scenes/`).
 pub fn workspace_root() -> std::path::PathBuf {
