@@ -269,8 +269,31 @@ fn help_explains_every_option() {
     }
 }
 
+/// Reads an output folder with `tests/python/read_output.py` (the `.pvd`
+/// parsed as XML, the last frame by `vtkXMLUnstructuredGridReader`).
+fn read_with_vtk(python: &str, out: &Path) -> serde_json::Value {
+    let o = Command::new(python)
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/read_output.py"))
+        .arg(out)
+        .output()
+        .expect("python starts");
+    assert!(o.status.success(), "{}", stderr(&o));
+    serde_json::from_slice(&o.stdout).expect("json")
+}
+
+/// The values of a point array read by [`read_with_vtk`].
+fn values(v: &serde_json::Value, name: &str) -> Vec<f64> {
+    v["arrays"][name]["values"]
+        .as_array()
+        .unwrap_or_else(|| panic!("no array {name}"))
+        .iter()
+        .map(|x| x.as_f64().expect("f64"))
+        .collect()
+}
+
 /// The `.vtu` frames and the `.pvd` collection read by Python's `vtk`
-/// (`vtkXMLUnstructuredGridReader`), compared with the solver's own state.
+/// (`vtkXMLUnstructuredGridReader`), compared with the solver's own state,
+/// for the 1D bar and a 2D viscoplastic shear-band run.
 /// CI sets `TSPH_PYTHON` to a virtual environment with `vtk`; elsewhere the
 /// test says loudly that it did not run.
 #[test]
@@ -308,13 +331,7 @@ fn vtk_reader_sees_the_solver_state() {
         .status
         .success()
     );
-    let o = Command::new(&python)
-        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/read_output.py"))
-        .arg(&out)
-        .output()
-        .expect("python starts");
-    assert!(o.status.success(), "{}", stderr(&o));
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
+    let v = read_with_vtk(&python, &out);
 
     // the same scene in-process
     let scene = tsph_io::load(&sc, &[end.to_string()]).expect("scene");
@@ -332,14 +349,7 @@ fn vtk_reader_sees_the_solver_state() {
     assert_eq!(times.len(), 11, "t = 0 and 10 intervals");
     assert_eq!(times[0].as_f64(), Some(0.0));
     assert!((times.last().and_then(|t| t.as_f64()).expect("t") - solver.time()).abs() < 1e-15);
-    let arr = |name: &str| -> Vec<f64> {
-        v["arrays"][name]["values"]
-            .as_array()
-            .unwrap_or_else(|| panic!("no array {name}"))
-            .iter()
-            .map(|x| x.as_f64().expect("f64"))
-            .collect()
-    };
+    let arr = |name: &str| values(&v, name);
     for name in [
         "velocity",
         "displacement",
@@ -375,6 +385,82 @@ fn vtk_reader_sees_the_solver_state() {
     assert!(
         eq.iter().any(|x| *x > 0.0),
         "the frame at 6 ms has yielded particles"
+    );
+
+    // a 2D viscoplastic run: every 2D field, against the solver
+    let out2 = dir.path().join("band");
+    let sc2 = root().join("scenes/shear-band.json");
+    let end2 = "time.end=0.012";
+    assert!(
+        run(&[
+            "run",
+            sc2.to_str().expect("utf8"),
+            "--out",
+            out2.to_str().expect("utf8"),
+            "-q",
+            "--set",
+            end2,
+            "--set",
+            frames
+        ])
+        .status
+        .success()
+    );
+    let v = read_with_vtk(&python, &out2);
+    let scene2 = tsph_io::load(&sc2, &[end2.to_string()]).expect("scene");
+    let built = tsph_io::build::<f64, 2>(&scene2, &sc2).expect("build");
+    let end_time = built.end_time;
+    let mut solver = tsph_io::run::prepare_solver(built.setup, &sc2).expect("solver");
+    for _ in 0..solver.steps_to(end_time) {
+        solver.step().expect("stable");
+    }
+    let st = solver.state();
+    let n = st.velocity.len();
+    assert_eq!(v["points"], n);
+    for name in [
+        "velocity",
+        "displacement",
+        "stress",
+        "stress_xx",
+        "stress_yy",
+        "stress_xy",
+        "stress_zz",
+        "von_mises_stress",
+        "eq_vp_strain",
+    ] {
+        assert!(v["arrays"][name].is_object(), "2D output lacks {name}");
+    }
+    let (vel, disp, tensor, vm, eq) = (
+        values(&v, "velocity"),
+        values(&v, "displacement"),
+        values(&v, "stress"),
+        values(&v, "von_mises_stress"),
+        values(&v, "eq_vp_strain"),
+    );
+    for i in 0..n {
+        let s = &st.stress[i];
+        assert_eq!(vel[3 * i + 1], st.velocity[i][1]);
+        assert_eq!(disp[3 * i + 1], st.displacement[i][1]);
+        // the tensor is row-major 3 × 3: yy at 4, xy at 1 and 3, zz at 8
+        assert_eq!(tensor[9 * i + 4], s[1]);
+        assert_eq!(tensor[9 * i + 1], s[5]);
+        assert_eq!(tensor[9 * i + 3], s[5]);
+        assert_eq!(tensor[9 * i + 8], s[2]);
+        assert_eq!(eq[i], st.eq_vp_strain[i]);
+        // Von Mises from the components, independently of the library
+        let m = (s[0] + s[1] + s[2]) / 3.0;
+        let j2 = 0.5 * ((s[0] - m).powi(2) + (s[1] - m).powi(2) + (s[2] - m).powi(2))
+            + s[3] * s[3]
+            + s[4] * s[4]
+            + s[5] * s[5];
+        assert!(
+            (vm[i] - (3.0 * j2).sqrt()).abs() <= 1e-9 * vm[i].max(1.0),
+            "particle {i}"
+        );
+    }
+    assert!(
+        eq.iter().any(|x| *x > 0.0),
+        "the band has started to yield at 12 ms"
     );
 }
 

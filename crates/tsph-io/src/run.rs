@@ -10,9 +10,6 @@ use std::time::Instant;
 use tsph_core::tsph_kernels::Real;
 use tsph_core::{EnergyAccount, Instability, Probes, Solver};
 
-/// The stress tensor type of a run (f64).
-pub type Sym3 = tsph_core::tsph_materials::Sym3<f64>;
-
 /// What a run reports in `summary.json`.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct Summary {
