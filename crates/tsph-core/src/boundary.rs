@@ -239,10 +239,8 @@ impl Constraints {
         let mut owner: Vec<Option<(usize, usize)>> = vec![None; n * D];
         for (gi, g) in groups.iter().enumerate() {
             let err_group = || g.name.clone();
+            // `select` rejects an empty selection
             let (sel, side_normal) = select(&g.name, &g.selection, particles)?;
-            if sel.is_empty() {
-                return Err(BoundaryError::Empty { group: err_group() });
-            }
             let mut prescribe = |component: usize,
                                  f: TimeFunction,
                                  out: &mut Constraints|

@@ -5,9 +5,7 @@ use crate::scene::*;
 use std::path::{Path, PathBuf};
 use tsph_core::tsph_kernels::nalgebra::SVector;
 use tsph_core::tsph_kernels::{Correction, Real};
-use tsph_core::tsph_materials::{
-    IsotropicElastic, Material, Perzyna, StressState, VOIGT_NAMES, voigt_index,
-};
+use tsph_core::tsph_materials::{IsotropicElastic, Material, Perzyna, StressState, VOIGT_NAMES};
 use tsph_core::*;
 
 /// A scene checked and converted for dimension `D`.
@@ -108,11 +106,7 @@ pub fn parse_quantity(name: &str, dim: usize) -> Result<Quantity, String> {
 }
 
 fn stress_component_allowed(k: usize, dim: usize) -> bool {
-    match dim {
-        1 => k == 0,
-        2 => k != voigt_index(1, 2) && k != voigt_index(0, 2),
-        _ => true,
-    }
+    crate::output::stress_components(dim).contains(&k)
 }
 
 /// A selection: exactly one of `side`, `box`, `indices`.
