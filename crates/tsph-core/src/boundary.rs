@@ -54,6 +54,80 @@ pub enum Condition {
         /// Axis of the normal (0 = x, 1 = y, 2 = z).
         normal: Option<usize>,
     },
+    /// A prescribed traction on a side: component `component` of
+    /// `t = σ·n` (n the outward normal of the side) is `function(t)` (Pa);
+    /// the traction components not prescribed by a condition of the group
+    /// are zero (the side is otherwise traction free). The integral over
+    /// the side, `t × area`, is the applied force, exactly, since the face
+    /// measures integrate the side exactly. Only on a side.
+    Traction {
+        /// Traction component (0 = x, 1 = y, 2 = z).
+        component: usize,
+        /// Its mean over the side (Pa): the force on the side is
+        /// `function(t) × area`.
+        function: TimeFunction,
+        /// How it is distributed over the side.
+        profile: Profile,
+    },
+}
+
+/// The distribution of a prescribed traction over a side.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Profile {
+    /// The same value everywhere.
+    #[default]
+    Uniform,
+    /// `∝ Π_t (1 − s_t²)`, `s_t ∈ [−1, 1]` across each tangential extent of
+    /// the side: zero at its edges. The end shear of a cantilever in the
+    /// elasticity solution (Timoshenko & Goodier, Theory of Elasticity, §21)
+    /// is parabolic across the depth, and a shear traction must vanish
+    /// where the end meets the traction-free faces.
+    Parabolic,
+}
+
+/// The weight of `profile` at `x` on `face`, normalised so that its
+/// face-measure average over the face particles is 1: a traction
+/// `t̄ · weight` then integrates to exactly `t̄ × area` with the face
+/// measures.
+pub fn profile_weight<T: Real, const D: usize>(
+    profile: Profile,
+    face: &crate::geometry::Face<T, D>,
+    positions: &[tsph_kernels::nalgebra::SVector<T, D>],
+    x: &tsph_kernels::nalgebra::SVector<T, D>,
+) -> f64 {
+    let raw = |x: &tsph_kernels::nalgebra::SVector<T, D>| -> f64 {
+        match profile {
+            Profile::Uniform => 1.0,
+            Profile::Parabolic => {
+                let mut w = 1.0;
+                for d in 0..D {
+                    if face.normal[d] != T::zero() {
+                        continue;
+                    }
+                    let (lo, hi) =
+                        face.particles
+                            .iter()
+                            .fold((f64::MAX, f64::MIN), |(a, b), &i| {
+                                let v = positions[i][d].to_f64();
+                                (a.min(v), b.max(v))
+                            });
+                    if hi > lo {
+                        let s = (2.0 * x[d].to_f64() - lo - hi) / (hi - lo);
+                        w *= (1.0 - s * s).max(0.0);
+                    }
+                }
+                w
+            }
+        }
+    };
+    let (num, den) = face
+        .particles
+        .iter()
+        .zip(&face.measures)
+        .fold((0.0, 0.0), |(n, d), (&i, &m)| {
+            (n + m.to_f64() * raw(&positions[i]), d + m.to_f64())
+        });
+    raw(x) * den / num
 }
 
 /// A named group of real particles and the conditions imposed on them.
@@ -121,7 +195,7 @@ pub enum BoundaryError {
     /// A traction-free or symmetry condition without a normal on a
     /// selection that is not a side.
     #[error(
-        "boundary group `{group}`: a traction_free or symmetry condition needs `normal` unless the group selects a side"
+        "boundary group `{group}`: a traction_free or symmetry condition needs `normal` unless the group selects a side, and a traction condition needs a side"
     )]
     NoNormal {
         /// The group.
@@ -144,6 +218,17 @@ pub enum BoundaryError {
         /// Component.
         component: usize,
     },
+    /// Two tractions prescribe the same stress component of one particle
+    /// (a corner of two loaded sides, or one side loaded twice).
+    #[error(
+        "conflicting tractions: two traction conditions prescribe the same stress component at real particle {particle} ({position:?})"
+    )]
+    TractionConflict {
+        /// Particle index.
+        particle: usize,
+        /// Its position (m).
+        position: Vec<f64>,
+    },
     /// A time function with invalid parameters.
     #[error("boundary group `{group}`: {message}")]
     Function {
@@ -161,6 +246,11 @@ pub struct Constraints {
     pub velocity: Vec<(u32, u8, u16)>,
     /// `(particle, Voigt index)`: stress components held at zero.
     pub stress_zero: Vec<(u32, u8)>,
+    /// `(particle, Voigt index, function index, factor)`: stress components
+    /// held at `factor · function(t)` (prescribed tractions: the factor is
+    /// the sign of the outward normal times the profile weight; imposed
+    /// after `stress_zero`).
+    pub stress_value: Vec<(u32, u8, u16, f64)>,
     /// The distinct time functions.
     pub functions: Vec<TimeFunction>,
 }
@@ -237,6 +327,17 @@ impl Constraints {
         let mut out = Constraints::default();
         // (group index, function index) per (particle, component)
         let mut owner: Vec<Option<(usize, usize)>> = vec![None; n * D];
+        let intern = |f: &TimeFunction, out: &mut Constraints| match out
+            .functions
+            .iter()
+            .position(|x| x == f)
+        {
+            Some(k) => k,
+            None => {
+                out.functions.push(f.clone());
+                out.functions.len() - 1
+            }
+        };
         for (gi, g) in groups.iter().enumerate() {
             let err_group = || g.name.clone();
             // `select` rejects an empty selection
@@ -256,13 +357,7 @@ impl Constraints {
                     group: err_group(),
                     message,
                 })?;
-                let fi = match out.functions.iter().position(|x| *x == f) {
-                    Some(k) => k,
-                    None => {
-                        out.functions.push(f);
-                        out.functions.len() - 1
-                    }
-                };
+                let fi = intern(&f, out);
                 for &p in &sel {
                     match owner[p * D + component] {
                         Some((_, k)) if k == fi => {}
@@ -323,12 +418,74 @@ impl Constraints {
                             }
                         }
                     }
+                    Condition::Traction {
+                        component,
+                        function,
+                        profile,
+                    } => {
+                        let Selection::Side(side) = &g.selection else {
+                            return Err(BoundaryError::NoNormal { group: err_group() });
+                        };
+                        let axis = side_normal
+                            .ok_or_else(|| BoundaryError::NoNormal { group: err_group() })?;
+                        if *component >= D {
+                            return Err(BoundaryError::Component {
+                                group: err_group(),
+                                component: *component,
+                                dim: D,
+                            });
+                        }
+                        function
+                            .validate()
+                            .map_err(|message| BoundaryError::Function {
+                                group: err_group(),
+                                message,
+                            })?;
+                        let sign = if side.ends_with("_max") { 1.0 } else { -1.0 };
+                        let fi = intern(function, &mut out);
+                        let face = particles
+                            .face(side)
+                            .ok_or_else(|| BoundaryError::NoNormal { group: err_group() })?;
+                        for &p in &sel {
+                            let w = profile_weight(
+                                *profile,
+                                face,
+                                &particles.real.positions,
+                                &particles.real.positions[p],
+                            );
+                            for t in 0..D {
+                                out.stress_zero.push((p as u32, voigt_index(axis, t) as u8));
+                            }
+                            out.stress_value.push((
+                                p as u32,
+                                voigt_index(axis, *component) as u8,
+                                fi as u16,
+                                sign * w,
+                            ));
+                        }
+                    }
                 }
             }
         }
         out.stress_zero.sort_unstable();
         out.stress_zero.dedup();
         out.velocity.sort_unstable();
+        out.stress_value
+            .sort_unstable_by(|a, b| (a.0, a.1, a.2).cmp(&(b.0, b.1, b.2)));
+        if let Some(w) = out
+            .stress_value
+            .windows(2)
+            .find(|w| w[0].0 == w[1].0 && w[0].1 == w[1].1)
+        {
+            return Err(BoundaryError::TractionConflict {
+                particle: w[0].0 as usize,
+                position: particles.real.positions[w[0].0 as usize]
+                    .iter()
+                    .map(|x| x.to_f64())
+                    .collect(),
+            });
+        }
+        out.stress_value.dedup();
         Ok(out)
     }
 }

@@ -30,14 +30,19 @@ pub struct EnergyAccount {
     pub initial: f64,
     /// Energy removed by mass-proportional damping since the start.
     pub damped: f64,
+    /// Energy stored in the hourglass control now, `Φ(u)` (0 without it;
+    /// see `tsph_core::hourglass`).
+    pub hourglass: f64,
 }
 
 impl EnergyAccount {
-    /// `initial + external_work − kinetic − elastic − dissipated − damped`.
+    /// `initial + external_work − kinetic − elastic − hourglass − dissipated
+    /// − damped`.
     pub fn residual(&self) -> f64 {
         self.initial + self.external_work
             - self.kinetic
             - self.elastic
+            - self.hourglass
             - self.dissipated
             - self.damped
     }

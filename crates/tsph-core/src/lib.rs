@@ -18,13 +18,17 @@
 mod boundary;
 mod energy;
 mod geometry;
+pub mod hourglass;
 pub mod mirror;
 mod probe;
 mod solver;
 pub mod stability;
 mod time_function;
 
-pub use boundary::{BoundaryError, BoundaryGroup, Condition, Constraints, Selection, select};
+pub use boundary::{
+    BoundaryError, BoundaryGroup, Condition, Constraints, Profile, Selection, profile_weight,
+    select,
+};
 pub use energy::EnergyAccount;
 pub use geometry::{Face, GeometryError, ParticleSet, Particles, SIDE_NAMES};
 pub use probe::{Probe, Probes, Quantity, Sampling, carried_components};

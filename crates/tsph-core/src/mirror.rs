@@ -62,6 +62,14 @@ pub struct Ghosts<T, const D: usize> {
     pub velocity_sign: Vec<SVector<T, D>>,
     /// ±1 per stress component (Voigt).
     pub stress_sign: Vec<Sym3<T>>,
+    /// The sides (bits, indices into the `sides` given to
+    /// [`Ghosts::build`]) each image was reflected across.
+    pub crossed: Vec<u8>,
+    /// Added to the signed parent stress of each image (Pa): across a side
+    /// with a prescribed traction `t̄` the image of `σ_nt` is `2 t̄ − σ_nt`,
+    /// odd about the prescribed value. Zero without prescribed tractions;
+    /// set by the solver every step.
+    pub stress_offset: Vec<Sym3<T>>,
 }
 
 impl<T: Real, const D: usize> Default for Ghosts<T, D> {
@@ -72,6 +80,8 @@ impl<T: Real, const D: usize> Default for Ghosts<T, D> {
             parent: Vec::new(),
             velocity_sign: Vec::new(),
             stress_sign: Vec::new(),
+            crossed: Vec::new(),
+            stress_offset: Vec::new(),
         }
     }
 }
@@ -86,14 +96,14 @@ impl<T: Real, const D: usize> Ghosts<T, D> {
         self.parent.is_empty()
     }
 
-    /// Images of `positions`/`volumes` across `sides` within `reach` (m) of
-    /// them. Particles on a side (closer than `tol`) are their own image and
+    /// Images of `positions`/`volumes` across `sides` within `reach` (m, per
+    /// normal axis: the support radius along that axis) of them. Particles on a side (closer than `tol`) are their own image and
     /// get none across it.
     pub fn build(
         positions: &[SVector<T, D>],
         volumes: &[T],
         sides: &[MirrorSide<T>],
-        reach: T,
+        reach: &SVector<T, D>,
         tol: T,
     ) -> Self {
         let mut g = Self::default();
@@ -102,22 +112,24 @@ impl<T: Real, const D: usize> Ghosts<T, D> {
         }
         for (i, x) in positions.iter().enumerate() {
             // per axis: the reflections available (none always is)
-            let mut options: Vec<Vec<Option<&MirrorSide<T>>>> = vec![vec![None]; D];
-            for s in sides {
+            let mut options: Vec<Vec<Option<(usize, &MirrorSide<T>)>>> = vec![vec![None]; D];
+            for (si, s) in sides.iter().enumerate() {
                 let d = (x[s.axis] - s.at).abs();
-                if d > tol && d < reach {
-                    options[s.axis].push(Some(s));
+                if d > tol && d < reach[s.axis] {
+                    options[s.axis].push(Some((si, s)));
                 }
             }
             let mut idx = [0usize; 3];
             loop {
-                let picks: Vec<&MirrorSide<T>> =
+                let picks: Vec<(usize, &MirrorSide<T>)> =
                     (0..D).filter_map(|d| options[d][idx[d]]).collect();
                 if !picks.is_empty() {
                     let mut p = *x;
                     let mut vs = SVector::<T, D>::repeat(T::one());
                     let mut ss = Sym3::<T>::repeat(T::one());
-                    for s in &picks {
+                    let mut bits = 0u8;
+                    for (si, s) in &picks {
+                        bits |= 1 << si;
                         p[s.axis] = T::of(2.0) * s.at - p[s.axis];
                         let (v, st) = parity::<T, D>(s.axis, s.kind);
                         vs.component_mul_assign(&v);
@@ -128,6 +140,8 @@ impl<T: Real, const D: usize> Ghosts<T, D> {
                     g.parent.push(i as u32);
                     g.velocity_sign.push(vs);
                     g.stress_sign.push(ss);
+                    g.crossed.push(bits);
+                    g.stress_offset.push(Sym3::zeros());
                 }
                 // odometer over the per-axis options
                 let mut d = 0;
@@ -211,7 +225,7 @@ mod tests {
             SVector::<f64, 2>::new(0.0, 0.1),
             SVector::<f64, 2>::new(5.0, 5.0),
         ];
-        let g = Ghosts::build(&p, &[1.0, 1.0, 1.0], &sides, 0.5, 1e-9);
+        let g = Ghosts::build(&p, &[1.0, 1.0, 1.0], &sides, &SVector::repeat(0.5), 1e-9);
         // the first: x image, y image, corner image; the second (on x = 0):
         // only its y image; the third is out of reach
         assert_eq!(g.len(), 4);

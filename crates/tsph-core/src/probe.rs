@@ -81,15 +81,13 @@ impl<T: Real, const D: usize> Probes<T, D> {
         let op = if interp.is_empty() {
             None
         } else {
-            let s = solver.settings();
             Some(Operator::build(
                 &parts.real.positions,
                 &parts.real.volumes,
                 &interp,
                 &OperatorSettings {
-                    smoothing_length: solver.smoothing_length(),
-                    support_factor: s.support_factor,
                     correction: Correction::Complete,
+                    ..solver.operator_settings()
                 },
             )?)
         };

@@ -1,5 +1,6 @@
 //! The Taylor-SPH time step (paper eqs. 21–24, `../shared/notes/method.md`).
 
+use crate::TimeFunction;
 use crate::boundary::{BoundaryError, BoundaryGroup, Constraints};
 use crate::energy::EnergyAccount;
 use crate::geometry::Particles;
@@ -40,6 +41,13 @@ pub struct Settings<T> {
     /// `v ← v e^{−α Δt}`. It vanishes at rest, so it does not change a static
     /// answer; the energy it removes is the account's `damped` term.
     pub mass_damping: T,
+    /// Strength `α` of the hourglass control (dimensionless, default 0 =
+    /// off, the published scheme): a conservative penalty on the part of
+    /// the displacement field no linear field explains, which gives the
+    /// zero-energy checkerboard modes of the 2D/3D lattice a stiffness
+    /// `α E`; see [`crate::hourglass`]. Needed for static loads in 2D
+    /// (the cantilever); changes smooth answers by `O(α (Δx/ℓ)²)`.
+    pub hourglass: T,
 }
 
 /// How the viscoplastic source `S = −D:ε̇vp` is evaluated.
@@ -83,6 +91,7 @@ impl<T: Real> Default for Settings<T> {
             boundary_treatment: BoundaryTreatment::Mirror,
             source_update: SourceUpdate::Explicit,
             mass_damping: T::zero(),
+            hourglass: T::zero(),
             smoothing_length: None,
         }
     }
@@ -281,9 +290,17 @@ pub struct Solver<T, const D: usize> {
     /// Images of the virtual particles (sources of `v2r` beyond the virtual ones).
     ghost_virt: Ghosts<T, D>,
     mirror_sides: Vec<MirrorSide<T>>,
+    /// `(image, Voigt index, function index, factor)`: the prescribed-traction
+    /// offsets of the real images (see [`Ghosts::stress_offset`]).
+    offsets_real: Vec<(u32, u8, u16, T)>,
+    /// The same for the virtual images.
+    offsets_virt: Vec<(u32, u8, u16, T)>,
     dt: T,
     wave_speed: T,
-    h: T,
+    /// Smoothing length, support factor, correction and stretch of both operators.
+    operator_settings: OperatorSettings<T>,
+    /// The hourglass control, when `settings.hourglass > 0`.
+    hourglass: Option<crate::hourglass::Hourglass<T, D>>,
     time: f64,
     steps: u64,
     state: State<T, D>,
@@ -313,7 +330,7 @@ const CHUNK: usize = 4096;
 
 /// A sum over `0..n` that does not depend on the number of threads: fixed
 /// chunks summed in parallel, then the partial sums in order.
-fn det_sum<F: Fn(usize) -> f64 + Sync>(n: usize, f: F) -> f64 {
+pub(crate) fn det_sum<F: Fn(usize) -> f64 + Sync>(n: usize, f: F) -> f64 {
     let nchunks = n.div_ceil(CHUNK);
     let parts: Vec<f64> = (0..nchunks)
         .into_par_iter()
@@ -367,7 +384,7 @@ fn source<T: Real, const D: usize>(
         let p = g.parent[k] as usize;
         (
             vel[p].component_mul(&g.velocity_sign[k]),
-            sig[p].component_mul(&g.stress_sign[k]),
+            sig[p].component_mul(&g.stress_sign[k]) + g.stress_offset[k],
         )
     }
 }
@@ -380,6 +397,92 @@ fn image<T: Real, const D: usize>(j: usize, n: usize, g: &Ghosts<T, D>) -> (usiz
         (j, None)
     } else {
         (g.parent[j - n] as usize, Some(j - n))
+    }
+}
+
+/// The offsets prescribed tractions give the images of `ghosts`: across a
+/// side where `σ_{n c}` is held at `s·f(t)` the image carries
+/// `2 s f(t) − σ_{n c}`; an image reflected across further sides after that
+/// one (in axis order, as [`Ghosts::build`] composes them) gets the offset
+/// with their parities.
+fn traction_offsets<T: Real, const D: usize>(
+    groups: &[BoundaryGroup],
+    particles: &Particles<T, D>,
+    constraints: &Constraints,
+    sides: &[MirrorSide<T>],
+    ghosts: &Ghosts<T, D>,
+    parents: &[SVector<T, D>],
+) -> Vec<(u32, u8, u16, T)> {
+    let mut out = Vec::new();
+    for g in groups {
+        let crate::boundary::Selection::Side(name) = &g.selection else {
+            continue;
+        };
+        let Some(face) = particles.face(name) else {
+            continue;
+        };
+        let Some(axis) = (0..D).find(|&d| face.normal[d] != T::zero()) else {
+            continue;
+        };
+        let side = usize::from(face.normal[axis] > T::zero());
+        let Some(m) = sides.iter().position(|s| s.axis == axis && s.side == side) else {
+            continue;
+        };
+        let sign = if side == 1 { T::one() } else { -T::one() };
+        let face_at = particles.real.positions[face.particles[0]][axis];
+        for c in &g.conditions {
+            let crate::boundary::Condition::Traction {
+                component,
+                function,
+                profile,
+            } = c
+            else {
+                continue;
+            };
+            let Some(fi) = constraints.functions.iter().position(|f| f == function) else {
+                continue;
+            };
+            let k = voigt_index(axis, *component);
+            for gi in 0..ghosts.len() {
+                let bits = ghosts.crossed[gi];
+                if bits & (1 << m) == 0 {
+                    continue;
+                }
+                // the prescribed value at the foot of the image's parent
+                let mut foot = parents[ghosts.parent[gi] as usize];
+                foot[axis] = face_at;
+                let w = crate::boundary::profile_weight(
+                    *profile,
+                    face,
+                    &particles.real.positions,
+                    &foot,
+                );
+                let mut factor = T::of(2.0 * w) * sign;
+                for (si, s) in sides.iter().enumerate() {
+                    if bits & (1 << si) != 0 && s.axis > axis {
+                        factor *= crate::mirror::parity::<T, D>(s.axis, s.kind).1[k];
+                    }
+                }
+                out.push((gi as u32, k as u8, fi as u16, factor));
+            }
+        }
+    }
+    out
+}
+
+/// Sets the prescribed-traction offsets of `ghosts` at time `t`.
+fn set_offsets<T: Real, const D: usize>(
+    ghosts: &mut Ghosts<T, D>,
+    terms: &[(u32, u8, u16, T)],
+    functions: &[TimeFunction],
+    t: f64,
+) {
+    for &(g, k, _, _) in terms {
+        ghosts.stress_offset[g as usize][k as usize] = T::zero();
+    }
+    for &(g, k, f, factor) in terms {
+        ghosts.stress_offset[g as usize][k as usize] +=
+            factor * T::of(functions[f as usize].eval(t));
     }
 }
 
@@ -415,6 +518,7 @@ fn mirror_sides<T: Real, const D: usize>(
                 {
                     MirrorKind::TractionFree
                 }
+                crate::boundary::Condition::Traction { .. } => MirrorKind::TractionFree,
                 _ => continue,
             };
             match out.iter().find(|(n, _)| n == name) {
@@ -546,30 +650,57 @@ impl<T: Real, const D: usize> Solver<T, D> {
         let h = settings
             .smoothing_length
             .unwrap_or(settings.smoothing_ratio * particles.spacing);
+        // A lattice with different spacings per axis gets a kernel stretched
+        // like the lattice (h_d = smoothing_ratio · Δx_d), so that every axis
+        // sees the same number of neighbours; an absolute smoothing length
+        // keeps the kernel round.
+        let mut stretch = [T::one(); 3];
+        if settings.smoothing_length.is_none() {
+            for (d, s) in stretch.iter_mut().enumerate().take(D) {
+                *s = particles.spacings[d] / particles.spacing;
+            }
+        }
         let os = OperatorSettings {
             smoothing_length: h,
             support_factor: settings.support_factor,
             correction: settings.correction,
+            stretch,
         };
         let mirror_sides = match settings.boundary_treatment {
             BoundaryTreatment::Direct => Vec::new(),
             BoundaryTreatment::Mirror => mirror_sides(&boundaries, &particles)?,
         };
-        let reach = settings.support_factor * h;
+        let reach = SVector::<T, D>::from_fn(|d, _| settings.support_factor * h * stretch[d]);
         let tol = particles.spacing * T::of(1e-9);
         let ghost_real = Ghosts::build(
             &particles.real.positions,
             &particles.real.volumes,
             &mirror_sides,
-            reach,
+            &reach,
             tol,
         );
         let ghost_virt = Ghosts::build(
             &particles.virt.positions,
             &particles.virt.volumes,
             &mirror_sides,
-            reach,
+            &reach,
             tol,
+        );
+        let offsets_real = traction_offsets(
+            &boundaries,
+            &particles,
+            &constraints,
+            &mirror_sides,
+            &ghost_real,
+            &particles.real.positions,
+        );
+        let offsets_virt = traction_offsets(
+            &boundaries,
+            &particles,
+            &constraints,
+            &mirror_sides,
+            &ghost_virt,
+            &particles.virt.positions,
         );
         // A particle on a mirrored side is its own image: in the extended
         // (mirrored) set it stands for itself and its image, so its
@@ -603,6 +734,32 @@ impl<T: Real, const D: usize> Solver<T, D> {
                 source,
             }
         })?;
+        if !(settings.hourglass >= T::zero() && settings.hourglass.is_finite()) {
+            return Err(SetupError::Parameter {
+                name: "hourglass",
+                value: settings.hourglass.to_f64(),
+                allowed: "must be >= 0 and finite (dimensionless)",
+            });
+        }
+        let hourglass = if settings.hourglass > T::zero() {
+            Some(
+                crate::hourglass::Hourglass::build(
+                    &particles.real.positions,
+                    &particles.real.volumes,
+                    material.elastic.youngs_modulus(),
+                    settings.hourglass,
+                    h,
+                    &SVector::from_fn(|d, _| stretch[d]),
+                )
+                .ok_or(SetupError::Parameter {
+                    name: "hourglass",
+                    value: settings.hourglass.to_f64(),
+                    allowed: "needs every real particle to have neighbours spanning the space",
+                })?,
+            )
+        } else {
+            None
+        };
         let wave_speed = stress_state.wave_speed(&material.elastic, material.density);
         let dt = settings
             .time_step
@@ -624,12 +781,15 @@ impl<T: Real, const D: usize> Solver<T, D> {
             constraints,
             r2v,
             v2r,
+            offsets_real,
+            offsets_virt,
             ghost_real,
             ghost_virt,
             mirror_sides,
             dt,
             wave_speed,
-            h,
+            operator_settings: os,
+            hourglass,
             time: 0.0,
             steps: 0,
             state: State::zeros(nr),
@@ -677,10 +837,15 @@ impl<T: Real, const D: usize> Solver<T, D> {
             t,
         );
         let (k, e) = self.kinetic_elastic(&self.state);
+        let hg = self
+            .hourglass
+            .as_mut()
+            .map_or(0.0, |h| h.energy(&self.state.displacement, true));
         self.energy = EnergyAccount {
             kinetic: k,
             elastic: e,
-            initial: k + e,
+            hourglass: hg,
+            initial: k + e + hg,
             ..Default::default()
         };
         self.last_power = self.external_power(&self.state);
@@ -718,9 +883,15 @@ impl<T: Real, const D: usize> Solver<T, D> {
     pub fn settings(&self) -> &Settings<T> {
         &self.settings
     }
-    /// The smoothing length `h` (m).
+    /// The smoothing length `h` (m) along the axis of the smallest spacing
+    /// (along axis `d` it is `h · stretch[d]`, see
+    /// [`Solver::operator_settings`]).
     pub fn smoothing_length(&self) -> T {
-        self.h
+        self.operator_settings.smoothing_length
+    }
+    /// The settings both operators were built with.
+    pub fn operator_settings(&self) -> OperatorSettings<T> {
+        self.operator_settings
     }
     /// The fastest elastic wave speed `c` (m/s).
     pub fn wave_speed(&self) -> T {
@@ -768,6 +939,9 @@ impl<T: Real, const D: usize> Solver<T, D> {
         }
         for &(p, k) in &c.stress_zero {
             st.stress[p as usize][k as usize] = T::zero();
+        }
+        for &(p, k, f, s) in &c.stress_value {
+            st.stress[p as usize][k as usize] = values[f as usize] * T::of(s);
         }
     }
 
@@ -833,6 +1007,12 @@ impl<T: Real, const D: usize> Solver<T, D> {
         } else {
             T::one()
         };
+        if !self.offsets_real.is_empty() || !self.offsets_virt.is_empty() {
+            let f = &self.constraints.functions;
+            set_offsets(&mut self.ghost_real, &self.offsets_real, f, self.time);
+            let t_mid = self.time + 0.5 * dt.to_f64();
+            set_offsets(&mut self.ghost_virt, &self.offsets_virt, f, t_mid);
+        }
         let first_dt = implicit.then_some(half_dt);
         let second_dt = implicit.then_some(dt);
 
@@ -1000,6 +1180,16 @@ impl<T: Real, const D: usize> Solver<T, D> {
                 });
         }
 
+        if let Some(hg) = &mut self.hourglass {
+            hg.accelerate(
+                &self.state.displacement,
+                &self.state.velocity,
+                &self.particles.real.volumes,
+                mat.density,
+                dt,
+                &mut self.next.velocity,
+            );
+        }
         let t_new = self.time + dt.to_f64();
         Self::impose(
             &self.constraints,
@@ -1041,6 +1231,9 @@ impl<T: Real, const D: usize> Solver<T, D> {
         self.energy.kinetic = k;
         self.energy.elastic = e;
         self.energy.dissipated += dissipation;
+        if let Some(hg) = &mut self.hourglass {
+            self.energy.hourglass = hg.energy(&self.state.displacement, true);
+        }
         self.energy.external_work += 0.5 * (self.last_power + power) * dt.to_f64() + load_work;
         if decay < T::one() {
             let d = &self.real_damped;
@@ -1095,7 +1288,8 @@ impl<T: Real, const D: usize> Solver<T, D> {
                 .map(|x| x.to_f64())
                 .collect(),
             courant: (self.dt * self.wave_speed / self.particles.spacing).to_f64(),
-            smoothing_ratio: (self.h / self.particles.spacing).to_f64(),
+            smoothing_ratio: (self.operator_settings.smoothing_length / self.particles.spacing)
+                .to_f64(),
         })
     }
 }

@@ -262,3 +262,67 @@ fn a_courant_number_beyond_the_limit_is_detected() {
     .expect("setup");
     assert!(est > 1.01, "{est}");
 }
+
+/// The cantilever's boundary set (the clamp as the symmetry plane of a
+/// doubled beam plus `v_y = 0`, mirrored free faces, a parabolic shear
+/// traction on the end) on the paper's 3 × 21 lattice and on 5 × 41, with
+/// the kernel stretched like the lattice (0.05 m along, 0.01 m across at
+/// 3 × 21): no growing mode at 3 × 21 with the scene's mass damping; the
+/// undamped growth that remains is measured and pinned.
+#[test]
+fn the_cantilever_set_is_measured() {
+    for counts in [[21, 3], [41, 5]] {
+        let groups = vec![
+            BoundaryGroup {
+                name: "clamp".into(),
+                selection: Selection::Side("x_min".into()),
+                conditions: vec![
+                    Condition::Symmetry { normal: None },
+                    Condition::Velocity {
+                        component: 1,
+                        function: TimeFunction::Constant(0.0),
+                    },
+                ],
+            },
+            side("y_min", Condition::TractionFree { normal: None }),
+            side("y_max", Condition::TractionFree { normal: None }),
+            side(
+                "x_max",
+                Condition::Traction {
+                    component: 1,
+                    function: TimeFunction::Constant(-4e4),
+                    profile: tsph_core::Profile::Parabolic,
+                },
+            ),
+        ];
+        let mut setup = block(
+            [1.0, 0.02],
+            counts,
+            groups,
+            1.0,
+            0.5,
+            BoundaryTreatment::Mirror,
+        );
+        setup.stress_state = StressState::PlaneStress;
+        setup.material.elastic = IsotropicElastic::new(8e9, 0.0).expect("elastic");
+        let undamped = spectral_radius(setup.clone()).expect("setup");
+        // the scene's mass damping, 80 1/s
+        setup.settings.mass_damping = 80.0;
+        let ev = eigenvalues(&step_matrix(setup).expect("setup")).expect("eigenvalues converge");
+        let rho = ev.iter().map(|l| l.norm()).fold(0.0, f64::max);
+        eprintln!(
+            "cantilever {counts:?}: spectral radius {rho:.12} with the scene's damping, {undamped:.9} undamped"
+        );
+        if counts == [21, 3] {
+            assert_no_growing_mode(&ev, "cantilever 3 x 21 (damped)");
+        }
+        // Undamped the set still has slowly growing bending modes (ρ − 1 ≈
+        // 5e-5 per step at 3 × 21, 8e-5 at 5 × 41, ≈ 20 /s in time;
+        // ARCHITECTURE.md, "Zero-energy modes and the cantilever"): an open
+        // defect, pinned here so that a fix, or a regression, shows.
+        assert!(
+            undamped > 1.0 && undamped < 1.0 + 2e-4,
+            "undamped cantilever set: {undamped}"
+        );
+    }
+}

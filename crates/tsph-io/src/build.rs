@@ -328,6 +328,7 @@ pub fn build<T: Real, const D: usize>(
             BoundaryTreatmentSpec::Direct => BoundaryTreatment::Direct,
         },
         mass_damping: T::of(dz.mass_damping),
+        hourglass: T::of(dz.hourglass),
         smoothing_length: dz.smoothing_length.map(T::of),
         source_update: match dz.source_update {
             SourceUpdateSpec::Explicit => SourceUpdate::Explicit,
@@ -402,6 +403,18 @@ pub fn build<T: Real, const D: usize>(
                     normal: normal
                         .map(|a| check_axis(a, &format!("{cf}.symmetry.normal")))
                         .transpose()?,
+                },
+                ConditionSpec::Traction {
+                    component,
+                    value,
+                    profile,
+                } => Condition::Traction {
+                    component: check_axis(*component, &format!("{cf}.traction.component"))?,
+                    function: time_function(&ctx, &format!("{cf}.traction.value"), value)?,
+                    profile: match profile {
+                        crate::scene::ProfileSpec::Uniform => tsph_core::Profile::Uniform,
+                        crate::scene::ProfileSpec::Parabolic => tsph_core::Profile::Parabolic,
+                    },
                 },
             });
         }

@@ -197,6 +197,8 @@ pub struct Discretisation {
     pub source_update: SourceUpdateSpec,
     /// Mass-proportional damping α (1/s, ≥ 0). Default 0.
     pub mass_damping: f64,
+    /// Hourglass control strength α (dimensionless, ≥ 0). Default 0 (off).
+    pub hourglass: f64,
     /// Absolute smoothing length h (m, > 0) overriding `smoothing_ratio`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub smoothing_length: Option<f64>,
@@ -236,6 +238,7 @@ impl Default for Discretisation {
             boundary_treatment: BoundaryTreatmentSpec::Mirror,
             source_update: SourceUpdateSpec::Explicit,
             mass_damping: 0.0,
+            hourglass: 0.0,
             smoothing_length: None,
         }
     }
@@ -362,6 +365,31 @@ pub enum ConditionSpec {
         #[serde(default)]
         normal: Option<Axis>,
     },
+    /// A prescribed traction component on a side, `(σ·n)_component =
+    /// value(t)` (Pa, n the outward normal); the other traction components
+    /// of the side are zero unless prescribed too.
+    Traction {
+        /// `x`, `y` or `z`.
+        component: Axis,
+        /// The mean over the side as a function of time (Pa); the force
+        /// on the side is this times its area.
+        value: TimeFunctionSpec,
+        /// `uniform` (default) or `parabolic` (zero at the edges of the
+        /// side, like the end shear of a beam).
+        #[serde(default)]
+        profile: ProfileSpec,
+    },
+}
+
+/// Distribution of a prescribed traction over its side.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum ProfileSpec {
+    /// Uniform.
+    #[default]
+    Uniform,
+    /// Parabolic, zero at the edges of the side.
+    Parabolic,
 }
 
 /// A function of time.

@@ -47,6 +47,7 @@ fn main() -> Result<(), tsph_kernels::OperatorError> {
                 smoothing_length: 1.3 * dx,
                 support_factor: 2.0,
                 correction,
+                stretch: [1.0; 3],
             },
         )?;
         let mut g = vec![SVector::<f64, 2>::zeros(); targets.len()];

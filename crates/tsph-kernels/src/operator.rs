@@ -89,6 +89,29 @@ pub struct OperatorSettings<T> {
     pub support_factor: T,
     /// Which corrections to apply.
     pub correction: Correction,
+    /// Per-axis stretch of the kernel (dimensionless, default `[1, 1, 1]`;
+    /// the first `D` entries are used). With stretch `a`, the kernel is
+    /// evaluated on the scaled separation, `W(|A⁻¹ (X_J − X_I)|)` with
+    /// `A = diag(a)`: an ellipsoidal support of semi-axes `κ h a_d`, the
+    /// tensor smoothing length of adaptive SPH (Owen, Villumsen, Shapiro &
+    /// Martel 1998, ApJS 116:155). A lattice whose spacings differ per axis
+    /// (a beam 0.05 m along by 0.01 m across) then sees the same number of
+    /// neighbours per axis. The corrections make the operators exact for
+    /// linear fields for any stretch.
+    pub stretch: [T; 3],
+}
+
+impl<T: Real> OperatorSettings<T> {
+    /// Isotropic settings: smoothing length `h` (m), support factor 2, the
+    /// complete correction, no stretch.
+    pub fn isotropic(h: T) -> Self {
+        Self {
+            smoothing_length: h,
+            support_factor: T::of(2.0),
+            correction: Correction::Complete,
+            stretch: [T::one(); 3],
+        }
+    }
 }
 
 /// A sparse, precomputed, corrected SPH operator from `n_sources` source
@@ -178,6 +201,46 @@ impl<T: Real, const D: usize> Operator<T, D> {
                 positions: source_positions.len(),
                 volumes: source_volumes.len(),
             });
+        }
+        let a: SVector<T, D> = SVector::from_fn(|d, _| settings.stretch[d]);
+        if a.iter().any(|&s| s != T::one()) {
+            // Build on the scaled points ξ = A⁻¹X with an isotropic kernel,
+            // then map back: ∇_X = A⁻¹ ∇_ξ. Volumes scale by det A⁻¹ (this
+            // cancels in the corrected operators).
+            let det = a.iter().fold(T::one(), |p, &s| p * s);
+            let scale = |x: &SVector<T, D>| x.component_div(&a);
+            let sp: Vec<SVector<T, D>> = source_positions.iter().map(scale).collect();
+            let sv: Vec<T> = source_volumes.iter().map(|&v| v / det).collect();
+            let tp: Vec<SVector<T, D>> = target_positions.iter().map(scale).collect();
+            let iso = OperatorSettings {
+                stretch: [T::one(); 3],
+                ..*settings
+            };
+            let mut op = Self::build(&sp, &sv, &tp, &iso).map_err(|e| match e {
+                OperatorError::NoNeighbours { target, radius, .. } => OperatorError::NoNeighbours {
+                    target,
+                    position: target_positions[target]
+                        .iter()
+                        .map(|v| v.to_f64())
+                        .collect(),
+                    radius,
+                },
+                OperatorError::SingularCorrection {
+                    target, neighbours, ..
+                } => OperatorError::SingularCorrection {
+                    target,
+                    position: target_positions[target]
+                        .iter()
+                        .map(|v| v.to_f64())
+                        .collect(),
+                    neighbours,
+                },
+                other => other,
+            })?;
+            for g in &mut op.gradients {
+                *g = g.component_div(&a);
+            }
+            return Ok(op);
         }
         let kernel = CubicBSpline::<T, D>::new(settings.smoothing_length);
         let radius = settings.support_factor * settings.smoothing_length;

@@ -38,6 +38,18 @@ fn check_exact<const D: usize>(
     a: f64,
     b: SVector<f64, D>,
 ) -> Result<(), TestCaseError> {
+    check_exact_stretched(src, vol, tgt, h, [1.0; 3], a, b)
+}
+
+fn check_exact_stretched<const D: usize>(
+    src: &[SVector<f64, D>],
+    vol: &[f64],
+    tgt: &[SVector<f64, D>],
+    h: f64,
+    stretch: [f64; 3],
+    a: f64,
+    b: SVector<f64, D>,
+) -> Result<(), TestCaseError> {
     let op = Operator::build(
         src,
         vol,
@@ -46,6 +58,7 @@ fn check_exact<const D: usize>(
             smoothing_length: h,
             support_factor: 2.0,
             correction: Correction::Complete,
+            stretch,
         },
     )
     .map_err(|e| TestCaseError::fail(e.to_string()))?;
@@ -132,6 +145,41 @@ proptest! {
         check_exact(&real, &rvol, &virt, h, 1.0, b)?;
         check_exact(&virt, &vvol, &real, h, 1.0, b)?;
     }
+
+    /// A beam-like lattice, spacing 5× larger along x than across, with the
+    /// kernel stretched like the lattice: exact for linear fields at every
+    /// target (corners included), both ways.
+    #[test]
+    fn stretched_2d_operators_are_exact_on_anisotropic_lattices(
+        nx in 3usize..25,
+        ny in 3usize..7,
+        aspect in 1.0f64..8.0,
+        h_ratio in 1.0f64..1.6,
+        seed in 0u64..1000,
+        b0 in -5.0f64..5.0,
+        b1 in -5.0f64..5.0,
+    ) {
+        let (dx, dy) = (0.01 * aspect, 0.01);
+        let mut s = seed.wrapping_add(7);
+        let mut rnd = || { s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407); ((s >> 11) as f64 / (1u64 << 53) as f64) - 0.5 };
+        let mut real = Vec::new();
+        for j in 0..ny { for i in 0..nx {
+            let mut p = SVector::<f64, 2>::new(i as f64 * dx, j as f64 * dy);
+            if i > 0 && i + 1 < nx { p[0] += 0.3 * dx * rnd(); }
+            if j > 0 && j + 1 < ny { p[1] += 0.3 * dy * rnd(); }
+            real.push(p);
+        }}
+        let rvol = vec![dx * dy; real.len()];
+        let mut virt = Vec::new();
+        for j in 0..ny - 1 { for i in 0..nx - 1 {
+            virt.push(SVector::<f64, 2>::new((i as f64 + 0.5) * dx, (j as f64 + 0.5) * dy));
+        }}
+        let vvol = vec![dx * dy; virt.len()];
+        let stretch = [aspect, 1.0, 1.0];
+        let b = SVector::<f64, 2>::new(b0, b1);
+        check_exact_stretched(&real, &rvol, &virt, h_ratio * dy, stretch, 1.0, b)?;
+        check_exact_stretched(&virt, &vvol, &real, h_ratio * dy, stretch, 1.0, b)?;
+    }
 }
 
 #[test]
@@ -170,6 +218,7 @@ fn incomplete_correction_fails_at_the_bar_ends() {
         smoothing_length: 1.2 / 49.0,
         support_factor: 2.0,
         correction: c,
+        stretch: [1.0; 3],
     };
     let f: Vec<f64> = real.iter().map(|x| 2.0 + 3.0 * x[0]).collect();
     let mut g = vec![SVector::<f64, 1>::zeros(); virt.len()];
@@ -202,6 +251,7 @@ fn isolated_target_is_an_error_not_a_panic() {
             smoothing_length: 0.1,
             support_factor: 2.0,
             correction: Correction::Complete,
+            stretch: [1.0; 3],
         },
     )
     .unwrap_err();
