@@ -470,8 +470,7 @@ impl Constraints {
         out.stress_zero.sort_unstable();
         out.stress_zero.dedup();
         out.velocity.sort_unstable();
-        out.stress_value
-            .sort_unstable_by(|a, b| (a.0, a.1, a.2).cmp(&(b.0, b.1, b.2)));
+        out.stress_value.sort_unstable_by_key(|a| (a.0, a.1, a.2));
         if let Some(w) = out
             .stress_value
             .windows(2)

@@ -77,7 +77,8 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             positions.iter().map(|x| x.component_div(stretch)).collect();
         let radius = T::of(2.0) * h;
         let grid = CellList::new(&scaled, radius);
-        let rows: Vec<Option<(Vec<u32>, Vec<T>, Vec<SVector<T, D>>, SMatrix<T, D, D>)>> = scaled
+        type Row<T, const D: usize> = (Vec<u32>, Vec<T>, Vec<SVector<T, D>>, SMatrix<T, D, D>);
+        let rows: Vec<Option<Row<T, D>>> = scaled
             .par_iter()
             .enumerate()
             .map(|(i, xi)| {

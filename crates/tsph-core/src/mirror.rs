@@ -111,8 +111,9 @@ impl<T: Real, const D: usize> Ghosts<T, D> {
             return g;
         }
         for (i, x) in positions.iter().enumerate() {
-            // per axis: the reflections available (none always is)
-            let mut options: Vec<Vec<Option<(usize, &MirrorSide<T>)>>> = vec![vec![None]; D];
+            // per axis: the reflections available (none always is), as (index into `sides`, side)
+            type Options<'a, T> = Vec<Vec<Option<(usize, &'a MirrorSide<T>)>>>;
+            let mut options: Options<'_, T> = vec![vec![None]; D];
             for (si, s) in sides.iter().enumerate() {
                 let d = (x[s.axis] - s.at).abs();
                 if d > tol && d < reach[s.axis] {

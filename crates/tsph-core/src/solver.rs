@@ -322,6 +322,12 @@ pub struct Solver<T, const D: usize> {
     body: Vec<SVector<T, D>>,
     /// Kinetic energy removed by damping in the last step, per real particle.
     real_damped: Vec<T>,
+    /// The force density of the prescribed tractions on each real particle
+    /// in the last second step (N/mᴰ): the image offsets' share of `∇·σ`.
+    traction_force: Vec<SVector<T, D>>,
+    /// Faces whose work is measured by `traction_force` instead of the face
+    /// power (the sides with a prescribed traction).
+    traction_faces: Vec<usize>,
     energy: EnergyAccount,
     last_power: f64,
 }
@@ -686,6 +692,25 @@ impl<T: Real, const D: usize> Solver<T, D> {
             &reach,
             tol,
         );
+        let traction_faces: Vec<usize> = if settings.boundary_treatment == BoundaryTreatment::Mirror
+        {
+            particles
+                .faces
+                .iter()
+                .enumerate()
+                .filter(|(_, f)| {
+                    boundaries.iter().any(|g| {
+                        matches!(&g.selection, crate::boundary::Selection::Side(s) if *s == f.name)
+                            && g.conditions
+                                .iter()
+                                .any(|c| matches!(c, crate::boundary::Condition::Traction { .. }))
+                    })
+                })
+                .map(|(k, _)| k)
+                .collect()
+        } else {
+            Vec::new()
+        };
         let offsets_real = traction_offsets(
             &boundaries,
             &particles,
@@ -810,6 +835,8 @@ impl<T: Real, const D: usize> Solver<T, D> {
             loads: compiled_loads,
             body: vec![SVector::zeros(); nr],
             real_damped: vec![T::zero(); nr],
+            traction_force: vec![SVector::zeros(); nr],
+            traction_faces,
             function_values: vec![T::zero(); nf],
             energy: EnergyAccount::default(),
             last_power: 0.0,
@@ -961,7 +988,10 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// `∮ (σ·n)·v dA` over the faces (W per unit section/thickness).
     fn external_power(&self, st: &State<T, D>) -> f64 {
         let mut p = 0.0;
-        for f in &self.particles.faces {
+        for (k, f) in self.particles.faces.iter().enumerate() {
+            if self.traction_faces.contains(&k) {
+                continue;
+            }
             for (&i, &m) in f.particles.iter().zip(&f.measures) {
                 let t = stress_dot(&st.stress[i], &f.normal);
                 p += (m * t.dot(&st.velocity[i])).to_f64();
@@ -1116,6 +1146,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
             let h = &self.half;
             let gv = &self.ghost_virt;
             let n_virt = h.velocity.len();
+            let has_tractions = !self.offsets_virt.is_empty();
             let plastic = vp.is_some();
             let next = &mut self.next;
             let vol = &self.particles.real.volumes;
@@ -1127,11 +1158,12 @@ impl<T: Real, const D: usize> Solver<T, D> {
                 next.eq_vp_strain.par_iter_mut(),
                 self.real_dissipation.par_iter_mut(),
                 self.real_damped.par_iter_mut(),
+                self.traction_force.par_iter_mut(),
             )
                 .into_par_iter()
                 .enumerate()
                 .with_min_len(128)
-                .for_each(|(i, (nv, ns, ne, nd, ndamp))| {
+                .for_each(|(i, (nv, ns, ne, nd, ndamp, ntf))| {
                     let row = v2r.row(i);
                     let mut l = SMatrix::<T, D, D>::zeros();
                     let mut div = SVector::<T, D>::zeros();
@@ -1141,6 +1173,16 @@ impl<T: Real, const D: usize> Solver<T, D> {
                         let (vj, sj) = source(j, n_virt, &h.velocity, &h.stress, gv);
                         l += vj * g.transpose();
                         div += stress_dot(&sj, g);
+                    }
+                    if has_tractions {
+                        let mut f = SVector::<T, D>::zeros();
+                        for k in 0..row.sources.len() {
+                            let j = row.sources[k] as usize;
+                            if j >= n_virt {
+                                f += stress_dot(&gv.stress_offset[j - n_virt], &row.gradients[k]);
+                            }
+                        }
+                        *ntf = f;
                     }
                     let mut v1 = state.velocity[i] + div * (rho_inv * dt);
                     if has_loads {
@@ -1210,6 +1252,17 @@ impl<T: Real, const D: usize> Solver<T, D> {
                 });
         }
         let mut load_work = 0.0;
+        if !self.offsets_virt.is_empty() {
+            let (v0, v1, f, vol) = (
+                &self.state.velocity,
+                &self.next.velocity,
+                &self.traction_force,
+                &self.particles.real.volumes,
+            );
+            load_work += det_sum(v0.len(), |i| {
+                (vol[i] * f[i].dot(&((v0[i] + v1[i]) * half_dt))).to_f64()
+            });
+        }
         for &p in &self.loaded {
             let p = p as usize;
             let v = (self.state.velocity[p] + self.next.velocity[p]) * half_dt;

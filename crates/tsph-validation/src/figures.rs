@@ -121,3 +121,145 @@ pub fn line_plot(
     )?;
     Ok(())
 }
+
+/// A colour on a five-stop approximation of the viridis map, `s ∈ [0, 1]`
+/// (hand-written: five stops need no colormap dependency).
+pub fn viridis(s: f64) -> RGBColor {
+    const STOPS: [(f64, f64, f64); 5] = [
+        (68.0, 1.0, 84.0),
+        (59.0, 82.0, 139.0),
+        (33.0, 145.0, 140.0),
+        (94.0, 201.0, 98.0),
+        (253.0, 231.0, 37.0),
+    ];
+    let s = if s.is_finite() {
+        s.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let x = s * 4.0;
+    let k = (x.floor() as usize).min(3);
+    let f = x - k as f64;
+    let (a, b) = (STOPS[k], STOPS[k + 1]);
+    let m = |p: f64, q: f64| (p + (q - p) * f).round() as u8;
+    RGBColor(m(a.0, b.0), m(a.1, b.1), m(a.2, b.2))
+}
+
+/// One panel of a particle figure: points `(x, y, value)` drawn as dots
+/// coloured by `value` on `[0, vmax]`.
+pub struct Panel<'a> {
+    /// Panel title.
+    pub title: &'a str,
+    /// `(x, y, value)`.
+    pub points: &'a [(f64, f64, f64)],
+}
+
+fn draw_panels<DB: DrawingBackend>(
+    root: DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    panels: &[Panel],
+    vmax: f64,
+    bar_label: &str,
+) -> anyhow::Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow::anyhow!("{e}");
+    root.fill(&WHITE).map_err(e)?;
+    let root = root.titled(title, ("sans-serif", 22)).map_err(e)?;
+    let (main, bar) = root.split_horizontally(root.dim_in_pixel().0 - 110);
+    let areas = main.split_evenly((1, panels.len().max(1)));
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for p in panels.iter().flat_map(|p| p.points.iter()) {
+        x0 = x0.min(p.0);
+        x1 = x1.max(p.0);
+        y0 = y0.min(p.1);
+        y1 = y1.max(p.1);
+    }
+    anyhow::ensure!(x1 > x0 && y1 > y0, "nothing to plot");
+    let pad = 0.03 * (y1 - y0);
+    for (area, p) in areas.iter().zip(panels) {
+        let mut chart = ChartBuilder::on(area)
+            .caption(p.title, ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(45)
+            .build_cartesian_2d((x0 - pad)..(x1 + pad), (y0 - pad)..(y1 + pad))
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .x_desc("x (m)")
+            .y_desc("y (m)")
+            .label_style(("sans-serif", 12))
+            .disable_mesh()
+            .draw()
+            .map_err(e)?;
+        chart
+            .draw_series(
+                p.points
+                    .iter()
+                    .map(|&(x, y, v)| Circle::new((x, y), 3, viridis(v / vmax).filled())),
+            )
+            .map_err(e)?;
+    }
+    // colour bar
+    let mut cb = ChartBuilder::on(&bar)
+        .margin(20)
+        .margin_top(60)
+        .y_label_area_size(55)
+        .caption(bar_label, ("sans-serif", 13))
+        .build_cartesian_2d(0.0..1.0, 0.0..vmax)
+        .map_err(e)?;
+    cb.configure_mesh()
+        .disable_x_axis()
+        .disable_mesh()
+        .label_style(("sans-serif", 12))
+        .draw()
+        .map_err(e)?;
+    let n = 100;
+    cb.draw_series((0..n).map(|k| {
+        let a = vmax * k as f64 / n as f64;
+        let b = vmax * (k + 1) as f64 / n as f64;
+        Rectangle::new(
+            [(0.0, a), (1.0, b)],
+            viridis((a + b) / (2.0 * vmax)).filled(),
+        )
+    }))
+    .map_err(e)?;
+    root.present().map_err(e)?;
+    Ok(())
+}
+
+/// Writes `stem.png` and `stem.svg` (1100 × 650): side-by-side particle
+/// panels coloured by a value on `[0, vmax]`, with a colour bar.
+pub fn particle_plot(
+    stem: &Path,
+    title: &str,
+    panels: &[Panel],
+    vmax: f64,
+    bar_label: &str,
+) -> anyhow::Result<()> {
+    register_font();
+    let vmax = if vmax > 0.0 && vmax.is_finite() {
+        vmax
+    } else {
+        1.0
+    };
+    let png = stem.with_extension("png");
+    draw_panels(
+        BitMapBackend::new(&png, (1100, 650)).into_drawing_area(),
+        title,
+        panels,
+        vmax,
+        bar_label,
+    )?;
+    let svg = stem.with_extension("svg");
+    draw_panels(
+        SVGBackend::new(&svg, (1100, 650)).into_drawing_area(),
+        title,
+        panels,
+        vmax,
+        bar_label,
+    )?;
+    Ok(())
+}

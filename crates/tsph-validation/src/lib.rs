@@ -6,6 +6,8 @@
 
 pub mod analytic;
 pub mod bar;
+pub mod baselines;
+pub mod cantilever;
 pub mod column;
 pub mod figures;
 

@@ -1,12 +1,30 @@
-//! `tsph-validate bar --out DIR [N ...]`: the paper's Fig. 1 (σ(x = L, t)
-//! from TSPH against eq. 25) as PNG and SVG, and a Markdown report with the
-//! bar metrics at each resolution (default 50 100 200 400 real particles).
+//! `tsph-validate COMMAND --out DIR [--levels N,N,...]`: the paper's
+//! figures and tables, each as PNG and SVG plus a Markdown report.
 //!
-//! `cargo run --release -p tsph-validation --bin tsph-validate -- bar --out out/validation`
+//! * `bar`: Fig. 1, σ(x = L, t) from TSPH against eq. 25, and the bar
+//!   metrics at each resolution (default 50,100,200,400 real particles);
+//! * `baselines`: Fig. 2, the same bar by FEM with Newmark and by FEM with
+//!   the two-step Taylor–Galerkin scheme, and the comparison table of TSPH,
+//!   the two FEM baselines and classical SPH at equal numbers of unknowns
+//!   (default 50,200);
+//! * `cantilever`: Fig. 3, the tip deflection against the number of real
+//!   particles with the analytic line, and `cantilever.csv` /
+//!   `cantilever.json` with one row per level (default rows 3,5,9 across
+//!   the depth at 21 columns);
+//! * `shear-band`: Fig. 5, the equivalent viscoplastic strain on the
+//!   reference and on the deformed configuration, with the band statistics
+//!   and the energy account;
+//! * `all`: the four above into one report; `--quick` takes coarse levels
+//!   (bar 50,100; baselines 50; cantilever 3 rows; shear band to 12 ms), as
+//!   the CI test does.
+//!
+//! `cargo run --release -p tsph-validation --bin tsph-validate -- all --out out/validation`
 
 use std::fmt::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use tsph_validation::bar::run_bar;
+use tsph_validation::baselines::{BarProblem, Method};
+use tsph_validation::cantilever::{Level, study};
 use tsph_validation::figures::{Curve, line_plot};
 use tsph_validation::{analytic::Bar, scene};
 
@@ -17,39 +35,95 @@ fn main() {
     }
 }
 
+const USAGE: &str = "usage: tsph-validate bar|baselines|cantilever|shear-band|all --out DIR [--levels N,N,...] [--quick]";
+
 fn run() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let usage = "usage: tsph-validate bar --out DIR [N ...]";
-    anyhow::ensure!(args.first().map(String::as_str) == Some("bar"), "{usage}");
-    let k = args
-        .iter()
-        .position(|a| a == "--out")
-        .ok_or_else(|| anyhow::anyhow!("{usage}"))?;
-    let out = PathBuf::from(args.get(k + 1).ok_or_else(|| anyhow::anyhow!("{usage}"))?);
-    let mut levels: Vec<usize> = args[1..]
-        .iter()
-        .enumerate()
-        .filter(|(i, _)| *i + 1 != k && *i + 1 != k + 1)
-        .map(|(_, a)| a.parse())
-        .collect::<Result<_, _>>()?;
-    if levels.is_empty() {
-        levels = vec![50, 100, 200, 400];
-    }
+    let cmd = args.first().map(String::as_str).unwrap_or("");
+    let value = |flag: &str| -> Option<&String> {
+        args.iter()
+            .position(|a| a == flag)
+            .and_then(|k| args.get(k + 1))
+    };
+    let out = PathBuf::from(value("--out").ok_or_else(|| anyhow::anyhow!("{USAGE}"))?);
+    let levels: Option<Vec<usize>> = value("--levels")
+        .map(|s| s.split(',').map(|x| x.trim().parse()).collect())
+        .transpose()
+        .map_err(|e| anyhow::anyhow!("--levels: {e} ({USAGE})"))?;
+    let quick = args.iter().any(|a| a == "--quick");
     std::fs::create_dir_all(&out)?;
+    let mut report = String::from("# tsph validation\n\n");
+    match cmd {
+        "bar" => bar(
+            &out,
+            &levels.unwrap_or(vec![50, 100, 200, 400]),
+            &mut report,
+        )?,
+        "baselines" => baselines(&out, &levels.unwrap_or(vec![50, 200]), &mut report)?,
+        "cantilever" => cantilever(&out, &levels.unwrap_or(vec![3, 5, 9]), &mut report)?,
+        "shear-band" => shear_band(&out, quick, &mut report)?,
+        "all" if quick => {
+            bar(&out, &[50, 100], &mut report)?;
+            baselines(&out, &[50], &mut report)?;
+            cantilever(&out, &[3], &mut report)?;
+            shear_band(&out, true, &mut report)?;
+        }
+        "all" => {
+            bar(&out, &[50, 100, 200, 400], &mut report)?;
+            baselines(&out, &[50, 200], &mut report)?;
+            cantilever(&out, &[3, 5, 9], &mut report)?;
+            shear_band(&out, false, &mut report)?;
+        }
+        _ => anyhow::bail!("{USAGE}"),
+    }
+    std::fs::write(out.join("report.md"), report)?;
+    println!("wrote {}", out.display());
+    Ok(())
+}
+
+fn blue() -> plotters::style::RGBColor {
+    plotters::style::RGBColor(20, 60, 200)
+}
+fn red() -> plotters::style::RGBColor {
+    plotters::style::RGBColor(200, 30, 30)
+}
+
+/// The analytic line of eq. 25 in the units of the figures (ms, 10⁵ Pa).
+fn exact_line(bar: &Bar, end: f64) -> Vec<(f64, f64)> {
+    (0..=1000)
+        .map(|k| end * k as f64 / 1000.0)
+        .map(|t| {
+            (
+                t * 1e3,
+                if t <= bar.tr() {
+                    bar.magnitude(t) / 1e5
+                } else {
+                    f64::NAN
+                },
+            )
+        })
+        .collect()
+}
+
+fn to_fig(h: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    h.iter().map(|(t, s)| (t * 1e3, -s / 1e5)).collect()
+}
+
+fn bar(out: &Path, levels: &[usize], report: &mut String) -> anyhow::Result<()> {
     let path = scene("bar-1d.json");
-    let sc = tsph_io::load(&path, &[])?;
-    let bar = Bar::from_scene(&sc)?;
+    let bar = Bar::from_scene(&tsph_io::load(&path, &[])?)?;
     let end = bar.tr() + 2e-3;
-    let mut report = String::from(
-        "# tsph validation: the viscoplastic bar (paper §4.1)\n\n![Fig. 1](fig1-bar.png)\n\n",
-    );
+    writeln!(
+        report,
+        "## Fig. 1: the viscoplastic bar (paper §4.1)\n\n![Fig. 1](fig1-bar.png)\n"
+    )?;
     writeln!(
         report,
         "| real particles | e | plateau max deviation | arrival − t0 (Δx/c) | overshoot / 2ρcv0 |"
     )?;
     writeln!(report, "| --- | --- | --- | --- | --- |")?;
     let mut first = None;
-    for &n in &levels {
+    for &n in levels {
         let r = run_bar(
             &path,
             &[format!("geometry.lattice.real_counts=[{n}]")],
@@ -67,20 +141,6 @@ fn run() -> anyhow::Result<()> {
         first.get_or_insert(r);
     }
     let r = first.ok_or_else(|| anyhow::anyhow!("no level"))?;
-    let tsph: Vec<(f64, f64)> = r.stress.iter().map(|(t, s)| (t * 1e3, -s / 1e5)).collect();
-    let exact: Vec<(f64, f64)> = (0..=1000)
-        .map(|k| end * k as f64 / 1000.0)
-        .map(|t| {
-            (
-                t * 1e3,
-                if t <= bar.tr() {
-                    bar.magnitude(t) / 1e5
-                } else {
-                    f64::NAN
-                },
-            )
-        })
-        .collect();
     let name = format!("TSPH, {} real particles", r.real_particles);
     line_plot(
         &out.join("fig1-bar"),
@@ -90,21 +150,286 @@ fn run() -> anyhow::Result<()> {
         &[
             Curve {
                 name: "analytic, eq. 25",
-                points: &exact,
-                color: plotters::style::RGBColor(200, 30, 30),
+                points: &exact_line(&bar, end),
+                color: red(),
             },
             Curve {
                 name: &name,
-                points: &tsph,
-                color: plotters::style::RGBColor(20, 60, 200),
+                points: &to_fig(&r.stress),
+                color: blue(),
             },
         ],
     )?;
     writeln!(
         report,
-        "\ne as defined in issue 2: mean over t0 < t < tr of | |σ(L,t)| − σ_exact(t) | / 2ρcv0, σ_exact from eq. 25 with the scene's parameters."
+        "\ne: mean over t0 < t < tr of | |σ(L,t)| − σ_exact(t) | / 2ρcv0, σ_exact from eq. 25 with the scene's parameters.\n"
     )?;
-    std::fs::write(out.join("report.md"), report)?;
-    println!("wrote {}", out.display());
+    Ok(())
+}
+
+fn baselines(out: &Path, levels: &[usize], report: &mut String) -> anyhow::Result<()> {
+    let vp = scene("bar-1d.json");
+    let el = scene("bar-1d-elastic.json");
+    writeln!(
+        report,
+        "## Fig. 2 and the comparison: TSPH against FEM (Newmark, Taylor–Galerkin) and classical SPH\n\n![Fig. 2](fig2-fem.png)\n"
+    )?;
+    writeln!(
+        report,
+        "Same bar, same number of nodes/real particles, same time step (the TSPH scene's Δt). e on the viscoplastic bar (eq. 25); overshoot (peak above 2ρcv0, relative) and front width (10 %–90 % rise, in Δx) on the elastic bar, where the front is a step; wall time of the viscoplastic run to tr on this machine.\n"
+    )?;
+    writeln!(
+        report,
+        "| unknowns (nodes) | method | e (viscoplastic) | overshoot (elastic) | front width 10–90 % (Δx) | wall time (s) |"
+    )?;
+    writeln!(report, "| --- | --- | --- | --- | --- | --- |")?;
+    let mut fig = None;
+    let mut verdict = Vec::new();
+    for &n in levels {
+        let ov = [format!("geometry.lattice.real_counts=[{n}]")];
+        let pv = BarProblem::from_scene(&vp, &ov)?;
+        let pe = BarProblem::from_scene(&el, &ov)?;
+        let end = pv.bar.tr();
+        let c = pv.bar.wave_speed();
+        let t = std::time::Instant::now();
+        let tv = run_bar(&vp, &ov, "stress_at_L", end)?;
+        let wall = t.elapsed().as_secs_f64();
+        let te = run_bar(&el, &ov, "stress_at_L", pe.bar.tr())?;
+        let mut rows = vec![(
+            "Taylor-SPH",
+            tv.error(),
+            te.overshoot(),
+            te.rise_time() * c / te.spacing,
+            wall,
+        )];
+        let mut runs = Vec::new();
+        for m in Method::ALL {
+            let t = std::time::Instant::now();
+            let rv = pv.run(m, end);
+            let wall = t.elapsed().as_secs_f64();
+            let re = pe.run(m, pe.bar.tr());
+            rows.push((
+                m.label(),
+                rv.error(),
+                re.overshoot(),
+                re.rise_time() * c / re.spacing,
+                wall,
+            ));
+            runs.push((m, rv));
+        }
+        for r in &rows {
+            writeln!(
+                report,
+                "| {n} | {} | {:.4} | {:+.3} | {:.1} | {:.4} |",
+                r.0, r.1, r.2, r.3, r.4
+            )?;
+        }
+        let tsph = rows[0];
+        let best_e = rows[1..].iter().map(|r| r.1).fold(f64::INFINITY, f64::min);
+        let least_over = rows[1..].iter().map(|r| r.2).fold(f64::INFINITY, f64::min);
+        verdict.push(format!(
+            "at {n} nodes TSPH is {} oscillatory than every baseline (overshoot {:+.3} against {:+.3} at best) and {} accurate (e {:.4} against {:.4} at best)",
+            if tsph.2 < least_over { "less" } else { "not less" },
+            tsph.2,
+            least_over,
+            if tsph.1 < best_e { "more" } else { "less" },
+            tsph.1,
+            best_e
+        ));
+        if fig.is_none() {
+            fig = Some((pv, tv, runs));
+        }
+    }
+    writeln!(
+        report,
+        "\n**What the paper claims, measured:** {}.\n",
+        verdict.join("; ")
+    )?;
+    let (p, tv, runs) = fig.ok_or_else(|| anyhow::anyhow!("no level"))?;
+    let end = p.bar.tr() + 2e-3;
+    let newmark = p.run(Method::FemNewmark, end);
+    let tg = p.run(Method::FemTaylorGalerkin, end);
+    let _ = (tv, runs);
+    line_plot(
+        &out.join("fig2-fem"),
+        &format!(
+            "Viscoplastic bar by FEM, {} nodes: stress at x = L",
+            p.nodes
+        ),
+        "t (ms)",
+        "−σ(L, t) (10⁵ Pa)",
+        &[
+            Curve {
+                name: "analytic, eq. 25",
+                points: &exact_line(&p.bar, end),
+                color: red(),
+            },
+            Curve {
+                name: "FEM, Newmark (average acceleration)",
+                points: &to_fig(&newmark.stress),
+                color: plotters::style::RGBColor(30, 140, 30),
+            },
+            Curve {
+                name: "FEM, two-step Taylor–Galerkin",
+                points: &to_fig(&tg.stress),
+                color: blue(),
+            },
+        ],
+    )?;
+    Ok(())
+}
+
+fn cantilever(out: &Path, rows: &[usize], report: &mut String) -> anyhow::Result<()> {
+    let levels: Vec<Level> = rows
+        .iter()
+        .map(|&r| Level {
+            columns: 21,
+            rows: r,
+        })
+        .collect();
+    let table = study(&scene("cantilever.json"), &levels)?;
+    let reference = tsph_validation::cantilever::timoshenko_deflection();
+    writeln!(
+        report,
+        "## Fig. 3: the cantilever (paper §4.2)\n\n![Fig. 3](fig3-cantilever.png)\n"
+    )?;
+    writeln!(
+        report,
+        "Tip deflection at (L, 0) at rest (mass damping, `time.stop_at_rest`), against Timoshenko, {reference:.6} m (Euler–Bernoulli 0.05 m plus shear 1.2e-5 m).\n"
+    )?;
+    writeln!(
+        report,
+        "| real particles | virtual particles | rows × columns | tip deflection (m) | relative error | status | wall time (s) |"
+    )?;
+    writeln!(report, "| --- | --- | --- | --- | --- | --- | --- |")?;
+    for r in &table {
+        writeln!(
+            report,
+            "| {} | {} | {} × {} | {:.6} | {:+.4} | {} | {:.1} |",
+            r.real_particles,
+            r.virtual_particles,
+            r.rows,
+            r.columns,
+            r.tip_deflection,
+            r.relative_error,
+            r.status,
+            r.wall_time_s
+        )?;
+    }
+    tsph_validation::cantilever::write_tables(out, &table)?;
+    let pts: Vec<(f64, f64)> = table
+        .iter()
+        .map(|r| (r.real_particles as f64, -r.tip_deflection * 100.0))
+        .collect();
+    let xmax = pts.iter().map(|p| p.0).fold(0.0, f64::max);
+    let exact = vec![(0.0, -reference * 100.0), (xmax * 1.05, -reference * 100.0)];
+    line_plot(
+        &out.join("fig3-cantilever"),
+        "Cantilever, tip load 800 N: deflection at x = L",
+        "real particles",
+        "tip deflection (cm)",
+        &[
+            Curve {
+                name: "Timoshenko",
+                points: &exact,
+                color: red(),
+            },
+            Curve {
+                name: "TSPH",
+                points: &pts,
+                color: blue(),
+            },
+        ],
+    )?;
+    Ok(())
+}
+
+fn shear_band(out: &Path, quick: bool, report: &mut String) -> anyhow::Result<()> {
+    let path = scene("shear-band.json");
+    let ov: Vec<String> = if quick {
+        vec!["time.end=0.012".into()]
+    } else {
+        Vec::new()
+    };
+    let sc = tsph_io::load(&path, &ov)?;
+    let built = tsph_io::build::<f64, 2>(&sc, &path)?;
+    let end = built.end_time;
+    let t = std::time::Instant::now();
+    let mut solver = tsph_core::Solver::new(built.setup)?;
+    for _ in 0..solver.steps_to(end) {
+        solver.step()?;
+    }
+    let wall = t.elapsed().as_secs_f64();
+    let st = solver.state();
+    let x = &solver.particles().real.positions;
+    let eq = &st.eq_vp_strain;
+    let vmax = eq.iter().copied().fold(0.0, f64::max);
+    let scale = 10.0;
+    let reference: Vec<(f64, f64, f64)> = (0..x.len()).map(|i| (x[i][0], x[i][1], eq[i])).collect();
+    let deformed: Vec<(f64, f64, f64)> = (0..x.len())
+        .map(|i| {
+            (
+                x[i][0] + scale * st.displacement[i][0],
+                x[i][1] + scale * st.displacement[i][1],
+                eq[i],
+            )
+        })
+        .collect();
+    tsph_validation::figures::particle_plot(
+        &out.join("fig5-shear-band"),
+        &format!(
+            "Shear band, {} real particles, t = {:.1} ms: equivalent viscoplastic strain",
+            x.len(),
+            solver.time() * 1e3
+        ),
+        &[
+            tsph_validation::figures::Panel {
+                title: "(a) reference configuration",
+                points: &reference,
+            },
+            tsph_validation::figures::Panel {
+                title: "(b) deformed configuration, displacements ×10",
+                points: &deformed,
+            },
+        ],
+        vmax,
+        "ε̄vp",
+    )?;
+    let e = solver.energy();
+    writeln!(
+        report,
+        "## Fig. 5: the shear band (paper §4.3)\n\n![Fig. 5](fig5-shear-band.png)\n"
+    )?;
+    writeln!(
+        report,
+        "`scenes/shear-band.json` to t = {:.1} ms ({} steps, {wall:.1} s on this machine).\n",
+        solver.time() * 1e3,
+        solver.steps()
+    )?;
+    if let Some(l) = tsph_io::run::localisation(&solver) {
+        writeln!(
+            report,
+            "| ε̄vp median | p99 | max | max at (m) | p99/median | band centroid (m) | band inclination (°) |\n| --- | --- | --- | --- | --- | --- | --- |\n| {:.3e} | {:.3e} | {:.3e} | ({:.3}, {:.3}) | {:.1} | ({:.3}, {:.3}) | {:.1} |\n",
+            l.median,
+            l.p99,
+            l.max,
+            l.max_at[0],
+            l.max_at[1],
+            l.p99_over_median,
+            l.band_centroid[0],
+            l.band_centroid[1],
+            l.band_inclination_deg.unwrap_or(f64::NAN)
+        )?;
+    }
+    writeln!(
+        report,
+        "Energy account (J per m of thickness): external work {:.2}, kinetic {:.2}, elastic {:.2}, dissipated {:.2}, residual {:+.3} ({:+.2} % of the energy supplied). A negative residual is energy the scheme created; with the paper's softening this is not yet a validated result (ARCHITECTURE.md, Stability).\n",
+        e.external_work,
+        e.kinetic,
+        e.elastic,
+        e.dissipated,
+        e.residual(),
+        100.0 * e.relative_residual()
+    )?;
     Ok(())
 }

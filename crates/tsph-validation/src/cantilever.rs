@@ -1,0 +1,149 @@
+//! The cantilever convergence study (paper §4.2, Fig. 3): the scene
+//! `scenes/cantilever.json` at several lattices, each run in memory to rest
+//! (the scene's mass damping and `time.stop_at_rest`), the tip deflection
+//! against Timoshenko's value.
+
+use serde::Serialize;
+use std::path::Path;
+use tsph_core::{Probes, Solver};
+
+/// Length, depth, Young's modulus, Poisson's ratio, tip load of the paper's
+/// beam (`../shared/notes/validation-cases.md`, case 2).
+const L: f64 = 1.0;
+const B: f64 = 0.02;
+const E: f64 = 8e9;
+const NU: f64 = 0.0;
+const F0: f64 = 800.0;
+
+/// The Timoshenko tip deflection `−(F0 L³/(3EI) + F0 L/(κ G A))` (m,
+/// downwards negative), `I = b³/12`, `κ = 5/6`, `G = E/(2(1+ν))`, `A = b`:
+/// −0.050012 m.
+pub fn timoshenko_deflection() -> f64 {
+    let i = B.powi(3) / 12.0;
+    let g = E / (2.0 * (1.0 + NU));
+    -(F0 * L.powi(3) / (3.0 * E * i) + F0 * L / (5.0 / 6.0 * g * B))
+}
+
+/// One lattice of the study.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Level {
+    /// Real particles along the beam.
+    pub columns: usize,
+    /// Real particles across the depth.
+    pub rows: usize,
+}
+
+/// One row of the study table.
+#[derive(Clone, Debug, Serialize)]
+pub struct StudyRow {
+    /// Real particles (`rows × columns`).
+    pub real_particles: usize,
+    /// Virtual particles.
+    pub virtual_particles: usize,
+    /// Rows across the depth.
+    pub rows: usize,
+    /// Columns along the length.
+    pub columns: usize,
+    /// Vertical displacement of the probe `tip_deflection` at the end (m).
+    pub tip_deflection: f64,
+    /// `(δ − δ_T) / |δ_T|` against [`timoshenko_deflection`] (positive: too
+    /// soft).
+    pub relative_error: f64,
+    /// `at_rest` when the rest criterion stopped the run, `end` when it ran
+    /// to the end time without reaching it.
+    pub status: String,
+    /// Simulated time (s).
+    pub time: f64,
+    /// Wall time of the run (s), this machine.
+    pub wall_time_s: f64,
+}
+
+/// Runs `scene` at each level (overriding `geometry.lattice.real_counts`)
+/// and returns the table.
+pub fn study(scene: &Path, levels: &[Level]) -> anyhow::Result<Vec<StudyRow>> {
+    let reference = timoshenko_deflection();
+    let mut rows = Vec::new();
+    for lv in levels {
+        let ov = [format!(
+            "geometry.lattice.real_counts=[{},{}]",
+            lv.columns, lv.rows
+        )];
+        let sc = tsph_io::load(scene, &ov)?;
+        let built = tsph_io::build::<f64, 2>(&sc, scene)?;
+        let (end, rest) = (built.end_time, built.stop_at_rest);
+        let k = built
+            .probes
+            .iter()
+            .position(|p| p.name == "tip_deflection")
+            .ok_or_else(|| anyhow::anyhow!("the scene has no probe `tip_deflection`"))?;
+        let nv = built.setup.particles.virt.len();
+        let nr = built.setup.particles.real.len();
+        let t = std::time::Instant::now();
+        let mut solver = Solver::new(built.setup)?;
+        let mut probes = Probes::new(built.probes, &solver)?;
+        let mut status = "end";
+        for _ in 0..solver.steps_to(end) {
+            solver.step()?;
+            let e = solver.energy();
+            if rest.is_some_and(|(ratio, after)| {
+                solver.time() >= after && e.kinetic <= ratio * (e.initial + e.external_work.abs())
+            }) {
+                status = "at_rest";
+                break;
+            }
+        }
+        let mut out = Vec::new();
+        probes.sample(&solver, &mut out);
+        let d = out[k];
+        rows.push(StudyRow {
+            real_particles: nr,
+            virtual_particles: nv,
+            rows: lv.rows,
+            columns: lv.columns,
+            tip_deflection: d,
+            relative_error: (reference - d) / reference.abs(),
+            status: status.into(),
+            time: solver.time(),
+            wall_time_s: t.elapsed().as_secs_f64(),
+        });
+    }
+    Ok(rows)
+}
+
+/// Writes `cantilever.csv` and `cantilever.json` into `out`.
+pub fn write_tables(out: &Path, rows: &[StudyRow]) -> anyhow::Result<()> {
+    let mut csv = String::from(
+        "real_particles,virtual_particles,rows,columns,tip_deflection,relative_error,status,time,wall_time_s\n",
+    );
+    for r in rows {
+        csv.push_str(&format!(
+            "{},{},{},{},{:e},{:e},{},{:e},{:e}\n",
+            r.real_particles,
+            r.virtual_particles,
+            r.rows,
+            r.columns,
+            r.tip_deflection,
+            r.relative_error,
+            r.status,
+            r.time,
+            r.wall_time_s
+        ));
+    }
+    std::fs::write(out.join("cantilever.csv"), csv)?;
+    std::fs::write(
+        out.join("cantilever.json"),
+        serde_json::to_string_pretty(&serde_json::json!({
+            "reference_tip_deflection": timoshenko_deflection(),
+            "levels": rows,
+        }))?,
+    )?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn timoshenko_value() {
+        assert!((super::timoshenko_deflection() + 0.050012).abs() < 1e-9);
+    }
+}
