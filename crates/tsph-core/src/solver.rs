@@ -25,7 +25,8 @@ pub struct Settings<T> {
     /// An explicit time step (s) that overrides the Courant number.
     pub time_step: Option<T>,
     /// The run stops as unstable when the kinetic plus elastic energy exceeds
-    /// this many times the energy that entered the body (default 10).
+    /// this many times the energy that entered the body (initial energy plus
+    /// the largest |external work| so far; default 10).
     pub energy_growth_limit: T,
     /// How symmetry and traction-free sides close the operators (default
     /// [`BoundaryTreatment::Mirror`]).
@@ -330,6 +331,10 @@ pub struct Solver<T, const D: usize> {
     traction_faces: Vec<usize>,
     energy: EnergyAccount,
     last_power: f64,
+    /// The largest `|external work|` so far (J): the scale of the energy
+    /// growth check, so that a load whose work swings back through zero (an
+    /// undamped oscillation) does not read as growth.
+    peak_work: f64,
 }
 
 const CHUNK: usize = 4096;
@@ -840,6 +845,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
             function_values: vec![T::zero(); nf],
             energy: EnergyAccount::default(),
             last_power: 0.0,
+            peak_work: 0.0,
         };
         s.reset_energy();
         Ok(s)
@@ -857,6 +863,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
 
     fn reset_energy(&mut self) {
         let t = self.time;
+        self.peak_work = 0.0;
         Self::impose(
             &self.constraints,
             &mut self.function_values,
@@ -1293,12 +1300,13 @@ impl<T: Real, const D: usize> Solver<T, D> {
             self.energy.damped += det_sum(d.len(), |i| d[i].to_f64());
         }
         self.last_power = power;
+        self.peak_work = self.peak_work.max(self.energy.external_work.abs());
         self.check_stability()
     }
 
     fn check_stability(&self) -> Result<(), Instability> {
         let energy = self.energy.kinetic + self.energy.elastic;
-        let supplied = self.energy.initial + self.energy.external_work.abs();
+        let supplied = self.energy.initial + self.peak_work;
         let mut kind = None;
         if !energy.is_finite() {
             let st = &self.state;
