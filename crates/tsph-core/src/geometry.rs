@@ -61,7 +61,7 @@ pub struct Particles<T, const D: usize> {
     pub spacings: SVector<T, D>,
 }
 
-/// Errors in a lattice description.
+/// Errors in a lattice or point-set description.
 #[derive(Debug, thiserror::Error, Clone, PartialEq)]
 pub enum GeometryError {
     /// Fewer than two real particles along an axis.
@@ -82,6 +82,57 @@ pub enum GeometryError {
         /// Upper bound (m).
         max: f64,
     },
+    /// A point set without real or without virtual particles.
+    #[error("the point set has no {set} particle; Taylor-SPH needs both sets")]
+    EmptySet {
+        /// `real` or `virtual`.
+        set: &'static str,
+    },
+    /// A particle with a non-finite position or a volume that is not > 0.
+    #[error("{set} particle {index}: {what}")]
+    BadParticle {
+        /// `real` or `virtual`.
+        set: &'static str,
+        /// Its index in the set (0-based).
+        index: usize,
+        /// What is wrong.
+        what: String,
+    },
+    /// A face whose name is not a side of the dimension.
+    #[error("face `{name}` is not one of {allowed}")]
+    FaceName {
+        /// The name given.
+        name: String,
+        /// The names allowed.
+        allowed: String,
+    },
+    /// A face whose particles do not lie on one plane normal to its axis.
+    #[error(
+        "face `{name}`: real particle {index} is {offset} m off the plane of the face's first particle (the face's particles must share their coordinate along its normal)"
+    )]
+    FaceNotPlanar {
+        /// The face.
+        name: String,
+        /// The offending real particle.
+        index: usize,
+        /// Its distance from the plane (m).
+        offset: f64,
+    },
+    /// A face measure that is not ≥ 0 and finite.
+    #[error(
+        "face `{name}`: the measure of real particle {index} is {value}; it must be >= 0 and finite"
+    )]
+    FaceMeasure {
+        /// The face.
+        name: String,
+        /// The real particle.
+        index: usize,
+        /// The value given.
+        value: f64,
+    },
+    /// Real particles so far apart that no particle has a neighbour.
+    #[error("no two real particles are close enough to define a spacing")]
+    NoSpacing,
 }
 
 /// Names of the sides of a generated box, `[axis][0 = min, 1 = max]`.
@@ -218,6 +269,100 @@ impl<T: Real, const D: usize> Particles<T, D> {
         })
     }
 
+    /// An unstructured layout: real and virtual particle sets given by the
+    /// caller (e.g. read from a file) and the boundary faces as `(side name,
+    /// real particle indices, their face measures)`. Side names are those of
+    /// [`SIDE_NAMES`] (they give the outward normal, and select the side in
+    /// boundary groups and for mirrors); a face's particles must share their
+    /// coordinate along its normal. `spacing` is the smallest distance
+    /// between two real particles (for the smoothing length and the time
+    /// step); the kernel is round (`spacings` = `spacing` on every axis).
+    pub fn from_points(
+        real: ParticleSet<T, D>,
+        virt: ParticleSet<T, D>,
+        faces: Vec<(String, Vec<usize>, Vec<T>)>,
+    ) -> Result<Self, GeometryError> {
+        for (set, s) in [("real", &real), ("virtual", &virt)] {
+            if s.is_empty() {
+                return Err(GeometryError::EmptySet { set });
+            }
+            for (index, (x, v)) in s.positions.iter().zip(&s.volumes).enumerate() {
+                if !x.iter().all(|c| c.is_finite()) {
+                    return Err(GeometryError::BadParticle {
+                        set,
+                        index,
+                        what: "position is not finite".into(),
+                    });
+                }
+                if !(*v > T::zero() && v.is_finite()) {
+                    return Err(GeometryError::BadParticle {
+                        set,
+                        index,
+                        what: format!("volume {} must be > 0 and finite", v.to_f64()),
+                    });
+                }
+            }
+        }
+        let spacing = nearest_spacing(&real.positions).ok_or(GeometryError::NoSpacing)?;
+        let allowed: Vec<&str> = SIDE_NAMES[..D].iter().flatten().copied().collect();
+        let mut out_faces = Vec::new();
+        for (name, particles, measures) in faces {
+            let Some(k) = allowed.iter().position(|n| *n == name) else {
+                return Err(GeometryError::FaceName {
+                    name,
+                    allowed: allowed.join(", "),
+                });
+            };
+            if let Some(&bad) = particles.iter().find(|&&i| i >= real.len()) {
+                return Err(GeometryError::BadParticle {
+                    set: "real",
+                    index: bad,
+                    what: format!(
+                        "is on face `{name}` but there are {} real particles",
+                        real.len()
+                    ),
+                });
+            }
+            if particles.is_empty() || particles.len() != measures.len() {
+                continue;
+            }
+            let (axis, side) = (k / 2, k % 2);
+            let mut normal = SVector::<T, D>::zeros();
+            normal[axis] = if side == 1 { T::one() } else { -T::one() };
+            let at = real.positions[particles[0]][axis];
+            for (&i, &m) in particles.iter().zip(&measures) {
+                let off = (real.positions[i][axis] - at).abs();
+                if off > spacing * T::of(1e-6) {
+                    return Err(GeometryError::FaceNotPlanar {
+                        name,
+                        index: i,
+                        offset: off.to_f64(),
+                    });
+                }
+                if !(m >= T::zero() && m.is_finite()) {
+                    return Err(GeometryError::FaceMeasure {
+                        name,
+                        index: i,
+                        value: m.to_f64(),
+                    });
+                }
+            }
+            out_faces.push(Face {
+                name,
+                normal,
+                particles,
+                measures,
+            });
+        }
+        Ok(Self {
+            real,
+            virt,
+            faces: out_faces,
+            spacing,
+            spacings: SVector::repeat(spacing),
+        })
+    }
+
     /// The face called `name`, if any.
     pub fn face(&self, name: &str) -> Option<&Face<T, D>> {
         self.faces.iter().find(|f| f.name == name)
@@ -232,6 +377,43 @@ fn odometer<const D: usize>(idx: &mut [usize; D], counts: &[usize; D]) {
         }
         idx[d] = 0;
     }
+}
+
+/// The smallest distance between two of `points` (m), by a cell list with
+/// cells of the mean spacing; `None` if no point has a neighbour within two
+/// mean spacings.
+fn nearest_spacing<T: Real, const D: usize>(points: &[SVector<T, D>]) -> Option<T> {
+    if points.len() < 2 {
+        return None;
+    }
+    let (mut lo, mut hi) = (points[0], points[0]);
+    for p in points {
+        lo = lo.inf(p);
+        hi = hi.sup(p);
+    }
+    let ext = hi - lo;
+    let measure = ext
+        .iter()
+        .filter(|e| **e > T::zero())
+        .fold(T::one(), |a, e| a * *e);
+    let dims = ext.iter().filter(|e| **e > T::zero()).count().max(1);
+    let mean = (measure / T::of(points.len() as f64)).powf(T::one() / T::of(dims as f64));
+    let radius = mean * T::of(2.0);
+    let grid = tsph_kernels::CellList::new(points, radius);
+    let mut best: Option<T> = None;
+    let mut nb = Vec::new();
+    for (i, x) in points.iter().enumerate() {
+        grid.within(x, radius, &mut nb);
+        for &j in &nb {
+            if j as usize != i {
+                let d = (points[j as usize] - x).norm();
+                if d > T::zero() && best.is_none_or(|b| d < b) {
+                    best = Some(d);
+                }
+            }
+        }
+    }
+    best
 }
 
 #[cfg(test)]

@@ -14,31 +14,107 @@
 //! The control is the penalty of Ganzenmüller (2015, "An hourglass control
 //! algorithm for Lagrangian Smooth Particle Hydrodynamics", Comput. Methods
 //! Appl. Mech. Engrg. 286:87–106) written for small displacements `u` of the
-//! real particles: with the least-squares displacement gradient `G_I` of
-//! particle `I` over its real neighbours, the part of `u` that no linear
-//! field explains is `e_IJ = u_J − u_I − G_I X_IJ`, and the stored energy
+//! real particles, with a quadratic instead of a linear fit: `P_I` is the
+//! weighted least-squares fit of `u_J − u_I` over the neighbours of `I` by a
+//! polynomial in `X_IJ` with linear and quadratic terms and no constant, the
+//! part of `u` it does not explain is `e_IJ = u_J − u_I − P_I(X_IJ)`, and
+//! the stored energy
 //!
 //! ```text
-//! Φ = ½ Σ_I Σ_J w_IJ |e_IJ|²,   w_IJ = α E Ω_I Ω_J W(X_IJ) / |X_IJ|²
+//! Φ = ½ Σ_I Σ_J w_IJ |e_IJ|²,   w_IJ = α E Ω_I Ω_J W(X_IJ; 1.5 h) / |X_IJ|²
 //! ```
 //!
-//! (α dimensionless, E Young's modulus) gives each particle the force
+//! (α dimensionless, E Young's modulus, the kernel stretched like the
+//! operators' and widened to 3h so that a corner particle has enough
+//! neighbours for the fit) gives each particle the force
 //!
 //! ```text
-//! f_I = −∂Φ/∂u_I = Σ_J w_IJ [ 2 (u_J − u_I) − (G_I + G_J) X_IJ ].
+//! f_I = −∂Φ/∂u_I = Σ_J w_IJ (e_IJ − e_JI).
 //! ```
 //!
-//! Because `G_I` is the least-squares gradient with the same weights,
-//! `∂Φ/∂G_I = 0` and the force is exactly the gradient of `Φ`: the control is
-//! conservative (its energy enters the account as `hourglass`), it vanishes
-//! for every linear displacement field (so it does not touch rigid motions,
-//! uniform strains or the order of consistency), and it is symmetric in each
-//! pair, so momentum is conserved. It changes a smooth static answer by
-//! `O(α (Δx/ℓ)²)` with `ℓ` the length over which the strain varies.
+//! Because `P_I` is the least-squares fit with the same weights, `∂Φ/∂P_I =
+//! 0` and the force is exactly the gradient of `Φ` (tested by finite
+//! differences): the control is conservative (its energy enters the account
+//! as `hourglass`), it is symmetric in each pair (momentum is conserved),
+//! and it vanishes for every quadratic displacement field, so rigid motions,
+//! uniform strains and uniform curvatures (pure bending) are untouched. The
+//! linear fit of the paper penalises a beam's curvature at the lattice
+//! scale and stiffened the 21-column cantilever by ≈ 12 α (Δx/b)² (7.5 % at
+//! α = 1e-3); with the quadratic fit a smooth answer changes by `O(α Δx²
+//! ∂³u)` only. The checkerboard is not quadratic and is resisted with a
+//! stiffness `∝ α E`.
 
 use rayon::prelude::*;
-use tsph_kernels::nalgebra::{SMatrix, SVector};
-use tsph_kernels::{CellList, CubicBSpline, Real, try_inverse};
+use tsph_kernels::nalgebra::SVector;
+use tsph_kernels::{CellList, CubicBSpline, Real};
+
+/// Size of the fitted basis: `D` linear and `D(D+1)/2` quadratic terms.
+const fn basis_len(d: usize) -> usize {
+    d + d * (d + 1) / 2
+}
+
+/// The basis `φ(ξ)`: `ξ_a`, then `ξ_a ξ_b` for `a ≤ b` (first
+/// `basis_len(D)` entries used).
+fn basis<T: Real, const D: usize>(xi: &SVector<T, D>) -> [T; 9] {
+    let mut out = [T::zero(); 9];
+    let mut k = 0;
+    for a in 0..D {
+        out[k] = xi[a];
+        k += 1;
+    }
+    for a in 0..D {
+        for b in a..D {
+            out[k] = xi[a] * xi[b];
+            k += 1;
+        }
+    }
+    out
+}
+
+/// Inverts the `q × q` matrix `m` (row-major) by Gauss–Jordan with partial
+/// pivoting; `None` if a pivot is below 1e-12 of the largest entry.
+fn invert<T: Real>(m: &[T], q: usize) -> Option<Vec<T>> {
+    let mut a = m.to_vec();
+    let mut inv = vec![T::zero(); q * q];
+    for i in 0..q {
+        inv[i * q + i] = T::one();
+    }
+    let scale = a.iter().fold(T::zero(), |s, x| s.max(x.abs()));
+    if !(scale > T::zero()) {
+        return None;
+    }
+    for c in 0..q {
+        let piv = (c..q).max_by(|&x, &y| {
+            a[x * q + c]
+                .abs()
+                .partial_cmp(&a[y * q + c].abs())
+                .unwrap_or(std::cmp::Ordering::Equal)
+        })?;
+        if a[piv * q + c].abs() <= scale * T::of(1e-12) {
+            return None;
+        }
+        for k in 0..q {
+            a.swap(c * q + k, piv * q + k);
+            inv.swap(c * q + k, piv * q + k);
+        }
+        let p = a[c * q + c];
+        for k in 0..q {
+            a[c * q + k] /= p;
+            inv[c * q + k] /= p;
+        }
+        for r in 0..q {
+            if r != c {
+                let f = a[r * q + c];
+                for k in 0..q {
+                    let (ac, ic) = (a[c * q + k], inv[c * q + k]);
+                    a[r * q + k] -= f * ac;
+                    inv[r * q + k] -= f * ic;
+                }
+            }
+        }
+    }
+    Some(inv)
+}
 
 /// The hourglass penalty on the real particles, built once from the
 /// reference configuration.
@@ -48,22 +124,24 @@ pub struct Hourglass<T, const D: usize> {
     neighbours: Vec<u32>,
     /// `w_IJ` (N/m per unit thickness in 2D, N/m in 3D).
     weights: Vec<T>,
-    /// `X_J − X_I` (m).
-    separations: Vec<SVector<T, D>>,
-    /// `(Σ_J w_IJ X_IJ X_IJᵀ)⁻¹` per particle.
-    moment_inverse: Vec<SMatrix<T, D, D>>,
-    /// Scratch: the least-squares gradient `G_I` per particle.
-    gradient: Vec<SMatrix<T, D, D>>,
+    /// `φ(ξ_IJ)` per pair (`basis_len(D)` values each).
+    phi: Vec<T>,
+    /// `(Σ_J w_IJ φ φᵀ)⁻¹` per particle (`q × q`, row-major).
+    moment_inverse: Vec<T>,
+    /// Scratch: the fitted coefficients per particle (`q × D`).
+    coef: Vec<T>,
     /// Scratch: the mid-step displacement.
     mid: Vec<SVector<T, D>>,
 }
 
 impl<T: Real, const D: usize> Hourglass<T, D> {
+    const Q: usize = basis_len(D);
+
     /// Builds the penalty of strength `alpha` for particles at `positions`
     /// with `volumes` and Young's modulus `youngs_modulus` (Pa), using the
     /// cubic B-spline of smoothing length `h` (m) stretched per axis by
-    /// `stretch` (as the operators are). `None` when a particle has fewer
-    /// neighbours than a least-squares gradient needs.
+    /// `stretch` (as the operators are). `None` when a particle has too few
+    /// neighbours for the quadratic fit.
     pub fn build(
         positions: &[SVector<T, D>],
         volumes: &[T],
@@ -72,13 +150,17 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         h: T,
         stretch: &SVector<T, D>,
     ) -> Option<Self> {
+        let q = Self::Q;
+        // a support of 3h: a corner particle of a lattice at h = Δx then
+        // has 8 neighbours in 2D, enough for the 5 terms of the fit
+        let h = h * T::of(1.5);
         let kernel = CubicBSpline::<T, D>::new(h);
         let scaled: Vec<SVector<T, D>> =
             positions.iter().map(|x| x.component_div(stretch)).collect();
         let radius = T::of(2.0) * h;
         let grid = CellList::new(&scaled, radius);
-        type Row<T, const D: usize> = (Vec<u32>, Vec<T>, Vec<SVector<T, D>>, SMatrix<T, D, D>);
-        let rows: Vec<Option<Row<T, D>>> = scaled
+        type Row<T> = (Vec<u32>, Vec<T>, Vec<T>, Vec<T>);
+        let rows: Vec<Option<Row<T>>> = scaled
             .par_iter()
             .enumerate()
             .map(|(i, xi)| {
@@ -88,63 +170,103 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                     j as usize != i && kernel.value((scaled[j as usize] - xi).norm()) > T::zero()
                 });
                 let mut w = Vec::with_capacity(nb.len());
-                let mut sep = Vec::with_capacity(nb.len());
-                let mut m = SMatrix::<T, D, D>::zeros();
+                let mut phi = Vec::with_capacity(nb.len() * q);
+                let mut m = vec![T::zero(); q * q];
                 for &j in &nb {
                     let x = positions[j as usize] - positions[i];
+                    let xs = (scaled[j as usize] - xi) / h;
                     let wij = alpha
                         * youngs_modulus
                         * volumes[i]
                         * volumes[j as usize]
                         * kernel.value((scaled[j as usize] - xi).norm())
                         / x.norm_squared();
-                    m += x * x.transpose() * wij;
+                    let f = basis::<T, D>(&xs);
+                    for a in 0..q {
+                        for b in 0..q {
+                            m[a * q + b] += wij * f[a] * f[b];
+                        }
+                    }
                     w.push(wij);
-                    sep.push(x);
+                    phi.extend_from_slice(&f[..q]);
                 }
-                let minv = try_inverse(&m)?;
-                Some((nb, w, sep, minv))
+                let minv = invert(&m, q)?;
+                Some((nb, w, phi, minv))
             })
             .collect();
         let mut out = Self {
             offsets: vec![0],
             neighbours: Vec::new(),
             weights: Vec::new(),
-            separations: Vec::new(),
-            moment_inverse: Vec::with_capacity(positions.len()),
-            gradient: vec![SMatrix::zeros(); positions.len()],
+            phi: Vec::new(),
+            moment_inverse: Vec::with_capacity(positions.len() * q * q),
+            coef: vec![T::zero(); positions.len() * q * D],
             mid: vec![SVector::zeros(); positions.len()],
         };
         for r in rows {
-            let (nb, w, sep, minv) = r?;
+            let (nb, w, phi, minv) = r?;
             out.neighbours.extend_from_slice(&nb);
             out.weights.extend_from_slice(&w);
-            out.separations.extend_from_slice(&sep);
-            out.moment_inverse.push(minv);
+            out.phi.extend_from_slice(&phi);
+            out.moment_inverse.extend_from_slice(&minv);
             out.offsets.push(out.neighbours.len());
         }
         Some(out)
     }
 
-    fn gradients(&mut self, u: &[SVector<T, D>]) {
-        let (off, nb, w, sep, minv) = (
+    /// The fitted coefficients `C_I = M_I⁻¹ Σ_J w_IJ φ_IJ (u_J − u_I)ᵀ`.
+    fn fit(&mut self, u: &[SVector<T, D>]) {
+        let q = Self::Q;
+        let (off, nb, w, phi, minv) = (
             &self.offsets,
             &self.neighbours,
             &self.weights,
-            &self.separations,
+            &self.phi,
             &self.moment_inverse,
         );
-        self.gradient
-            .par_iter_mut()
+        self.coef
+            .par_chunks_mut(q * D)
             .enumerate()
             .with_min_len(256)
-            .for_each(|(i, g)| {
-                let mut b = SMatrix::<T, D, D>::zeros();
+            .for_each(|(i, c)| {
+                let mut b = [T::zero(); 27];
                 for k in off[i]..off[i + 1] {
-                    b += (u[nb[k] as usize] - u[i]) * sep[k].transpose() * w[k];
+                    let du = u[nb[k] as usize] - u[i];
+                    for a in 0..q {
+                        let f = w[k] * phi[k * q + a];
+                        for d in 0..D {
+                            b[a * D + d] += f * du[d];
+                        }
+                    }
                 }
-                *g = b * minv[i];
+                for a in 0..q {
+                    for d in 0..D {
+                        let mut s = T::zero();
+                        for r in 0..q {
+                            s += minv[i * q * q + a * q + r] * b[r * D + d];
+                        }
+                        c[a * D + d] = s;
+                    }
+                }
             });
+    }
+
+    /// `e_IJ = u_J − u_I − C_Iᵀ φ(±ξ_IJ)` for the pair stored at `k` (row
+    /// `i`); `reverse` evaluates the fit of particle `i` at `−ξ` (used for
+    /// `e_JI` with `i` = J's index).
+    #[inline]
+    fn residual(&self, i: usize, phi: &[T], sign: T, du: SVector<T, D>) -> SVector<T, D> {
+        let q = Self::Q;
+        let c = &self.coef[i * q * D..(i + 1) * q * D];
+        let mut e = du;
+        for a in 0..q {
+            // linear terms change sign with ξ, quadratic ones do not
+            let f = if a < D { sign * phi[a] } else { phi[a] };
+            for d in 0..D {
+                e[d] -= c[a * D + d] * f;
+            }
+        }
+        e
     }
 
     /// Adds `Δt f_I / (ρ Ω_I)` to `velocity[I]` for every particle, `f` the
@@ -163,56 +285,47 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         dt: T,
         velocity: &mut [SVector<T, D>],
     ) {
+        let q = Self::Q;
         let half = dt * T::of(0.5);
         let mut mid = std::mem::take(&mut self.mid);
         mid.par_iter_mut()
             .enumerate()
             .with_min_len(512)
             .for_each(|(i, m)| *m = u[i] + v[i] * half);
-        self.gradients(&mid);
+        self.fit(&mid);
+        let this = &*self;
         let u = &mid;
-        let (off, nb, w, sep, g) = (
-            &self.offsets,
-            &self.neighbours,
-            &self.weights,
-            &self.separations,
-            &self.gradient,
-        );
-        let two = T::of(2.0);
         velocity
             .par_iter_mut()
             .enumerate()
             .with_min_len(256)
-            .for_each(|(i, v)| {
+            .for_each(|(i, vi)| {
                 let mut f = SVector::<T, D>::zeros();
-                for k in off[i]..off[i + 1] {
-                    let j = nb[k] as usize;
-                    f += ((u[j] - u[i]) * two - (g[i] + g[j]) * sep[k]) * w[k];
+                for k in this.offsets[i]..this.offsets[i + 1] {
+                    let j = this.neighbours[k] as usize;
+                    let phi = &this.phi[k * q..(k + 1) * q];
+                    let du = u[j] - u[i];
+                    // e_IJ with I's fit at ξ_IJ, e_JI with J's fit at −ξ_IJ
+                    let eij = this.residual(i, phi, T::one(), du);
+                    let eji = this.residual(j, phi, -T::one(), -du);
+                    f += (eij - eji) * this.weights[k];
                 }
-                *v += f * (dt / (density * volumes[i]));
+                *vi += f * (dt / (density * volumes[i]));
             });
         self.mid = mid;
     }
 
-    /// The stored energy `Φ(u)` (J per unit thickness in 2D). Uses the
-    /// gradients of the last [`Hourglass::accelerate`] call if `fresh` is
-    /// false; recomputes them otherwise.
-    pub fn energy(&mut self, u: &[SVector<T, D>], fresh: bool) -> f64 {
-        if fresh {
-            self.gradients(u);
-        }
-        let (off, nb, w, sep, g) = (
-            &self.offsets,
-            &self.neighbours,
-            &self.weights,
-            &self.separations,
-            &self.gradient,
-        );
+    /// The stored energy `Φ(u)` (J per unit thickness in 2D).
+    pub fn energy(&mut self, u: &[SVector<T, D>]) -> f64 {
+        let q = Self::Q;
+        self.fit(u);
+        let this = &*self;
         crate::solver::det_sum(u.len(), |i| {
             let mut e = T::zero();
-            for k in off[i]..off[i + 1] {
-                let r = u[nb[k] as usize] - u[i] - g[i] * sep[k];
-                e += w[k] * r.norm_squared();
+            for k in this.offsets[i]..this.offsets[i + 1] {
+                let j = this.neighbours[k] as usize;
+                let r = this.residual(i, &this.phi[k * q..(k + 1) * q], T::one(), u[j] - u[i]);
+                e += this.weights[k] * r.norm_squared();
             }
             (T::of(0.5) * e).to_f64()
         })
@@ -266,7 +379,35 @@ mod tests {
             "{:?}",
             v.iter().map(|v| v.norm()).fold(0.0, f64::max)
         );
-        assert!(hg.energy(&u, true).abs() < 1e-20);
+        assert!(hg.energy(&u).abs() < 1e-20);
+    }
+
+    #[test]
+    fn no_force_and_no_energy_for_quadratic_fields() {
+        let (p, vol) = lattice(9, 0.2);
+        let mut hg = Hourglass::build(&p, &vol, 1e9, 0.1, 0.15, &SVector::repeat(1.0)).unwrap();
+        let u: Vec<SVector<f64, 2>> = p
+            .iter()
+            .map(|x| {
+                SVector::<f64, 2>::new(
+                    -2e-3 * x[0] * x[1] + 1e-4 * x[1] * x[1],
+                    1e-3 * x[0] * x[0] - 3e-4 * x[0] * x[1] + 2e-4,
+                )
+            })
+            .collect();
+        let mut v = vec![SVector::<f64, 2>::zeros(); p.len()];
+        hg.accelerate(
+            &u,
+            &vec![SVector::zeros(); u.len()],
+            &vol,
+            2000.0,
+            1.0,
+            &mut v,
+        );
+        let scale = 1e9 * 0.1 * 2e-3 / 2000.0;
+        let worst = v.iter().map(|v| v.norm()).fold(0.0, f64::max);
+        assert!(worst < 1e-9 * scale, "{worst}");
+        assert!(hg.energy(&u).abs() < 1e-18);
     }
 
     #[test]
@@ -292,7 +433,7 @@ mod tests {
                 up[m][c] += eps;
                 let mut um = u.clone();
                 um[m][c] -= eps;
-                let d = (hg.energy(&up, true) - hg.energy(&um, true)) / (2.0 * eps);
+                let d = (hg.energy(&up) - hg.energy(&um)) / (2.0 * eps);
                 let f = v[m][c] * vol[m];
                 assert!(
                     (f + d).abs() < 1e-5 * d.abs().max(1.0),
@@ -319,6 +460,6 @@ mod tests {
         // an interior particle is pushed back against its displacement
         let c = 40;
         assert!(v[c][1] * u[c][1] < 0.0);
-        assert!(hg.energy(&u, true) > 0.0);
+        assert!(hg.energy(&u) > 0.0);
     }
 }

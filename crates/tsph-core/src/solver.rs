@@ -44,10 +44,10 @@ pub struct Settings<T> {
     pub mass_damping: T,
     /// Strength `α` of the hourglass control (dimensionless, default 0 =
     /// off, the published scheme): a conservative penalty on the part of
-    /// the displacement field no linear field explains, which gives the
+    /// the displacement field no quadratic field explains, which gives the
     /// zero-energy checkerboard modes of the 2D/3D lattice a stiffness
-    /// `α E`; see [`crate::hourglass`]. Needed for static loads in 2D
-    /// (the cantilever); changes smooth answers by `O(α (Δx/ℓ)²)`.
+    /// `∝ α E`; see [`crate::hourglass`]. Needed for static loads in 2D
+    /// (the cantilever); changes smooth answers by `O(α Δx² ∂³u)`.
     pub hourglass: T,
 }
 
@@ -874,7 +874,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
         let hg = self
             .hourglass
             .as_mut()
-            .map_or(0.0, |h| h.energy(&self.state.displacement, true));
+            .map_or(0.0, |h| h.energy(&self.state.displacement));
         self.energy = EnergyAccount {
             kinetic: k,
             elastic: e,
@@ -1292,7 +1292,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
         self.energy.elastic = e;
         self.energy.dissipated += dissipation;
         if let Some(hg) = &mut self.hourglass {
-            self.energy.hourglass = hg.energy(&self.state.displacement, true);
+            self.energy.hourglass = hg.energy(&self.state.displacement);
         }
         self.energy.external_work += 0.5 * (self.last_power + power) * dt.to_f64() + load_work;
         if decay < T::one() {

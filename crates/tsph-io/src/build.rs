@@ -158,38 +158,22 @@ pub fn build<T: Real, const D: usize>(
         ));
     }
     // Geometry.
-    let Geometry::Lattice(lat) = &scene.geometry;
-    let min = ctx.vector::<T, D>("geometry.lattice.min", &lat.min)?;
-    let max = ctx.vector::<T, D>("geometry.lattice.max", &lat.max)?;
-    if lat.real_counts.len() != D {
-        return Err(ctx.err(
-            "geometry.lattice.real_counts",
-            format!(
-                "has {} entries; a {D}D scene needs {D}",
-                lat.real_counts.len()
-            ),
-        ));
-    }
-    let counts: [usize; D] = std::array::from_fn(|d| lat.real_counts[d]);
-    if let Some(c) = counts.iter().find(|c| **c < 2 || **c > 100_000_000) {
-        return Err(ctx.err(
-            "geometry.lattice.real_counts",
-            format!("{c} is not allowed: each count must lie in 2..=100000000"),
-        ));
-    }
-    for d in 0..D {
-        if !(lat.max[d] > lat.min[d]) {
-            return Err(ctx.err(
-                "geometry.lattice.max",
-                format!(
-                    "entry {d} ({}) must be greater than min ({})",
-                    lat.max[d], lat.min[d]
-                ),
-            ));
-        }
-    }
-    let particles = Particles::lattice(min, max, counts)
-        .map_err(|e| ctx.err("geometry.lattice", e.to_string()))?;
+    let particles = match &scene.geometry {
+        Geometry::Lattice(lat) => lattice::<T, D>(&ctx, lat)?,
+        Geometry::Points(p) => points::<T, D>(&ctx, p)?,
+    };
+    // the bounding box of the real particles (probes must lie in it)
+    let (body_min, body_max): (Vec<f64>, Vec<f64>) = (0..D)
+        .map(|d| {
+            particles
+                .real
+                .positions
+                .iter()
+                .fold((f64::MAX, f64::MIN), |(a, b), x| {
+                    (a.min(x[d].to_f64()), b.max(x[d].to_f64()))
+                })
+        })
+        .unzip();
 
     // Material.
     let m = &scene.material;
@@ -477,12 +461,12 @@ pub fn build<T: Real, const D: usize>(
             parse_quantity(&p.quantity, D).map_err(|m| ctx.err(format!("{f}.quantity"), m))?;
         let position = ctx.vector::<T, D>(&format!("{f}.position"), &p.position)?;
         for d in 0..D {
-            if p.position[d] < lat.min[d] - 1e-12 || p.position[d] > lat.max[d] + 1e-12 {
+            if p.position[d] < body_min[d] - 1e-12 || p.position[d] > body_max[d] + 1e-12 {
                 return Err(ctx.err(
                     format!("{f}.position"),
                     format!(
                         "{:?} lies outside the body {:?} .. {:?}",
-                        p.position, lat.min, lat.max
+                        p.position, body_min, body_max
                     ),
                 ));
             }
@@ -509,4 +493,148 @@ pub fn build<T: Real, const D: usize>(
         probe_every: scene.time.probe_every,
         stop_at_rest,
     })
+}
+
+fn lattice<T: Real, const D: usize>(
+    ctx: &Ctx<'_>,
+    lat: &LatticeSpec,
+) -> Result<Particles<T, D>, SceneError> {
+    let min = ctx.vector::<T, D>("geometry.lattice.min", &lat.min)?;
+    let max = ctx.vector::<T, D>("geometry.lattice.max", &lat.max)?;
+    if lat.real_counts.len() != D {
+        return Err(ctx.err(
+            "geometry.lattice.real_counts",
+            format!(
+                "has {} entries; a {D}D scene needs {D}",
+                lat.real_counts.len()
+            ),
+        ));
+    }
+    let counts: [usize; D] = std::array::from_fn(|d| lat.real_counts[d]);
+    if let Some(c) = counts.iter().find(|c| **c < 2 || **c > 100_000_000) {
+        return Err(ctx.err(
+            "geometry.lattice.real_counts",
+            format!("{c} is not allowed: each count must lie in 2..=100000000"),
+        ));
+    }
+    for d in 0..D {
+        if !(lat.max[d] > lat.min[d]) {
+            return Err(ctx.err(
+                "geometry.lattice.max",
+                format!(
+                    "entry {d} ({}) must be greater than min ({})",
+                    lat.max[d], lat.min[d]
+                ),
+            ));
+        }
+    }
+    Particles::lattice(min, max, counts).map_err(|e| ctx.err("geometry.lattice", e.to_string()))
+}
+
+/// One line of a point-set CSV file.
+#[derive(serde::Deserialize)]
+struct PointRow {
+    set: String,
+    x: f64,
+    #[serde(default)]
+    y: Option<f64>,
+    #[serde(default)]
+    z: Option<f64>,
+    volume: f64,
+    #[serde(default)]
+    face: Option<String>,
+    #[serde(default)]
+    measure: Option<String>,
+}
+
+fn points<T: Real, const D: usize>(
+    ctx: &Ctx<'_>,
+    spec: &PointsSpec,
+) -> Result<Particles<T, D>, SceneError> {
+    let field = "geometry.points.file";
+    let path = ctx
+        .file
+        .parent()
+        .unwrap_or_else(|| Path::new("."))
+        .join(&spec.file);
+    let shown = path.display().to_string();
+    let mut reader = csv::ReaderBuilder::new()
+        .comment(Some(b'#'))
+        .trim(csv::Trim::All)
+        .from_path(&path)
+        .map_err(|e| ctx.err(field, format!("{shown}: {e}")))?;
+    let mut real = ParticleSet {
+        positions: Vec::new(),
+        volumes: Vec::new(),
+    };
+    let mut virt = real.clone();
+    let mut faces: Vec<(String, Vec<usize>, Vec<T>)> = Vec::new();
+    for (k, row) in reader.deserialize::<PointRow>().enumerate() {
+        let row = row.map_err(|e| ctx.err(field, format!("{shown}: {e}")))?;
+        let line = k + 2;
+        let coords = [Some(row.x), row.y, row.z];
+        let mut x = SVector::<T, D>::zeros();
+        for d in 0..D {
+            x[d] = T::of(coords[d].ok_or_else(|| {
+                ctx.err(
+                    field,
+                    format!(
+                        "{shown} line {line}: a {D}D scene needs the column `{}`",
+                        ["x", "y", "z"][d]
+                    ),
+                )
+            })?);
+        }
+        let set = match row.set.as_str() {
+            "real" => &mut real,
+            "virtual" => &mut virt,
+            other => {
+                return Err(ctx.err(
+                    field,
+                    format!("{shown} line {line}: set `{other}` is not allowed (real or virtual)"),
+                ));
+            }
+        };
+        set.positions.push(x);
+        set.volumes.push(T::of(row.volume));
+        if let Some(face) = row.face.filter(|f| !f.is_empty()) {
+            if row.set != "real" {
+                return Err(ctx.err(
+                    field,
+                    format!("{shown} line {line}: only real particles can lie on a face"),
+                ));
+            }
+            let needs = || {
+                ctx.err(
+                    field,
+                    format!(
+                        "{shown} line {line}: `face` needs `measure` (m^(D-1)), one value per face, separated by `;` like the faces"
+                    ),
+                )
+            };
+            let ms = row.measure.filter(|m| !m.is_empty()).ok_or_else(needs)?;
+            let names: Vec<&str> = face.split(';').map(str::trim).collect();
+            let values: Vec<&str> = ms.split(';').map(str::trim).collect();
+            if names.len() != values.len() {
+                return Err(needs());
+            }
+            let i = real.positions.len() - 1;
+            for (name, value) in names.into_iter().zip(values) {
+                let m: f64 = value.parse().map_err(|_| {
+                    ctx.err(
+                        field,
+                        format!("{shown} line {line}: measure `{value}` is not a number"),
+                    )
+                })?;
+                match faces.iter_mut().find(|f| f.0 == name) {
+                    Some(f) => {
+                        f.1.push(i);
+                        f.2.push(T::of(m));
+                    }
+                    None => faces.push((name.to_string(), vec![i], vec![T::of(m)])),
+                }
+            }
+        }
+    }
+    Particles::from_points(real, virt, faces).map_err(|e| ctx.err(field, format!("{shown}: {e}")))
 }

@@ -69,6 +69,22 @@ pub enum Geometry {
     /// A structured lattice on a box (real particles on the nodes, virtual
     /// particles at the cell centres).
     Lattice(LatticeSpec),
+    /// Both particle sets (and the boundary faces) read from a CSV file.
+    Points(PointsSpec),
+}
+
+/// Particles from a CSV file: a header line naming the columns, then one
+/// particle per line. Columns: `set` (`real` or `virtual`), `x` (and `y`,
+/// `z` as the dimension needs, m), `volume` (mᴰ, > 0); optional `face` (a
+/// side name such as `x_min`: the real particle lies on that face; several
+/// separated by `;` for a corner) and `measure` (its share of each face's
+/// area, m^(D−1), separated by `;` like the faces; required with `face`).
+/// Lines starting with `#` are comments.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PointsSpec {
+    /// The CSV file, relative to the scene file's folder.
+    pub file: String,
 }
 
 /// A box lattice.

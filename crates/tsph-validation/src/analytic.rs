@@ -28,7 +28,9 @@ impl Bar {
     /// `x_min` (the shape of `scenes/bar-1d.json`).
     pub fn from_scene(s: &Scene) -> anyhow::Result<Self> {
         anyhow::ensure!(s.dimension == 1, "not a 1D scene");
-        let Geometry::Lattice(l) = &s.geometry;
+        let Geometry::Lattice(l) = &s.geometry else {
+            anyhow::bail!("the bar needs a lattice geometry");
+        };
         let e = s
             .material
             .elastic

@@ -58,16 +58,19 @@ pub struct StudyRow {
     pub wall_time_s: f64,
 }
 
-/// Runs `scene` at each level (overriding `geometry.lattice.real_counts`)
-/// and returns the table.
-pub fn study(scene: &Path, levels: &[Level]) -> anyhow::Result<Vec<StudyRow>> {
+/// Runs `scene` at each level (overriding `geometry.lattice.real_counts`,
+/// and `time.end` when `end` is given, s) and returns the table.
+pub fn study(scene: &Path, levels: &[Level], end: Option<f64>) -> anyhow::Result<Vec<StudyRow>> {
     let reference = timoshenko_deflection();
     let mut rows = Vec::new();
     for lv in levels {
-        let ov = [format!(
+        let mut ov = vec![format!(
             "geometry.lattice.real_counts=[{},{}]",
             lv.columns, lv.rows
         )];
+        if let Some(e) = end {
+            ov.push(format!("time.end={e}"));
+        }
         let sc = tsph_io::load(scene, &ov)?;
         let built = tsph_io::build::<f64, 2>(&sc, scene)?;
         let (end, rest) = (built.end_time, built.stop_at_rest);

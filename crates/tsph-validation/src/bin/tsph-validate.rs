@@ -15,8 +15,8 @@
 //!   reference and on the deformed configuration, with the band statistics
 //!   and the energy account;
 //! * `all`: the four above into one report; `--quick` takes coarse levels
-//!   (bar 50,100; baselines 50; cantilever 3 rows; shear band to 12 ms), as
-//!   the CI test does.
+//!   (bar 50,100; baselines 50; cantilever 3 rows to 0.2 s, not at rest;
+//!   shear band to 12 ms), as the CI test does.
 //!
 //! `cargo run --release -p tsph-validation --bin tsph-validate -- all --out out/validation`
 
@@ -60,18 +60,23 @@ fn run() -> anyhow::Result<()> {
             &mut report,
         )?,
         "baselines" => baselines(&out, &levels.unwrap_or(vec![50, 200]), &mut report)?,
-        "cantilever" => cantilever(&out, &levels.unwrap_or(vec![3, 5, 9]), &mut report)?,
+        "cantilever" => cantilever(
+            &out,
+            &levels.unwrap_or(vec![3, 5, 9]),
+            quick.then_some(0.2),
+            &mut report,
+        )?,
         "shear-band" => shear_band(&out, quick, &mut report)?,
         "all" if quick => {
             bar(&out, &[50, 100], &mut report)?;
             baselines(&out, &[50], &mut report)?;
-            cantilever(&out, &[3], &mut report)?;
+            cantilever(&out, &[3], Some(0.2), &mut report)?;
             shear_band(&out, true, &mut report)?;
         }
         "all" => {
             bar(&out, &[50, 100, 200, 400], &mut report)?;
             baselines(&out, &[50, 200], &mut report)?;
-            cantilever(&out, &[3, 5, 9], &mut report)?;
+            cantilever(&out, &[3, 5, 9], None, &mut report)?;
             shear_band(&out, false, &mut report)?;
         }
         _ => anyhow::bail!("{USAGE}"),
@@ -279,7 +284,12 @@ fn baselines(out: &Path, levels: &[usize], report: &mut String) -> anyhow::Resul
     Ok(())
 }
 
-fn cantilever(out: &Path, rows: &[usize], report: &mut String) -> anyhow::Result<()> {
+fn cantilever(
+    out: &Path,
+    rows: &[usize],
+    end: Option<f64>,
+    report: &mut String,
+) -> anyhow::Result<()> {
     let levels: Vec<Level> = rows
         .iter()
         .map(|&r| Level {
@@ -287,7 +297,7 @@ fn cantilever(out: &Path, rows: &[usize], report: &mut String) -> anyhow::Result
             rows: r,
         })
         .collect();
-    let table = study(&scene("cantilever.json"), &levels)?;
+    let table = study(&scene("cantilever.json"), &levels, end)?;
     let reference = tsph_validation::cantilever::timoshenko_deflection();
     writeln!(
         report,

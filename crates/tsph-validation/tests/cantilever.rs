@@ -1,0 +1,67 @@
+//! What limits the cantilever at the paper's resolution: the traction-free
+//! mirror is not an exact image for bending. A pure-bending velocity field
+//! (`v_x = −κ̇ x y`, `v_y = κ̇ x²/2`: `ε̇_xx = −κ̇ y`, no shear, zero traction
+//! on the faces y = ±b/2) is stepped once from zero stress; the axial stress
+//! rate `σ̇_xx` of the particles at mid-length is compared with the exact
+//! `−E κ̇ y`. The interior rows are exact; the face rows see the strain rate
+//! of a point inside the face (the even image of `v_x` has `∂v_x/∂y = 0` at
+//! the face), and the shortfall shrinks as rows are added.
+
+use tsph_core::{Solver, State};
+use tsph_validation::scene;
+
+/// `(y, σ̇_xx / (−E κ̇ y))` of the rows above the mid-plane at mid-length,
+/// face row last, for `rows` rows across the depth.
+fn bending_rates(rows: usize) -> Vec<(f64, f64)> {
+    let path = scene("cantilever.json");
+    let sc = tsph_io::load(
+        &path,
+        &[
+            format!("geometry.lattice.real_counts=[21,{rows}]"),
+            "discretisation.hourglass=0".into(),
+            "discretisation.mass_damping=0".into(),
+        ],
+    )
+    .expect("scene");
+    let mut built = tsph_io::build::<f64, 2>(&sc, &path).expect("builds");
+    // the load is not part of this check
+    built.setup.boundaries.retain(|g| g.name != "tip");
+    let mut s = Solver::new(built.setup).expect("solver");
+    let kdot = 1e-3;
+    let x = s.particles().real.positions.clone();
+    let mut st = State::zeros(x.len());
+    for (i, p) in x.iter().enumerate() {
+        st.velocity[i][0] = -kdot * p[0] * p[1];
+        st.velocity[i][1] = 0.5 * kdot * p[0] * p[0];
+    }
+    s.set_state(st);
+    let dt = s.dt();
+    s.step().expect("one step");
+    let e = 8e9;
+    let mut out: Vec<(f64, f64)> = x
+        .iter()
+        .enumerate()
+        .filter(|(_, p)| (p[0] - 0.5).abs() < 1e-9 && p[1] > 1e-9)
+        .map(|(i, p)| (p[1], s.state().stress[i][0] / dt / (-e * kdot * p[1])))
+        .collect();
+    out.sort_by(|a, b| a.0.total_cmp(&b.0));
+    out
+}
+
+#[test]
+fn the_free_face_mirror_underestimates_bending_at_the_face_rows() {
+    let mut last = 0.0;
+    for rows in [3, 5, 9, 17] {
+        let r = bending_rates(rows);
+        eprintln!("{rows} rows: σ̇xx / exact by row (y, ratio): {r:.4?}");
+        let face = r.last().expect("a face row").1;
+        assert!(face > last && face < 1.0, "{rows} rows: face ratio {face}");
+        last = face;
+        // the rows beyond the reach of the face images are exact
+        for &(y, ratio) in &r {
+            if 0.01 - y > 2.0 * 0.02 / (rows - 1) as f64 + 1e-12 {
+                assert!((ratio - 1.0).abs() < 1e-6, "{rows} rows, y = {y}: {ratio}");
+            }
+        }
+    }
+}
