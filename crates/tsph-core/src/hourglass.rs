@@ -351,63 +351,42 @@ mod tests {
         (p, vec![dx * dx; n * n])
     }
 
-    #[test]
-    fn no_force_and_no_energy_for_linear_fields() {
+    /// The largest acceleration and the energy the penalty gives the
+    /// displacement field `u(x)` on a jittered 9 × 9 lattice, and the scale
+    /// `α E |∇u| / ρ` they are compared with.
+    fn response(u: impl Fn(&SVector<f64, 2>) -> SVector<f64, 2>) -> (f64, f64, f64) {
         let (p, vol) = lattice(9, 0.2);
         let mut hg = Hourglass::build(&p, &vol, 1e9, 0.1, 0.15, &SVector::repeat(1.0)).unwrap();
-        let u: Vec<SVector<f64, 2>> = p
-            .iter()
-            .map(|x| {
-                SVector::<f64, 2>::new(
-                    1e-3 + 2e-3 * x[0] - 5e-4 * x[1],
-                    -3e-4 + 7e-4 * x[0] + 1e-3 * x[1],
-                )
-            })
-            .collect();
+        let u: Vec<SVector<f64, 2>> = p.iter().map(u).collect();
         let mut v = vec![SVector::<f64, 2>::zeros(); p.len()];
-        hg.accelerate(
-            &u,
-            &vec![SVector::zeros(); u.len()],
-            &vol,
-            2000.0,
-            1.0,
-            &mut v,
-        );
-        let scale = 1e9 * 0.1 * 2e-3 / 2000.0;
-        assert!(
-            v.iter().all(|v| v.norm() < 1e-10 * scale),
-            "{:?}",
-            v.iter().map(|v| v.norm()).fold(0.0, f64::max)
-        );
-        assert!(hg.energy(&u).abs() < 1e-20);
+        let rest = vec![SVector::zeros(); u.len()];
+        hg.accelerate(&u, &rest, &vol, 2000.0, 1.0, &mut v);
+        let worst = v.iter().map(|v| v.norm()).fold(0.0, f64::max);
+        (worst, hg.energy(&u), 1e9 * 0.1 * 2e-3 / 2000.0)
+    }
+
+    #[test]
+    fn no_force_and_no_energy_for_linear_fields() {
+        let (worst, energy, scale) = response(|x| {
+            SVector::<f64, 2>::new(
+                1e-3 + 2e-3 * x[0] - 5e-4 * x[1],
+                -3e-4 + 7e-4 * x[0] + 1e-3 * x[1],
+            )
+        });
+        assert!(worst < 1e-10 * scale, "{worst}");
+        assert!(energy.abs() < 1e-20);
     }
 
     #[test]
     fn no_force_and_no_energy_for_quadratic_fields() {
-        let (p, vol) = lattice(9, 0.2);
-        let mut hg = Hourglass::build(&p, &vol, 1e9, 0.1, 0.15, &SVector::repeat(1.0)).unwrap();
-        let u: Vec<SVector<f64, 2>> = p
-            .iter()
-            .map(|x| {
-                SVector::<f64, 2>::new(
-                    -2e-3 * x[0] * x[1] + 1e-4 * x[1] * x[1],
-                    1e-3 * x[0] * x[0] - 3e-4 * x[0] * x[1] + 2e-4,
-                )
-            })
-            .collect();
-        let mut v = vec![SVector::<f64, 2>::zeros(); p.len()];
-        hg.accelerate(
-            &u,
-            &vec![SVector::zeros(); u.len()],
-            &vol,
-            2000.0,
-            1.0,
-            &mut v,
-        );
-        let scale = 1e9 * 0.1 * 2e-3 / 2000.0;
-        let worst = v.iter().map(|v| v.norm()).fold(0.0, f64::max);
+        let (worst, energy, scale) = response(|x| {
+            SVector::<f64, 2>::new(
+                -2e-3 * x[0] * x[1] + 1e-4 * x[1] * x[1],
+                1e-3 * x[0] * x[0] - 3e-4 * x[0] * x[1] + 2e-4,
+            )
+        });
         assert!(worst < 1e-9 * scale, "{worst}");
-        assert!(hg.energy(&u).abs() < 1e-18);
+        assert!(energy.abs() < 1e-18);
     }
 
     #[test]

@@ -411,6 +411,20 @@ fn image<T: Real, const D: usize>(j: usize, n: usize, g: &Ghosts<T, D>) -> (usiz
     }
 }
 
+/// The face a group selects by `side`, with its normal axis and which end
+/// of that axis it is (0 = min, 1 = max); `None` for other selections.
+fn group_side<'a, T: Real, const D: usize>(
+    g: &BoundaryGroup,
+    particles: &'a Particles<T, D>,
+) -> Option<(&'a crate::geometry::Face<T, D>, usize, usize)> {
+    let crate::boundary::Selection::Side(name) = &g.selection else {
+        return None;
+    };
+    let face = particles.face(name)?;
+    let axis = (0..D).find(|&d| face.normal[d] != T::zero())?;
+    Some((face, axis, usize::from(face.normal[axis] > T::zero())))
+}
+
 /// The offsets prescribed tractions give the images of `ghosts`: across a
 /// side where `σ_{n c}` is held at `s·f(t)` the image carries
 /// `2 s f(t) − σ_{n c}`; an image reflected across further sides after that
@@ -426,16 +440,9 @@ fn traction_offsets<T: Real, const D: usize>(
 ) -> Vec<(u32, u8, u16, T)> {
     let mut out = Vec::new();
     for g in groups {
-        let crate::boundary::Selection::Side(name) = &g.selection else {
+        let Some((face, axis, side)) = group_side(g, particles) else {
             continue;
         };
-        let Some(face) = particles.face(name) else {
-            continue;
-        };
-        let Some(axis) = (0..D).find(|&d| face.normal[d] != T::zero()) else {
-            continue;
-        };
-        let side = usize::from(face.normal[axis] > T::zero());
         let Some(m) = sides.iter().position(|s| s.axis == axis && s.side == side) else {
             continue;
         };
@@ -506,16 +513,10 @@ fn mirror_sides<T: Real, const D: usize>(
 ) -> Result<Vec<MirrorSide<T>>, SetupError> {
     let mut out: Vec<(String, MirrorSide<T>)> = Vec::new();
     for g in groups {
-        let crate::boundary::Selection::Side(name) = &g.selection else {
+        let Some((face, axis, side)) = group_side(g, particles) else {
             continue;
         };
-        let Some(face) = particles.face(name) else {
-            continue;
-        };
-        let Some(axis) = (0..D).find(|&d| face.normal[d] != T::zero()) else {
-            continue;
-        };
-        let side = usize::from(face.normal[axis] > T::zero());
+        let name = &face.name;
         let at = particles.real.positions[face.particles[0]][axis];
         for c in &g.conditions {
             let kind = match c {

@@ -159,6 +159,20 @@ impl BarRun {
             .fold(f64::NEG_INFINITY, f64::max)
     }
 
+    /// The peak of `|σ|` in `t0 < t < tr` above the analytic peak
+    /// `|σ_exact(t0)|`, relative to `2 ρ c v0` (negative: the peak is not
+    /// reached).
+    pub fn peak_overshoot(&self) -> f64 {
+        let b = &self.bar;
+        let peak = self
+            .stress
+            .iter()
+            .filter(|(t, _)| *t > b.t0() && *t < b.tr())
+            .map(|(_, s)| s.abs())
+            .fold(0.0, f64::max);
+        (peak - b.magnitude(b.t0())) / b.reflected()
+    }
+
     /// Duration over which `|σ(L, t)|` rises from 10 % to 90 % of its
     /// value at `t0` (s); times `c` gives the front width.
     pub fn rise_time(&self) -> f64 {

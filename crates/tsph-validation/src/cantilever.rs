@@ -115,24 +115,11 @@ pub fn study(scene: &Path, levels: &[Level], end: Option<f64>) -> anyhow::Result
 
 /// Writes `cantilever.csv` and `cantilever.json` into `out`.
 pub fn write_tables(out: &Path, rows: &[StudyRow]) -> anyhow::Result<()> {
-    let mut csv = String::from(
-        "real_particles,virtual_particles,rows,columns,tip_deflection,relative_error,status,time,wall_time_s\n",
-    );
+    let mut csv = csv::Writer::from_path(out.join("cantilever.csv"))?;
     for r in rows {
-        csv.push_str(&format!(
-            "{},{},{},{},{:e},{:e},{},{:e},{:e}\n",
-            r.real_particles,
-            r.virtual_particles,
-            r.rows,
-            r.columns,
-            r.tip_deflection,
-            r.relative_error,
-            r.status,
-            r.time,
-            r.wall_time_s
-        ));
+        csv.serialize(r)?;
     }
-    std::fs::write(out.join("cantilever.csv"), csv)?;
+    csv.flush()?;
     std::fs::write(
         out.join("cantilever.json"),
         serde_json::to_string_pretty(&serde_json::json!({

@@ -181,13 +181,13 @@ fn baselines(out: &Path, levels: &[usize], report: &mut String) -> anyhow::Resul
     )?;
     writeln!(
         report,
-        "Same bar, same number of nodes/real particles, same time step (the TSPH scene's Δt). e on the viscoplastic bar (eq. 25); overshoot (peak above 2ρcv0, relative) and front width (10 %–90 % rise, in Δx) on the elastic bar, where the front is a step; wall time of the viscoplastic run to tr on this machine.\n"
+        "Same bar, same number of nodes/real particles, same time step (the TSPH scene's Δt). e on the viscoplastic bar (eq. 25); the peak of |σ(L)| above the analytic peak 2ρcv0 on the viscoplastic bar, and the largest excess over d'Alembert on the elastic bar (both relative to 2ρcv0); front width = 10 %–90 % rise of σ(L), in Δx; wall time of the viscoplastic run to tr on this machine (one run, noisy).\n"
     )?;
     writeln!(
         report,
-        "| unknowns (nodes) | method | e (viscoplastic) | overshoot (elastic) | front width 10–90 % (Δx) | wall time (s) |"
+        "| unknowns (nodes) | method | e (viscoplastic) | peak above the analytic peak (viscoplastic) | overshoot (elastic) | front width 10–90 %, viscoplastic (Δx) | front width, elastic (Δx) | wall time (s) |"
     )?;
-    writeln!(report, "| --- | --- | --- | --- | --- | --- |")?;
+    writeln!(report, "| --- | --- | --- | --- | --- | --- | --- | --- |")?;
     let mut fig = None;
     let mut verdict = Vec::new();
     for &n in levels {
@@ -200,46 +200,54 @@ fn baselines(out: &Path, levels: &[usize], report: &mut String) -> anyhow::Resul
         let tv = run_bar(&vp, &ov, "stress_at_L", end)?;
         let wall = t.elapsed().as_secs_f64();
         let te = run_bar(&el, &ov, "stress_at_L", pe.bar.tr())?;
-        let mut rows = vec![(
-            "Taylor-SPH",
-            tv.error(),
-            te.overshoot(),
-            te.rise_time() * c / te.spacing,
-            wall,
-        )];
+        let row = |name: &'static str,
+                   v: &tsph_validation::bar::BarRun,
+                   e: &tsph_validation::bar::BarRun,
+                   wall: f64| {
+            (
+                name,
+                v.error(),
+                v.peak_overshoot(),
+                e.overshoot(),
+                v.rise_time() * c / v.spacing,
+                e.rise_time() * c / e.spacing,
+                wall,
+            )
+        };
+        let mut rows = vec![row("Taylor-SPH", &tv, &te, wall)];
         let mut runs = Vec::new();
         for m in Method::ALL {
             let t = std::time::Instant::now();
             let rv = pv.run(m, end);
             let wall = t.elapsed().as_secs_f64();
             let re = pe.run(m, pe.bar.tr());
-            rows.push((
-                m.label(),
-                rv.error(),
-                re.overshoot(),
-                re.rise_time() * c / re.spacing,
-                wall,
-            ));
+            rows.push(row(m.label(), &rv, &re, wall));
             runs.push((m, rv));
         }
         for r in &rows {
             writeln!(
                 report,
-                "| {n} | {} | {:.4} | {:+.3} | {:.1} | {:.4} |",
-                r.0, r.1, r.2, r.3, r.4
+                "| {n} | {} | {:.4} | {:+.3} | {:+.3} | {:.1} | {:.1} | {:.4} |",
+                r.0, r.1, r.2, r.3, r.4, r.5, r.6
             )?;
         }
         let tsph = rows[0];
         let best_e = rows[1..].iter().map(|r| r.1).fold(f64::INFINITY, f64::min);
-        let least_over = rows[1..].iter().map(|r| r.2).fold(f64::INFINITY, f64::min);
+        let least_over = rows[1..].iter().map(|r| r.3).fold(f64::INFINITY, f64::min);
+        let closest_peak = rows[1..]
+            .iter()
+            .map(|r| r.2)
+            .fold(f64::NEG_INFINITY, f64::max);
         verdict.push(format!(
-            "at {n} nodes TSPH is {} oscillatory than every baseline (overshoot {:+.3} against {:+.3} at best) and {} accurate (e {:.4} against {:.4} at best)",
-            if tsph.2 < least_over { "less" } else { "not less" },
-            tsph.2,
+            "at {n} nodes TSPH is {} oscillatory than every baseline (elastic overshoot {:+.3} against {:+.3} at best) and {} accurate (e {:.4} against {:.4} at best); on the viscoplastic bar its peak is {:+.3} of 2ρcv0 from the analytic one, against {:+.3} for the closest baseline",
+            if tsph.3 < least_over { "less" } else { "not less" },
+            tsph.3,
             least_over,
             if tsph.1 < best_e { "more" } else { "less" },
             tsph.1,
-            best_e
+            best_e,
+            tsph.2,
+            closest_peak
         ));
         if fig.is_none() {
             fig = Some((pv, tv, runs));
