@@ -67,6 +67,30 @@ fn run_writes_the_output_contract() {
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary"))
             .expect("json");
     let steps = summary["steps"].as_u64().expect("steps");
+    // the energy account: every term, and the residual is what the others
+    // leave of the initial energy (the driven end moves at t = 0) plus the
+    // external work
+    let energy = std::fs::read_to_string(out.join("energy.csv")).expect("energy.csv");
+    let mut erows = energy.lines();
+    assert_eq!(
+        erows.next(),
+        Some("t,external_work,kinetic,elastic,dissipated,damped,hourglass,residual")
+    );
+    let last: Vec<f64> = erows
+        .last()
+        .expect("rows")
+        .split(',')
+        .map(|v| v.parse().expect("number"))
+        .collect();
+    let (w, k, e, d, m, h, r) = (
+        last[1], last[2], last[3], last[4], last[5], last[6], last[7],
+    );
+    let initial = summary["energy"]["initial"].as_f64().expect("initial");
+    assert!(initial > 0.0);
+    assert!(
+        (initial + w - k - e - d - m - h - r).abs() <= 1e-9 * w.abs(),
+        "{last:?}"
+    );
     assert_eq!(
         lines.count() as u64,
         steps + 1,

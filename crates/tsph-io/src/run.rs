@@ -177,9 +177,12 @@ pub struct EnergySummary {
     pub dissipated: f64,
     /// Energy removed by mass damping (J).
     pub damped: f64,
-    /// Initial kinetic + elastic energy (J).
+    /// Energy stored in the hourglass control (J).
+    pub hourglass: f64,
+    /// Initial kinetic + elastic (+ hourglass) energy (J).
     pub initial: f64,
-    /// Numerical residual = initial + external − kinetic − elastic − dissipated (J).
+    /// Numerical residual = initial + external − kinetic − elastic −
+    /// hourglass − dissipated − damped (J).
     pub residual: f64,
     /// Residual / (initial + |external work|).
     pub relative_residual: f64,
@@ -193,6 +196,7 @@ impl From<EnergyAccount> for EnergySummary {
             elastic: e.elastic,
             dissipated: e.dissipated,
             damped: e.damped,
+            hourglass: e.hourglass,
             initial: e.initial,
             residual: e.residual(),
             relative_residual: e.relative_residual(),
@@ -370,7 +374,7 @@ pub fn run<T: Real, const D: usize>(
     .map_err(out_err(&probe_path))?;
     writeln!(
         energy_csv,
-        "t,external_work,kinetic,elastic,dissipated,residual"
+        "t,external_work,kinetic,elastic,dissipated,damped,hourglass,residual"
     )
     .map_err(out_err(&energy_path))?;
     let mut values = Vec::with_capacity(header.len());
@@ -391,6 +395,8 @@ pub fn run<T: Real, const D: usize>(
                     e.kinetic,
                     e.elastic,
                     e.dissipated,
+                    e.damped,
+                    e.hourglass,
                     e.residual(),
                 ],
             )
