@@ -313,7 +313,7 @@ fn cantilever(
     )?;
     writeln!(
         report,
-        "Tip deflection at (L, 0) at rest (mass damping, `time.stop_at_rest`), against Timoshenko, {reference:.6} m (Euler–Bernoulli 0.05 m plus shear 1.2e-5 m).\n"
+        "Tip deflection at (L, 0) when the run stops (`at_rest`: the scene's `time.stop_at_rest` criterion was met; `end`: its end time, still approaching rest under the mass damping), against Timoshenko, {reference:.6} m (Euler–Bernoulli 0.05 m plus shear 1.2e-5 m). Positive error: too soft. Why the beam is too soft at few rows: ARCHITECTURE.md, \"Zero-energy modes and the cantilever\".\n"
     )?;
     writeln!(
         report,
