@@ -326,3 +326,94 @@ fn the_cantilever_set_is_measured() {
         );
     }
 }
+
+/// A wall as the symmetry plane of a doubled body: the symmetry mirror plus
+/// the tangential velocity held at zero on the wall particles.
+fn mirrored_wall(s: &str) -> BoundaryGroup {
+    let tangential = if s.starts_with('x') { 1 } else { 0 };
+    BoundaryGroup {
+        name: s.into(),
+        selection: Selection::Side(s.into()),
+        conditions: vec![
+            Condition::Symmetry { normal: None },
+            Condition::Velocity {
+                component: tangential,
+                function: TimeFunction::Constant(0.0),
+            },
+        ],
+    }
+}
+
+/// Walls: `fixed` imposed directly grows on a block held on all four sides
+/// (ρ = 1.0031); the mirrored wall has no growing mode there nor as the
+/// column's base. Next to a traction-free side it grows slowly (the shear
+/// band's base 1.00018; the cantilever clamp, above), where the direct
+/// `fixed` is stable: that case is pinned so that a fix, or a regression,
+/// shows.
+#[test]
+fn mirrored_walls_have_no_growing_mode_away_from_free_sides() {
+    let all = ["x_min", "x_max", "y_min", "y_max"];
+    let direct = spectral_radius(block(
+        [1.0, 1.0],
+        [7, 7],
+        all.iter().map(|s| side(s, Condition::Fixed)).collect(),
+        1.2,
+        0.5,
+        BoundaryTreatment::Mirror,
+    ))
+    .expect("setup");
+    let sym = || Condition::Symmetry { normal: None };
+    let cases: Vec<Case> = vec![
+        (
+            "block held on four sides",
+            [1.0, 1.0],
+            [7, 7],
+            all.iter().map(|s| mirrored_wall(s)).collect(),
+            1.2,
+            0.5,
+        ),
+        (
+            "column with a mirrored base",
+            [4.0 / 15.0, 1.0],
+            [5, 16],
+            vec![
+                mirrored_wall("y_min"),
+                side("x_min", sym()),
+                side("x_max", sym()),
+                driven_y("y_max"),
+            ],
+            0.9,
+            0.8,
+        ),
+    ];
+    for (name, size, counts, groups, h, c) in cases {
+        let ev = eigenvalues(
+            &step_matrix(block(size, counts, groups, h, c, BoundaryTreatment::Mirror))
+                .expect("setup"),
+        )
+        .expect("eigenvalues converge");
+        let rho = ev.iter().map(|l| l.norm()).fold(0.0, f64::max);
+        eprintln!("{name}: spectral radius {rho:.12} (direct `fixed` block: {direct:.6})");
+        assert_no_growing_mode(&ev, name);
+    }
+    assert!(direct > 1.001, "direct fixed block: {direct}");
+    let next_to_free = spectral_radius(block(
+        [0.5, 1.0],
+        [7, 13],
+        vec![
+            mirrored_wall("y_min"),
+            side("x_min", sym()),
+            side("x_max", Condition::TractionFree { normal: None }),
+            driven_y("y_max"),
+        ],
+        1.2,
+        0.5,
+        BoundaryTreatment::Mirror,
+    ))
+    .expect("setup");
+    eprintln!("shear-band set with a mirrored base: {next_to_free:.9}");
+    assert!(
+        next_to_free > 1.0 + 1e-6 && next_to_free < 1.001,
+        "mirrored wall next to a free side: {next_to_free}"
+    );
+}
