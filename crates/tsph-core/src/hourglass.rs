@@ -37,8 +37,8 @@
 //! differences): the control is conservative (its energy enters the account
 //! as `hourglass`), it is symmetric in each pair (momentum is conserved),
 //! and it vanishes for every quadratic displacement field, so rigid motions,
-//! uniform strains and uniform curvatures (pure bending) are untouched. The
-//! linear fit of the paper penalises a beam's curvature at the lattice
+//! uniform strains and uniform curvatures (pure bending) are untouched. Ganzenmüller's
+//! linear fit penalises a beam's curvature at the lattice
 //! scale and stiffened the 21-column cantilever by ≈ 12 α (Δx/b)² (7.5 % at
 //! α = 1e-3); with the quadratic fit a smooth answer changes by `O(α Δx²
 //! ∂³u)` only. The checkerboard is not quadratic and is resisted with a
