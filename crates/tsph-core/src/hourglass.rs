@@ -251,9 +251,9 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             });
     }
 
-    /// `e_IJ = u_J − u_I − C_Iᵀ φ(±ξ_IJ)` for the pair stored at `k` (row
-    /// `i`); `reverse` evaluates the fit of particle `i` at `−ξ` (used for
-    /// `e_JI` with `i` = J's index).
+    /// `du − C_iᵀ φ(sign · ξ)`: the residual of particle `i`'s fit for a
+    /// pair with basis values `phi` (of `+ξ`); `sign = −1` evaluates the fit
+    /// at `−ξ` (for `e_JI` from the pair stored under `I`).
     #[inline]
     fn residual(&self, i: usize, phi: &[T], sign: T, du: SVector<T, D>) -> SVector<T, D> {
         let q = Self::Q;

@@ -700,19 +700,15 @@ impl<T: Real, const D: usize> Solver<T, D> {
         );
         let traction_faces: Vec<usize> = if settings.boundary_treatment == BoundaryTreatment::Mirror
         {
-            particles
-                .faces
+            boundaries
                 .iter()
-                .enumerate()
-                .filter(|(_, f)| {
-                    boundaries.iter().any(|g| {
-                        matches!(&g.selection, crate::boundary::Selection::Side(s) if *s == f.name)
-                            && g.conditions
-                                .iter()
-                                .any(|c| matches!(c, crate::boundary::Condition::Traction { .. }))
-                    })
+                .filter(|g| {
+                    g.conditions
+                        .iter()
+                        .any(|c| matches!(c, crate::boundary::Condition::Traction { .. }))
                 })
-                .map(|(k, _)| k)
+                .filter_map(|g| group_side(g, &particles))
+                .filter_map(|(f, _, _)| particles.faces.iter().position(|x| x.name == f.name))
                 .collect()
         } else {
             Vec::new()

@@ -215,14 +215,12 @@ fn baselines(out: &Path, levels: &[usize], report: &mut String) -> anyhow::Resul
             )
         };
         let mut rows = vec![row("Taylor-SPH", &tv, &te, wall)];
-        let mut runs = Vec::new();
         for m in Method::ALL {
             let t = std::time::Instant::now();
             let rv = pv.run(m, end);
             let wall = t.elapsed().as_secs_f64();
             let re = pe.run(m, pe.bar.tr());
             rows.push(row(m.label(), &rv, &re, wall));
-            runs.push((m, rv));
         }
         for r in &rows {
             writeln!(
@@ -234,10 +232,11 @@ fn baselines(out: &Path, levels: &[usize], report: &mut String) -> anyhow::Resul
         let tsph = rows[0];
         let best_e = rows[1..].iter().map(|r| r.1).fold(f64::INFINITY, f64::min);
         let least_over = rows[1..].iter().map(|r| r.3).fold(f64::INFINITY, f64::min);
+        // the baseline whose peak is nearest the analytic one, either side
         let closest_peak = rows[1..]
             .iter()
             .map(|r| r.2)
-            .fold(f64::NEG_INFINITY, f64::max);
+            .fold(f64::INFINITY, |a, b| if b.abs() < a.abs() { b } else { a });
         verdict.push(format!(
             "at {n} nodes TSPH is {} oscillatory than every baseline (elastic overshoot {:+.3} against {:+.3} at best) and {} accurate (e {:.4} against {:.4} at best); on the viscoplastic bar its peak is {:+.3} of 2ρcv0 from the analytic one, against {:+.3} for the closest baseline",
             if tsph.3 < least_over { "less" } else { "not less" },
@@ -250,7 +249,7 @@ fn baselines(out: &Path, levels: &[usize], report: &mut String) -> anyhow::Resul
             closest_peak
         ));
         if fig.is_none() {
-            fig = Some((pv, tv, runs));
+            fig = Some(pv);
         }
     }
     writeln!(
@@ -258,11 +257,10 @@ fn baselines(out: &Path, levels: &[usize], report: &mut String) -> anyhow::Resul
         "\n**What the paper claims, measured:** {}.\n",
         verdict.join("; ")
     )?;
-    let (p, tv, runs) = fig.ok_or_else(|| anyhow::anyhow!("no level"))?;
+    let p = fig.ok_or_else(|| anyhow::anyhow!("no level"))?;
     let end = p.bar.tr() + 2e-3;
     let newmark = p.run(Method::FemNewmark, end);
     let tg = p.run(Method::FemTaylorGalerkin, end);
-    let _ = (tv, runs);
     line_plot(
         &out.join("fig2-fem"),
         &format!(
