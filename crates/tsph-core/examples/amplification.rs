@@ -58,7 +58,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             );
         }
     }
-    let sym = |s| group(s, s, Condition::Symmetry { normal: None });
+    let sym = |s| {
+        group(
+            s,
+            s,
+            Condition::Symmetry {
+                normal: None,
+                velocity: None,
+            },
+        )
+    };
     let free = |s| group(s, s, Condition::TractionFree { normal: None });
     let fixed = |s| group(s, s, Condition::Fixed);
     let vy = |s| {

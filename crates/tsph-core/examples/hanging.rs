@@ -26,7 +26,10 @@ fn main() {
             "symmetry wall, traction_free, mirror",
             true,
             BoundaryTreatment::Mirror,
-            Condition::Symmetry { normal: None },
+            Condition::Symmetry {
+                normal: None,
+                velocity: None,
+            },
         ),
     ] {
         let mut groups = vec![BoundaryGroup {

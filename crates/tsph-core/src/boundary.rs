@@ -49,10 +49,15 @@ pub enum Condition {
         /// Axis of the normal (0 = x, 1 = y, 2 = z).
         normal: Option<usize>,
     },
-    /// Symmetry plane: `v_n = 0` and `σ_nt = 0`.
+    /// Symmetry plane: `v_n = 0` and `σ_nt = 0`; with `velocity`, a plane
+    /// moving along its normal, `v_n = velocity(t)` (a frictionless wall
+    /// driving the body; with the mirror treatment the images carry
+    /// `v_n` odd about the plane's velocity).
     Symmetry {
         /// Axis of the normal (0 = x, 1 = y, 2 = z).
         normal: Option<usize>,
+        /// Normal velocity of the plane (m/s along +axis); `None` = 0.
+        velocity: Option<TimeFunction>,
     },
     /// A prescribed traction on a side: component `component` of
     /// `t = σ·n` (n the outward normal of the side) is `function(t)` (Pa);
@@ -392,7 +397,7 @@ impl Constraints {
                         component,
                         function,
                     } => prescribe(*component, function.clone(), &mut out)?,
-                    Condition::TractionFree { normal } | Condition::Symmetry { normal } => {
+                    Condition::TractionFree { normal } | Condition::Symmetry { normal, .. } => {
                         let axis = normal
                             .or(side_normal)
                             .ok_or_else(|| BoundaryError::NoNormal { group: err_group() })?;
@@ -410,7 +415,13 @@ impl Constraints {
                         if matches!(c, Condition::TractionFree { .. }) {
                             zero.push(voigt_index(axis, axis));
                         } else {
-                            prescribe(axis, TimeFunction::Constant(0.0), &mut out)?;
+                            let v = match c {
+                                Condition::Symmetry {
+                                    velocity: Some(f), ..
+                                } => f.clone(),
+                                _ => TimeFunction::Constant(0.0),
+                            };
+                            prescribe(axis, v, &mut out)?;
                         }
                         for &p in &sel {
                             for &k in &zero {

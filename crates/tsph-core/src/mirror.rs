@@ -1,4 +1,4 @@
-//! Mirror (ghost) particles across symmetry and traction-free sides.
+//! Mirror (ghost) particles across symmetry, traction-free and fixed sides.
 //!
 //! With the conditions imposed on the boundary particles only, the 2D scheme
 //! has growing modes along every symmetry or traction-free edge (measured in
@@ -11,13 +11,13 @@
 //!
 //! Parities for a reflection across a side with normal axis `n`:
 //!
-//! | field | symmetry | traction free |
-//! | --- | --- | --- |
-//! | `v_n` | odd | even |
-//! | `v_t` | even | even |
-//! | `σ_nn` | even | odd |
-//! | `σ_nt` | odd | odd |
-//! | `σ_tt`, `σ_zz` | even | even |
+//! | field | symmetry | traction free | no-slip wall |
+//! | --- | --- | --- | --- |
+//! | `v_n` | odd | even | odd |
+//! | `v_t` | even | even | odd |
+//! | `σ_nn` | even | odd | even |
+//! | `σ_nt` | odd | odd | even |
+//! | `σ_tt`, `σ_zz` | even | even | even |
 //!
 //! At a corner of two mirrored sides the image across both carries the
 //! product of the two parities. A body thinner than the support gets one
@@ -34,6 +34,10 @@ pub enum MirrorKind {
     Symmetry,
     /// Traction-free face: `σ_nn` and `σ_nt` odd.
     TractionFree,
+    /// No-slip wall (a `fixed` side): every velocity component odd, every
+    /// stress component even, the image of a rigid wall (exact for plane
+    /// waves at normal incidence, P and S alike).
+    NoSlip,
 }
 
 /// A mirrored side of the lattice box.
@@ -70,6 +74,11 @@ pub struct Ghosts<T, const D: usize> {
     /// odd about the prescribed value. Zero without prescribed tractions;
     /// set by the solver every step.
     pub stress_offset: Vec<Sym3<T>>,
+    /// Added to the signed parent velocity of each image (m/s): across a
+    /// symmetry plane that moves with a prescribed normal velocity `v̄` the
+    /// image of `v_n` is `2 v̄ − v_n`, odd about the plane's velocity. Zero
+    /// for fixed planes; set by the solver every step.
+    pub velocity_offset: Vec<SVector<T, D>>,
 }
 
 impl<T: Real, const D: usize> Default for Ghosts<T, D> {
@@ -82,6 +91,7 @@ impl<T: Real, const D: usize> Default for Ghosts<T, D> {
             stress_sign: Vec::new(),
             crossed: Vec::new(),
             stress_offset: Vec::new(),
+            velocity_offset: Vec::new(),
         }
     }
 }
@@ -143,6 +153,7 @@ impl<T: Real, const D: usize> Ghosts<T, D> {
                     g.stress_sign.push(ss);
                     g.crossed.push(bits);
                     g.stress_offset.push(Sym3::zeros());
+                    g.velocity_offset.push(SVector::zeros());
                 }
                 // odometer over the per-axis options
                 let mut d = 0;
@@ -172,6 +183,9 @@ pub fn parity<T: Real, const D: usize>(axis: usize, kind: MirrorKind) -> (SVecto
     let mut v = SVector::<T, D>::repeat(T::one());
     if kind == MirrorKind::Symmetry {
         v[axis] = -T::one();
+    }
+    if kind == MirrorKind::NoSlip {
+        return (SVector::repeat(-T::one()), Sym3::repeat(T::one()));
     }
     let mut s = Sym3::<T>::repeat(T::one());
     for i in 0..3 {

@@ -63,6 +63,14 @@ pub enum SourceUpdate {
     /// at the virtual particles for the second), see
     /// [`tsph_materials::Perzyna::flow_implicit`]: bounded for any γ and N.
     Implicit,
+    /// As `Implicit` for the first step; in the second, each real particle
+    /// relaxes its own trial stress `σⁿ + Δt C:ε̇^{n+½}` by the backward-Euler
+    /// update over Δt (a return mapping), instead of adding the source
+    /// interpolated from the virtual particles (eq. 24). A real particle's
+    /// stress then never stays above the yield surface it has reached, also
+    /// at boundary particles, whose interpolated source is an extrapolation
+    /// from one side.
+    Local,
 }
 
 /// How the operators are closed at symmetry and traction-free sides.
@@ -296,6 +304,11 @@ pub struct Solver<T, const D: usize> {
     offsets_real: Vec<(u32, u8, u16, T)>,
     /// The same for the virtual images.
     offsets_virt: Vec<(u32, u8, u16, T)>,
+    /// `(image, component, function index, factor)`: the moving-plane
+    /// velocity offsets of the real images (see [`Ghosts::velocity_offset`]).
+    voffsets_real: Vec<(u32, u8, u16, T)>,
+    /// The same for the virtual images.
+    voffsets_virt: Vec<(u32, u8, u16, T)>,
     dt: T,
     wave_speed: T,
     /// Smoothing length, support factor, correction and stretch of both operators.
@@ -329,6 +342,12 @@ pub struct Solver<T, const D: usize> {
     /// Faces whose work is measured by `traction_force` instead of the face
     /// power (the sides with a prescribed traction).
     traction_faces: Vec<usize>,
+    /// Per real particle, the normal axes (bits) of the mirrored
+    /// traction-free or traction sides it lies on; empty when there are
+    /// none. See [`free_face_rate`].
+    free_axes: Vec<u8>,
+    /// `D : (e_d ⊗ e_d)` under the stress state, per axis `d`.
+    free_columns: [Sym3<T>; 3],
     energy: EnergyAccount,
     last_power: f64,
     /// The largest `|external work|` so far (J): the scale of the energy
@@ -394,7 +413,7 @@ fn source<T: Real, const D: usize>(
         let k = j - n;
         let p = g.parent[k] as usize;
         (
-            vel[p].component_mul(&g.velocity_sign[k]),
+            vel[p].component_mul(&g.velocity_sign[k]) + g.velocity_offset[k],
             sig[p].component_mul(&g.stress_sign[k]) + g.stress_offset[k],
         )
     }
@@ -423,6 +442,80 @@ fn group_side<'a, T: Real, const D: usize>(
     let face = particles.face(name)?;
     let axis = (0..D).find(|&d| face.normal[d] != T::zero())?;
     Some((face, axis, usize::from(face.normal[axis] > T::zero())))
+}
+
+/// The normal velocity function and normal axis of a side group that is a
+/// moving symmetry plane (a `symmetry` condition with a `velocity`).
+fn moving_plane<'a, T: Real, const D: usize>(
+    g: &'a BoundaryGroup,
+    particles: &Particles<T, D>,
+) -> Option<(&'a TimeFunction, usize)> {
+    let (_, axis, _) = group_side(g, particles)?;
+    g.conditions.iter().find_map(|c| match c {
+        crate::boundary::Condition::Symmetry {
+            normal,
+            velocity: Some(f),
+        } if normal.is_none_or(|n| n == axis) => Some((f, axis)),
+        _ => None,
+    })
+}
+
+/// The offsets moving symmetry planes (see [`moving_plane`]) give the images
+/// of `ghosts`: across a plane moving with normal velocity `v̄(t)` the image
+/// of `v_n` is `2 v̄ − v_n`. An image reflected across further sides after
+/// that one (in axis order, as [`Ghosts::build`] composes them) gets the
+/// offset with their parities of `v_n` (even across symmetry and free
+/// sides, odd across a no-slip wall). Entries are
+/// `(image, component, function index, factor)`.
+fn velocity_offsets<T: Real, const D: usize>(
+    groups: &[BoundaryGroup],
+    particles: &Particles<T, D>,
+    constraints: &Constraints,
+    sides: &[MirrorSide<T>],
+    ghosts: &Ghosts<T, D>,
+) -> Vec<(u32, u8, u16, T)> {
+    let mut out = Vec::new();
+    for g in groups {
+        let Some((function, axis)) = moving_plane(g, particles) else {
+            continue;
+        };
+        let Some((_, _, side)) = group_side(g, particles) else {
+            continue;
+        };
+        let Some(m) = sides.iter().position(|s| s.axis == axis && s.side == side) else {
+            continue;
+        };
+        let Some(fi) = constraints.functions.iter().position(|f| f == function) else {
+            continue;
+        };
+        for gi in 0..ghosts.len() {
+            let bits = ghosts.crossed[gi];
+            if bits & (1 << m) == 0 {
+                continue;
+            }
+            let mut factor = T::of(2.0);
+            for (si, s) in sides.iter().enumerate() {
+                if bits & (1 << si) != 0 && s.axis > axis {
+                    factor *= crate::mirror::parity::<T, D>(s.axis, s.kind).0[axis];
+                }
+            }
+            out.push((gi as u32, axis as u8, fi as u16, factor));
+        }
+    }
+    out
+}
+
+/// Sets the moving-plane velocity offsets of `ghosts` at time `t`.
+fn set_velocity_offsets<T: Real, const D: usize>(
+    ghosts: &mut Ghosts<T, D>,
+    terms: &[(u32, u8, u16, T)],
+    functions: &[TimeFunction],
+    t: f64,
+) {
+    for &(g, c, f, factor) in terms {
+        ghosts.velocity_offset[g as usize][c as usize] =
+            factor * T::of(functions[f as usize].eval(t));
+    }
 }
 
 /// The offsets prescribed tractions give the images of `ghosts`: across a
@@ -505,8 +598,8 @@ fn set_offsets<T: Real, const D: usize>(
 }
 
 /// The mirrored sides implied by the boundary groups: every `Side`
-/// selection with a symmetry or traction-free condition on that side's
-/// normal.
+/// selection with a symmetry (fixed or moving), traction-free, traction or
+/// `fixed` (no-slip wall) condition on that side's normal.
 fn mirror_sides<T: Real, const D: usize>(
     groups: &[BoundaryGroup],
     particles: &Particles<T, D>,
@@ -520,7 +613,7 @@ fn mirror_sides<T: Real, const D: usize>(
         let at = particles.real.positions[face.particles[0]][axis];
         for c in &g.conditions {
             let kind = match c {
-                crate::boundary::Condition::Symmetry { normal }
+                crate::boundary::Condition::Symmetry { normal, .. }
                     if normal.is_none_or(|n| n == axis) =>
                 {
                     MirrorKind::Symmetry
@@ -531,6 +624,7 @@ fn mirror_sides<T: Real, const D: usize>(
                     MirrorKind::TractionFree
                 }
                 crate::boundary::Condition::Traction { .. } => MirrorKind::TractionFree,
+                crate::boundary::Condition::Fixed => MirrorKind::NoSlip,
                 _ => continue,
             };
             match out.iter().find(|(n, _)| n == name) {
@@ -551,6 +645,46 @@ fn mirror_sides<T: Real, const D: usize>(
         }
     }
     Ok(out.into_iter().map(|(_, m)| m).collect())
+}
+
+/// The stress rate of a particle on traction-free faces with normal axes
+/// `axes` (bits): `rate = D:ε̇` plus `Σ_a c_a D:(e_a ⊗ e_a)` with the `c_a`
+/// that make every `σ̇_aa` zero. The face's normal strain rate is not what
+/// the operators see there (the even image of `v_n` has `∂v_n/∂n = 0` at the
+/// face), it is whatever keeps `σ_nn = 0`: the face then responds with the
+/// modulus of a free face (`4G(λ+G)/(λ+2G)` in plane strain instead of
+/// `λ+2G`), and `σ_zz` and the tangential stresses follow. Without it the
+/// face row is too stiff, without bound as ν → 0.5 (measured: a growing mode
+/// on the free face of the shear-band set, 1.0077 per step at ν = 0.49).
+/// `columns[d] = D:(e_d ⊗ e_d)`.
+#[inline]
+fn free_face_rate<T: Real>(rate: Sym3<T>, axes: u8, columns: &[Sym3<T>; 3]) -> Sym3<T> {
+    // the face axes, in a fixed-size buffer (no allocation in the step)
+    let mut buf = [0usize; 3];
+    let mut k = 0;
+    for a in 0..3 {
+        if axes & (1 << a) != 0 {
+            buf[k] = a;
+            k += 1;
+        }
+    }
+    let list = &buf[..k];
+    let mut a = tsph_kernels::nalgebra::Matrix3::<T>::identity();
+    let mut b = tsph_kernels::nalgebra::Vector3::<T>::zeros();
+    for (r, &ar) in list.iter().enumerate() {
+        for (c, &ac) in list.iter().enumerate() {
+            a[(r, c)] = columns[ac][ar];
+        }
+        b[r] = -rate[ar];
+    }
+    let Some(c) = a.try_inverse().map(|inv| inv * b) else {
+        return rate;
+    };
+    let mut out = rate;
+    for (r, &ar) in list.iter().enumerate().take(k) {
+        out += columns[ar] * c[r];
+    }
+    out
 }
 
 /// Viscoplastic flow at a stress point: (stress source `−D:ε̇vp`, `ε̄̇vp`).
@@ -729,6 +863,20 @@ impl<T: Real, const D: usize> Solver<T, D> {
             &ghost_virt,
             &particles.virt.positions,
         );
+        let voffsets_real = velocity_offsets(
+            &boundaries,
+            &particles,
+            &constraints,
+            &mirror_sides,
+            &ghost_real,
+        );
+        let voffsets_virt = velocity_offsets(
+            &boundaries,
+            &particles,
+            &constraints,
+            &mirror_sides,
+            &ghost_virt,
+        );
         // A particle on a mirrored side is its own image: in the extended
         // (mirrored) set it stands for itself and its image, so its
         // operator volume is doubled per mirrored side it lies on. This keeps
@@ -800,6 +948,26 @@ impl<T: Real, const D: usize> Solver<T, D> {
             eq_rate: vec![T::zero(); nv],
         };
         let nf = constraints.functions.len();
+        // the particles on mirrored traction-free / traction sides
+        let mut free_axes = Vec::new();
+        for m in mirror_sides
+            .iter()
+            .filter(|m| m.kind == MirrorKind::TractionFree)
+        {
+            free_axes.resize(nr, 0u8);
+            for (i, x) in particles.real.positions.iter().enumerate() {
+                if (x[m.axis] - m.at).abs() <= tol {
+                    free_axes[i] |= 1 << m.axis;
+                }
+            }
+        }
+        let free_columns = std::array::from_fn(|d| {
+            let mut e = Sym3::<T>::zeros();
+            if d < D {
+                e[voigt_index(d, d)] = T::one();
+            }
+            stress_state.stress_rate(&material.elastic, &e)
+        });
         let mut s = Self {
             particles,
             material,
@@ -810,6 +978,8 @@ impl<T: Real, const D: usize> Solver<T, D> {
             v2r,
             offsets_real,
             offsets_virt,
+            voffsets_real,
+            voffsets_virt,
             ghost_real,
             ghost_virt,
             mirror_sides,
@@ -839,6 +1009,8 @@ impl<T: Real, const D: usize> Solver<T, D> {
             real_damped: vec![T::zero(); nr],
             traction_force: vec![SVector::zeros(); nr],
             traction_faces,
+            free_axes,
+            free_columns,
             function_values: vec![T::zero(); nf],
             energy: EnergyAccount::default(),
             last_power: 0.0,
@@ -1022,7 +1194,8 @@ impl<T: Real, const D: usize> Solver<T, D> {
         let mat = self.material;
         let st = self.stress_state;
         let vp = mat.viscoplastic;
-        let implicit = self.settings.source_update == SourceUpdate::Implicit;
+        let implicit = self.settings.source_update != SourceUpdate::Explicit;
+        let local = self.settings.source_update == SourceUpdate::Local;
         let has_loads = !self.loads.is_empty();
         if has_loads {
             let t_mid = self.time + 0.5 * dt.to_f64();
@@ -1046,6 +1219,12 @@ impl<T: Real, const D: usize> Solver<T, D> {
             set_offsets(&mut self.ghost_real, &self.offsets_real, f, self.time);
             let t_mid = self.time + 0.5 * dt.to_f64();
             set_offsets(&mut self.ghost_virt, &self.offsets_virt, f, t_mid);
+        }
+        if !self.voffsets_real.is_empty() || !self.voffsets_virt.is_empty() {
+            let f = &self.constraints.functions;
+            set_velocity_offsets(&mut self.ghost_real, &self.voffsets_real, f, self.time);
+            let t_mid = self.time + 0.5 * dt.to_f64();
+            set_velocity_offsets(&mut self.ghost_virt, &self.voffsets_virt, f, t_mid);
         }
         let first_dt = implicit.then_some(half_dt);
         let second_dt = implicit.then_some(dt);
@@ -1152,6 +1331,9 @@ impl<T: Real, const D: usize> Solver<T, D> {
             let n_virt = h.velocity.len();
             let has_tractions = !self.offsets_virt.is_empty();
             let plastic = vp.is_some();
+            let local = local && plastic;
+            let free_axes = &self.free_axes;
+            let free_columns = &self.free_columns;
             let next = &mut self.next;
             let vol = &self.particles.real.volumes;
             let body = &self.body;
@@ -1199,10 +1381,22 @@ impl<T: Real, const D: usize> Solver<T, D> {
                         v1 = v2;
                     }
                     *nv = v1;
-                    let mut sig =
-                        state.stress[i] + st.stress_rate(&mat.elastic, &strain_rate(&l)) * dt;
+                    let mut rate = st.stress_rate(&mat.elastic, &strain_rate(&l));
+                    if let Some(&axes) = free_axes.get(i)
+                        && axes != 0
+                    {
+                        rate = free_face_rate(rate, axes, free_columns);
+                    }
+                    let mut sig = state.stress[i] + rate * dt;
                     let mut eq = state.eq_vp_strain[i];
-                    if plastic {
+                    if local {
+                        let vp = vp.as_ref().expect("plastic");
+                        let (src, r) = plastic_source(vp, &mat, st, &sig, eq, Some(dt));
+                        sig += src * dt;
+                        eq += r * dt;
+                        let mid = (state.stress[i] + sig) * T::of(0.5);
+                        *nd = -vol[i] * mat.elastic.energy_bilinear(&mid, &(src * dt));
+                    } else if plastic {
                         let mut src = Sym3::<T>::zeros();
                         let mut eqr = T::zero();
                         for k in 0..row.sources.len() {

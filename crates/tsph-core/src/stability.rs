@@ -7,15 +7,19 @@ use crate::time_function::TimeFunction;
 use tsph_kernels::Real;
 use tsph_kernels::nalgebra::{Complex, DMatrix, Schur};
 
-/// The homogeneous version of a setup: every prescribed velocity becomes
-/// zero and the material elastic, so that one step is a linear map of the
+/// The homogeneous version of a setup: every prescribed velocity (also of
+/// moving symmetry planes) becomes zero and the material elastic, so that one step is a linear map of the
 /// state.
 pub fn homogeneous<T: Real, const D: usize>(mut setup: Setup<T, D>) -> Setup<T, D> {
     setup.material.viscoplastic = None;
     for g in &mut setup.boundaries {
         for c in &mut g.conditions {
-            if let Condition::Velocity { function, .. } = c {
-                *function = TimeFunction::Constant(0.0);
+            match c {
+                Condition::Velocity { function, .. } => *function = TimeFunction::Constant(0.0),
+                Condition::Symmetry {
+                    velocity: Some(f), ..
+                } => *f = TimeFunction::Constant(0.0),
+                _ => {}
             }
         }
     }

@@ -123,7 +123,10 @@ type Case = (
 #[test]
 fn the_2d_scenes_have_no_growing_mode_with_mirrors() {
     let free = || Condition::TractionFree { normal: None };
-    let sym = || Condition::Symmetry { normal: None };
+    let sym = || Condition::Symmetry {
+        normal: None,
+        velocity: None,
+    };
     let cases: Vec<Case> = vec![
         (
             "free block",
@@ -277,7 +280,10 @@ fn the_cantilever_set_is_measured() {
                 name: "clamp".into(),
                 selection: Selection::Side("x_min".into()),
                 conditions: vec![
-                    Condition::Symmetry { normal: None },
+                    Condition::Symmetry {
+                        normal: None,
+                        velocity: None,
+                    },
                     Condition::Velocity {
                         component: 1,
                         function: TimeFunction::Constant(0.0),
@@ -335,7 +341,10 @@ fn mirrored_wall(s: &str) -> BoundaryGroup {
         name: s.into(),
         selection: Selection::Side(s.into()),
         conditions: vec![
-            Condition::Symmetry { normal: None },
+            Condition::Symmetry {
+                normal: None,
+                velocity: None,
+            },
             Condition::Velocity {
                 component: tangential,
                 function: TimeFunction::Constant(0.0),
@@ -344,28 +353,39 @@ fn mirrored_wall(s: &str) -> BoundaryGroup {
     }
 }
 
-/// Walls: `fixed` imposed directly grows on a block held on all four sides
-/// (ρ = 1.0031); the mirrored wall has no growing mode there nor as the
-/// column's base. Next to a traction-free side it grows slowly (the shear
-/// band's base 1.00018; the cantilever clamp, above), where the direct
-/// `fixed` is stable: that case is pinned so that a fix, or a regression,
-/// shows.
+/// Walls. A `fixed` side is mirrored as a no-slip wall (every velocity
+/// component odd, every stress even): a block held on all four sides has
+/// no growing mode, where `fixed` imposed directly grows (ρ = 1.0031). The
+/// mirrored wall (symmetry mirror plus the tangential velocity held) has
+/// none either, on the block and as the column's base.
 #[test]
-fn mirrored_walls_have_no_growing_mode_away_from_free_sides() {
+fn walls_have_no_growing_mode() {
     let all = ["x_min", "x_max", "y_min", "y_max"];
+    let fixed = || all.iter().map(|s| side(s, Condition::Fixed)).collect();
     let direct = spectral_radius(block(
         [1.0, 1.0],
         [7, 7],
-        all.iter().map(|s| side(s, Condition::Fixed)).collect(),
+        fixed(),
         1.2,
         0.5,
-        BoundaryTreatment::Mirror,
+        BoundaryTreatment::Direct,
     ))
     .expect("setup");
-    let sym = || Condition::Symmetry { normal: None };
+    let sym = || Condition::Symmetry {
+        normal: None,
+        velocity: None,
+    };
     let cases: Vec<Case> = vec![
         (
-            "block held on four sides",
+            "block fixed on four sides",
+            [1.0, 1.0],
+            [7, 7],
+            fixed(),
+            1.2,
+            0.5,
+        ),
+        (
+            "block held on four sides by mirrored walls",
             [1.0, 1.0],
             [7, 7],
             all.iter().map(|s| mirrored_wall(s)).collect(),
@@ -397,23 +417,70 @@ fn mirrored_walls_have_no_growing_mode_away_from_free_sides() {
         assert_no_growing_mode(&ev, name);
     }
     assert!(direct > 1.001, "direct fixed block: {direct}");
-    let next_to_free = spectral_radius(block(
-        [0.5, 1.0],
-        [7, 13],
+}
+
+/// The shear band's set where its growing modes were: on 11 × 21 (the
+/// 7 × 13 lattice of the scene test is too small to show them), at the
+/// scene's ν = 0.3 and near incompressibility (ν = 0.49, the limit a
+/// softened, flowing material approaches). Measured before the fixes: the
+/// driven top imposed directly grew by 1.00039 per step at ν = 0.3 (the
+/// fix: the top as a moving symmetry plane); the free face grew by 1.0077
+/// at ν = 0.49 (the fix: the free-face stress rate); the base imposed
+/// directly still grew by 1.0024 at ν = 0.49 (the fix: the no-slip
+/// mirror). The first is checked here too: with the top as a plain
+/// velocity condition (imposed directly) its mode comes back.
+#[test]
+fn the_shear_band_set_has_no_growing_mode_near_incompressibility() {
+    let sym = || Condition::Symmetry {
+        normal: None,
+        velocity: None,
+    };
+    let groups = |top: BoundaryGroup| {
         vec![
-            mirrored_wall("y_min"),
+            side("y_min", Condition::Fixed),
             side("x_min", sym()),
             side("x_max", Condition::TractionFree { normal: None }),
-            driven_y("y_max"),
-        ],
+            top,
+        ]
+    };
+    let moving_top = side(
+        "y_max",
+        Condition::Symmetry {
+            normal: None,
+            velocity: Some(TimeFunction::Step {
+                value: -1.0,
+                start: 0.0,
+                end: 0.008,
+            }),
+        },
+    );
+    for nu in [0.3, 0.49] {
+        let mut setup = block(
+            [0.5, 1.0],
+            [11, 21],
+            groups(moving_top.clone()),
+            1.2,
+            0.5,
+            BoundaryTreatment::Mirror,
+        );
+        setup.material.elastic = IsotropicElastic::new(8e7, nu).expect("elastic");
+        let ev = eigenvalues(&step_matrix(setup).expect("setup")).expect("eigenvalues converge");
+        let rho = ev.iter().map(|l| l.norm()).fold(0.0, f64::max);
+        eprintln!("shear-band set 11 x 21, nu {nu}: spectral radius {rho:.12}");
+        assert_no_growing_mode(&ev, &format!("shear-band set, nu = {nu}"));
+    }
+    let rho = spectral_radius(block(
+        [0.5, 1.0],
+        [11, 21],
+        groups(driven_y("y_max")),
         1.2,
         0.5,
         BoundaryTreatment::Mirror,
     ))
     .expect("setup");
-    eprintln!("shear-band set with a mirrored base: {next_to_free:.9}");
+    eprintln!("shear-band set 11 x 21 with the top imposed directly: {rho:.9}");
     assert!(
-        next_to_free > 1.0 + 1e-6 && next_to_free < 1.001,
-        "mirrored wall next to a free side: {next_to_free}"
+        rho > 1.0001,
+        "the directly imposed top was expected to grow: {rho}"
     );
 }

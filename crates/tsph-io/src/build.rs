@@ -317,6 +317,7 @@ pub fn build<T: Real, const D: usize>(
         source_update: match dz.source_update {
             SourceUpdateSpec::Explicit => SourceUpdate::Explicit,
             SourceUpdateSpec::Implicit => SourceUpdate::Implicit,
+            SourceUpdateSpec::Local => SourceUpdate::Local,
         },
     };
 
@@ -383,9 +384,13 @@ pub fn build<T: Real, const D: usize>(
                         .map(|a| check_axis(a, &format!("{cf}.traction_free.normal")))
                         .transpose()?,
                 },
-                ConditionSpec::Symmetry { normal } => Condition::Symmetry {
+                ConditionSpec::Symmetry { normal, velocity } => Condition::Symmetry {
                     normal: normal
                         .map(|a| check_axis(a, &format!("{cf}.symmetry.normal")))
+                        .transpose()?,
+                    velocity: velocity
+                        .as_ref()
+                        .map(|v| time_function(&ctx, &format!("{cf}.symmetry.velocity"), v))
                         .transpose()?,
                 },
                 ConditionSpec::Traction {

@@ -229,6 +229,9 @@ pub enum SourceUpdateSpec {
     Explicit,
     /// Backward-Euler overstress.
     Implicit,
+    /// Backward-Euler overstress, and a return mapping at every real
+    /// particle in the second step.
+    Local,
 }
 
 /// Boundary treatments.
@@ -375,11 +378,16 @@ pub enum ConditionSpec {
         #[serde(default)]
         normal: Option<Axis>,
     },
-    /// v_n = 0, σ_nt = 0.
+    /// v_n = 0 (or `velocity`), σ_nt = 0.
     Symmetry {
         /// Normal axis; default: from the side.
         #[serde(default)]
         normal: Option<Axis>,
+        /// The plane's normal velocity as a function of time (m/s, along
+        /// +axis); default 0. A moving symmetry plane is a frictionless
+        /// wall driven along its normal.
+        #[serde(default)]
+        velocity: Option<TimeFunctionSpec>,
     },
     /// A prescribed traction component on a side, `(σ·n)_component =
     /// value(t)` (Pa, n the outward normal); the other traction components
