@@ -1,5 +1,6 @@
 //! The hanging bar (held at x = 0, free at x = L, body force b, damped) with
-//! the wall imposed directly (`fixed`) or mirrored (`symmetry`): prints the
+//! the wall imposed directly (`fixed`, direct treatment) or mirrored (`fixed`
+//! as a no-slip wall, or `symmetry`: the same image in 1D): prints the
 //! wall stress against b L, the worst stress error and the drift left after
 //! 60 000 damped steps.
 //!

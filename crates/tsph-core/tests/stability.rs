@@ -158,7 +158,17 @@ fn the_2d_scenes_have_no_growing_mode_with_mirrors() {
                 side("y_min", Condition::Fixed),
                 side("x_min", sym()),
                 side("x_max", free()),
-                driven_y("y_max"),
+                side(
+                    "y_max",
+                    Condition::Symmetry {
+                        normal: None,
+                        velocity: Some(TimeFunction::Step {
+                            value: -1.0,
+                            start: 0.0,
+                            end: 0.008,
+                        }),
+                    },
+                ),
             ],
             1.2,
             0.5,

@@ -74,3 +74,50 @@ fn the_2d_viscoplastic_state_does_not_depend_on_the_number_of_threads() {
         assert_eq!(ea, eb, "energy differs with {t} threads");
     }
 }
+
+/// The shear band with the paper's softening, to the scene's end (30 ms), at
+/// 21 × 41 and 41 × 81: `(residual / external work, p99/median of ε̄vp)`.
+fn softening_run(counts: [usize; 2], extra: &[&str]) -> (f64, f64) {
+    let path = scene("shear-band.json");
+    let mut o = vec![format!(
+        "geometry.lattice.real_counts=[{}, {}]",
+        counts[0], counts[1]
+    )];
+    o.extend(extra.iter().map(|s| s.to_string()));
+    let sc = load(&path, &o).expect("scene");
+    let built = build::<f64, 2>(&sc, &path).expect("build");
+    let end = built.end_time;
+    let mut solver = Solver::new(built.setup).expect("solver");
+    for _ in 0..solver.steps_to(end) {
+        solver.step().expect("stays stable");
+    }
+    let e = solver.energy();
+    let l = tsph_io::run::localisation(&solver).expect("yielded");
+    (e.residual() / e.external_work, l.p99 / l.median)
+}
+
+/// The energy account closes (external work = kinetic + elastic +
+/// dissipated + a numerical residual that is positive, below 5 % of the
+/// work, and falls under refinement) and the band localises more on the
+/// finer lattice. The independent reference is the conservation law: a
+/// scheme that creates energy fails it, as the published interpolated
+/// source does on the same set (checked last).
+#[test]
+fn softening_shear_band_energy_closes_and_the_band_sharpens_under_refinement() {
+    let (r1, l1) = softening_run([21, 41], &[]);
+    let (r2, l2) = softening_run([41, 81], &[]);
+    eprintln!(
+        "shear band: residual {:.3} % / {:.3} %, p99/median {l1:.1} / {l2:.1} at 21 x 41 / 41 x 81",
+        100.0 * r1,
+        100.0 * r2
+    );
+    assert!(r1 > 0.0 && r1 < 0.05, "21 x 41 residual {r1}");
+    assert!(r2 > 0.0 && r2 < r1, "41 x 81 residual {r2} (21 x 41: {r1})");
+    assert!(l2 > l1, "p99/median {l2} at 41 x 81 against {l1}");
+    let (published, _) = softening_run([21, 41], &["discretisation.source_update=implicit"]);
+    eprintln!(
+        "shear band, interpolated (published) source: residual {:.2} %",
+        100.0 * published
+    );
+    assert!(published < 0.0, "{published}");
+}
