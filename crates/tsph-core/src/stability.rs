@@ -8,7 +8,8 @@ use tsph_kernels::Real;
 use tsph_kernels::nalgebra::{Complex, DMatrix, Schur};
 
 /// The homogeneous version of a setup: every prescribed velocity (also of
-/// moving symmetry planes) becomes zero and the material elastic, so that one step is a linear map of the
+/// moving symmetry planes) and traction becomes zero and the material
+/// elastic, so that one step is a linear map of the
 /// state.
 pub fn homogeneous<T: Real, const D: usize>(mut setup: Setup<T, D>) -> Setup<T, D> {
     setup.material.viscoplastic = None;
@@ -19,6 +20,7 @@ pub fn homogeneous<T: Real, const D: usize>(mut setup: Setup<T, D>) -> Setup<T, 
                 Condition::Symmetry {
                     velocity: Some(f), ..
                 } => *f = TimeFunction::Constant(0.0),
+                Condition::Traction { function, .. } => *function = TimeFunction::Constant(0.0),
                 _ => {}
             }
         }

@@ -280,10 +280,11 @@ fn a_courant_number_beyond_the_limit_is_detected() {
 /// doubled beam plus `v_y = 0`, mirrored free faces, a parabolic shear
 /// traction on the end) on the paper's 3 × 21 lattice and on 5 × 41, with
 /// the kernel stretched like the lattice (0.05 m along, 0.01 m across at
-/// 3 × 21): no growing mode at 3 × 21 with the scene's mass damping; the
-/// undamped growth that remains is measured and pinned.
+/// 3 × 21): no growing mode, damped or not. (Until the homogeneous step
+/// zeroed the prescribed traction, the step was affine and its "matrix"
+/// showed a spurious growing mode, ρ − 1 = 5.2e-5 at 3 × 21.)
 #[test]
-fn the_cantilever_set_is_measured() {
+fn the_cantilever_set_has_no_growing_mode() {
     for counts in [[21, 3], [41, 5]] {
         let groups = vec![
             BoundaryGroup {
@@ -321,25 +322,30 @@ fn the_cantilever_set_is_measured() {
         );
         setup.stress_state = StressState::PlaneStress;
         setup.material.elastic = IsotropicElastic::new(8e9, 0.0).expect("elastic");
-        let undamped = spectral_radius(setup.clone()).expect("setup");
+        // the homogeneous step is linear: the end traction is zeroed too
+        let h = tsph_core::stability::homogeneous(setup.clone());
+        assert!(
+            h.boundaries
+                .iter()
+                .flat_map(|g| &g.conditions)
+                .all(|c| match c {
+                    Condition::Traction { function, .. } =>
+                        *function == TimeFunction::Constant(0.0),
+                    _ => true,
+                })
+        );
+        let undamped =
+            eigenvalues(&step_matrix(setup.clone()).expect("setup")).expect("eigenvalues converge");
+        let free = undamped.iter().map(|l| l.norm()).fold(0.0, f64::max);
         // the scene's mass damping, 80 1/s
         setup.settings.mass_damping = 80.0;
         let ev = eigenvalues(&step_matrix(setup).expect("setup")).expect("eigenvalues converge");
         let rho = ev.iter().map(|l| l.norm()).fold(0.0, f64::max);
         eprintln!(
-            "cantilever {counts:?}: spectral radius {rho:.12} with the scene's damping, {undamped:.9} undamped"
+            "cantilever {counts:?}: spectral radius {rho:.12} with the scene's damping, {free:.12} undamped"
         );
-        if counts == [21, 3] {
-            assert_no_growing_mode(&ev, "cantilever 3 x 21 (damped)");
-        }
-        // Undamped the set still has slowly growing bending modes (ρ − 1 ≈
-        // 5e-5 per step at 3 × 21, 8e-5 at 5 × 41, ≈ 20 /s in time;
-        // ARCHITECTURE.md, "Zero-energy modes and the cantilever"): an open
-        // defect, pinned here so that a fix, or a regression, shows.
-        assert!(
-            undamped > 1.0 && undamped < 1.0 + 2e-4,
-            "undamped cantilever set: {undamped}"
-        );
+        assert_no_growing_mode(&undamped, &format!("cantilever {counts:?} (undamped)"));
+        assert_no_growing_mode(&ev, &format!("cantilever {counts:?} (damped)"));
     }
 }
 
