@@ -493,16 +493,32 @@ fn velocity_offsets<T: Real, const D: usize>(
             if bits & (1 << m) == 0 {
                 continue;
             }
-            let mut factor = T::of(2.0);
-            for (si, s) in sides.iter().enumerate() {
-                if bits & (1 << si) != 0 && s.axis > axis {
-                    factor *= crate::mirror::parity::<T, D>(s.axis, s.kind).0[axis];
-                }
-            }
+            let factor = T::of(2.0) * later_parities::<T, D>(bits, sides, axis).0[axis];
             out.push((gi as u32, axis as u8, fi as u16, factor));
         }
     }
     out
+}
+
+/// The product of the velocity and stress parities of the sides an image
+/// crossed (`bits`) whose normal axis comes after `axis`: the reflections
+/// [`Ghosts::build`] composes after the one across a side normal to `axis`,
+/// which carry an offset added there with their signs.
+fn later_parities<T: Real, const D: usize>(
+    bits: u8,
+    sides: &[MirrorSide<T>],
+    axis: usize,
+) -> (SVector<T, D>, Sym3<T>) {
+    let mut v = SVector::<T, D>::repeat(T::one());
+    let mut st = Sym3::<T>::repeat(T::one());
+    for (si, s) in sides.iter().enumerate() {
+        if bits & (1 << si) != 0 && s.axis > axis {
+            let (pv, ps) = crate::mirror::parity::<T, D>(s.axis, s.kind);
+            v.component_mul_assign(&pv);
+            st.component_mul_assign(&ps);
+        }
+    }
+    (v, st)
 }
 
 /// Sets the moving-plane velocity offsets of `ghosts` at time `t`.
@@ -568,12 +584,7 @@ fn traction_offsets<T: Real, const D: usize>(
                     &particles.real.positions,
                     &foot,
                 );
-                let mut factor = T::of(2.0 * w) * sign;
-                for (si, s) in sides.iter().enumerate() {
-                    if bits & (1 << si) != 0 && s.axis > axis {
-                        factor *= crate::mirror::parity::<T, D>(s.axis, s.kind).1[k];
-                    }
-                }
+                let factor = T::of(2.0 * w) * sign * later_parities::<T, D>(bits, sides, axis).1[k];
                 out.push((gi as u32, k as u8, fi as u16, factor));
             }
         }

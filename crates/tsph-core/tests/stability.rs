@@ -107,6 +107,21 @@ fn driven_y(s: &str) -> BoundaryGroup {
     )
 }
 
+/// The shear band's top: a symmetry plane moving down at 1 m/s for 8 ms.
+fn moving_top() -> BoundaryGroup {
+    side(
+        "y_max",
+        Condition::Symmetry {
+            normal: None,
+            velocity: Some(TimeFunction::Step {
+                value: -1.0,
+                start: 0.0,
+                end: 0.008,
+            }),
+        },
+    )
+}
+
 /// A 2D case: name, box size, counts, groups, h/Δx, Courant number.
 type Case = (
     &'static str,
@@ -158,17 +173,7 @@ fn the_2d_scenes_have_no_growing_mode_with_mirrors() {
                 side("y_min", Condition::Fixed),
                 side("x_min", sym()),
                 side("x_max", free()),
-                side(
-                    "y_max",
-                    Condition::Symmetry {
-                        normal: None,
-                        velocity: Some(TimeFunction::Step {
-                            value: -1.0,
-                            start: 0.0,
-                            end: 0.008,
-                        }),
-                    },
-                ),
+                moving_top(),
             ],
             1.2,
             0.5,
@@ -459,22 +464,11 @@ fn the_shear_band_set_has_no_growing_mode_near_incompressibility() {
             top,
         ]
     };
-    let moving_top = side(
-        "y_max",
-        Condition::Symmetry {
-            normal: None,
-            velocity: Some(TimeFunction::Step {
-                value: -1.0,
-                start: 0.0,
-                end: 0.008,
-            }),
-        },
-    );
     for nu in [0.3, 0.49] {
         let mut setup = block(
             [0.5, 1.0],
             [11, 21],
-            groups(moving_top.clone()),
+            groups(moving_top()),
             1.2,
             0.5,
             BoundaryTreatment::Mirror,
