@@ -77,9 +77,11 @@ pub enum SourceUpdate {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum BoundaryTreatment {
     /// Mirror particles across every side selected by a `Side` group with a
-    /// symmetry or traction-free condition (see [`crate::mirror`]), plus the
-    /// conditions imposed on the boundary particles. Removes the growing
-    /// modes of the direct treatment at those sides.
+    /// symmetry (fixed or moving), traction-free, traction or `fixed`
+    /// (no-slip wall) condition (see [`crate::mirror`]), plus the conditions
+    /// imposed on the boundary particles, and the free-face stress rate on
+    /// traction-free faces. Removes the growing modes of the direct
+    /// treatment at those sides.
     #[default]
     Mirror,
     /// The scheme as published: conditions imposed on the boundary
