@@ -446,18 +446,19 @@ fn group_side<'a, T: Real, const D: usize>(
     Some((face, axis, usize::from(face.normal[axis] > T::zero())))
 }
 
-/// The normal velocity function and normal axis of a side group that is a
-/// moving symmetry plane (a `symmetry` condition with a `velocity`).
+/// The normal velocity function, normal axis and end (0 = min, 1 = max) of
+/// a side group that is a moving symmetry plane (a `symmetry` condition
+/// with a `velocity`).
 fn moving_plane<'a, T: Real, const D: usize>(
     g: &'a BoundaryGroup,
     particles: &Particles<T, D>,
-) -> Option<(&'a TimeFunction, usize)> {
-    let (_, axis, _) = group_side(g, particles)?;
+) -> Option<(&'a TimeFunction, usize, usize)> {
+    let (_, axis, side) = group_side(g, particles)?;
     g.conditions.iter().find_map(|c| match c {
         crate::boundary::Condition::Symmetry {
             normal,
             velocity: Some(f),
-        } if normal.is_none_or(|n| n == axis) => Some((f, axis)),
+        } if normal.is_none_or(|n| n == axis) => Some((f, axis, side)),
         _ => None,
     })
 }
@@ -478,10 +479,7 @@ fn velocity_offsets<T: Real, const D: usize>(
 ) -> Vec<(u32, u8, u16, T)> {
     let mut out = Vec::new();
     for g in groups {
-        let Some((function, axis)) = moving_plane(g, particles) else {
-            continue;
-        };
-        let Some((_, _, side)) = group_side(g, particles) else {
+        let Some((function, axis, side)) = moving_plane(g, particles) else {
             continue;
         };
         let Some(m) = sides.iter().position(|s| s.axis == axis && s.side == side) else {
@@ -694,7 +692,7 @@ fn free_face_rate<T: Real>(rate: Sym3<T>, axes: u8, columns: &[Sym3<T>; 3]) -> S
         return rate;
     };
     let mut out = rate;
-    for (r, &ar) in list.iter().enumerate().take(k) {
+    for (r, &ar) in list.iter().enumerate() {
         out += columns[ar] * c[r];
     }
     out
@@ -1326,10 +1324,14 @@ impl<T: Real, const D: usize> Solver<T, D> {
                             eqr += rr[p] * w;
                         }
                         sig += src * half_dt;
-                        let eqh = eq + eqr * half_dt;
-                        let (s2, r2) = plastic_source(vp, &mat, st, &sig, eqh, second_dt);
-                        *hsrc = s2;
-                        *hr = r2;
+                        // the n+½ sources feed only the interpolated source of
+                        // the second step, which the local return replaces
+                        if !local {
+                            let eqh = eq + eqr * half_dt;
+                            let (s2, r2) = plastic_source(vp, &mat, st, &sig, eqh, second_dt);
+                            *hsrc = s2;
+                            *hr = r2;
+                        }
                     }
                     *hs = sig;
                 });
@@ -1344,7 +1346,6 @@ impl<T: Real, const D: usize> Solver<T, D> {
             let n_virt = h.velocity.len();
             let has_tractions = !self.offsets_virt.is_empty();
             let plastic = vp.is_some();
-            let local = local && plastic;
             let free_axes = &self.free_axes;
             let free_columns = &self.free_columns;
             let next = &mut self.next;
@@ -1402,8 +1403,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
                     }
                     let mut sig = state.stress[i] + rate * dt;
                     let mut eq = state.eq_vp_strain[i];
-                    if local {
-                        let vp = vp.as_ref().expect("plastic");
+                    if let (true, Some(vp)) = (local, &vp) {
                         let (src, r) = plastic_source(vp, &mat, st, &sig, eq, Some(dt));
                         sig += src * dt;
                         eq += r * dt;
