@@ -23,8 +23,9 @@ pub struct EnergyAccount {
     /// before and after the step — the discrete `∫ σ : ε̇vp dt`.
     pub dissipated: f64,
     /// `∫ ∮ (σ·n)·v dA dt` since the start (trapezoid in time), the work
-    /// done on the body by its boundaries, plus the work of the loads
-    /// `Σ Ω b·(v^n + v^{n+1})/2 Δt`.
+    /// done on the body by its boundaries, plus the work of the loads (body
+    /// forces and prescribed tractions) on the displacement increments,
+    /// `Σ Ω b·(uⁿ⁺¹ − uⁿ)`.
     pub external_work: f64,
     /// Kinetic + elastic energy at t = 0.
     pub initial: f64,
@@ -45,6 +46,13 @@ impl EnergyAccount {
             - self.hourglass
             - self.dissipated
             - self.damped
+    }
+
+    /// The energy scale a rest criterion compares motion with: the larger of
+    /// the energy that entered the body (`initial + |external_work|`) and
+    /// the energy it holds (`kinetic + elastic + hourglass`).
+    pub fn rest_scale(&self) -> f64 {
+        (self.initial + self.external_work.abs()).max(self.kinetic + self.elastic + self.hourglass)
     }
 
     /// The residual relative to the energy that entered the body

@@ -22,6 +22,26 @@
 //! At a corner of two mirrored sides the image across both carries the
 //! product of the two parities. A body thinner than the support gets one
 //! image across each of its sides, never images of images along one axis.
+//!
+//! ## Linear continuation across free faces
+//!
+//! The even image of a traction-free face is not the field's continuation:
+//! in bending `v_t` and `σ_tt` are linear across the depth and do not
+//! vanish at the face, so their even images give `∂v_t/∂n = ∂σ_tt/∂n = 0`
+//! there, and a beam a few particles deep comes out far too soft (the
+//! first-order deficit measured on the cantilever). With
+//! [`MirrorSide::linear`] every component is continued *odd about its face
+//! value*: `f(x̃) = 2 f(x_f) − f(x)`, `x̃` the image of `x` and `x_f` their
+//! common foot on the face. The face value is zero for the odd components
+//! (`σ_nn`, `σ_nt`, or the prescribed traction through the stress offset),
+//! and for the even ones it is read from the set itself: the particle at the
+//! foot when there is one (the real lattice's face row), else the linear
+//! extrapolation along the normal from the two nearest particles with the
+//! same tangential coordinates (the virtual lattice's cell centres,
+//! weights `(d₂, −d₁)/(d₂ − d₁)`). Constant and linear fields are then
+//! continued exactly, so the corrected operators stay exact for them at
+//! the face too. Each image's value is `s ⊙ f(parent) + Σ c_k ⊙ f(anchor_k)`
+//! ([`Ghosts::anchors`]); at corners the reflections compose term by term.
 
 use tsph_kernels::Real;
 use tsph_kernels::nalgebra::SVector;
@@ -51,7 +71,46 @@ pub struct MirrorSide<T> {
     pub at: T,
     /// Its type.
     pub kind: MirrorKind,
+    /// Continue every component odd about its face value (see the module
+    /// docs, "Linear continuation") instead of reflecting with the parities
+    /// of `kind`. Only used for [`MirrorKind::TractionFree`] sides.
+    pub linear: bool,
 }
+
+/// One anchor term of an image's value: `velocity ⊙ v[index]` and
+/// `stress ⊙ σ[index]` are added to the signed parent value.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Anchor<T, const D: usize> {
+    /// Particle of the same set.
+    pub index: u32,
+    /// Coefficient per velocity component.
+    pub velocity: SVector<T, D>,
+    /// Coefficient per stress component (Voigt).
+    pub stress: Sym3<T>,
+}
+
+/// Why linear-continuation images cannot be built.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AnchorError {
+    /// The particle whose foot on the face could not be read.
+    pub particle: usize,
+    /// The normal axis of the face.
+    pub axis: usize,
+}
+
+impl std::fmt::Display for AnchorError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "particle {} has no face value on the linearly continued side normal to axis {}: \
+             it needs a particle of its set on the face or two with its tangential coordinates \
+             (a lattice); use the parity images (free_face_image = \"parity\") for scattered sets",
+            self.particle, self.axis
+        )
+    }
+}
+
+impl std::error::Error for AnchorError {}
 
 /// Ghost images of one particle set.
 #[derive(Clone, Debug)]
@@ -79,6 +138,13 @@ pub struct Ghosts<T, const D: usize> {
     /// image of `v_n` is `2 v̄ − v_n`, odd about the plane's velocity. Zero
     /// for fixed planes; set by the solver every step.
     pub velocity_offset: Vec<SVector<T, D>>,
+    /// The anchor terms of image `k` are
+    /// `anchors[anchor_start[k]..anchor_start[k + 1]]`; empty unless the
+    /// image crossed a linearly continued side. Empty vector (no entry per
+    /// image) when no image has anchors.
+    pub anchor_start: Vec<u32>,
+    /// Anchor terms (see [`Anchor`]).
+    pub anchors: Vec<Anchor<T, D>>,
 }
 
 impl<T: Real, const D: usize> Default for Ghosts<T, D> {
@@ -92,6 +158,8 @@ impl<T: Real, const D: usize> Default for Ghosts<T, D> {
             crossed: Vec::new(),
             stress_offset: Vec::new(),
             velocity_offset: Vec::new(),
+            anchor_start: Vec::new(),
+            anchors: Vec::new(),
         }
     }
 }
@@ -106,20 +174,83 @@ impl<T: Real, const D: usize> Ghosts<T, D> {
         self.parent.is_empty()
     }
 
+    /// The anchor terms of image `k` (empty for plain parity images).
+    #[inline(always)]
+    pub fn anchors_of(&self, k: usize) -> &[Anchor<T, D>] {
+        if self.anchor_start.is_empty() {
+            &[]
+        } else {
+            &self.anchors[self.anchor_start[k] as usize..self.anchor_start[k + 1] as usize]
+        }
+    }
+
+    /// The velocity of image `k` given the velocities of its set (m/s).
+    #[inline(always)]
+    pub fn velocity(&self, k: usize, vel: &[SVector<T, D>]) -> SVector<T, D> {
+        self.vector(k, vel) + self.velocity_offset[k]
+    }
+
+    /// The stress of image `k` given the stresses of its set (Pa).
+    #[inline(always)]
+    pub fn stress(&self, k: usize, sig: &[Sym3<T>]) -> Sym3<T> {
+        self.tensor(k, sig) + self.stress_offset[k]
+    }
+
+    /// The image `k` of a vector field of the set, without offsets (body
+    /// forces: the velocity's rule).
+    #[inline(always)]
+    pub fn vector(&self, k: usize, f: &[SVector<T, D>]) -> SVector<T, D> {
+        let mut out = f[self.parent[k] as usize].component_mul(&self.velocity_sign[k]);
+        for a in self.anchors_of(k) {
+            out += f[a.index as usize].component_mul(&a.velocity);
+        }
+        out
+    }
+
+    /// The image `k` of a stress-like field of the set, without offsets
+    /// (viscoplastic sources: the stress's rule).
+    #[inline(always)]
+    pub fn tensor(&self, k: usize, f: &[Sym3<T>]) -> Sym3<T> {
+        let mut out = f[self.parent[k] as usize].component_mul(&self.stress_sign[k]);
+        for a in self.anchors_of(k) {
+            out += f[a.index as usize].component_mul(&a.stress);
+        }
+        out
+    }
+
     /// Images of `positions`/`volumes` across `sides` within `reach` (m, per
-    /// normal axis: the support radius along that axis) of them. Particles on a side (closer than `tol`) are their own image and
-    /// get none across it.
+    /// normal axis: the support radius along that axis) of them. Particles
+    /// on a side (closer than `tol`) are their own image and get none across
+    /// it. Fails only when a linearly continued side finds no face value
+    /// for a particle (see [`AnchorError`]).
     pub fn build(
         positions: &[SVector<T, D>],
         volumes: &[T],
         sides: &[MirrorSide<T>],
         reach: &SVector<T, D>,
         tol: T,
-    ) -> Self {
+    ) -> Result<Self, AnchorError> {
         let mut g = Self::default();
         if sides.is_empty() {
-            return g;
+            return Ok(g);
         }
+        let linear = sides
+            .iter()
+            .any(|s| s.linear && s.kind == MirrorKind::TractionFree);
+        let feet: Vec<Option<Feet<T>>> = sides
+            .iter()
+            .map(|s| {
+                (s.linear && s.kind == MirrorKind::TractionFree)
+                    .then(|| Feet::new(positions, s, tol))
+            })
+            .collect();
+        if linear {
+            g.anchor_start.push(0);
+        }
+        // (particle, velocity coefficient, stress coefficient) of the value
+        // being composed; reused per image
+        let mut terms: Vec<(usize, SVector<T, D>, Sym3<T>)> = Vec::new();
+        let mut next: Vec<(usize, SVector<T, D>, Sym3<T>)> = Vec::new();
         for (i, x) in positions.iter().enumerate() {
             // per axis: the reflections available (none always is), as (index into `sides`, side)
             type Options<'a, T> = Vec<Vec<Option<(usize, &'a MirrorSide<T>)>>>;
@@ -136,15 +267,68 @@ impl<T: Real, const D: usize> Ghosts<T, D> {
                     (0..D).filter_map(|d| options[d][idx[d]]).collect();
                 if !picks.is_empty() {
                     let mut p = *x;
-                    let mut vs = SVector::<T, D>::repeat(T::one());
-                    let mut ss = Sym3::<T>::repeat(T::one());
                     let mut bits = 0u8;
+                    terms.clear();
+                    terms.push((i, SVector::repeat(T::one()), Sym3::repeat(T::one())));
                     for (si, s) in &picks {
                         bits |= 1 << si;
                         p[s.axis] = T::of(2.0) * s.at - p[s.axis];
                         let (v, st) = parity::<T, D>(s.axis, s.kind);
-                        vs.component_mul_assign(&v);
-                        ss.component_mul_assign(&st);
+                        match &feet[*si] {
+                            None => {
+                                for t in terms.iter_mut() {
+                                    t.1.component_mul_assign(&v);
+                                    t.2.component_mul_assign(&st);
+                                }
+                            }
+                            Some(feet) => {
+                                // f(x̃) = 2 f_even(x_f) − f(x): every term
+                                // flips, and each even component gains the
+                                // face value at the term's foot
+                                let even_v = v.map(|c| if c > T::zero() { T::of(2.0) } else { T::zero() });
+                                let even_s = st.map(|c| if c > T::zero() { T::of(2.0) } else { T::zero() });
+                                next.clear();
+                                for &(q, cv, cs) in &terms {
+                                    next.push((q, -cv, -cs));
+                                    for &(a, w) in feet.of(q).ok_or(AnchorError {
+                                        particle: q,
+                                        axis: s.axis,
+                                    })? {
+                                        next.push((
+                                            a,
+                                            cv.component_mul(&even_v) * w,
+                                            cs.component_mul(&even_s) * w,
+                                        ));
+                                    }
+                                }
+                                std::mem::swap(&mut terms, &mut next);
+                            }
+                        }
+                    }
+                    // merge repeated particles; the parent's own term (first
+                    // for the parent) becomes the sign, the rest anchors
+                    let mut vs = SVector::<T, D>::zeros();
+                    let mut ss = Sym3::<T>::zeros();
+                    let first = g.anchors.len();
+                    for &(q, cv, cs) in &terms {
+                        if q == i {
+                            vs += cv;
+                            ss += cs;
+                        } else if let Some(a) =
+                            g.anchors[first..].iter_mut().find(|a| a.index as usize == q)
+                        {
+                            a.velocity += cv;
+                            a.stress += cs;
+                        } else {
+                            g.anchors.push(Anchor {
+                                index: q as u32,
+                                velocity: cv,
+                                stress: cs,
+                            });
+                        }
+                    }
+                    if linear {
+                        g.anchor_start.push(g.anchors.len() as u32);
                     }
                     g.positions.push(p);
                     g.volumes.push(volumes[i]);
@@ -173,7 +357,73 @@ impl<T: Real, const D: usize> Ghosts<T, D> {
                 }
             }
         }
-        g
+        Ok(g)
+    }
+}
+
+/// The face values of a linearly continued side: per particle, the
+/// particles and weights whose sum is the field at its foot.
+struct Feet<T> {
+    of: Vec<Option<Vec<(usize, T)>>>,
+}
+
+impl<T: Real> Feet<T> {
+    fn new<const D: usize>(positions: &[SVector<T, D>], side: &MirrorSide<T>, tol: T) -> Self {
+        // columns of particles sharing the tangential coordinates, found by
+        // sorting on them (tolerance `tol`); a hash map on rounded keys would
+        // split columns that straddle a rounding boundary
+        let key = |i: usize| -> Vec<T> {
+            (0..D)
+                .filter(|&d| d != side.axis)
+                .map(|d| positions[i][d])
+                .collect()
+        };
+        let mut order: Vec<usize> = (0..positions.len()).collect();
+        order.sort_by(|&a, &b| {
+            let (ka, kb) = (key(a), key(b));
+            for (x, y) in ka.iter().zip(kb.iter()) {
+                if (*x - *y).abs() > tol {
+                    return x.partial_cmp(y).unwrap_or(std::cmp::Ordering::Equal);
+                }
+            }
+            std::cmp::Ordering::Equal
+        });
+        let same = |a: usize, b: usize| {
+            key(a)
+                .iter()
+                .zip(key(b).iter())
+                .all(|(x, y)| (*x - *y).abs() <= tol)
+        };
+        let mut of = vec![None; positions.len()];
+        let mut start = 0;
+        while start < order.len() {
+            let mut end = start + 1;
+            while end < order.len() && same(order[start], order[end]) {
+                end += 1;
+            }
+            let mut column: Vec<(T, usize)> = order[start..end]
+                .iter()
+                .map(|&i| ((positions[i][side.axis] - side.at).abs(), i))
+                .collect();
+            column.sort_by(|a, b| a.0.partial_cmp(&b.0).unwrap_or(std::cmp::Ordering::Equal));
+            let foot = match column.as_slice() {
+                [(d1, i1), ..] if *d1 <= tol => Some(vec![(*i1, T::one())]),
+                [(d1, i1), (d2, i2), ..] if *d2 - *d1 > tol => {
+                    let w = T::one() / (*d2 - *d1);
+                    Some(vec![(*i1, *d2 * w), (*i2, -*d1 * w)])
+                }
+                _ => None,
+            };
+            for &(_, i) in &column {
+                of[i] = foot.clone();
+            }
+            start = end;
+        }
+        Self { of }
+    }
+
+    fn of(&self, i: usize) -> Option<&[(usize, T)]> {
+        self.of[i].as_deref()
     }
 }
 
@@ -227,12 +477,14 @@ mod tests {
                 side: 0,
                 at: 0.0,
                 kind: MirrorKind::Symmetry,
+                linear: false,
             },
             MirrorSide {
                 axis: 1,
                 side: 0,
                 at: 0.0,
                 kind: MirrorKind::TractionFree,
+                linear: false,
             },
         ];
         let p = [
@@ -240,7 +492,7 @@ mod tests {
             SVector::<f64, 2>::new(0.0, 0.1),
             SVector::<f64, 2>::new(5.0, 5.0),
         ];
-        let g = Ghosts::build(&p, &[1.0, 1.0, 1.0], &sides, &SVector::repeat(0.5), 1e-9);
+        let g = Ghosts::build(&p, &[1.0, 1.0, 1.0], &sides, &SVector::repeat(0.5), 1e-9).unwrap();
         // the first: x image, y image, corner image; the second (on x = 0):
         // only its y image; the third is out of reach
         assert_eq!(g.len(), 4);
@@ -255,5 +507,106 @@ mod tests {
         assert_eq!(g.stress_sign[corner][5], 1.0);
         // σyy: odd across the free side only
         assert_eq!(g.stress_sign[corner][1], -1.0);
+    }
+
+    /// The real lattice (face rows on the sides) and its cell centres.
+    fn lattice_and_centres() -> (Vec<SVector<f64, 2>>, Vec<SVector<f64, 2>>) {
+        let mut real = Vec::new();
+        let mut virt = Vec::new();
+        for j in 0..4 {
+            for i in 0..6 {
+                real.push(SVector::<f64, 2>::new(0.2 * i as f64, 0.25 * j as f64));
+                if i < 5 && j < 3 {
+                    virt.push(SVector::<f64, 2>::new(0.2 * i as f64 + 0.1, 0.25 * j as f64 + 0.125));
+                }
+            }
+        }
+        (real, virt)
+    }
+
+    #[test]
+    fn linear_images_continue_linear_fields_exactly_corners_included() {
+        let sides: Vec<MirrorSide<f64>> = [(0, 0, 0.0), (0, 1, 1.0), (1, 0, 0.0), (1, 1, 0.75)]
+            .iter()
+            .map(|&(axis, side, at)| MirrorSide {
+                axis,
+                side,
+                at,
+                kind: MirrorKind::TractionFree,
+                linear: true,
+            })
+            .collect();
+        let (real, virt) = lattice_and_centres();
+        let v = |x: &SVector<f64, 2>| SVector::<f64, 2>::new(0.3 + 1.7 * x[0] - 0.4 * x[1], -1.1 + 0.2 * x[0] + 2.3 * x[1]);
+        // velocities and σzz are even across every free face: any linear
+        // field continues exactly; the odd components are checked below
+        let szz = |x: &SVector<f64, 2>| 5.0 - 3.0 * x[0] + 7.0 * x[1];
+        for set in [&real, &virt] {
+            let vol = vec![1.0; set.len()];
+            let g = Ghosts::build(set, &vol, &sides, &SVector::<f64, 2>::from([0.45, 0.55]), 1e-9).unwrap();
+            assert!(!g.is_empty());
+            let vel: Vec<_> = set.iter().map(v).collect();
+            let sig: Vec<Sym3<f64>> = set
+                .iter()
+                .map(|x| {
+                    let mut s = Sym3::zeros();
+                    s[2] = szz(x);
+                    s
+                })
+                .collect();
+            let mut corners = 0;
+            for k in 0..g.len() {
+                let x = g.positions[k];
+                let dv = (g.velocity(k, &vel) - v(&x)).norm();
+                assert!(dv < 1e-12, "image {k} at {x:?}: velocity off by {dv}");
+                let ds = (g.stress(k, &sig)[2] - szz(&x)).abs();
+                assert!(ds < 1e-12, "image {k} at {x:?}: σzz off by {ds}");
+                if g.crossed[k].count_ones() == 2 {
+                    corners += 1;
+                }
+            }
+            assert!(corners > 0);
+        }
+    }
+
+    #[test]
+    fn linear_images_flip_the_odd_components_about_zero() {
+        let sides = [MirrorSide {
+            axis: 1,
+            side: 0,
+            at: 0.0,
+            kind: MirrorKind::TractionFree,
+            linear: true,
+        }];
+        let (_, virt) = lattice_and_centres();
+        let vol = vec![1.0; virt.len()];
+        let g = Ghosts::build(&virt, &vol, &sides, &SVector::<f64, 2>::from([0.45, 0.3]), 1e-9).unwrap();
+        // σyy and σxy odd across y = 0: the image is minus the parent's value
+        let sig: Vec<Sym3<f64>> = virt
+            .iter()
+            .map(|x| Sym3::from_column_slice(&[1.0, 2.0 + x[1], 3.0, 0.0, 0.0, -4.0 * x[1]]))
+            .collect();
+        for k in 0..g.len() {
+            let p = g.parent[k] as usize;
+            let s = g.stress(k, &sig);
+            assert!((s[1] + sig[p][1]).abs() < 1e-12);
+            assert!((s[5] + sig[p][5]).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn linear_images_need_lattice_columns() {
+        let sides = [MirrorSide {
+            axis: 1,
+            side: 0,
+            at: 0.0,
+            kind: MirrorKind::TractionFree,
+            linear: true,
+        }];
+        // a lone particle off the face: no face value to continue through
+        let p = [SVector::<f64, 2>::new(0.1, 0.1), SVector::<f64, 2>::new(0.3, 0.0)];
+        let e = Ghosts::build(&p, &[1.0, 1.0], &sides, &SVector::repeat(0.5), 1e-9).unwrap_err();
+        assert_eq!(e.particle, 0);
+        assert!(e.to_string().contains("free_face_image"));
     }
 }

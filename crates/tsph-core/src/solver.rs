@@ -42,6 +42,12 @@ pub struct Settings<T> {
     /// `v ← v e^{−α Δt}`. It vanishes at rest, so it does not change a static
     /// answer; the energy it removes is the account's `damped` term.
     pub mass_damping: T,
+    /// The images across traction-free and traction sides (default
+    /// [`FreeFaceImage::Parity`]).
+    pub free_face_image: FreeFaceImage,
+    /// How the displacement is integrated (default
+    /// [`DisplacementUpdate::Trapezoid`]).
+    pub displacement_update: DisplacementUpdate,
     /// Strength `α` of the hourglass control (dimensionless, default 0 =
     /// off, the published scheme): a conservative penalty on the part of
     /// the displacement field no quadratic field explains, which gives the
@@ -73,6 +79,50 @@ pub enum SourceUpdate {
     Local,
 }
 
+/// How the real particles' displacement `u` follows the scheme's velocity.
+///
+/// The velocity–stress scheme never needs `u`; it is an output and the
+/// state of the hourglass control. At a steady state under a constant load
+/// the real velocity `vⁿ` of the two-step scheme is not zero: the first
+/// step's `v^{n+½} = Ĩvⁿ + Δt/(2ρ)(∇̃·σⁿ + b)` has zero strain rate, and
+/// `∇̃·σⁿ + b` at the virtual particles (the real stresses' divergence) is
+/// not zero, so `vⁿ = O(Δt)` and a displacement integrated from it creeps
+/// linearly for ever (measured on the cantilever: 2 mm/s at the tip with
+/// stresses at rest).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum DisplacementUpdate {
+    /// `uⁿ⁺¹ = uⁿ + Δt (vⁿ + vⁿ⁺¹)/2` (the trapezoid rule on the real
+    /// velocities).
+    #[default]
+    Trapezoid,
+    /// `uⁿ⁺¹ = uⁿ + Δt Ĩ v^{n+½}`: the midpoint rule with the half-step
+    /// velocity the second step's strain rate is computed from,
+    /// interpolated to the real particle (eq. 24's operators). Then
+    /// `∇u` accumulates the same velocity field the stress does, and `u`
+    /// is at rest when the stresses are. Prescribed velocity components
+    /// keep the trapezoid rule, so prescribed motions stay exact. The
+    /// hourglass control acts on this `u` (measured on the cantilever: on
+    /// the trapezoid integral instead, the `O(Δt)` steady real velocity
+    /// keeps loading the control and the beam never comes to rest).
+    Midpoint,
+}
+
+/// The images across traction-free (and traction) sides under
+/// [`BoundaryTreatment::Mirror`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum FreeFaceImage {
+    /// Reflected with the free face's parities (`σ_nn`, `σ_nt` odd, the rest
+    /// even). Exact for fields even about the face; the even image of a
+    /// field linear across the face (bending) has zero normal slope there.
+    #[default]
+    Parity,
+    /// Every component continued odd about its face value,
+    /// `f(x̃) = 2 f(x_f) − f(x)` (see [`crate::mirror`], "Linear
+    /// continuation"): exact for constant and linear fields. Needs particles
+    /// on lattice columns normal to the face (generated lattices).
+    Linear,
+}
+
 /// How the operators are closed at symmetry and traction-free sides.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum BoundaryTreatment {
@@ -102,6 +152,8 @@ impl<T: Real> Default for Settings<T> {
             boundary_treatment: BoundaryTreatment::Mirror,
             source_update: SourceUpdate::Explicit,
             mass_damping: T::zero(),
+            free_face_image: FreeFaceImage::Parity,
+            displacement_update: DisplacementUpdate::Trapezoid,
             hourglass: T::zero(),
             smoothing_length: None,
         }
@@ -183,6 +235,14 @@ pub enum SetupError {
     /// A side is both a symmetry plane and a traction-free face.
     #[error("side `{0}` is given both a symmetry and a traction-free condition")]
     MirrorConflict(String),
+    /// Linear-continuation images found no face value for a particle.
+    #[error("{set} particles, free_face_image = \"linear\": {source}")]
+    Anchor {
+        /// `real` or `virtual`.
+        set: &'static str,
+        /// The cause.
+        source: crate::mirror::AnchorError,
+    },
 }
 
 /// The state carried by the real particles between steps, one array per
@@ -338,6 +398,14 @@ pub struct Solver<T, const D: usize> {
     body: Vec<SVector<T, D>>,
     /// Kinetic energy removed by damping in the last step, per real particle.
     real_damped: Vec<T>,
+    /// `Ĩ v^{n+½}` at the real particles in the last second step (m/s),
+    /// under [`DisplacementUpdate::Midpoint`].
+    mid_velocity: Vec<SVector<T, D>>,
+    /// Per real particle, the velocity components (bits) that are
+    /// prescribed.
+    prescribed: Vec<u8>,
+    /// The displacement rate `(uⁿ⁺¹ − uⁿ)/Δt` of the last step (m/s).
+    displacement_rate: Vec<SVector<T, D>>,
     /// The force density of the prescribed tractions on each real particle
     /// in the last second step (N/mᴰ): the image offsets' share of `∇·σ`.
     traction_force: Vec<SVector<T, D>>,
@@ -413,11 +481,7 @@ fn source<T: Real, const D: usize>(
         (vel[j], sig[j])
     } else {
         let k = j - n;
-        let p = g.parent[k] as usize;
-        (
-            vel[p].component_mul(&g.velocity_sign[k]) + g.velocity_offset[k],
-            sig[p].component_mul(&g.stress_sign[k]) + g.stress_offset[k],
-        )
+        (g.velocity(k, vel), g.stress(k, sig))
     }
 }
 
@@ -614,6 +678,7 @@ fn set_offsets<T: Real, const D: usize>(
 fn mirror_sides<T: Real, const D: usize>(
     groups: &[BoundaryGroup],
     particles: &Particles<T, D>,
+    linear: bool,
 ) -> Result<Vec<MirrorSide<T>>, SetupError> {
     let mut out: Vec<(String, MirrorSide<T>)> = Vec::new();
     for g in groups {
@@ -650,6 +715,7 @@ fn mirror_sides<T: Real, const D: usize>(
                         side,
                         at,
                         kind,
+                        linear: linear && kind == MirrorKind::TractionFree,
                     },
                 )),
             }
@@ -825,7 +891,11 @@ impl<T: Real, const D: usize> Solver<T, D> {
         };
         let mirror_sides = match settings.boundary_treatment {
             BoundaryTreatment::Direct => Vec::new(),
-            BoundaryTreatment::Mirror => mirror_sides(&boundaries, &particles)?,
+            BoundaryTreatment::Mirror => mirror_sides(
+                &boundaries,
+                &particles,
+                settings.free_face_image == FreeFaceImage::Linear,
+            )?,
         };
         let reach = SVector::<T, D>::from_fn(|d, _| settings.support_factor * h * stretch[d]);
         let tol = particles.spacing * T::of(1e-9);
@@ -835,14 +905,16 @@ impl<T: Real, const D: usize> Solver<T, D> {
             &mirror_sides,
             &reach,
             tol,
-        );
+        )
+        .map_err(|e| SetupError::Anchor { set: "real", source: e })?;
         let ghost_virt = Ghosts::build(
             &particles.virt.positions,
             &particles.virt.volumes,
             &mirror_sides,
             &reach,
             tol,
-        );
+        )
+        .map_err(|e| SetupError::Anchor { set: "virtual", source: e })?;
         let traction_faces: Vec<usize> = if settings.boundary_treatment == BoundaryTreatment::Mirror
         {
             boundaries
@@ -979,6 +1051,10 @@ impl<T: Real, const D: usize> Solver<T, D> {
             }
             stress_state.stress_rate(&material.elastic, &e)
         });
+        let mut prescribed = vec![0u8; nr];
+        for &(p, c, _) in &constraints.velocity {
+            prescribed[p as usize] |= 1 << c;
+        }
         let mut s = Self {
             particles,
             material,
@@ -1018,7 +1094,11 @@ impl<T: Real, const D: usize> Solver<T, D> {
             loads: compiled_loads,
             body: vec![SVector::zeros(); nr],
             real_damped: vec![T::zero(); nr],
+            mid_velocity: vec![SVector::zeros(); nr],
+            prescribed,
+            displacement_rate: vec![SVector::zeros(); nr],
             traction_force: vec![SVector::zeros(); nr],
+
             traction_faces,
             free_axes,
             free_columns,
@@ -1063,6 +1143,22 @@ impl<T: Real, const D: usize> Solver<T, D> {
             ..Default::default()
         };
         self.last_power = self.external_power(&self.state);
+    }
+
+    /// The kinetic energy of the last step's displacement rate,
+    /// `½ ρ Σ Ω |(uⁿ⁺¹ − uⁿ)/Δt|²` (J per unit thickness in 2D): the motion a
+    /// rest criterion should look at. Under [`DisplacementUpdate::Midpoint`]
+    /// it vanishes at a loaded steady state, where the kinetic energy of the
+    /// real velocities does not (see [`DisplacementUpdate`]).
+    pub fn motion_energy(&self) -> f64 {
+        let (rho, vol, r) = (
+            self.material.density,
+            &self.particles.real.volumes,
+            &self.displacement_rate,
+        );
+        det_sum(vol.len(), |i| {
+            (T::of(0.5) * rho * vol[i] * r[i].norm_squared()).to_f64()
+        })
     }
 
     /// Time step `Δt` (s).
@@ -1306,7 +1402,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
                             let j = row.sources[k] as usize;
                             let (p, g) = image(j, nr, gr);
                             div += g
-                                .map_or(body[p], |g| body[p].component_mul(&gr.velocity_sign[g]))
+                                .map_or(body[p], |g| gr.vector(g, body))
                                 * row.weights[k];
                         }
                     }
@@ -1319,7 +1415,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
                             let j = row.sources[k] as usize;
                             let w = row.weights[k];
                             let (p, g) = image(j, nr, gr);
-                            src += g.map_or(rs[p], |g| rs[p].component_mul(&gr.stress_sign[g])) * w;
+                            src += g.map_or(rs[p], |g| gr.tensor(g, rs)) * w;
                             eq += state.eq_vp_strain[p] * w;
                             eqr += rr[p] * w;
                         }
@@ -1359,21 +1455,25 @@ impl<T: Real, const D: usize> Solver<T, D> {
                 self.real_dissipation.par_iter_mut(),
                 self.real_damped.par_iter_mut(),
                 self.traction_force.par_iter_mut(),
+                self.mid_velocity.par_iter_mut(),
             )
                 .into_par_iter()
                 .enumerate()
                 .with_min_len(128)
-                .for_each(|(i, (nv, ns, ne, nd, ndamp, ntf))| {
+                .for_each(|(i, (nv, ns, ne, nd, ndamp, ntf, nmid))| {
                     let row = v2r.row(i);
                     let mut l = SMatrix::<T, D, D>::zeros();
                     let mut div = SVector::<T, D>::zeros();
+                    let mut vmid = SVector::<T, D>::zeros();
                     for k in 0..row.sources.len() {
                         let j = row.sources[k] as usize;
                         let g = &row.gradients[k];
                         let (vj, sj) = source(j, n_virt, &h.velocity, &h.stress, gv);
                         l += vj * g.transpose();
                         div += stress_dot(&sj, g);
+                        vmid += vj * row.weights[k];
                     }
+                    *nmid = vmid;
                     if has_tractions {
                         let mut f = SVector::<T, D>::zeros();
                         for k in 0..row.sources.len() {
@@ -1416,9 +1516,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
                             let j = row.sources[k] as usize;
                             let w = row.weights[k];
                             let (p, g) = image(j, n_virt, gv);
-                            src += g.map_or(h.source[p], |g| {
-                                h.source[p].component_mul(&gv.stress_sign[g])
-                            }) * w;
+                            src += g.map_or(h.source[p], |g| gv.tensor(g, &h.source)) * w;
                             eqr += h.eq_rate[p] * w;
                         }
                         sig += src * dt;
@@ -1454,30 +1552,52 @@ impl<T: Real, const D: usize> Solver<T, D> {
             let v0 = &self.state.velocity;
             let u0 = &self.state.displacement;
             let next = &mut self.next;
-            (next.displacement.par_iter_mut(), next.velocity.par_iter())
+            let midpoint = self.settings.displacement_update == DisplacementUpdate::Midpoint;
+            let (mid, prescribed) = (&self.mid_velocity, &self.prescribed);
+            let inv_dt = T::one() / dt;
+            (
+                next.displacement.par_iter_mut(),
+                next.velocity.par_iter(),
+                self.displacement_rate.par_iter_mut(),
+            )
                 .into_par_iter()
                 .enumerate()
                 .with_min_len(512)
-                .for_each(|(i, (u, v1))| {
-                    *u = u0[i] + (v0[i] + v1) * half_dt;
+                .for_each(|(i, (u, v1, rate))| {
+                    let trapezoid = (v0[i] + v1) * half_dt;
+                    let du = if midpoint {
+                        let m = mid[i] * dt;
+                        SVector::from_fn(|c, _| {
+                            if prescribed[i] & (1 << c) != 0 {
+                                trapezoid[c]
+                            } else {
+                                m[c]
+                            }
+                        })
+                    } else {
+                        trapezoid
+                    };
+                    *u = u0[i] + du;
+                    *rate = du * inv_dt;
                 });
         }
+        // the loads' work on the displacement the step produced (the
+        // trapezoid of the velocities, or the midpoint increment: the real
+        // velocities of a loaded steady state are not zero, its displacement
+        // increments are, see `DisplacementUpdate`)
         let mut load_work = 0.0;
         if !self.offsets_virt.is_empty() {
-            let (v0, v1, f, vol) = (
-                &self.state.velocity,
-                &self.next.velocity,
+            let (r, f, vol) = (
+                &self.displacement_rate,
                 &self.traction_force,
                 &self.particles.real.volumes,
             );
-            load_work += det_sum(v0.len(), |i| {
-                (vol[i] * f[i].dot(&((v0[i] + v1[i]) * half_dt))).to_f64()
-            });
+            load_work += det_sum(r.len(), |i| (vol[i] * f[i].dot(&(r[i] * dt))).to_f64());
         }
         for &p in &self.loaded {
             let p = p as usize;
-            let v = (self.state.velocity[p] + self.next.velocity[p]) * half_dt;
-            load_work += (self.particles.real.volumes[p] * self.body[p].dot(&v)).to_f64();
+            let du = self.displacement_rate[p] * dt;
+            load_work += (self.particles.real.volumes[p] * self.body[p].dot(&du)).to_f64();
         }
         std::mem::swap(&mut self.state, &mut self.next);
         self.time = t_new;

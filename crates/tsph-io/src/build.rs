@@ -312,6 +312,14 @@ pub fn build<T: Real, const D: usize>(
             BoundaryTreatmentSpec::Direct => BoundaryTreatment::Direct,
         },
         mass_damping: T::of(dz.mass_damping),
+        displacement_update: match dz.displacement_update {
+            DisplacementUpdateSpec::Trapezoid => DisplacementUpdate::Trapezoid,
+            DisplacementUpdateSpec::Midpoint => DisplacementUpdate::Midpoint,
+        },
+        free_face_image: match dz.free_face_image {
+            FreeFaceImageSpec::Parity => FreeFaceImage::Parity,
+            FreeFaceImageSpec::Linear => FreeFaceImage::Linear,
+        },
         hourglass: T::of(dz.hourglass),
         smoothing_length: dz.smoothing_length.map(T::of),
         source_update: match dz.source_update {

@@ -433,7 +433,7 @@ pub fn run<T: Real, const D: usize>(
         }
         let e = solver.energy();
         let at_rest = stop_at_rest.is_some_and(|(ratio, after)| {
-            solver.time() >= after && e.kinetic <= ratio * (e.initial + e.external_work.abs())
+            solver.time() >= after && solver.motion_energy() <= ratio * e.rest_scale()
         });
         let last = k == total || at_rest;
         if k.is_multiple_of(probe_every as u64) || last {

@@ -211,6 +211,15 @@ pub struct Discretisation {
     /// `explicit` (default, as published) or `implicit` (backward-Euler
     /// overstress: bounded for stiff sources).
     pub source_update: SourceUpdateSpec,
+    /// Images across traction-free and traction sides under `mirror`:
+    /// `parity` (default: the free face's parities) or `linear` (every
+    /// component continued odd about its face value: exact for linear
+    /// fields such as bending; needs lattice columns normal to the face).
+    pub free_face_image: FreeFaceImageSpec,
+    /// `trapezoid` (default: `u += Δt (vⁿ + vⁿ⁺¹)/2`) or `midpoint`
+    /// (`u += Δt Ĩ v^{n+½}`, the half-step velocity the stress sees: no
+    /// creep of `u` at a loaded steady state).
+    pub displacement_update: DisplacementUpdateSpec,
     /// Mass-proportional damping α (1/s, ≥ 0). Default 0.
     pub mass_damping: f64,
     /// Hourglass control strength α (dimensionless, ≥ 0). Default 0 (off).
@@ -232,6 +241,28 @@ pub enum SourceUpdateSpec {
     /// Backward-Euler overstress, and a return mapping at every real
     /// particle in the second step.
     Local,
+}
+
+/// Displacement integration.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum DisplacementUpdateSpec {
+    /// Trapezoid rule on the real velocities.
+    #[default]
+    Trapezoid,
+    /// Midpoint rule on the interpolated half-step velocity.
+    Midpoint,
+}
+
+/// Images across free faces.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum FreeFaceImageSpec {
+    /// The free face's parities.
+    #[default]
+    Parity,
+    /// Linear continuation through the face value.
+    Linear,
 }
 
 /// Boundary treatments.
@@ -256,6 +287,8 @@ impl Default for Discretisation {
             energy_growth_limit: 10.0,
             boundary_treatment: BoundaryTreatmentSpec::Mirror,
             source_update: SourceUpdateSpec::Explicit,
+            free_face_image: FreeFaceImageSpec::Parity,
+            displacement_update: DisplacementUpdateSpec::Trapezoid,
             mass_damping: 0.0,
             hourglass: 0.0,
             smoothing_length: None,

@@ -89,7 +89,7 @@ pub fn study(scene: &Path, levels: &[Level], end: Option<f64>) -> anyhow::Result
             solver.step()?;
             let e = solver.energy();
             if rest.is_some_and(|(ratio, after)| {
-                solver.time() >= after && e.kinetic <= ratio * (e.initial + e.external_work.abs())
+                solver.time() >= after && solver.motion_energy() <= ratio * e.rest_scale()
             }) {
                 status = "at_rest";
                 break;

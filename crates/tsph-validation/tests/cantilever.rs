@@ -5,14 +5,16 @@
 //! rate `σ̇_xx` of the particles at mid-length is compared with the exact
 //! `−E κ̇ y`. The interior rows are exact; the face rows see the strain rate
 //! of a point inside the face (the even image of `v_x` has `∂v_x/∂y = 0` at
-//! the face), and the shortfall shrinks as rows are added.
+//! the face), and the shortfall shrinks as rows are added. With the
+//! linear-continuation images (`free_face_image = "linear"`) every row is
+//! exact.
 
 use tsph_core::{Solver, State};
 use tsph_validation::scene;
 
 /// `(y, σ̇_xx / (−E κ̇ y))` of the rows above the mid-plane at mid-length,
 /// face row last, for `rows` rows across the depth.
-fn bending_rates(rows: usize) -> Vec<(f64, f64)> {
+fn bending_rates(rows: usize, image: &str) -> Vec<(f64, f64)> {
     let path = scene("cantilever.json");
     let sc = tsph_io::load(
         &path,
@@ -20,6 +22,7 @@ fn bending_rates(rows: usize) -> Vec<(f64, f64)> {
             format!("geometry.lattice.real_counts=[21,{rows}]"),
             "discretisation.hourglass=0".into(),
             "discretisation.mass_damping=0".into(),
+            format!("discretisation.free_face_image=\"{image}\""),
         ],
     )
     .expect("scene");
@@ -52,7 +55,7 @@ fn bending_rates(rows: usize) -> Vec<(f64, f64)> {
 fn the_free_face_mirror_underestimates_bending_at_the_face_rows() {
     let mut last = 0.0;
     for rows in [3, 5, 9, 17] {
-        let r = bending_rates(rows);
+        let r = bending_rates(rows, "parity");
         eprintln!("{rows} rows: σ̇xx / exact by row (y, ratio): {r:.4?}");
         let face = r.last().expect("a face row").1;
         assert!(face > last && face < 1.0, "{rows} rows: face ratio {face}");
@@ -62,6 +65,19 @@ fn the_free_face_mirror_underestimates_bending_at_the_face_rows() {
             if 0.01 - y > 2.0 * 0.02 / (rows - 1) as f64 + 1e-12 {
                 assert!((ratio - 1.0).abs() < 1e-6, "{rows} rows, y = {y}: {ratio}");
             }
+        }
+    }
+}
+
+#[test]
+fn linear_continuation_is_exact_for_bending_at_every_row() {
+    for rows in [3, 5, 9] {
+        let r = bending_rates(rows, "linear");
+        eprintln!("{rows} rows, linear images: σ̇xx / exact by row (y, ratio): {r:.6?}");
+        for &(y, ratio) in &r {
+            // the operators reproduce linear fields to round-off; the stress
+            // after one step is Δt·rate, relative round-off ~1e-12
+            assert!((ratio - 1.0).abs() < 1e-9, "{rows} rows, y = {y}: {ratio}");
         }
     }
 }
