@@ -92,7 +92,7 @@ pub enum SourceUpdate {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum DisplacementUpdate {
     /// `uⁿ⁺¹ = uⁿ + Δt (vⁿ + vⁿ⁺¹)/2` (the trapezoid rule on the real
-    /// velocities).
+    /// velocities). The default.
     #[default]
     Trapezoid,
     /// `uⁿ⁺¹ = uⁿ + Δt Ĩ v^{n+½}`: the midpoint rule with the half-step
@@ -103,7 +103,11 @@ pub enum DisplacementUpdate {
     /// keep the trapezoid rule, so prescribed motions stay exact. The
     /// hourglass control acts on this `u` (measured on the cantilever: on
     /// the trapezoid integral instead, the `O(Δt)` steady real velocity
-    /// keeps loading the control and the beam never comes to rest).
+    /// keeps loading the control and the beam never comes to rest). With
+    /// the control, the checkerboard of the real velocities is then held
+    /// only where the images couple it (linear-continuation faces, see
+    /// [`FreeFaceImage::Linear`]): with parity images the cantilever's end
+    /// load drives it without bound (measured), so use the two together.
     Midpoint,
 }
 
@@ -119,7 +123,14 @@ pub enum FreeFaceImage {
     /// Every component continued odd about its face value,
     /// `f(x̃) = 2 f(x_f) − f(x)` (see [`crate::mirror`], "Linear
     /// continuation"): exact for constant and linear fields. Needs particles
-    /// on lattice columns normal to the face (generated lattices).
+    /// on lattice columns normal to the face (generated lattices). Not the
+    /// default: its stability depends on the set (measured, spectral
+    /// radius with the hourglass control's displacement in the state): the
+    /// cantilever's sets 21 × 3, 21 × 5 and 21 × 9 have none above 1 (to
+    /// 2e-9), but 41 × 5 grows by 1.0001 per step and a 7 × 7 block free on
+    /// all four sides by 1.0016 per step; continuing only the beam's long
+    /// faces does not cure it (21 × 5: 1.000013). Use it for beams, checked
+    /// with the `scene_spectral_radius` example.
     Linear,
 }
 
@@ -1581,23 +1592,25 @@ impl<T: Real, const D: usize> Solver<T, D> {
                     *rate = du * inv_dt;
                 });
         }
-        // the loads' work on the displacement the step produced (the
-        // trapezoid of the velocities, or the midpoint increment: the real
-        // velocities of a loaded steady state are not zero, its displacement
-        // increments are, see `DisplacementUpdate`)
+        // the loads' work on the real velocities, whose kinetic energy the
+        // account holds (at a loaded steady state they keep an O(Δt) part,
+        // see `DisplacementUpdate`, so the work drifts slowly there)
         let mut load_work = 0.0;
         if !self.offsets_virt.is_empty() {
-            let (r, f, vol) = (
-                &self.displacement_rate,
+            let (v0, v1, f, vol) = (
+                &self.state.velocity,
+                &self.next.velocity,
                 &self.traction_force,
                 &self.particles.real.volumes,
             );
-            load_work += det_sum(r.len(), |i| (vol[i] * f[i].dot(&(r[i] * dt))).to_f64());
+            load_work += det_sum(v0.len(), |i| {
+                (vol[i] * f[i].dot(&((v0[i] + v1[i]) * half_dt))).to_f64()
+            });
         }
         for &p in &self.loaded {
             let p = p as usize;
-            let du = self.displacement_rate[p] * dt;
-            load_work += (self.particles.real.volumes[p] * self.body[p].dot(&du)).to_f64();
+            let v = (self.state.velocity[p] + self.next.velocity[p]) * half_dt;
+            load_work += (self.particles.real.volumes[p] * self.body[p].dot(&v)).to_f64();
         }
         std::mem::swap(&mut self.state, &mut self.next);
         self.time = t_new;

@@ -31,9 +31,11 @@ pub fn homogeneous<T: Real, const D: usize>(mut setup: Setup<T, D>) -> Setup<T, 
 /// The matrix of one step of the homogeneous linear scheme (see
 /// [`homogeneous`]) acting on the state vector `x = (v, σ/Z)` of the real
 /// particles, `Z = sqrt(ρE)` (the stress components the stress state
-/// carries; particle-major order). Built column by column by stepping unit
-/// states, so its size is the number of unknowns squared: for small
-/// lattices.
+/// carries; particle-major order), extended by `u c/Δx` (`c` the wave
+/// speed, `Δx` the spacing) when the hourglass control is on: the control's
+/// force depends on the displacement, which is then part of the state.
+/// Built column by column by stepping unit states, so its size is the
+/// number of unknowns squared: for small lattices.
 pub fn step_matrix<T: Real, const D: usize>(
     setup: Setup<T, D>,
 ) -> Result<DMatrix<f64>, SetupError> {
@@ -42,7 +44,11 @@ pub fn step_matrix<T: Real, const D: usize>(
     let keep = crate::probe::carried_components(solver.stress_state());
     let m = solver.material();
     let z = T::of((m.elastic.youngs_modulus() * m.density).to_f64().sqrt());
-    let per = D + keep.len();
+    let with_u = solver.settings().hourglass > T::zero();
+    // displacement scale: u c/Δx has velocity units
+    let ul = solver.particles().spacing / solver.wave_speed();
+    let ns = D + keep.len();
+    let per = ns + if with_u { D } else { 0 };
     let nu = n * per;
     let mut a = DMatrix::<f64>::zeros(nu, nu);
     let unit = |k: usize| {
@@ -50,8 +56,10 @@ pub fn step_matrix<T: Real, const D: usize>(
         let (i, c) = (k / per, k % per);
         if c < D {
             st.velocity[i][c] = T::one();
-        } else {
+        } else if c < ns {
             st.stress[i][keep[c - D]] = z;
+        } else {
+            st.displacement[i][c - ns] = ul;
         }
         st
     };
@@ -68,8 +76,10 @@ pub fn step_matrix<T: Real, const D: usize>(
             for c in 0..per {
                 a[(i * per + c, k)] = if c < D {
                     st.velocity[i][c].to_f64()
-                } else {
+                } else if c < ns {
                     (st.stress[i][keep[c - D]] / z).to_f64()
+                } else {
+                    (st.displacement[i][c - ns] / ul).to_f64()
                 };
             }
         }

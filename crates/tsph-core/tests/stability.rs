@@ -288,45 +288,52 @@ fn a_courant_number_beyond_the_limit_is_detected() {
 /// 3 × 21): no growing mode, damped or not. (Until the homogeneous step
 /// zeroed the prescribed traction, the step was affine and its "matrix"
 /// showed a spurious growing mode, ρ − 1 = 5.2e-5 at 3 × 21.)
+/// The cantilever's boundary set (symmetry clamp with v_y = 0, free faces,
+/// parabolic end shear) on a `counts` lattice of the beam, default settings.
+fn cantilever_set(counts: [usize; 2]) -> Setup<f64, 2> {
+    let groups = vec![
+        BoundaryGroup {
+            name: "clamp".into(),
+            selection: Selection::Side("x_min".into()),
+            conditions: vec![
+                Condition::Symmetry {
+                    normal: None,
+                    velocity: None,
+                },
+                Condition::Velocity {
+                    component: 1,
+                    function: TimeFunction::Constant(0.0),
+                },
+            ],
+        },
+        side("y_min", Condition::TractionFree { normal: None }),
+        side("y_max", Condition::TractionFree { normal: None }),
+        side(
+            "x_max",
+            Condition::Traction {
+                component: 1,
+                function: TimeFunction::Constant(-4e4),
+                profile: tsph_core::Profile::Parabolic,
+            },
+        ),
+    ];
+    let mut setup = block(
+        [1.0, 0.02],
+        counts,
+        groups,
+        1.0,
+        0.5,
+        BoundaryTreatment::Mirror,
+    );
+    setup.stress_state = StressState::PlaneStress;
+    setup.material.elastic = IsotropicElastic::new(8e9, 0.0).expect("elastic");
+    setup
+}
+
 #[test]
 fn the_cantilever_set_has_no_growing_mode() {
     for counts in [[21, 3], [41, 5]] {
-        let groups = vec![
-            BoundaryGroup {
-                name: "clamp".into(),
-                selection: Selection::Side("x_min".into()),
-                conditions: vec![
-                    Condition::Symmetry {
-                        normal: None,
-                        velocity: None,
-                    },
-                    Condition::Velocity {
-                        component: 1,
-                        function: TimeFunction::Constant(0.0),
-                    },
-                ],
-            },
-            side("y_min", Condition::TractionFree { normal: None }),
-            side("y_max", Condition::TractionFree { normal: None }),
-            side(
-                "x_max",
-                Condition::Traction {
-                    component: 1,
-                    function: TimeFunction::Constant(-4e4),
-                    profile: tsph_core::Profile::Parabolic,
-                },
-            ),
-        ];
-        let mut setup = block(
-            [1.0, 0.02],
-            counts,
-            groups,
-            1.0,
-            0.5,
-            BoundaryTreatment::Mirror,
-        );
-        setup.stress_state = StressState::PlaneStress;
-        setup.material.elastic = IsotropicElastic::new(8e9, 0.0).expect("elastic");
+        let mut setup = cantilever_set(counts);
         // the homogeneous step is linear: the end traction is zeroed too
         let h = tsph_core::stability::homogeneous(setup.clone());
         assert!(
@@ -351,6 +358,35 @@ fn the_cantilever_set_has_no_growing_mode() {
         );
         assert_no_growing_mode(&undamped, &format!("cantilever {counts:?} (undamped)"));
         assert_no_growing_mode(&ev, &format!("cantilever {counts:?} (damped)"));
+    }
+}
+
+/// The cantilever scene's own closure: linear-continuation images on the
+/// free faces and the loaded end, the midpoint displacement update and the
+/// hourglass control, whose displacement is then part of the step matrix.
+/// With parity images the same set has a growing mode once the control's
+/// displacement is counted (measured at 21 × 3: 1 + 2.6e-6 per step with
+/// the midpoint update, 1 + 8e-7 with the trapezoid one).
+#[test]
+fn the_cantilever_scene_closure_has_no_growing_mode() {
+    for counts in [[21, 3], [21, 5]] {
+        let mut setup = cantilever_set(counts);
+        setup.settings.free_face_image = tsph_core::FreeFaceImage::Linear;
+        setup.settings.displacement_update = tsph_core::DisplacementUpdate::Midpoint;
+        setup.settings.hourglass = 1e-2;
+        let a = step_matrix(setup.clone()).expect("setup");
+        // (v, σ) plus the displacement: 2 + 3 + 2 unknowns per particle
+        assert_eq!(a.nrows(), counts[0] * counts[1] * 7);
+        let ev = eigenvalues(&a).expect("eigenvalues converge");
+        let rho = ev.iter().map(|l| l.norm()).fold(0.0, f64::max);
+        eprintln!("cantilever scene closure {counts:?}: spectral radius {rho:.12}");
+        assert_no_growing_mode(&ev, &format!("cantilever scene closure {counts:?}"));
+        if counts == [21, 3] {
+            setup.settings.free_face_image = tsph_core::FreeFaceImage::Parity;
+            let parity = spectral_radius(setup).expect("setup");
+            eprintln!("  with parity images: {parity:.12}");
+            assert!(parity > 1.0 + 1e-7, "parity images were expected to grow: {parity}");
+        }
     }
 }
 

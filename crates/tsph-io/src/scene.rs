@@ -212,13 +212,15 @@ pub struct Discretisation {
     /// overstress: bounded for stiff sources).
     pub source_update: SourceUpdateSpec,
     /// Images across traction-free and traction sides under `mirror`:
-    /// `parity` (default: the free face's parities) or `linear` (every
-    /// component continued odd about its face value: exact for linear
-    /// fields such as bending; needs lattice columns normal to the face).
+    /// `parity` (default: the free face's parities; any point set) or
+    /// `linear` (every component continued odd about its face value on the
+    /// free sides of one axis, exact for linear fields such as bending;
+    /// needs lattice columns normal to the face; for beams).
     pub free_face_image: FreeFaceImageSpec,
     /// `trapezoid` (default: `u += Δt (vⁿ + vⁿ⁺¹)/2`) or `midpoint`
     /// (`u += Δt Ĩ v^{n+½}`, the half-step velocity the stress sees: no
-    /// creep of `u` at a loaded steady state).
+    /// creep of `u` at a loaded steady state; with `hourglass`, use it with
+    /// `free_face_image = linear`).
     pub displacement_update: DisplacementUpdateSpec,
     /// Mass-proportional damping α (1/s, ≥ 0). Default 0.
     pub mass_damping: f64,
