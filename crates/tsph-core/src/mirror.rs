@@ -285,8 +285,10 @@ impl<T: Real, const D: usize> Ghosts<T, D> {
                                 // f(x̃) = 2 f_even(x_f) − f(x): every term
                                 // flips, and each even component gains the
                                 // face value at the term's foot
-                                let even_v = v.map(|c| if c > T::zero() { T::of(2.0) } else { T::zero() });
-                                let even_s = st.map(|c| if c > T::zero() { T::of(2.0) } else { T::zero() });
+                                let even_v =
+                                    v.map(|c| if c > T::zero() { T::of(2.0) } else { T::zero() });
+                                let even_s =
+                                    st.map(|c| if c > T::zero() { T::of(2.0) } else { T::zero() });
                                 next.clear();
                                 for &(q, cv, cs) in &terms {
                                     next.push((q, -cv, -cs));
@@ -314,8 +316,9 @@ impl<T: Real, const D: usize> Ghosts<T, D> {
                         if q == i {
                             vs += cv;
                             ss += cs;
-                        } else if let Some(a) =
-                            g.anchors[first..].iter_mut().find(|a| a.index as usize == q)
+                        } else if let Some(a) = g.anchors[first..]
+                            .iter_mut()
+                            .find(|a| a.index as usize == q)
                         {
                             a.velocity += cv;
                             a.stress += cs;
@@ -517,7 +520,10 @@ mod tests {
             for i in 0..6 {
                 real.push(SVector::<f64, 2>::new(0.2 * i as f64, 0.25 * j as f64));
                 if i < 5 && j < 3 {
-                    virt.push(SVector::<f64, 2>::new(0.2 * i as f64 + 0.1, 0.25 * j as f64 + 0.125));
+                    virt.push(SVector::<f64, 2>::new(
+                        0.2 * i as f64 + 0.1,
+                        0.25 * j as f64 + 0.125,
+                    ));
                 }
             }
         }
@@ -537,13 +543,25 @@ mod tests {
             })
             .collect();
         let (real, virt) = lattice_and_centres();
-        let v = |x: &SVector<f64, 2>| SVector::<f64, 2>::new(0.3 + 1.7 * x[0] - 0.4 * x[1], -1.1 + 0.2 * x[0] + 2.3 * x[1]);
+        let v = |x: &SVector<f64, 2>| {
+            SVector::<f64, 2>::new(
+                0.3 + 1.7 * x[0] - 0.4 * x[1],
+                -1.1 + 0.2 * x[0] + 2.3 * x[1],
+            )
+        };
         // velocities and σzz are even across every free face: any linear
         // field continues exactly; the odd components are checked below
         let szz = |x: &SVector<f64, 2>| 5.0 - 3.0 * x[0] + 7.0 * x[1];
         for set in [&real, &virt] {
             let vol = vec![1.0; set.len()];
-            let g = Ghosts::build(set, &vol, &sides, &SVector::<f64, 2>::from([0.45, 0.55]), 1e-9).unwrap();
+            let g = Ghosts::build(
+                set,
+                &vol,
+                &sides,
+                &SVector::<f64, 2>::from([0.45, 0.55]),
+                1e-9,
+            )
+            .unwrap();
             assert!(!g.is_empty());
             let vel: Vec<_> = set.iter().map(v).collect();
             let sig: Vec<Sym3<f64>> = set
@@ -580,7 +598,14 @@ mod tests {
         }];
         let (_, virt) = lattice_and_centres();
         let vol = vec![1.0; virt.len()];
-        let g = Ghosts::build(&virt, &vol, &sides, &SVector::<f64, 2>::from([0.45, 0.3]), 1e-9).unwrap();
+        let g = Ghosts::build(
+            &virt,
+            &vol,
+            &sides,
+            &SVector::<f64, 2>::from([0.45, 0.3]),
+            1e-9,
+        )
+        .unwrap();
         // σyy and σxy odd across y = 0: the image is minus the parent's value
         let sig: Vec<Sym3<f64>> = virt
             .iter()
@@ -604,7 +629,10 @@ mod tests {
             linear: true,
         }];
         // a lone particle off the face: no face value to continue through
-        let p = [SVector::<f64, 2>::new(0.1, 0.1), SVector::<f64, 2>::new(0.3, 0.0)];
+        let p = [
+            SVector::<f64, 2>::new(0.1, 0.1),
+            SVector::<f64, 2>::new(0.3, 0.0),
+        ];
         let e = Ghosts::build(&p, &[1.0, 1.0], &sides, &SVector::repeat(0.5), 1e-9).unwrap_err();
         assert_eq!(e.particle, 0);
         assert!(e.to_string().contains("free_face_image"));

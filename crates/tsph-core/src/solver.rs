@@ -435,6 +435,11 @@ pub struct Solver<T, const D: usize> {
     /// growth check, so that a load whose work swings back through zero (an
     /// undamped oscillation) does not read as growth.
     peak_work: f64,
+    /// Under the midpoint update: the work measured on the real velocities
+    /// as under the trapezoid one (face power, image-offset force, loads),
+    /// kept for the stability check only, and its largest magnitude.
+    guard_work: f64,
+    peak_guard: f64,
 }
 
 const CHUNK: usize = 4096;
@@ -917,7 +922,10 @@ impl<T: Real, const D: usize> Solver<T, D> {
             &reach,
             tol,
         )
-        .map_err(|e| SetupError::Anchor { set: "real", source: e })?;
+        .map_err(|e| SetupError::Anchor {
+            set: "real",
+            source: e,
+        })?;
         let ghost_virt = Ghosts::build(
             &particles.virt.positions,
             &particles.virt.volumes,
@@ -925,7 +933,10 @@ impl<T: Real, const D: usize> Solver<T, D> {
             &reach,
             tol,
         )
-        .map_err(|e| SetupError::Anchor { set: "virtual", source: e })?;
+        .map_err(|e| SetupError::Anchor {
+            set: "virtual",
+            source: e,
+        })?;
         let traction_faces: Vec<usize> = if settings.boundary_treatment == BoundaryTreatment::Mirror
         {
             boundaries
@@ -1117,6 +1128,8 @@ impl<T: Real, const D: usize> Solver<T, D> {
             energy: EnergyAccount::default(),
             last_power: 0.0,
             peak_work: 0.0,
+            guard_work: 0.0,
+            peak_guard: 0.0,
         };
         s.reset_energy();
         Ok(s)
@@ -1135,6 +1148,8 @@ impl<T: Real, const D: usize> Solver<T, D> {
     fn reset_energy(&mut self) {
         let t = self.time;
         self.peak_work = 0.0;
+        self.guard_work = 0.0;
+        self.peak_guard = 0.0;
         Self::impose(
             &self.constraints,
             &mut self.function_values,
@@ -1412,9 +1427,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
                         for k in 0..row.sources.len() {
                             let j = row.sources[k] as usize;
                             let (p, g) = image(j, nr, gr);
-                            div += g
-                                .map_or(body[p], |g| gr.vector(g, body))
-                                * row.weights[k];
+                            div += g.map_or(body[p], |g| gr.vector(g, body)) * row.weights[k];
                         }
                     }
                     *hv = v + div * (rho_inv * half_dt);
@@ -1631,7 +1644,36 @@ impl<T: Real, const D: usize> Solver<T, D> {
         if let Some(hg) = &mut self.hourglass {
             self.energy.hourglass = hg.energy(&self.state.displacement);
         }
-        self.energy.external_work += 0.5 * (self.last_power + power) * dt.to_f64() + load_work;
+        let real_work = 0.5 * (self.last_power + power) * dt.to_f64() + load_work;
+        if self.settings.displacement_update == DisplacementUpdate::Midpoint {
+            // the account: every face's work on the displacement increments,
+            // Σ m (σ̄·n)·Δu with σ̄ the mean of the two levels, and the
+            // loads' on Δu (at a loaded steady state the real velocities keep
+            // an O(Δt) part and the image offsets' force is not the load's
+            // resultant: measured on the cantilever, 0.73 F at 3 rows)
+            let mut w = 0.0;
+            let (s0, s1, r) = (
+                &self.next.stress,
+                &self.state.stress,
+                &self.displacement_rate,
+            );
+            for f in &self.particles.faces {
+                for (&i, &m) in f.particles.iter().zip(&f.measures) {
+                    let t = stress_dot(&((s0[i] + s1[i]) * T::of(0.5)), &f.normal);
+                    w += (m * t.dot(&(r[i] * dt))).to_f64();
+                }
+            }
+            for &p in &self.loaded {
+                let p = p as usize;
+                let du = self.displacement_rate[p] * dt;
+                w += (self.particles.real.volumes[p] * self.body[p].dot(&du)).to_f64();
+            }
+            self.energy.external_work += w;
+            self.guard_work += real_work;
+            self.peak_guard = self.peak_guard.max(self.guard_work.abs());
+        } else {
+            self.energy.external_work += real_work;
+        }
         if decay < T::one() {
             let d = &self.real_damped;
             self.energy.damped += det_sum(d.len(), |i| d[i].to_f64());
@@ -1643,7 +1685,9 @@ impl<T: Real, const D: usize> Solver<T, D> {
 
     fn check_stability(&self) -> Result<(), Instability> {
         let energy = self.energy.kinetic + self.energy.elastic;
-        let supplied = self.energy.initial + self.peak_work;
+        // under the midpoint update the work on Δu lags the real velocities
+        // in the first steps of a sudden load; the check takes the larger
+        let supplied = self.energy.initial + self.peak_work.max(self.peak_guard);
         let mut kind = None;
         if !energy.is_finite() {
             let st = &self.state;

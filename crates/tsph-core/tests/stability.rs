@@ -385,7 +385,10 @@ fn the_cantilever_scene_closure_has_no_growing_mode() {
             setup.settings.free_face_image = tsph_core::FreeFaceImage::Parity;
             let parity = spectral_radius(setup).expect("setup");
             eprintln!("  with parity images: {parity:.12}");
-            assert!(parity > 1.0 + 1e-7, "parity images were expected to grow: {parity}");
+            assert!(
+                parity > 1.0 + 1e-7,
+                "parity images were expected to grow: {parity}"
+            );
         }
     }
 }

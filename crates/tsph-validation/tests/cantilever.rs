@@ -81,3 +81,53 @@ fn linear_continuation_is_exact_for_bending_at_every_row() {
         }
     }
 }
+
+/// A constant end load's work is `F δ` once the end has come to rest: the
+/// account's work (every face's traction on the displacement increments,
+/// under the midpoint update) must equal 800 N times the tip deflection,
+/// an independent reference, and the residual must be the scheme's
+/// dissipation (positive, a few % here).
+#[test]
+fn the_work_of_the_end_load_at_rest_is_force_times_deflection() {
+    let path = scene("cantilever.json");
+    let sc = tsph_io::load(&path, &[]).expect("scene");
+    let built = tsph_io::build::<f64, 2>(&sc, &path).expect("builds");
+    let (ratio, after) = built.stop_at_rest.expect("the scene stops at rest");
+    let mut s = Solver::new(built.setup).expect("solver");
+    let tip = s
+        .particles()
+        .real
+        .positions
+        .iter()
+        .position(|p| (p[0] - 1.0).abs() < 1e-9 && p[1].abs() < 1e-9)
+        .expect("a particle at (L, 0)");
+    let mut rested = false;
+    for _ in 0..s.steps_to(1.0) {
+        s.step().expect("stable");
+        if s.time() >= after && s.motion_energy() <= ratio * s.energy().rest_scale() {
+            rested = true;
+            break;
+        }
+    }
+    assert!(rested, "the beam did not come to rest by 1 s");
+    let e = s.energy();
+    let delta = s.state().displacement[tip][1];
+    let fd = 800.0 * -delta;
+    eprintln!(
+        "at rest t = {:.3} s: work {:.4} J, F δ = {fd:.4} J, residual {:.3} J",
+        s.time(),
+        e.external_work,
+        e.residual()
+    );
+    // the end section moves as a whole to 1e-3 of δ at rest
+    assert!(
+        (e.external_work - fd).abs() < 2e-3 * fd,
+        "{} vs {fd}",
+        e.external_work
+    );
+    assert!(
+        e.residual() > 0.0 && e.residual() < 0.1 * fd,
+        "{}",
+        e.residual()
+    );
+}

@@ -311,7 +311,7 @@ fn cantilever(
     )?;
     writeln!(
         report,
-        "Tip deflection at (L, 0) when the run stops (`at_rest`: the scene's `time.stop_at_rest` criterion was met; `end`: its end time, still approaching rest under the mass damping), against Timoshenko, {reference:.6} m (Euler–Bernoulli 0.05 m plus shear 1.2e-5 m). Positive error: too soft. Why the beam is too soft at few rows: ARCHITECTURE.md, \"Zero-energy modes and the cantilever\".\n"
+        "Tip deflection at (L, 0) when the run stops (`at_rest`: the scene's `time.stop_at_rest` criterion was met; `end`: its end time, still approaching rest under the mass damping), against Timoshenko, {reference:.6} m (Euler–Bernoulli 0.05 m plus shear 1.2e-5 m). Positive error: too soft, negative: too stiff. What limits the coarse levels: ARCHITECTURE.md, \"Zero-energy modes and the cantilever\".\n"
     )?;
     writeln!(
         report,
@@ -330,6 +330,20 @@ fn cantilever(
             r.relative_error,
             r.status,
             r.wall_time_s
+        )?;
+    }
+    // observed order between successive levels, in the row spacing
+    for w in table.windows(2) {
+        let (a, b) = (&w[0], &w[1]);
+        let ratio = (a.rows - 1) as f64 / (b.rows - 1) as f64;
+        let p = (a.relative_error.abs() / b.relative_error.abs()).ln() / (1.0 / ratio).ln();
+        writeln!(
+            report,
+            "\nObserved order {} → {} rows: {p:.2} (|error| {:.4} → {:.4}).",
+            a.rows,
+            b.rows,
+            a.relative_error.abs(),
+            b.relative_error.abs()
         )?;
     }
     tsph_validation::cantilever::write_tables(out, &table)?;
