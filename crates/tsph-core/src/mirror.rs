@@ -512,6 +512,17 @@ mod tests {
         assert_eq!(g.stress_sign[corner][1], -1.0);
     }
 
+    /// A traction-free side y = 0 with linear-continuation images.
+    fn linear_bottom() -> MirrorSide<f64> {
+        MirrorSide {
+            axis: 1,
+            side: 0,
+            at: 0.0,
+            kind: MirrorKind::TractionFree,
+            linear: true,
+        }
+    }
+
     /// The real lattice (face rows on the sides) and its cell centres.
     fn lattice_and_centres() -> (Vec<SVector<f64, 2>>, Vec<SVector<f64, 2>>) {
         let mut real = Vec::new();
@@ -589,13 +600,7 @@ mod tests {
 
     #[test]
     fn linear_images_flip_the_odd_components_about_zero() {
-        let sides = [MirrorSide {
-            axis: 1,
-            side: 0,
-            at: 0.0,
-            kind: MirrorKind::TractionFree,
-            linear: true,
-        }];
+        let sides = [linear_bottom()];
         let (_, virt) = lattice_and_centres();
         let vol = vec![1.0; virt.len()];
         let g = Ghosts::build(
@@ -621,13 +626,7 @@ mod tests {
 
     #[test]
     fn linear_images_need_lattice_columns() {
-        let sides = [MirrorSide {
-            axis: 1,
-            side: 0,
-            at: 0.0,
-            kind: MirrorKind::TractionFree,
-            linear: true,
-        }];
+        let sides = [linear_bottom()];
         // a lone particle off the face: no face value to continue through
         let p = [
             SVector::<f64, 2>::new(0.1, 0.1),
