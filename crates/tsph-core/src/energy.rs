@@ -22,10 +22,13 @@ pub struct EnergyAccount {
     /// real particle receives (eq. 24) and `σ_mid` the mean of its stress
     /// before and after the step — the discrete `∫ σ : ε̇vp dt`.
     pub dissipated: f64,
-    /// `∫ ∮ (σ·n)·v dA dt` since the start (trapezoid in time), the work
-    /// done on the body by its boundaries, plus the work of the loads (body
-    /// forces and prescribed tractions) on the displacement increments,
-    /// `Σ Ω b·(uⁿ⁺¹ − uⁿ)`.
+    /// The work done on the body by its boundaries and loads since the
+    /// start. Trapezoid displacement update (the default): `∫ ∮ (σ·n)·v dA
+    /// dt` (trapezoid in time) on the faces without a prescribed traction,
+    /// the image offsets' force times the mean real velocity on those with
+    /// one, and `Σ Ω b·(vⁿ + vⁿ⁺¹)/2 Δt` for body forces. Midpoint update:
+    /// every face's `Σ m (σ̄·n)·Δu` (face measures `m`, `σ̄` the mean of the
+    /// two levels) and `Σ Ω b·Δu`, the work on the motion the stresses see.
     pub external_work: f64,
     /// Kinetic + elastic energy at t = 0.
     pub initial: f64,

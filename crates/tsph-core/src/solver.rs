@@ -626,8 +626,10 @@ fn traction_offsets<T: Real, const D: usize>(
     sides: &[MirrorSide<T>],
     ghosts: &Ghosts<T, D>,
     parents: &[SVector<T, D>],
+    conditions: &mut Vec<TractionCondition<T>>,
 ) -> Vec<(u32, u8, u16, T)> {
     let mut out = Vec::new();
+    let mut start = 0;
     for g in groups {
         let Some((face, axis, side)) = group_side(g, particles) else {
             continue;
@@ -667,9 +669,82 @@ fn traction_offsets<T: Real, const D: usize>(
                 let factor = T::of(2.0 * w) * sign * later_parities::<T, D>(bits, sides, axis).1[k];
                 out.push((gi as u32, k as u8, fi as u16, factor));
             }
+            let area = face.measures.iter().fold(T::zero(), |a, &m| a + m);
+            conditions.push(TractionCondition {
+                terms: start..out.len(),
+                normal: axis,
+                area,
+            });
+            start = out.len();
         }
     }
     out
+}
+
+/// The offset terms of one prescribed traction (a range of the entries of
+/// [`traction_offsets`]), the normal axis of its side and the side's area
+/// (sum of the face measures, m^(D−1)).
+struct TractionCondition<T> {
+    terms: std::ops::Range<usize>,
+    normal: usize,
+    area: T,
+}
+
+/// Scales the offset terms of each prescribed traction so that the force
+/// they exert through `op` (whose sources past the first `n` are the
+/// images) on the targets of volumes `volumes` is the requested one,
+/// `area × value` along the traction's component: `Σ_I Ω_I Σ_k o_k g_Ik,n`.
+/// The image offsets are the only way the prescribed value enters the
+/// momentum equation, and near a face a few particles deep their resultant
+/// falls short of it (measured on the cantilever's parabolic end shear:
+/// 0.69 / 0.90 / 0.97 / 0.99 of F at 3 / 5 / 9 / 17 rows), so an
+/// unnormalised traction is a smaller load. Returns the scale per
+/// condition.
+fn normalise_tractions<T: Real, const D: usize>(
+    terms: &mut [(u32, u8, u16, T)],
+    conditions: &[TractionCondition<T>],
+    op: &Operator<T, D>,
+    n: usize,
+    volumes: &[T],
+) -> Vec<T> {
+    // per image, the offset terms that act on it (few images carry any)
+    let mut by_image: Vec<Vec<(usize, usize)>> = Vec::new();
+    for (ci, c) in conditions.iter().enumerate() {
+        for t in c.terms.clone() {
+            let gi = terms[t].0 as usize;
+            if by_image.len() <= gi {
+                by_image.resize(gi + 1, Vec::new());
+            }
+            by_image[gi].push((ci, t));
+        }
+    }
+    let mut resultant = vec![T::zero(); conditions.len()];
+    for (i, &vol) in volumes.iter().enumerate() {
+        let row = op.row(i);
+        for k in 0..row.sources.len() {
+            let j = row.sources[k] as usize;
+            if j < n || j - n >= by_image.len() {
+                continue;
+            }
+            for &(ci, t) in &by_image[j - n] {
+                resultant[ci] += vol * terms[t].3 * row.gradients[k][conditions[ci].normal];
+            }
+        }
+    }
+    let mut scales = Vec::with_capacity(conditions.len());
+    for (c, r) in conditions.iter().zip(&resultant) {
+        // a resultant of the wrong sign or near zero is left as it is
+        let scale = if *r > c.area * T::of(1e-3) {
+            c.area / *r
+        } else {
+            T::one()
+        };
+        for t in c.terms.clone() {
+            terms[t].3 *= scale;
+        }
+        scales.push(scale);
+    }
+    scales
 }
 
 /// Sets the prescribed-traction offsets of `ghosts` at time `t`.
@@ -952,21 +1027,25 @@ impl<T: Real, const D: usize> Solver<T, D> {
         } else {
             Vec::new()
         };
-        let offsets_real = traction_offsets(
+        let mut conditions_real = Vec::new();
+        let mut offsets_real = traction_offsets(
             &boundaries,
             &particles,
             &constraints,
             &mirror_sides,
             &ghost_real,
             &particles.real.positions,
+            &mut conditions_real,
         );
-        let offsets_virt = traction_offsets(
+        let mut conditions_virt = Vec::new();
+        let mut offsets_virt = traction_offsets(
             &boundaries,
             &particles,
             &constraints,
             &mirror_sides,
             &ghost_virt,
             &particles.virt.positions,
+            &mut conditions_virt,
         );
         let voffsets_real = velocity_offsets(
             &boundaries,
@@ -1014,6 +1093,21 @@ impl<T: Real, const D: usize> Solver<T, D> {
                 source,
             }
         })?;
+        // each step's traction force made the requested one
+        normalise_tractions(
+            &mut offsets_real,
+            &conditions_real,
+            &r2v,
+            particles.real.len(),
+            &particles.virt.volumes,
+        );
+        normalise_tractions(
+            &mut offsets_virt,
+            &conditions_virt,
+            &v2r,
+            particles.virt.len(),
+            &particles.real.volumes,
+        );
         if !(settings.hourglass >= T::zero() && settings.hourglass.is_finite()) {
             return Err(SetupError::Parameter {
                 name: "hourglass",
@@ -1649,8 +1743,8 @@ impl<T: Real, const D: usize> Solver<T, D> {
             // the account: every face's work on the displacement increments,
             // Σ m (σ̄·n)·Δu with σ̄ the mean of the two levels, and the
             // loads' on Δu (at a loaded steady state the real velocities keep
-            // an O(Δt) part and the image offsets' force is not the load's
-            // resultant: measured on the cantilever, 0.73 F at 3 rows)
+            // an O(Δt) part, so work on them drifts; damped to rest this
+            // work is F δ, tested on the cantilever)
             let mut w = 0.0;
             let (s0, s1, r) = (
                 &self.next.stress,

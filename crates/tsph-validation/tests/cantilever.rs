@@ -82,11 +82,15 @@ fn linear_continuation_is_exact_for_bending_at_every_row() {
     }
 }
 
-/// A constant end load's work is `F δ` once the end has come to rest: the
-/// account's work (every face's traction on the displacement increments,
-/// under the midpoint update) must equal 800 N times the tip deflection,
-/// an independent reference, and the residual must be the scheme's
-/// dissipation (positive, a few % here).
+/// A suddenly applied constant end load, damped to rest: its work is `F δ`
+/// (the account's work, every face's traction on the displacement
+/// increments under the midpoint update, against 800 N times the tip
+/// deflection), and by Clapeyron's theorem half of it is stored and half
+/// dissipated, so the damping's share must be `F δ / 2`. The stored half
+/// is not checked to that precision: the particle sum `Σ Ω σ²/2E` of a
+/// stress linear across three rows is the trapezoid rule, 1.5× the
+/// integral (measured `E / (F δ/2)` = 1.68 / 1.14 / 1.03 at 3 / 5 / 9
+/// rows, which is the account's negative residual there).
 #[test]
 fn the_work_of_the_end_load_at_rest_is_force_times_deflection() {
     let path = scene("cantilever.json");
@@ -125,9 +129,63 @@ fn the_work_of_the_end_load_at_rest_is_force_times_deflection() {
         "{} vs {fd}",
         e.external_work
     );
+    // measured 1.4 % above F δ/2 at 3 rows: the staggered two-step scheme
+    // is not exactly a symmetric discrete elastic system, so its stored
+    // quadratic form is not exactly half the work; 3 % is twice that, and
+    // a damping that removed the wrong energy (or a load doing work it
+    // should not) misses by far more
+    let half = 0.5 * fd;
     assert!(
-        e.residual() > 0.0 && e.residual() < 0.1 * fd,
-        "{}",
-        e.residual()
+        (e.damped - half).abs() < 0.03 * half,
+        "damped {} vs F δ/2 = {half}",
+        e.damped
     );
+    assert!(
+        e.elastic > half && e.elastic < 1.8 * half,
+        "elastic {}",
+        e.elastic
+    );
+}
+
+/// The end traction enters the momentum equation only through its image
+/// offsets; their resultant on the real particles (second step) must be
+/// the requested 800 N at every depth resolution. Unnormalised it was
+/// 555 / 724 / 779 / 794 N at 3 / 5 / 9 / 17 rows.
+#[test]
+fn the_end_traction_delivers_the_requested_force() {
+    for rows in [3, 5, 9] {
+        let path = scene("cantilever.json");
+        let sc = tsph_io::load(
+            &path,
+            &[format!("geometry.lattice.real_counts=[21,{rows}]")],
+        )
+        .expect("scene");
+        let built = tsph_io::build::<f64, 2>(&sc, &path).expect("builds");
+        let mut s = Solver::new(built.setup).expect("solver");
+        // the offsets are set from the time function in the step
+        s.step().expect("one step");
+        let v2r = s.virtual_to_real();
+        let (_, gv) = s.ghosts();
+        let nv = s.particles().virt.len();
+        let vol = &s.particles().real.volumes;
+        let mut r = [0.0f64; 2];
+        for (i, &vi) in vol.iter().enumerate() {
+            let row = v2r.row(i);
+            for k in 0..row.sources.len() {
+                let j = row.sources[k] as usize;
+                if j >= nv {
+                    // σ·g of the offset (Voigt xx, yy, zz, yz, xz, xy)
+                    let (o, g) = (gv.stress_offset[j - nv], row.gradients[k]);
+                    r[0] += vi * (o[0] * g[0] + o[5] * g[1]);
+                    r[1] += vi * (o[5] * g[0] + o[1] * g[1]);
+                }
+            }
+        }
+        eprintln!(
+            "{rows} rows: traction resultant ({:.6}, {:.6}) N",
+            r[0], r[1]
+        );
+        assert!((r[1] + 800.0).abs() < 1e-9 * 800.0, "{rows} rows: {}", r[1]);
+        assert!(r[0].abs() < 1e-9 * 800.0, "{rows} rows: {}", r[0]);
+    }
 }
