@@ -1559,6 +1559,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
             let gv = &self.ghost_virt;
             let n_virt = h.velocity.len();
             let has_tractions = !self.offsets_virt.is_empty();
+            let midpoint = self.settings.displacement_update == DisplacementUpdate::Midpoint;
             let plastic = vp.is_some();
             let free_axes = &self.free_axes;
             let free_columns = &self.free_columns;
@@ -1582,16 +1583,28 @@ impl<T: Real, const D: usize> Solver<T, D> {
                     let row = v2r.row(i);
                     let mut l = SMatrix::<T, D, D>::zeros();
                     let mut div = SVector::<T, D>::zeros();
-                    let mut vmid = SVector::<T, D>::zeros();
                     for k in 0..row.sources.len() {
                         let j = row.sources[k] as usize;
                         let g = &row.gradients[k];
                         let (vj, sj) = source(j, n_virt, &h.velocity, &h.stress, gv);
                         l += vj * g.transpose();
                         div += stress_dot(&sj, g);
-                        vmid += vj * row.weights[k];
                     }
-                    *nmid = vmid;
+                    if midpoint {
+                        // Ĩ v^{n+½} for the displacement (a second pass, so
+                        // that the trapezoid update pays nothing for it)
+                        let mut vmid = SVector::<T, D>::zeros();
+                        for k in 0..row.sources.len() {
+                            let j = row.sources[k] as usize;
+                            let vj = if j < n_virt {
+                                h.velocity[j]
+                            } else {
+                                gv.velocity(j - n_virt, &h.velocity)
+                            };
+                            vmid += vj * row.weights[k];
+                        }
+                        *nmid = vmid;
+                    }
                     if has_tractions {
                         let mut f = SVector::<T, D>::zeros();
                         for k in 0..row.sources.len() {
