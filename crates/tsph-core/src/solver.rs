@@ -698,15 +698,14 @@ struct TractionCondition<T> {
 /// momentum equation, and near a face a few particles deep their resultant
 /// falls short of it (measured on the cantilever's parabolic end shear:
 /// 0.69 / 0.90 / 0.97 / 0.99 of F at 3 / 5 / 9 / 17 rows), so an
-/// unnormalised traction is a smaller load. Returns the scale per
-/// condition.
+/// unnormalised traction is a smaller load.
 fn normalise_tractions<T: Real, const D: usize>(
     terms: &mut [(u32, u8, u16, T)],
     conditions: &[TractionCondition<T>],
     op: &Operator<T, D>,
     n: usize,
     volumes: &[T],
-) -> Vec<T> {
+) {
     // per image, the offset terms that act on it (few images carry any)
     let mut by_image: Vec<Vec<(usize, usize)>> = Vec::new();
     for (ci, c) in conditions.iter().enumerate() {
@@ -731,7 +730,6 @@ fn normalise_tractions<T: Real, const D: usize>(
             }
         }
     }
-    let mut scales = Vec::with_capacity(conditions.len());
     for (c, r) in conditions.iter().zip(&resultant) {
         // a resultant of the wrong sign or near zero is left as it is
         let scale = if *r > c.area * T::of(1e-3) {
@@ -742,9 +740,7 @@ fn normalise_tractions<T: Real, const D: usize>(
         for t in c.terms.clone() {
             terms[t].3 *= scale;
         }
-        scales.push(scale);
     }
-    scales
 }
 
 /// Sets the prescribed-traction offsets of `ghosts` at time `t`.
