@@ -234,9 +234,6 @@ impl<T: Real, const D: usize> Ghosts<T, D> {
         if sides.is_empty() {
             return Ok(g);
         }
-        let linear = sides
-            .iter()
-            .any(|s| s.linear && s.kind == MirrorKind::TractionFree);
         let feet: Vec<Option<Feet<T>>> = sides
             .iter()
             .map(|s| {
@@ -244,6 +241,7 @@ impl<T: Real, const D: usize> Ghosts<T, D> {
                     .then(|| Feet::new(positions, s, tol))
             })
             .collect();
+        let linear = feet.iter().any(Option::is_some);
         if linear {
             g.anchor_start.push(0);
         }

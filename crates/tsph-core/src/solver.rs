@@ -1210,7 +1210,6 @@ impl<T: Real, const D: usize> Solver<T, D> {
             prescribed,
             displacement_rate: vec![SVector::zeros(); nr],
             traction_force: vec![SVector::zeros(); nr],
-
             traction_faces,
             free_axes,
             free_columns,
@@ -1386,17 +1385,42 @@ impl<T: Real, const D: usize> Solver<T, D> {
 
     /// `∮ (σ·n)·v dA` over the faces (W per unit section/thickness).
     fn external_power(&self, st: &State<T, D>) -> f64 {
+        self.face_flux(&st.stress, &st.stress, &st.velocity, false)
+    }
+
+    /// `Σ_faces Σ_p m_p ((σa_p + σb_p)/2 · n)·w_p`: the faces' power on the
+    /// motion `w` (per particle), with the stress the mean of two levels;
+    /// the sides with a prescribed traction only when `with_tractions`.
+    fn face_flux(
+        &self,
+        sa: &[Sym3<T>],
+        sb: &[Sym3<T>],
+        w: &[SVector<T, D>],
+        with_tractions: bool,
+    ) -> f64 {
         let mut p = 0.0;
         for (k, f) in self.particles.faces.iter().enumerate() {
-            if self.traction_faces.contains(&k) {
+            if !with_tractions && self.traction_faces.contains(&k) {
                 continue;
             }
             for (&i, &m) in f.particles.iter().zip(&f.measures) {
-                let t = stress_dot(&st.stress[i], &f.normal);
-                p += (m * t.dot(&st.velocity[i])).to_f64();
+                let t = stress_dot(&((sa[i] + sb[i]) * T::of(0.5)), &f.normal);
+                p += (m * t.dot(&w[i])).to_f64();
             }
         }
         p
+    }
+
+    /// `Σ Ω b·w` over the loaded particles, `w(p)` their motion over the
+    /// step (m).
+    fn body_work(&self, w: impl Fn(usize) -> SVector<T, D>) -> f64 {
+        self.loaded
+            .iter()
+            .map(|&p| {
+                let p = p as usize;
+                (self.particles.real.volumes[p] * self.body[p].dot(&w(p))).to_f64()
+            })
+            .sum()
     }
 
     /// Advances the solution by one step `Δt`:
@@ -1723,11 +1747,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
                 (vol[i] * f[i].dot(&((v0[i] + v1[i]) * half_dt))).to_f64()
             });
         }
-        for &p in &self.loaded {
-            let p = p as usize;
-            let v = (self.state.velocity[p] + self.next.velocity[p]) * half_dt;
-            load_work += (self.particles.real.volumes[p] * self.body[p].dot(&v)).to_f64();
-        }
+        load_work += self.body_work(|p| (self.state.velocity[p] + self.next.velocity[p]) * half_dt);
         std::mem::swap(&mut self.state, &mut self.next);
         self.time = t_new;
         self.steps += 1;
@@ -1754,23 +1774,9 @@ impl<T: Real, const D: usize> Solver<T, D> {
             // loads' on Δu (at a loaded steady state the real velocities keep
             // an O(Δt) part, so work on them drifts; damped to rest this
             // work is F δ, tested on the cantilever)
-            let mut w = 0.0;
-            let (s0, s1, r) = (
-                &self.next.stress,
-                &self.state.stress,
-                &self.displacement_rate,
-            );
-            for f in &self.particles.faces {
-                for (&i, &m) in f.particles.iter().zip(&f.measures) {
-                    let t = stress_dot(&((s0[i] + s1[i]) * T::of(0.5)), &f.normal);
-                    w += (m * t.dot(&(r[i] * dt))).to_f64();
-                }
-            }
-            for &p in &self.loaded {
-                let p = p as usize;
-                let du = self.displacement_rate[p] * dt;
-                w += (self.particles.real.volumes[p] * self.body[p].dot(&du)).to_f64();
-            }
+            let rate = &self.displacement_rate;
+            let w = self.face_flux(&self.next.stress, &self.state.stress, rate, true) * dt.to_f64()
+                + self.body_work(|p| rate[p] * dt);
             self.energy.external_work += w;
             self.guard_work += real_work;
             self.peak_guard = self.peak_guard.max(self.guard_work.abs());
