@@ -7,7 +7,7 @@ use crate::geometry::Particles;
 use crate::mirror::{Ghosts, MirrorKind, MirrorSide};
 use rayon::prelude::*;
 use tsph_kernels::nalgebra::{SMatrix, SVector};
-use tsph_kernels::{Correction, Operator, OperatorError, OperatorSettings, Real};
+use tsph_kernels::{Correction, KernelShape, Operator, OperatorError, OperatorSettings, Real};
 use tsph_materials::{Material, Perzyna, StressState, Sym3, voigt_index};
 
 /// Numerical parameters of the scheme.
@@ -20,6 +20,8 @@ pub struct Settings<T> {
     pub support_factor: T,
     /// Operator corrections (default complete).
     pub correction: Correction,
+    /// Kernel shape (default [`KernelShape::Radial`], eq. 14).
+    pub kernel: KernelShape,
     /// Courant number `C` in `Δt = C Δx / c` (default 0.5).
     pub courant: T,
     /// An explicit time step (s) that overrides the Courant number.
@@ -157,6 +159,7 @@ impl<T: Real> Default for Settings<T> {
             smoothing_ratio: T::one(),
             support_factor: T::of(2.0),
             correction: Correction::Complete,
+            kernel: KernelShape::Radial,
             courant: T::of(0.5),
             time_step: None,
             energy_growth_limit: T::of(10.0),
@@ -975,6 +978,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
             support_factor: settings.support_factor,
             correction: settings.correction,
             stretch,
+            kernel: settings.kernel,
         };
         let mirror_sides = match settings.boundary_treatment {
             BoundaryTreatment::Direct => Vec::new(),

@@ -4,7 +4,7 @@
 use crate::scene::*;
 use std::path::{Path, PathBuf};
 use tsph_core::tsph_kernels::nalgebra::SVector;
-use tsph_core::tsph_kernels::{Correction, Real};
+use tsph_core::tsph_kernels::{Correction, KernelShape, Real};
 use tsph_core::tsph_materials::{IsotropicElastic, Material, Perzyna, StressState, VOIGT_NAMES};
 use tsph_core::*;
 
@@ -303,6 +303,10 @@ pub fn build<T: Real, const D: usize>(
             CorrectionSpec::Complete => Correction::Complete,
             CorrectionSpec::GradientMatrixOnly => Correction::GradientMatrixOnly,
             CorrectionSpec::None => Correction::None,
+        },
+        kernel: match dz.kernel {
+            KernelSpec::Radial => KernelShape::Radial,
+            KernelSpec::TensorProduct => KernelShape::TensorProduct,
         },
         courant: T::of(dz.courant),
         time_step: dz.time_step.map(T::of),

@@ -196,6 +196,10 @@ pub struct Discretisation {
     pub support_factor: f64,
     /// Corrections. Default `complete`.
     pub correction: CorrectionSpec,
+    /// Kernel shape: `radial` (default, the paper's eq. 14) or
+    /// `tensor_product` (the product of the 1D B-spline along each axis:
+    /// a laterally uniform problem reduces exactly to the 1D scheme).
+    pub kernel: KernelSpec,
     /// Courant number C in Δt = C Δx / c (> 0). Default 0.5.
     pub courant: f64,
     /// Explicit time step (s, > 0), overrides `courant`.
@@ -229,6 +233,17 @@ pub struct Discretisation {
     /// Absolute smoothing length h (m, > 0) overriding `smoothing_ratio`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub smoothing_length: Option<f64>,
+}
+
+/// Kernel shapes.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum KernelSpec {
+    /// `W(|X|)`, eq. (14).
+    #[default]
+    Radial,
+    /// `Π_d W₁(|X_d|)`.
+    TensorProduct,
 }
 
 /// Viscoplastic source updates.
@@ -284,6 +299,7 @@ impl Default for Discretisation {
             smoothing_ratio: 1.0,
             support_factor: 2.0,
             correction: CorrectionSpec::Complete,
+            kernel: KernelSpec::Radial,
             courant: 0.5,
             time_step: None,
             energy_growth_limit: 10.0,

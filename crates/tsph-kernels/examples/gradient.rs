@@ -48,6 +48,7 @@ fn main() -> Result<(), tsph_kernels::OperatorError> {
                 support_factor: 2.0,
                 correction,
                 stretch: [1.0; 3],
+                kernel: tsph_kernels::KernelShape::Radial,
             },
         )?;
         let mut g = vec![SVector::<f64, 2>::zeros(); targets.len()];

@@ -4,7 +4,9 @@
 //! or time stepping:
 //!
 //! * [`Real`]: the scalar abstraction (f64 by default, f32 for measurement);
-//! * [`CubicBSpline`]: the kernel of eq. (14) in 1D, 2D and 3D;
+//! * [`CubicBSpline`]: the kernel of eq. (14) in 1D, 2D and 3D, and
+//!   [`Kernel`] with its [`KernelShape`]: radial (the paper's) or the tensor
+//!   product of the 1D B-spline;
 //! * [`CellList`]: fixed-radius neighbour search over reference positions;
 //! * [`Operator`]: precomputed corrected interpolation (eq. 18) and corrected
 //!   gradient (eq. 19–20 on the Shepard kernel) from one particle set to
@@ -21,7 +23,7 @@ mod neighbours;
 mod operator;
 mod real;
 
-pub use kernel::CubicBSpline;
+pub use kernel::{CubicBSpline, Kernel, KernelShape};
 pub use neighbours::CellList;
 pub use operator::{Correction, Operator, OperatorError, OperatorSettings, Row, try_inverse};
 pub use real::Real;

@@ -9,7 +9,7 @@
 //! * gradient `∇f_I = Σ_J g_IJ f_J` with `g_IJ = L_I ∇W̃_IJ Ω_J` (eq. 19–20
 //!   applied to the Shepard kernel, see [`Correction::Complete`]).
 
-use crate::{CellList, CubicBSpline, Real};
+use crate::{CellList, Kernel, KernelShape, Real};
 use nalgebra::{SMatrix, SVector};
 use rayon::prelude::*;
 
@@ -99,6 +99,10 @@ pub struct OperatorSettings<T> {
     /// neighbours per axis. The corrections make the operators exact for
     /// linear fields for any stretch.
     pub stretch: [T; 3],
+    /// The kernel's shape (default [`KernelShape::Radial`], the paper's).
+    /// With [`KernelShape::TensorProduct`] the support truncated at `κh` is
+    /// the box `max_d |X_J − X_I|_d ≤ κh` (stretched like the round one).
+    pub kernel: KernelShape,
 }
 
 impl<T: Real> OperatorSettings<T> {
@@ -110,6 +114,7 @@ impl<T: Real> OperatorSettings<T> {
             support_factor: T::of(2.0),
             correction: Correction::Complete,
             stretch: [T::one(); 3],
+            kernel: KernelShape::Radial,
         }
     }
 }
@@ -242,8 +247,9 @@ impl<T: Real, const D: usize> Operator<T, D> {
             }
             return Ok(op);
         }
-        let kernel = CubicBSpline::<T, D>::new(settings.smoothing_length);
-        let radius = settings.support_factor * settings.smoothing_length;
+        let kernel = Kernel::<T, D>::new(settings.kernel, settings.smoothing_length);
+        let kappa = settings.support_factor;
+        let radius = kernel.search_radius(kappa);
         let grid = CellList::new(source_positions, radius);
         type RowData<T, const D: usize> = (Vec<u32>, Vec<T>, Vec<SVector<T, D>>);
         let rows: Vec<Result<RowData<T, D>, OperatorError>> = target_positions
@@ -253,7 +259,10 @@ impl<T: Real, const D: usize> Operator<T, D> {
                 let mut nb = Vec::new();
                 grid.within(x, radius, &mut nb);
                 // A source exactly at the support edge has zero weight: drop it.
-                nb.retain(|&j| kernel.value((source_positions[j as usize] - x).norm()) > T::zero());
+                nb.retain(|&j| {
+                    let d = source_positions[j as usize] - x;
+                    kernel.within(&d, kappa) && kernel.value(&d) > T::zero()
+                });
                 let pos = || x.iter().map(|v| v.to_f64()).collect::<Vec<_>>();
                 if nb.is_empty() {
                     return Err(OperatorError::NoNeighbours {
@@ -264,11 +273,11 @@ impl<T: Real, const D: usize> Operator<T, D> {
                 }
                 let w: Vec<T> = nb
                     .iter()
-                    .map(|&j| kernel.value((source_positions[j as usize] - x).norm()))
+                    .map(|&j| kernel.value(&(source_positions[j as usize] - x)))
                     .collect();
                 let dw: Vec<SVector<T, D>> = nb
                     .iter()
-                    .map(|&j| kernel.gradient(x, &source_positions[j as usize]))
+                    .map(|&j| kernel.gradient(&(x - source_positions[j as usize])))
                     .collect();
                 let vol: Vec<T> = nb.iter().map(|&j| source_volumes[j as usize]).collect();
                 let shep: T = w.iter().zip(&vol).fold(T::zero(), |s, (w, v)| s + *w * *v);

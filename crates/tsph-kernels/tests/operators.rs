@@ -1,9 +1,10 @@
 //! Exactness of the corrected operators on uniform and jittered point sets,
-//! at every target, ends and corners included (property tests).
+//! at every target, ends and corners included (property tests), for both
+//! kernel shapes.
 
 use proptest::prelude::*;
 use tsph_kernels::nalgebra::SVector;
-use tsph_kernels::{Correction, Operator, OperatorSettings};
+use tsph_kernels::{Correction, KernelShape, Operator, OperatorSettings};
 
 /// A lattice of `n` points on [0, 1] (ends included) with each interior
 /// point moved by up to `jitter · Δx`, and trapezoid volumes.
@@ -38,7 +39,10 @@ fn check_exact<const D: usize>(
     a: f64,
     b: SVector<f64, D>,
 ) -> Result<(), TestCaseError> {
-    check_exact_stretched(src, vol, tgt, h, [1.0; 3], a, b)
+    for shape in [KernelShape::Radial, KernelShape::TensorProduct] {
+        check_exact_stretched(src, vol, tgt, h, [1.0; 3], shape, a, b)?;
+    }
+    Ok(())
 }
 
 fn check_exact_stretched<const D: usize>(
@@ -47,6 +51,7 @@ fn check_exact_stretched<const D: usize>(
     tgt: &[SVector<f64, D>],
     h: f64,
     stretch: [f64; 3],
+    kernel: KernelShape,
     a: f64,
     b: SVector<f64, D>,
 ) -> Result<(), TestCaseError> {
@@ -59,6 +64,7 @@ fn check_exact_stretched<const D: usize>(
             support_factor: 2.0,
             correction: Correction::Complete,
             stretch,
+            kernel,
         },
     )
     .map_err(|e| TestCaseError::fail(e.to_string()))?;
@@ -87,7 +93,7 @@ fn check_exact_stretched<const D: usize>(
         );
         prop_assert!(
             (gi[i] - b).norm() <= 1e-12 * scale,
-            "gradient of a linear field at target {i} {x:?}: {} vs {b}",
+            "gradient of a linear field at target {i} {x:?} ({kernel:?}): {} vs {b}",
             gi[i]
         );
         let _ = fi[i];
@@ -177,8 +183,10 @@ proptest! {
         let vvol = vec![dx * dy; virt.len()];
         let stretch = [aspect, 1.0, 1.0];
         let b = SVector::<f64, 2>::new(b0, b1);
-        check_exact_stretched(&real, &rvol, &virt, h_ratio * dy, stretch, 1.0, b)?;
-        check_exact_stretched(&virt, &vvol, &real, h_ratio * dy, stretch, 1.0, b)?;
+        for k in [KernelShape::Radial, KernelShape::TensorProduct] {
+            check_exact_stretched(&real, &rvol, &virt, h_ratio * dy, stretch, k, 1.0, b)?;
+            check_exact_stretched(&virt, &vvol, &real, h_ratio * dy, stretch, k, 1.0, b)?;
+        }
     }
 }
 
@@ -219,6 +227,7 @@ fn incomplete_correction_fails_at_the_bar_ends() {
         support_factor: 2.0,
         correction: c,
         stretch: [1.0; 3],
+        kernel: KernelShape::Radial,
     };
     let f: Vec<f64> = real.iter().map(|x| 2.0 + 3.0 * x[0]).collect();
     let mut g = vec![SVector::<f64, 1>::zeros(); virt.len()];
@@ -252,6 +261,7 @@ fn isolated_target_is_an_error_not_a_panic() {
             support_factor: 2.0,
             correction: Correction::Complete,
             stretch: [1.0; 3],
+            kernel: KernelShape::Radial,
         },
     )
     .unwrap_err();

@@ -339,6 +339,7 @@ impl BarProblem {
                 support_factor: 2.0,
                 correction: Correction::Complete,
                 stretch: [1.0; 3],
+                kernel: tsph_core::tsph_kernels::KernelShape::Radial,
             },
         )
         .expect("a uniform 1D lattice always has a regular operator");
