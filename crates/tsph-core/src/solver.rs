@@ -1064,19 +1064,25 @@ impl<T: Real, const D: usize> Solver<T, D> {
         // A particle on a mirrored side is its own image: in the extended
         // (mirrored) set it stands for itself and its image, so its
         // operator volume is doubled per mirrored side it lies on. This keeps
-        // the extended lattice uniform across the side.
+        // the extended lattice uniform across the side. The same holds for
+        // an image that lies on the plane of another mirrored side (the
+        // image across x of a particle on the y side): without it the
+        // extended volumes are not separable at a corner of two mirrored
+        // sides, and a field uniform along the x side is no longer uniform
+        // in the rows next to the y side (measured on the confined column:
+        // σyy varied by 5e-3 across the base row after one step).
         let ext = |set: &crate::geometry::ParticleSet<T, D>, g: &Ghosts<T, D>| {
             let mut p = set.positions.clone();
             p.extend_from_slice(&g.positions);
             let mut v = set.volumes.clone();
-            for (x, vol) in set.positions.iter().zip(v.iter_mut()) {
+            v.extend_from_slice(&g.volumes);
+            for (x, vol) in p.iter().zip(v.iter_mut()) {
                 for m in &mirror_sides {
                     if (x[m.axis] - m.at).abs() <= tol {
                         *vol *= T::of(2.0);
                     }
                 }
             }
-            v.extend_from_slice(&g.volumes);
             (p, v)
         };
         let (rp, rv) = ext(&particles.real, &ghost_real);
