@@ -113,11 +113,21 @@ fn a_field_uniform_along_two_symmetry_planes_stays_uniform_at_the_corners() {
     for kernel in [KernelShape::Radial, KernelShape::TensorProduct] {
         for (name, base) in [("symmetry", sym()), ("no-slip", wall())] {
             let (ds, dv, vx) = spread(column::<2>(base.clone(), kernel));
-            eprintln!("2D {kernel:?}, {name} base: row spread σyy {ds:.1e}, v_y {dv:.1e}, |v_x| {vx:.1e}");
-            assert!(ds < 1e-12 && dv < 1e-12 && vx < 1e-12, "2D {kernel:?} {name}");
+            eprintln!(
+                "2D {kernel:?}, {name} base: row spread σyy {ds:.1e}, v_y {dv:.1e}, |v_x| {vx:.1e}"
+            );
+            assert!(
+                ds < 1e-12 && dv < 1e-12 && vx < 1e-12,
+                "2D {kernel:?} {name}"
+            );
             let (ds, dv, vx) = spread(column::<3>(base, kernel));
-            eprintln!("3D {kernel:?}, {name} base: row spread σyy {ds:.1e}, v_y {dv:.1e}, |v_x,z| {vx:.1e}");
-            assert!(ds < 1e-12 && dv < 1e-12 && vx < 1e-12, "3D {kernel:?} {name}");
+            eprintln!(
+                "3D {kernel:?}, {name} base: row spread σyy {ds:.1e}, v_y {dv:.1e}, |v_x,z| {vx:.1e}"
+            );
+            assert!(
+                ds < 1e-12 && dv < 1e-12 && vx < 1e-12,
+                "3D {kernel:?} {name}"
+            );
         }
     }
 }

@@ -366,10 +366,12 @@ fn the_cantilever_set_has_no_growing_mode() {
 /// hourglass control, whose displacement is then part of the step matrix.
 /// With parity images the same set has a growing mode once the control's
 /// displacement is counted (measured at 21 × 3: 1 + 2.6e-6 per step with
-/// the midpoint update, 1 + 8e-7 with the trapezoid one).
+/// the midpoint update, 1 + 8e-7 with the trapezoid one). 41 × 5 grew by
+/// 1.0001 per step until the images lying on the clamp's plane got their
+/// doubled volume (`mirror_corners.rs`); it is the study's second level.
 #[test]
 fn the_cantilever_scene_closure_has_no_growing_mode() {
-    for counts in [[21, 3], [21, 5]] {
+    for counts in [[21, 3], [21, 5], [41, 5]] {
         let mut setup = cantilever_set(counts);
         setup.settings.free_face_image = tsph_core::FreeFaceImage::Linear;
         setup.settings.displacement_update = tsph_core::DisplacementUpdate::Midpoint;

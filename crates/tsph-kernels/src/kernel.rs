@@ -168,9 +168,9 @@ impl<T: Real, const D: usize> Kernel<T, D> {
     pub fn value(&self, d: &SVector<T, D>) -> T {
         match self.shape {
             KernelShape::Radial => self.radial.value(d.norm()),
-            KernelShape::TensorProduct => d
-                .iter()
-                .fold(T::one(), |p, c| p * self.axis.value(c.abs())),
+            KernelShape::TensorProduct => {
+                d.iter().fold(T::one(), |p, c| p * self.axis.value(c.abs()))
+            }
         }
     }
 

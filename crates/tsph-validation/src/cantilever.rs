@@ -33,6 +33,39 @@ pub struct Level {
     pub rows: usize,
 }
 
+impl Level {
+    /// The paper's lattice refined uniformly to `rows` rows: the cell keeps
+    /// the paper's shape (0.05 m by 0.01 m at 3 × 21), so the columns are
+    /// `10 (rows − 1) + 1` (3 → 21, 5 → 41, 9 → 81, 17 → 161).
+    pub fn uniform(rows: usize) -> Self {
+        Self {
+            columns: 10 * rows.saturating_sub(1) + 1,
+            rows,
+        }
+    }
+
+    /// Parses `R` (uniform refinement, [`Level::uniform`]) or `RxC` (rows
+    /// by columns, e.g. `9x21`). Rows ≥ 2 and columns ≥ 2.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        let num = |t: &str| {
+            t.trim()
+                .parse::<usize>()
+                .map_err(|e| format!("`{s}`: {e} (expected R or RxC, e.g. 9 or 9x21)"))
+        };
+        let lv = match s.split_once(['x', 'X', '×']) {
+            Some((r, c)) => Self {
+                rows: num(r)?,
+                columns: num(c)?,
+            },
+            None => Self::uniform(num(s)?),
+        };
+        if lv.rows < 2 || lv.columns < 2 {
+            return Err(format!("`{s}`: rows and columns must be at least 2"));
+        }
+        Ok(lv)
+    }
+}
+
 /// One row of the study table.
 #[derive(Clone, Debug, Serialize)]
 pub struct StudyRow {
@@ -60,14 +93,22 @@ pub struct StudyRow {
 
 /// Runs `scene` at each level (overriding `geometry.lattice.real_counts`,
 /// and `time.end` when `end` is given, s) and returns the table.
-pub fn study(scene: &Path, levels: &[Level], end: Option<f64>) -> anyhow::Result<Vec<StudyRow>> {
+/// `overrides` (`PATH=VALUE`, as `tsph run --set`) apply to every level
+/// before the level's lattice, which they cannot change.
+pub fn study(
+    scene: &Path,
+    levels: &[Level],
+    end: Option<f64>,
+    overrides: &[String],
+) -> anyhow::Result<Vec<StudyRow>> {
     let reference = timoshenko_deflection();
     let mut rows = Vec::new();
     for lv in levels {
-        let mut ov = vec![format!(
+        let mut ov = overrides.to_vec();
+        ov.push(format!(
             "geometry.lattice.real_counts=[{},{}]",
             lv.columns, lv.rows
-        )];
+        ));
         if let Some(e) = end {
             ov.push(format!("time.end={e}"));
         }
@@ -135,5 +176,23 @@ mod tests {
     #[test]
     fn timoshenko_value() {
         assert!((super::timoshenko_deflection() + 0.050012).abs() < 1e-9);
+    }
+
+    use super::Level;
+
+    #[test]
+    fn levels_refine_the_paper_lattice_uniformly_or_as_given() {
+        let l = |r, c| Level {
+            rows: r,
+            columns: c,
+        };
+        assert_eq!(Level::parse("3"), Ok(l(3, 21)));
+        assert_eq!(Level::parse("17"), Ok(l(17, 161)));
+        assert_eq!(Level::parse("9x21"), Ok(l(9, 21)));
+        assert_eq!(Level::parse(" 5 × 41 "), Ok(l(5, 41)));
+        for bad in ["", "x", "1", "3x1", "nine", "3x", "-3"] {
+            let e = Level::parse(bad).expect_err(bad);
+            assert!(e.contains(bad.trim()) || bad.is_empty(), "{e}");
+        }
     }
 }

@@ -189,3 +189,62 @@ fn the_end_traction_delivers_the_requested_force() {
         assert!(r[0].abs() < 1e-9 * 800.0, "{rows} rows: {}", r[0]);
     }
 }
+
+/// The undamped cantilever at the paper's 3 × 21 under a suddenly applied
+/// end load, for 20 periods (3.1 s, 1.24 M steps): the oscillation must
+/// neither grow nor drift. The run is cut into windows of two
+/// Euler–Bernoulli periods (each holds at least one whole period of the
+/// beam, whose period is 0.165 s at 3 rows); the deepest tip deflection
+/// and the largest stored energy (kinetic + elastic + hourglass) of the
+/// last window are compared with the first. Measured: the deepest tip
+/// 0.03 % apart, the energy 0.6 % lower (the scheme's own slow
+/// dissipation). A mode growing by 1 + 1e-7 per step would gain 13 % in
+/// amplitude over the run, the parity images' 1 + 2.6e-6 a factor 1e1400;
+/// a creeping mean (the slow hourglass mechanism) shifts the deepest
+/// deflection.
+#[test]
+fn the_undamped_cantilever_stays_bounded_for_twenty_periods() {
+    let path = scene("cantilever.json");
+    let sc = tsph_io::load(
+        &path,
+        &[
+            "discretisation.mass_damping=0".into(),
+            "time.stop_at_rest=null".into(),
+        ],
+    )
+    .expect("scene");
+    let built = tsph_io::build::<f64, 2>(&sc, &path).expect("builds");
+    let mut s = Solver::new(built.setup).expect("solver");
+    let tip = s
+        .particles()
+        .real
+        .positions
+        .iter()
+        .position(|p| (p[0] - 1.0).abs() < 1e-9 && p[1].abs() < 1e-9)
+        .expect("a particle at (L, 0)");
+    let window = 2.0 * 0.15476;
+    let windows = 10;
+    // per window: deepest tip deflection, largest stored energy
+    let mut ext = vec![(0.0f64, 0.0f64); windows];
+    for _ in 0..s.steps_to(window * windows as f64) {
+        s.step().expect("stays stable");
+        let k = ((s.time() / window) as usize).min(windows - 1);
+        let e = s.energy();
+        ext[k].0 = ext[k].0.min(s.state().displacement[tip][1]);
+        ext[k].1 = ext[k].1.max(e.kinetic + e.elastic + e.hourglass);
+    }
+    eprintln!("per window of two periods (deepest tip m, largest K+E+H J): {ext:.5?}");
+    let (first, last) = (ext[0], ext[windows - 1]);
+    assert!(
+        (last.0 / first.0 - 1.0).abs() < 0.01,
+        "deepest tip deflection {} -> {}",
+        first.0,
+        last.0
+    );
+    assert!(
+        (last.1 / first.1 - 1.0).abs() < 0.02,
+        "largest stored energy {} -> {}",
+        first.1,
+        last.1
+    );
+}

@@ -34,7 +34,7 @@ fn cantilever_convergence_table() {
         },
     ];
     // to 0.3 s: the approach to rest, pinned (the full run is the study's)
-    let table = study(&scene("cantilever.json"), &levels, Some(0.3)).expect("runs");
+    let table = study(&scene("cantilever.json"), &levels, Some(0.3), &[]).expect("runs");
     let lines: Vec<String> = table
         .iter()
         .map(|r| {

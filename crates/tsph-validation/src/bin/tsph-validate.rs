@@ -9,8 +9,11 @@
 //!   (default 50,200);
 //! * `cantilever`: Fig. 3, the tip deflection against the number of real
 //!   particles with the analytic line, and `cantilever.csv` /
-//!   `cantilever.json` with one row per level (default rows 3,5,9 across
-//!   the depth at 21 columns);
+//!   `cantilever.json` with one row per level. A level is `R` (the paper's
+//!   3 × 21 refined uniformly to R rows: 3 × 21, 5 × 41, 9 × 81, 17 × 161)
+//!   or `RxC` (R rows by C columns); default `3,5,9`. `--set PATH=VALUE`
+//!   (repeatable) overrides a value of the cantilever scene at every level,
+//!   e.g. `--set discretisation.kernel=tensor_product`;
 //! * `shear-band`: Fig. 5, the equivalent viscoplastic strain on the
 //!   reference and on the deformed configuration, with the band statistics
 //!   and the energy account;
@@ -35,7 +38,7 @@ fn main() {
     }
 }
 
-const USAGE: &str = "usage: tsph-validate bar|baselines|cantilever|shear-band|all --out DIR [--levels N,N,...] [--quick]";
+const USAGE: &str = "usage: tsph-validate bar|baselines|cantilever|shear-band|all --out DIR [--levels N,N,...] [--quick] [--set PATH=VALUE]... (cantilever levels: R or RxC, e.g. 3,5,9 or 9x21,17x21; --set: the cantilever scene)";
 
 fn run() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -46,37 +49,63 @@ fn run() -> anyhow::Result<()> {
             .and_then(|k| args.get(k + 1))
     };
     let out = PathBuf::from(value("--out").ok_or_else(|| anyhow::anyhow!("{USAGE}"))?);
-    let levels: Option<Vec<usize>> = value("--levels")
-        .map(|s| s.split(',').map(|x| x.trim().parse()).collect())
-        .transpose()
-        .map_err(|e| anyhow::anyhow!("--levels: {e} ({USAGE})"))?;
+    let levels_arg = value("--levels");
+    let levels = || -> anyhow::Result<Option<Vec<usize>>> {
+        levels_arg
+            .map(|s| s.split(',').map(|x| x.trim().parse()).collect())
+            .transpose()
+            .map_err(|e| anyhow::anyhow!("--levels: {e} ({USAGE})"))
+    };
+    let cantilever_levels = || -> anyhow::Result<Vec<Level>> {
+        levels_arg
+            .map(|s| {
+                s.split(',')
+                    .map(Level::parse)
+                    .collect::<Result<Vec<_>, _>>()
+            })
+            .transpose()
+            .map_err(|e| anyhow::anyhow!("--levels: {e} ({USAGE})"))
+            .map(|l| l.unwrap_or_else(|| [3, 5, 9].map(Level::uniform).to_vec()))
+    };
     let quick = args.iter().any(|a| a == "--quick");
+    let sets: Vec<String> = args
+        .windows(2)
+        .filter(|w| w[0] == "--set")
+        .map(|w| w[1].clone())
+        .collect();
     std::fs::create_dir_all(&out)?;
     let mut report = String::from("# tsph validation\n\n");
     match cmd {
         "bar" => bar(
             &out,
-            &levels.unwrap_or(vec![50, 100, 200, 400]),
+            &levels()?.unwrap_or(vec![50, 100, 200, 400]),
             &mut report,
         )?,
-        "baselines" => baselines(&out, &levels.unwrap_or(vec![50, 200]), &mut report)?,
+        "baselines" => baselines(&out, &levels()?.unwrap_or(vec![50, 200]), &mut report)?,
         "cantilever" => cantilever(
             &out,
-            &levels.unwrap_or(vec![3, 5, 9]),
+            &cantilever_levels()?,
             quick.then_some(0.2),
+            &sets,
             &mut report,
         )?,
         "shear-band" => shear_band(&out, quick, &mut report)?,
         "all" if quick => {
             bar(&out, &[50, 100], &mut report)?;
             baselines(&out, &[50], &mut report)?;
-            cantilever(&out, &[3], Some(0.2), &mut report)?;
+            cantilever(&out, &[Level::uniform(3)], Some(0.2), &sets, &mut report)?;
             shear_band(&out, true, &mut report)?;
         }
         "all" => {
             bar(&out, &[50, 100, 200, 400], &mut report)?;
             baselines(&out, &[50, 200], &mut report)?;
-            cantilever(&out, &[3, 5, 9], None, &mut report)?;
+            cantilever(
+                &out,
+                &[3, 5, 9].map(Level::uniform),
+                None,
+                &sets,
+                &mut report,
+            )?;
             shear_band(&out, false, &mut report)?;
         }
         _ => anyhow::bail!("{USAGE}"),
@@ -292,18 +321,12 @@ fn baselines(out: &Path, levels: &[usize], report: &mut String) -> anyhow::Resul
 
 fn cantilever(
     out: &Path,
-    rows: &[usize],
+    levels: &[Level],
     end: Option<f64>,
+    sets: &[String],
     report: &mut String,
 ) -> anyhow::Result<()> {
-    let levels: Vec<Level> = rows
-        .iter()
-        .map(|&r| Level {
-            columns: 21,
-            rows: r,
-        })
-        .collect();
-    let table = study(&scene("cantilever.json"), &levels, end)?;
+    let table = study(&scene("cantilever.json"), levels, end, sets)?;
     let reference = tsph_validation::cantilever::timoshenko_deflection();
     writeln!(
         report,
@@ -313,6 +336,9 @@ fn cantilever(
         report,
         "Tip deflection at (L, 0) when the run stops (`at_rest`: the scene's `time.stop_at_rest` criterion was met; `end`: its end time, still approaching rest under the mass damping), against Timoshenko, {reference:.6} m (Euler–Bernoulli 0.05 m plus shear 1.2e-5 m). Positive error: too soft, negative: too stiff. What limits the coarse levels: ARCHITECTURE.md, \"Zero-energy modes and the cantilever\".\n"
     )?;
+    if !sets.is_empty() {
+        writeln!(report, "Scene overrides: `{}`.\n", sets.join("`, `"))?;
+    }
     writeln!(
         report,
         "| real particles | virtual particles | rows × columns | tip deflection (m) | relative error | status | wall time (s) |"
@@ -332,18 +358,27 @@ fn cantilever(
             r.wall_time_s
         )?;
     }
-    // observed order between successive levels, in the row spacing
+    // observed order between successive levels, in the row spacing (the
+    // column spacing too when the refinement is uniform)
     for w in table.windows(2) {
         let (a, b) = (&w[0], &w[1]);
         let ratio = (a.rows - 1) as f64 / (b.rows - 1) as f64;
         let p = (a.relative_error.abs() / b.relative_error.abs()).ln() / (1.0 / ratio).ln();
+        let same_sign = a.relative_error.signum() == b.relative_error.signum();
         writeln!(
             report,
-            "\nObserved order {} → {} rows: {p:.2} (|error| {:.4} → {:.4}).",
+            "\nObserved order {} × {} → {} × {}: {p:.2} (error {:+.4} → {:+.4}{}).",
             a.rows,
+            a.columns,
             b.rows,
-            a.relative_error.abs(),
-            b.relative_error.abs()
+            b.columns,
+            a.relative_error,
+            b.relative_error,
+            if same_sign {
+                ""
+            } else {
+                ", crossing zero: no order"
+            }
         )?;
     }
     tsph_validation::cantilever::write_tables(out, &table)?;
