@@ -248,3 +248,73 @@ fn the_undamped_cantilever_stays_bounded_for_twenty_periods() {
         last.1
     );
 }
+
+/// `(y, r_x / s)` by row at mid-length: the discrete momentum residual of
+/// the exact Timoshenko stress field, `r = ∇̃·(Ĩ σ)` after one step from
+/// rest (`r_x = ρ v_x / Δt`), over the size of each of its two terms at
+/// the face, `s = P c / I`.
+fn timoshenko_residual(rows: usize) -> Vec<(f64, f64)> {
+    let path = scene("cantilever.json");
+    let sc = tsph_io::load(
+        &path,
+        &[
+            format!("geometry.lattice.real_counts=[21,{rows}]"),
+            "discretisation.mass_damping=0".into(),
+        ],
+    )
+    .expect("scene");
+    let built = tsph_io::build::<f64, 2>(&sc, &path).expect("builds");
+    let mut s = Solver::new(built.setup).expect("solver");
+    let (p, l, c) = (800.0, 1.0, 0.01);
+    let i = 2.0 * c * c * c / 3.0;
+    let x = s.particles().real.positions.clone();
+    let mut st = State::zeros(x.len());
+    for (k, q) in x.iter().enumerate() {
+        st.stress[k][0] = p * (l - q[0]) * q[1] / i;
+        // tensor shear σxy, Voigt slot 5 (xy)
+        st.stress[k][5] = -p * (c * c - q[1] * q[1]) / (2.0 * i);
+    }
+    s.set_state(st);
+    let dt = s.dt();
+    s.step().expect("one step");
+    let scale = p * c / i;
+    let mut out: Vec<(f64, f64)> = x
+        .iter()
+        .enumerate()
+        .filter(|(_, q)| (q[0] - 0.5).abs() < 1e-9 && q[1] > -1e-9)
+        .map(|(k, q)| (q[1], 2000.0 * s.state().velocity[k][0] / dt / scale))
+        .collect();
+    out.sort_by(|a, b| a.0.total_cmp(&b.0));
+    out
+}
+
+/// What limits the coarse levels: the exact Timoshenko stress is not a
+/// discrete equilibrium at the rows next to the faces. Its shear is a
+/// parabola through the depth, zero on the faces, and the images continue
+/// it odd about that zero (linear and parity images alike), which is exact
+/// for a linear field only; the bending stress is linear and continues
+/// exactly. So the rows beyond the images' reach are in equilibrium to
+/// round-off and the rows next to a face are not. Measured r_x/s at the
+/// face row: −0.64 / −0.32 / −0.16 at 3 / 5 / 9 rows (first order in Δy),
+/// one row in −0.036 / −0.018 at 5 / 9 rows. At 3 rows the face rows are
+/// half the section and miss two thirds of their shear gradient: this,
+/// not the columns (3 × 11 / 3 × 21 / 3 × 41: +11.0 / +12.4 / +12.4 %)
+/// nor the hourglass control, is what keeps the paper's lattice at +12 %.
+/// A continuation exact for the parabola needs images extrapolated from
+/// two particles of the column (coefficients up to −9 for the virtual
+/// set), which this version does not attempt.
+#[test]
+fn the_timoshenko_stress_is_in_discrete_equilibrium_except_next_to_the_faces() {
+    for rows in [3, 5, 9] {
+        let r = timoshenko_residual(rows);
+        eprintln!(
+            "{rows} rows: momentum residual of the Timoshenko field by row (y, r_x / (P c/I)): {r:.4?}"
+        );
+        let dy = 0.02 / (rows - 1) as f64;
+        for &(y, ratio) in &r {
+            if 0.01 - y > 2.0 * dy + 1e-12 {
+                assert!(ratio.abs() < 1e-9, "{rows} rows, y = {y}: {ratio}");
+            }
+        }
+    }
+}
