@@ -51,6 +51,16 @@ fn bending_rates(rows: usize, image: &str) -> Vec<(f64, f64)> {
     out
 }
 
+/// The real particle at the tip probe's position, (L, 0).
+fn tip_index(s: &Solver<f64, 2>) -> usize {
+    s.particles()
+        .real
+        .positions
+        .iter()
+        .position(|p| (p[0] - 1.0).abs() < 1e-9 && p[1].abs() < 1e-9)
+        .expect("a particle at (L, 0)")
+}
+
 #[test]
 fn the_free_face_mirror_underestimates_bending_at_the_face_rows() {
     let mut last = 0.0;
@@ -98,13 +108,7 @@ fn the_work_of_the_end_load_at_rest_is_force_times_deflection() {
     let built = tsph_io::build::<f64, 2>(&sc, &path).expect("builds");
     let (ratio, after) = built.stop_at_rest.expect("the scene stops at rest");
     let mut s = Solver::new(built.setup).expect("solver");
-    let tip = s
-        .particles()
-        .real
-        .positions
-        .iter()
-        .position(|p| (p[0] - 1.0).abs() < 1e-9 && p[1].abs() < 1e-9)
-        .expect("a particle at (L, 0)");
+    let tip = tip_index(&s);
     let mut rested = false;
     for _ in 0..s.steps_to(1.0) {
         s.step().expect("stable");
@@ -215,13 +219,7 @@ fn the_undamped_cantilever_stays_bounded_for_twenty_periods() {
     .expect("scene");
     let built = tsph_io::build::<f64, 2>(&sc, &path).expect("builds");
     let mut s = Solver::new(built.setup).expect("solver");
-    let tip = s
-        .particles()
-        .real
-        .positions
-        .iter()
-        .position(|p| (p[0] - 1.0).abs() < 1e-9 && p[1].abs() < 1e-9)
-        .expect("a particle at (L, 0)");
+    let tip = tip_index(&s);
     let window = 2.0 * 0.15476;
     let windows = 10;
     // per window: deepest tip deflection, largest stored energy
