@@ -1069,8 +1069,8 @@ impl<T: Real, const D: usize> Solver<T, D> {
         // image across x of a particle on the y side): without it the
         // extended volumes are not separable at a corner of two mirrored
         // sides, and a field uniform along the x side is no longer uniform
-        // in the rows next to the y side (measured on the confined column:
-        // σyy varied by 5e-3 across the base row after one step).
+        // in the rows next to the y side (measured: σyy varied by 3.5e-3
+        // across the base row after one step; tests/mirror_corners.rs).
         let ext = |set: &crate::geometry::ParticleSet<T, D>, g: &Ghosts<T, D>| {
             let mut p = set.positions.clone();
             p.extend_from_slice(&g.positions);

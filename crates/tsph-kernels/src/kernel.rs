@@ -181,15 +181,9 @@ impl<T: Real, const D: usize> Kernel<T, D> {
             KernelShape::Radial => self.radial.gradient(d, &SVector::zeros()),
             KernelShape::TensorProduct => {
                 let w: SVector<T, D> = d.map(|c| self.axis.value(c.abs()));
+                // W₁'(0) = 0, so the sign at c = 0 does not matter
                 SVector::from_fn(|k, _| {
-                    let c = d[k];
-                    let dk = if c > T::zero() {
-                        self.axis.derivative(c)
-                    } else if c < T::zero() {
-                        -self.axis.derivative(-c)
-                    } else {
-                        T::zero()
-                    };
+                    let dk = self.axis.derivative(d[k].abs()) * d[k].signum();
                     (0..D).filter(|&e| e != k).fold(dk, |p, e| p * w[e])
                 })
             }
