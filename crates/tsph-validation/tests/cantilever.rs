@@ -299,8 +299,8 @@ fn timoshenko_residual(rows: usize) -> Vec<(f64, f64)> {
 /// not the columns (3 × 11 / 3 × 21 / 3 × 41: +11.0 / +12.4 / +12.4 %)
 /// nor the hourglass control, is what keeps the paper's lattice at +12 %.
 /// A continuation exact for the parabola needs images extrapolated from
-/// two particles of the column (coefficients up to −9 for the virtual
-/// set), which this version does not attempt.
+/// two particles of the column; the quadratic one tried grows (1.00035 per
+/// step at 3 × 21, ARCHITECTURE.md).
 #[test]
 fn the_timoshenko_stress_is_in_discrete_equilibrium_except_next_to_the_faces() {
     for rows in [3, 5, 9] {
