@@ -128,11 +128,10 @@ pub enum FreeFaceImage {
     /// on lattice columns normal to the face (generated lattices). Not the
     /// default: its stability depends on the set (measured, spectral
     /// radius with the hourglass control's displacement in the state): the
-    /// cantilever's sets 21 × 3, 21 × 5 and 21 × 9 have none above 1 (to
-    /// 2e-9), but 41 × 5 grows by 1.0001 per step and a 7 × 7 block free on
-    /// all four sides by 1.0016 per step; continuing only the beam's long
-    /// faces does not cure it (21 × 5: 1.000013). Use it for beams, checked
-    /// with the `scene_spectral_radius` example.
+    /// cantilever's sets from 21 × 3 to 81 × 5 and 41 × 9 have none above 1
+    /// (to 2e-9), but a 7 × 7 block free on all four sides grows by 1.0016
+    /// per step. Use it for beams, checked with the `scene_spectral_radius`
+    /// example.
     Linear,
 }
 
