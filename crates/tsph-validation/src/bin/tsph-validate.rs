@@ -362,7 +362,13 @@ fn cantilever(
     // column spacing too when the refinement is uniform)
     for w in table.windows(2) {
         let (a, b) = (&w[0], &w[1]);
-        let ratio = (a.rows - 1) as f64 / (b.rows - 1) as f64;
+        // the spacing ratio of the refined axis (rows, or the columns when
+        // only they changed)
+        let ratio = if a.rows != b.rows {
+            (a.rows - 1) as f64 / (b.rows - 1) as f64
+        } else {
+            (a.columns - 1) as f64 / (b.columns - 1) as f64
+        };
         let p = (a.relative_error.abs() / b.relative_error.abs()).ln() / (1.0 / ratio).ln();
         let same_sign = a.relative_error.signum() == b.relative_error.signum();
         writeln!(
