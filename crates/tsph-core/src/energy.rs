@@ -1,4 +1,12 @@
-//! The energy account of a run.
+//! The energy account of a run: the account itself, the ledger that books
+//! each step into it, and the sums it is made of.
+
+use crate::geometry::Face;
+use crate::numerics::{det_sum, stress_dot};
+use crate::state::State;
+use tsph_kernels::Real;
+use tsph_kernels::nalgebra::SVector;
+use tsph_materials::{Material, Sym3};
 
 /// Energies of the real particles and works accumulated since the start
 /// (J per unit section in 1D, per unit thickness in 2D, J in 3D).
@@ -67,5 +75,186 @@ impl EnergyAccount {
         } else {
             0.0
         }
+    }
+}
+
+/// The energy account and what it needs between steps: the last face power
+/// (the external work is integrated by the trapezoid rule in time), the
+/// largest `|external work|` so far (the scale of the energy growth check,
+/// so that a load whose work swings back through zero, an undamped
+/// oscillation, does not read as growth) and, under the midpoint
+/// displacement update, the work measured on the real velocities as under
+/// the trapezoid one, kept for the growth check only.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct EnergyLedger {
+    /// The account.
+    pub account: EnergyAccount,
+    last_power: f64,
+    peak_work: f64,
+    guard_work: f64,
+    peak_guard: f64,
+}
+
+/// The energy terms of one step, as the stages measured them.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepEnergy {
+    /// Kinetic energy at `t^{n+1}` (J).
+    pub kinetic: f64,
+    /// Elastic energy at `t^{n+1}` (J).
+    pub elastic: f64,
+    /// Hourglass energy at `t^{n+1}`, when the control is on (J).
+    pub hourglass: Option<f64>,
+    /// Energy removed by the viscoplastic source in the step (J).
+    pub dissipated: f64,
+    /// Energy removed by damping in the step (J).
+    pub damped: f64,
+    /// `∮ (σ·n)·v dA` at `t^{n+1}` on the faces without a prescribed
+    /// traction (W).
+    pub power: f64,
+    /// The traction force's and the loads' work on the real velocities in
+    /// the step (J).
+    pub load_work: f64,
+    /// Under the midpoint update: every face's and load's work on the
+    /// displacement increments (J), which the account books instead.
+    pub displacement_work: Option<f64>,
+    /// `Δt` (s).
+    pub dt: f64,
+}
+
+impl EnergyLedger {
+    /// A ledger that starts from the energies `kinetic`, `elastic` and
+    /// `hourglass` (J) with face power `power` (W).
+    pub fn start(kinetic: f64, elastic: f64, hourglass: f64, power: f64) -> Self {
+        Self {
+            account: EnergyAccount {
+                kinetic,
+                elastic,
+                hourglass,
+                initial: kinetic + elastic + hourglass,
+                ..Default::default()
+            },
+            last_power: power,
+            ..Default::default()
+        }
+    }
+
+    /// Books one step.
+    pub fn close_step(&mut self, s: StepEnergy) {
+        let a = &mut self.account;
+        a.kinetic = s.kinetic;
+        a.elastic = s.elastic;
+        a.dissipated += s.dissipated;
+        if let Some(h) = s.hourglass {
+            a.hourglass = h;
+        }
+        let real_work = 0.5 * (self.last_power + s.power) * s.dt + s.load_work;
+        match s.displacement_work {
+            Some(w) => {
+                a.external_work += w;
+                self.guard_work += real_work;
+                self.peak_guard = self.peak_guard.max(self.guard_work.abs());
+            }
+            None => a.external_work += real_work,
+        }
+        a.damped += s.damped;
+        self.last_power = s.power;
+        self.peak_work = self.peak_work.max(a.external_work.abs());
+    }
+
+    /// The energy that entered the body, the scale of the growth check:
+    /// the initial energy plus the largest `|external work|` so far (under
+    /// the midpoint update the work on Δu lags the real velocities in the
+    /// first steps of a sudden load; the larger of the two measures is
+    /// taken).
+    pub fn supplied(&self) -> f64 {
+        self.account.initial + self.peak_work.max(self.peak_guard)
+    }
+}
+
+/// `Σ ½ ρ Ω |v|²` and `Σ Ω ½ σ : C⁻¹ : σ` (J per unit section / thickness),
+/// independent of the thread count.
+pub fn kinetic_elastic<T: Real, const D: usize>(
+    material: &Material<T>,
+    volumes: &[T],
+    state: &State<T, D>,
+) -> (f64, f64) {
+    let rho = material.density;
+    let el = &material.elastic;
+    let k = det_sum(volumes.len(), |i| {
+        (T::of(0.5) * rho * volumes[i] * state.velocity[i].norm_squared()).to_f64()
+    });
+    let e = det_sum(volumes.len(), |i| {
+        (volumes[i] * el.energy_density(&state.stress[i])).to_f64()
+    });
+    (k, e)
+}
+
+/// `Σ_faces Σ_p m_p ((σa_p + σb_p)/2 · n)·w_p`: the faces' power on the
+/// motion `w` (per particle), with the stress the mean of two levels; the
+/// faces listed in `traction_faces` are skipped unless `with_tractions`.
+pub fn face_flux<T: Real, const D: usize>(
+    faces: &[Face<T, D>],
+    traction_faces: &[usize],
+    sa: &[Sym3<T>],
+    sb: &[Sym3<T>],
+    w: &[SVector<T, D>],
+    with_tractions: bool,
+) -> f64 {
+    let mut p = 0.0;
+    for (k, f) in faces.iter().enumerate() {
+        if !with_tractions && traction_faces.contains(&k) {
+            continue;
+        }
+        for (&i, &m) in f.particles.iter().zip(&f.measures) {
+            let t = stress_dot(&((sa[i] + sb[i]) * T::of(0.5)), &f.normal);
+            p += (m * t.dot(&w[i])).to_f64();
+        }
+    }
+    p
+}
+
+/// The sum of a per-particle energy (J), independent of the thread count.
+pub fn total<T: Real>(per_particle: &[T]) -> f64 {
+    det_sum(per_particle.len(), |i| per_particle[i].to_f64())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_ledger_integrates_the_face_power_by_the_trapezoid_rule() {
+        let mut l = EnergyLedger::start(1.0, 2.0, 0.0, 10.0);
+        assert_eq!(l.account.initial, 3.0);
+        l.close_step(StepEnergy {
+            kinetic: 4.0,
+            elastic: 5.0,
+            power: 20.0,
+            load_work: 1.0,
+            dt: 0.1,
+            dissipated: 0.5,
+            damped: 0.25,
+            ..Default::default()
+        });
+        assert!((l.account.external_work - 2.5).abs() < 1e-15);
+        assert_eq!(l.account.dissipated, 0.5);
+        assert_eq!(l.account.damped, 0.25);
+        assert!((l.supplied() - 5.5).abs() < 1e-15);
+        // the residual is what the other terms leave
+        assert!((l.account.residual() - (3.0 + 2.5 - 4.0 - 5.0 - 0.5 - 0.25)).abs() < 1e-15);
+    }
+
+    #[test]
+    fn under_the_midpoint_update_the_work_on_the_displacement_is_booked() {
+        let mut l = EnergyLedger::start(0.0, 0.0, 0.0, 0.0);
+        l.close_step(StepEnergy {
+            power: 10.0,
+            dt: 1.0,
+            displacement_work: Some(2.0),
+            ..Default::default()
+        });
+        assert_eq!(l.account.external_work, 2.0);
+        // the growth check takes the larger of the two works
+        assert_eq!(l.supplied(), 5.0);
     }
 }

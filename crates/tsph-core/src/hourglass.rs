@@ -320,7 +320,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         let q = Self::Q;
         self.fit(u);
         let this = &*self;
-        crate::solver::det_sum(u.len(), |i| {
+        crate::numerics::det_sum(u.len(), |i| {
             let mut e = T::zero();
             for k in this.offsets[i]..this.offsets[i + 1] {
                 let j = this.neighbours[k] as usize;

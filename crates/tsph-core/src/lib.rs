@@ -6,10 +6,14 @@
 //!
 //! * [`Particles`]: the real and virtual particle sets (a lattice with
 //!   virtual particles at the cell centres) and the boundary faces;
-//! * [`BoundaryGroup`], [`Condition`], [`TimeFunction`]: conditions imposed
-//!   on the real particles;
-//! * [`Solver`]: the two operators (built once), the two-step update
-//!   (eqs. 21–24), the energy account and the stability check;
+//! * [`Settings`]: the numerical options, with every range and coupling in
+//!   [`Settings::validate`] and the time step in [`TimeStep`];
+//! * [`BoundaryGroup`], [`Condition`], [`TimeFunction`]: conditions on the
+//!   real particles, compiled once into a [`BoundaryPlan`] (constraints,
+//!   mirror images and their offsets);
+//! * [`scheme`]: the stages of one step (eqs. 21–24), each on its own;
+//! * [`Solver`]: the setup compiled once and the step that calls the
+//!   stages in order, with the [`EnergyLedger`] and the stability check;
 //! * [`Probes`]: time histories at chosen positions.
 //!
 //! Scene files and output formats live in `tsph-io`; kernels and operators
@@ -19,23 +23,32 @@ mod boundary;
 mod energy;
 mod geometry;
 pub mod hourglass;
-pub mod mirror;
+mod loads;
+mod numerics;
 mod probe;
+pub mod scheme;
+mod settings;
 mod solver;
 pub mod stability;
+mod state;
 mod time_function;
 
+pub use boundary::mirror;
 pub use boundary::{
-    BoundaryError, BoundaryGroup, Condition, Constraints, Profile, Selection, profile_weight,
-    select,
+    BoundaryError, BoundaryGroup, BoundaryPlan, Condition, Constraints, ImagePlan, OffsetTerm,
+    PlanError, Profile, Selection, profile_weight, select,
 };
-pub use energy::EnergyAccount;
+pub use energy::{EnergyAccount, EnergyLedger, StepEnergy};
 pub use geometry::{Face, GeometryError, ParticleSet, Particles, SIDE_NAMES};
+pub use loads::{Load, LoadPlan};
 pub use probe::{Probe, Probes, Quantity, Sampling, carried_components};
-pub use solver::{
-    BoundaryTreatment, DisplacementUpdate, FreeFaceImage, Instability, InstabilityKind, Load,
-    Settings, Setup, SetupError, Solver, SourceUpdate, State,
+pub use scheme::{Instability, InstabilityKind};
+pub use settings::{
+    BoundaryTreatment, DisplacementUpdate, FreeFaceImage, Settings, SettingsError, SourceUpdate,
+    TimeStep,
 };
+pub use solver::{Setup, SetupError, Solver};
+pub use state::State;
 pub use time_function::TimeFunction;
 pub use tsph_kernels;
 pub use tsph_materials;

@@ -1,9 +1,8 @@
 //! Measuring the growth of the linear scheme: the per-step amplification of
 //! its dominant mode, by power iteration.
 
-use crate::boundary::Condition;
-use crate::solver::{Setup, SetupError, Solver, State};
-use crate::time_function::TimeFunction;
+use crate::solver::{Setup, SetupError, Solver};
+use crate::state::State;
 use tsph_kernels::Real;
 use tsph_kernels::nalgebra::{Complex, DMatrix, Schur};
 
@@ -15,14 +14,7 @@ pub fn homogeneous<T: Real, const D: usize>(mut setup: Setup<T, D>) -> Setup<T, 
     setup.material.viscoplastic = None;
     for g in &mut setup.boundaries {
         for c in &mut g.conditions {
-            match c {
-                Condition::Velocity { function, .. } => *function = TimeFunction::Constant(0.0),
-                Condition::Symmetry {
-                    velocity: Some(f), ..
-                } => *f = TimeFunction::Constant(0.0),
-                Condition::Traction { function, .. } => *function = TimeFunction::Constant(0.0),
-                _ => {}
-            }
+            *c = c.homogeneous();
         }
     }
     setup

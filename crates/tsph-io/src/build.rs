@@ -3,8 +3,8 @@
 
 use crate::scene::*;
 use std::path::{Path, PathBuf};
+use tsph_core::tsph_kernels::Real;
 use tsph_core::tsph_kernels::nalgebra::SVector;
-use tsph_core::tsph_kernels::{Correction, KernelShape, Real};
 use tsph_core::tsph_materials::{IsotropicElastic, Material, Perzyna, StressState, VOIGT_NAMES};
 use tsph_core::*;
 
@@ -142,7 +142,10 @@ fn time_function(ctx: &Ctx, field: &str, f: &TimeFunctionSpec) -> Result<TimeFun
 }
 
 /// Checks `scene` and converts it for dimension `D` (`scene.dimension` must
-/// equal `D`). `file` is used in messages.
+/// equal `D`). `file` is used in messages. What only the compiled setup can
+/// tell (selections against the particles, settings and their couplings,
+/// the operators) is checked once, by [`tsph_core::Solver::new`]; its errors
+/// reach the user through [`crate::run::RunError::Setup`].
 pub fn build<T: Real, const D: usize>(
     scene: &Scene,
     file: &Path,
@@ -157,34 +160,52 @@ pub fn build<T: Real, const D: usize>(
             ),
         ));
     }
-    // Geometry.
     let particles = match &scene.geometry {
         Geometry::Lattice(lat) => lattice::<T, D>(&ctx, lat)?,
         Geometry::Points(p) => points::<T, D>(&ctx, p)?,
     };
-    // the bounding box of the real particles (probes must lie in it)
-    let (body_min, body_max): (Vec<f64>, Vec<f64>) = (0..D)
-        .map(|d| {
-            particles
-                .real
-                .positions
-                .iter()
-                .fold((f64::MAX, f64::MIN), |(a, b), x| {
-                    (a.min(x[d].to_f64()), b.max(x[d].to_f64()))
-                })
-        })
-        .unzip();
+    let material = material::<T>(&ctx, &scene.material)?;
+    let stress_state = stress_state::<D>(&ctx, scene.stress_state)?;
+    let stop_at_rest = time(&ctx, &scene.time)?;
+    let boundaries = scene
+        .boundaries
+        .iter()
+        .enumerate()
+        .map(|(gi, b)| boundary::<D>(&ctx, gi, b))
+        .collect::<Result<Vec<_>, _>>()?;
+    let loads = scene
+        .loads
+        .iter()
+        .enumerate()
+        .map(|(li, l)| load::<D>(&ctx, li, l))
+        .collect::<Result<Vec<_>, _>>()?;
+    let probes = probes(&ctx, &scene.probes, &particles)?;
+    Ok(Built {
+        setup: Setup {
+            particles,
+            material,
+            stress_state,
+            boundaries,
+            loads,
+            settings: scene.discretisation.cast::<T>(),
+        },
+        probes,
+        end_time: scene.time.end,
+        frames: scene.time.frames,
+        probe_every: scene.time.probe_every,
+        stop_at_rest,
+    })
+}
 
-    // Material.
-    let m = &scene.material;
-    ctx.positive("material.density", m.density, "kg/m³")?;
-    let el = &m.elastic;
-    let elastic = match (el.youngs_modulus, el.poisson_ratio, el.lame_lambda, el.shear_modulus, el.bulk_modulus) {
+/// The elastic constants: exactly one pair.
+fn elastic<T: Real>(ctx: &Ctx, el: &ElasticSpec) -> Result<IsotropicElastic<T>, SceneError> {
+    let f = "material.elastic";
+    match (el.youngs_modulus, el.poisson_ratio, el.lame_lambda, el.shear_modulus, el.bulk_modulus) {
         (Some(e), nu, None, None, None) => {
             ctx.positive("material.elastic.youngs_modulus", e, "Pa")?;
             let nu = nu.unwrap_or(0.0);
             if !(nu > -1.0 && nu < 0.5) {
-                return Err(ctx.err("material.elastic.poisson_ratio", format!("{nu} is not allowed: must lie in (-1, 0.5)")));
+                return Err(ctx.err(format!("{f}.poisson_ratio"), format!("{nu} is not allowed: must lie in (-1, 0.5)")));
             }
             IsotropicElastic::new(T::of(e), T::of(nu))
         }
@@ -192,56 +213,67 @@ pub fn build<T: Real, const D: usize>(
         (None, None, None, Some(g), Some(k)) => IsotropicElastic::from_bulk_shear(T::of(k), T::of(g)),
         _ => {
             return Err(ctx.err(
-                "material.elastic",
+                f,
                 "give exactly one pair: youngs_modulus (+ poisson_ratio, default 0), lame_lambda + shear_modulus, or bulk_modulus + shear_modulus",
             ));
         }
     }
-    .map_err(|e| ctx.err("material.elastic", e.to_string()))?;
-    let viscoplastic = match &m.viscoplastic {
-        None => None,
-        Some(p) => {
-            let f = "material.viscoplastic";
-            ctx.positive(&format!("{f}.yield_stress"), p.yield_stress, "Pa")?;
-            if !(p.fluidity >= 0.0 && p.fluidity.is_finite()) {
-                return Err(ctx.err(
-                    format!("{f}.fluidity"),
-                    format!("{} is not allowed: must be >= 0 (1/s)", p.fluidity),
-                ));
-            }
-            if !(p.exponent >= 0.0 && p.exponent.is_finite()) {
-                return Err(ctx.err(
-                    format!("{f}.exponent"),
-                    format!("{} is not allowed: must be >= 0", p.exponent),
-                ));
-            }
-            if !(p.yield_floor_ratio > 0.0 && p.yield_floor_ratio <= 1.0) {
-                return Err(ctx.err(
-                    format!("{f}.yield_floor_ratio"),
-                    format!("{} is not allowed: must lie in (0, 1]", p.yield_floor_ratio),
-                ));
-            }
-            if !p.hardening_modulus.is_finite() {
-                return Err(ctx.err(format!("{f}.hardening_modulus"), "must be finite (Pa)"));
-            }
-            Some(
-                Perzyna::with_floor(
-                    T::of(p.yield_stress),
-                    T::of(p.hardening_modulus),
-                    T::of(p.fluidity),
-                    T::of(p.exponent),
-                    T::of(p.yield_floor_ratio),
-                )
-                .map_err(|e| ctx.err(f, e.to_string()))?,
-            )
-        }
-    };
-    let material = Material {
+    .map_err(|e| ctx.err(f, e.to_string()))
+}
+
+/// Perzyna's parameters (eq. 3).
+fn perzyna<T: Real>(ctx: &Ctx, p: &PerzynaSpec) -> Result<Perzyna<T>, SceneError> {
+    let f = "material.viscoplastic";
+    ctx.positive(&format!("{f}.yield_stress"), p.yield_stress, "Pa")?;
+    if !(p.fluidity >= 0.0 && p.fluidity.is_finite()) {
+        return Err(ctx.err(
+            format!("{f}.fluidity"),
+            format!("{} is not allowed: must be >= 0 (1/s)", p.fluidity),
+        ));
+    }
+    if !(p.exponent >= 0.0 && p.exponent.is_finite()) {
+        return Err(ctx.err(
+            format!("{f}.exponent"),
+            format!("{} is not allowed: must be >= 0", p.exponent),
+        ));
+    }
+    if !(p.yield_floor_ratio > 0.0 && p.yield_floor_ratio <= 1.0) {
+        return Err(ctx.err(
+            format!("{f}.yield_floor_ratio"),
+            format!("{} is not allowed: must lie in (0, 1]", p.yield_floor_ratio),
+        ));
+    }
+    if !p.hardening_modulus.is_finite() {
+        return Err(ctx.err(format!("{f}.hardening_modulus"), "must be finite (Pa)"));
+    }
+    Perzyna::with_floor(
+        T::of(p.yield_stress),
+        T::of(p.hardening_modulus),
+        T::of(p.fluidity),
+        T::of(p.exponent),
+        T::of(p.yield_floor_ratio),
+    )
+    .map_err(|e| ctx.err(f, e.to_string()))
+}
+
+fn material<T: Real>(ctx: &Ctx, m: &MaterialSpec) -> Result<Material<T>, SceneError> {
+    ctx.positive("material.density", m.density, "kg/m³")?;
+    Ok(Material {
         density: T::of(m.density),
-        elastic,
-        viscoplastic,
-    };
-    let stress_state = match (scene.stress_state, D) {
+        elastic: elastic(ctx, &m.elastic)?,
+        viscoplastic: m
+            .viscoplastic
+            .as_ref()
+            .map(|p| perzyna(ctx, p))
+            .transpose()?,
+    })
+}
+
+fn stress_state<const D: usize>(
+    ctx: &Ctx,
+    given: Option<StressStateSpec>,
+) -> Result<StressState, SceneError> {
+    Ok(match (given, D) {
         (None, 1) | (Some(StressStateSpec::UniaxialStress), 1) => StressState::UniaxialStress,
         (None, 2) | (Some(StressStateSpec::PlaneStrain), 2) => StressState::PlaneStrain,
         (Some(StressStateSpec::PlaneStress), 2) => StressState::PlaneStress,
@@ -258,211 +290,144 @@ pub fn build<T: Real, const D: usize>(
             ));
         }
         (None, _) => unreachable!("D is 1, 2 or 3"),
-    };
+    })
+}
 
-    // Discretisation.
-    let dz = &scene.discretisation;
-    ctx.positive(
-        "discretisation.smoothing_ratio",
-        dz.smoothing_ratio,
-        "h/Δx, dimensionless",
-    )?;
-    if dz.smoothing_ratio > 10.0 {
-        return Err(ctx.err(
-            "discretisation.smoothing_ratio",
-            format!("{} is not allowed: must lie in (0, 10]", dz.smoothing_ratio),
-        ));
-    }
-    ctx.positive(
-        "discretisation.support_factor",
-        dz.support_factor,
-        "dimensionless",
-    )?;
-    ctx.positive("discretisation.courant", dz.courant, "dimensionless")?;
-    if dz.courant > 10.0 {
-        return Err(ctx.err(
-            "discretisation.courant",
-            format!("{} is not allowed: must lie in (0, 10]", dz.courant),
-        ));
-    }
-    if let Some(dt) = dz.time_step {
-        ctx.positive("discretisation.time_step", dt, "s")?;
-    }
-    if let Some(h) = dz.smoothing_length {
-        ctx.positive("discretisation.smoothing_length", h, "m")?;
-    }
-    ctx.positive(
-        "discretisation.energy_growth_limit",
-        dz.energy_growth_limit,
-        "dimensionless",
-    )?;
-    let settings = Settings {
-        smoothing_ratio: T::of(dz.smoothing_ratio),
-        support_factor: T::of(dz.support_factor),
-        correction: match dz.correction {
-            CorrectionSpec::Complete => Correction::Complete,
-            CorrectionSpec::GradientMatrixOnly => Correction::GradientMatrixOnly,
-            CorrectionSpec::None => Correction::None,
-        },
-        kernel: match dz.kernel {
-            KernelSpec::Radial => KernelShape::Radial,
-            KernelSpec::TensorProduct => KernelShape::TensorProduct,
-        },
-        courant: T::of(dz.courant),
-        time_step: dz.time_step.map(T::of),
-        energy_growth_limit: T::of(dz.energy_growth_limit),
-        boundary_treatment: match dz.boundary_treatment {
-            BoundaryTreatmentSpec::Mirror => BoundaryTreatment::Mirror,
-            BoundaryTreatmentSpec::Direct => BoundaryTreatment::Direct,
-        },
-        mass_damping: T::of(dz.mass_damping),
-        displacement_update: match dz.displacement_update {
-            DisplacementUpdateSpec::Trapezoid => DisplacementUpdate::Trapezoid,
-            DisplacementUpdateSpec::Midpoint => DisplacementUpdate::Midpoint,
-        },
-        free_face_image: match dz.free_face_image {
-            FreeFaceImageSpec::Parity => FreeFaceImage::Parity,
-            FreeFaceImageSpec::Linear => FreeFaceImage::Linear,
-        },
-        hourglass: T::of(dz.hourglass),
-        smoothing_length: dz.smoothing_length.map(T::of),
-        source_update: match dz.source_update {
-            SourceUpdateSpec::Explicit => SourceUpdate::Explicit,
-            SourceUpdateSpec::Implicit => SourceUpdate::Implicit,
-            SourceUpdateSpec::Local => SourceUpdate::Local,
-        },
-    };
-
-    // Time.
-    ctx.positive("time.end", scene.time.end, "s")?;
-    if scene.time.frames == 0 || scene.time.frames > 1_000_000 {
+/// The time section; returns the rest criterion `(kinetic ratio, earliest
+/// time)`, if any.
+fn time(ctx: &Ctx, t: &TimeSpec) -> Result<Option<(f64, f64)>, SceneError> {
+    ctx.positive("time.end", t.end, "s")?;
+    if t.frames == 0 || t.frames > 1_000_000 {
         return Err(ctx.err(
             "time.frames",
-            format!(
-                "{} is not allowed: must lie in 1..=1000000",
-                scene.time.frames
-            ),
+            format!("{} is not allowed: must lie in 1..=1000000", t.frames),
         ));
     }
-    if scene.time.probe_every == 0 {
+    if t.probe_every == 0 {
         return Err(ctx.err("time.probe_every", "0 is not allowed: must be >= 1"));
     }
-
-    let stop_at_rest = match scene.time.stop_at_rest {
-        None => None,
-        Some(r) => {
-            if !(r.kinetic_ratio > 0.0 && r.kinetic_ratio < 1.0) {
-                return Err(ctx.err(
-                    "time.stop_at_rest.kinetic_ratio",
-                    format!("{} is not allowed: must lie in (0, 1)", r.kinetic_ratio),
-                ));
-            }
-            if !(r.after >= 0.0 && r.after.is_finite()) {
-                return Err(ctx.err(
-                    "time.stop_at_rest.after",
-                    format!("{} is not allowed: must be >= 0 (s)", r.after),
-                ));
-            }
-            Some((r.kinetic_ratio, r.after))
-        }
+    let Some(r) = t.stop_at_rest else {
+        return Ok(None);
     };
-
-    // Boundaries.
-    let mut boundaries = Vec::new();
-    for (gi, b) in scene.boundaries.iter().enumerate() {
-        let f = format!("boundaries.{gi}");
-        let selection = selection(&ctx, &format!("{f}.select"), &b.select)?;
-        let mut conditions = Vec::new();
-        for (ci, c) in b.conditions.iter().enumerate() {
-            let cf = format!("{f}.conditions.{ci}");
-            let check_axis = |a: Axis, field: &str| {
-                if a.index() < D {
-                    Ok(a.index())
-                } else {
-                    Err(ctx.err(
-                        field.to_string(),
-                        format!("axis {a:?} does not exist in {D}D"),
-                    ))
-                }
-            };
-            conditions.push(match c {
-                ConditionSpec::Fixed {} => Condition::Fixed,
-                ConditionSpec::Velocity { component, value } => Condition::Velocity {
-                    component: check_axis(*component, &format!("{cf}.velocity.component"))?,
-                    function: time_function(&ctx, &format!("{cf}.velocity.value"), value)?,
-                },
-                ConditionSpec::TractionFree { normal } => Condition::TractionFree {
-                    normal: normal
-                        .map(|a| check_axis(a, &format!("{cf}.traction_free.normal")))
-                        .transpose()?,
-                },
-                ConditionSpec::Symmetry { normal, velocity } => Condition::Symmetry {
-                    normal: normal
-                        .map(|a| check_axis(a, &format!("{cf}.symmetry.normal")))
-                        .transpose()?,
-                    velocity: velocity
-                        .as_ref()
-                        .map(|v| time_function(&ctx, &format!("{cf}.symmetry.velocity"), v))
-                        .transpose()?,
-                },
-                ConditionSpec::Traction {
-                    component,
-                    value,
-                    profile,
-                } => Condition::Traction {
-                    component: check_axis(*component, &format!("{cf}.traction.component"))?,
-                    function: time_function(&ctx, &format!("{cf}.traction.value"), value)?,
-                    profile: match profile {
-                        crate::scene::ProfileSpec::Uniform => tsph_core::Profile::Uniform,
-                        crate::scene::ProfileSpec::Parabolic => tsph_core::Profile::Parabolic,
-                    },
-                },
-            });
-        }
-        boundaries.push(BoundaryGroup {
-            name: b.name.clone(),
-            selection,
-            conditions,
-        });
+    if !(r.kinetic_ratio > 0.0 && r.kinetic_ratio < 1.0) {
+        return Err(ctx.err(
+            "time.stop_at_rest.kinetic_ratio",
+            format!("{} is not allowed: must lie in (0, 1)", r.kinetic_ratio),
+        ));
     }
-    // Resolve now so that selection errors carry the file name.
-    Constraints::compile(&boundaries, &particles)
-        .map_err(|e| ctx.err("boundaries", e.to_string()))?;
+    if !(r.after >= 0.0 && r.after.is_finite()) {
+        return Err(ctx.err(
+            "time.stop_at_rest.after",
+            format!("{} is not allowed: must be >= 0 (s)", r.after),
+        ));
+    }
+    Ok(Some((r.kinetic_ratio, r.after)))
+}
 
-    // Loads.
-    let mut loads = Vec::new();
-    for (li, l) in scene.loads.iter().enumerate() {
-        let f = format!("loads.{li}");
-        let selection = selection(&ctx, &format!("{f}.select"), &l.select)?;
-        if l.component.index() >= D {
-            return Err(ctx.err(
-                format!("{f}.component"),
-                format!("axis {:?} does not exist in {D}D", l.component),
-            ));
-        }
-        if !l.total.is_finite() {
-            return Err(ctx.err(format!("{f}.total"), "must be a finite force (N)"));
-        }
-        let function = match &l.value {
-            None => TimeFunction::Constant(1.0),
-            Some(v) => time_function(&ctx, &format!("{f}.value"), v)?,
+/// An axis that exists in `D` dimensions.
+fn axis<const D: usize>(ctx: &Ctx, a: Axis, field: &str) -> Result<usize, SceneError> {
+    if a.index() < D {
+        Ok(a.index())
+    } else {
+        Err(ctx.err(field, format!("axis {a:?} does not exist in {D}D")))
+    }
+}
+
+/// Boundary group `gi` of the scene.
+fn boundary<const D: usize>(
+    ctx: &Ctx,
+    gi: usize,
+    b: &BoundarySpec,
+) -> Result<BoundaryGroup, SceneError> {
+    let f = format!("boundaries.{gi}");
+    let selection = selection(ctx, &format!("{f}.select"), &b.select)?;
+    let mut conditions = Vec::new();
+    for (ci, c) in b.conditions.iter().enumerate() {
+        let cf = format!("{f}.conditions.{ci}");
+        let normal = |n: &Option<Axis>, kind: &str| {
+            n.map(|a| axis::<D>(ctx, a, &format!("{cf}.{kind}.normal")))
+                .transpose()
         };
-        tsph_core::select(&l.name, &selection, &particles)
-            .map_err(|e| ctx.err(format!("{f}.select"), e.to_string()))?;
-        loads.push(Load {
-            name: l.name.clone(),
-            selection,
-            component: l.component.index(),
-            total: l.total,
-            function,
+        conditions.push(match c {
+            ConditionSpec::Fixed {} => Condition::Fixed,
+            ConditionSpec::Velocity { component, value } => Condition::Velocity {
+                component: axis::<D>(ctx, *component, &format!("{cf}.velocity.component"))?,
+                function: time_function(ctx, &format!("{cf}.velocity.value"), value)?,
+            },
+            ConditionSpec::TractionFree { normal: n } => Condition::TractionFree {
+                normal: normal(n, "traction_free")?,
+            },
+            ConditionSpec::Symmetry {
+                normal: n,
+                velocity,
+            } => Condition::Symmetry {
+                normal: normal(n, "symmetry")?,
+                velocity: velocity
+                    .as_ref()
+                    .map(|v| time_function(ctx, &format!("{cf}.symmetry.velocity"), v))
+                    .transpose()?,
+            },
+            ConditionSpec::Traction {
+                component,
+                value,
+                profile,
+            } => Condition::Traction {
+                component: axis::<D>(ctx, *component, &format!("{cf}.traction.component"))?,
+                function: time_function(ctx, &format!("{cf}.traction.value"), value)?,
+                profile: *profile,
+            },
         });
     }
+    Ok(BoundaryGroup {
+        name: b.name.clone(),
+        selection,
+        conditions,
+    })
+}
 
-    // Probes.
-    let mut probes = Vec::new();
-    for (pi, p) in scene.probes.iter().enumerate() {
+/// Load `li` of the scene.
+fn load<const D: usize>(ctx: &Ctx, li: usize, l: &LoadSpec) -> Result<Load, SceneError> {
+    let f = format!("loads.{li}");
+    let selection = selection(ctx, &format!("{f}.select"), &l.select)?;
+    let component = axis::<D>(ctx, l.component, &format!("{f}.component"))?;
+    if !l.total.is_finite() {
+        return Err(ctx.err(format!("{f}.total"), "must be a finite force (N)"));
+    }
+    let function = match &l.value {
+        None => TimeFunction::Constant(1.0),
+        Some(v) => time_function(ctx, &format!("{f}.value"), v)?,
+    };
+    Ok(Load {
+        name: l.name.clone(),
+        selection,
+        component,
+        total: l.total,
+        function,
+    })
+}
+
+/// The probes, each named once and inside the body.
+fn probes<T: Real, const D: usize>(
+    ctx: &Ctx,
+    specs: &[ProbeSpec],
+    particles: &Particles<T, D>,
+) -> Result<Vec<Probe<T, D>>, SceneError> {
+    // the bounding box of the real particles (probes must lie in it)
+    let (body_min, body_max): (Vec<f64>, Vec<f64>) = (0..D)
+        .map(|d| {
+            particles
+                .real
+                .positions
+                .iter()
+                .fold((f64::MAX, f64::MIN), |(a, b), x| {
+                    (a.min(x[d].to_f64()), b.max(x[d].to_f64()))
+                })
+        })
+        .unzip();
+    let mut probes: Vec<Probe<T, D>> = Vec::new();
+    for (pi, p) in specs.iter().enumerate() {
         let f = format!("probes.{pi}");
-        if probes.iter().any(|q: &Probe<T, D>| q.name == p.name)
+        if probes.iter().any(|q| q.name == p.name)
             || p.name.is_empty()
             || p.name.contains([',', '\n', '"'])
         {
@@ -494,22 +459,7 @@ pub fn build<T: Real, const D: usize>(
             position,
         });
     }
-
-    Ok(Built {
-        setup: Setup {
-            particles,
-            material,
-            stress_state,
-            boundaries,
-            loads,
-            settings,
-        },
-        probes,
-        end_time: scene.time.end,
-        frames: scene.time.frames,
-        probe_every: scene.time.probe_every,
-        stop_at_rest,
-    })
+    Ok(probes)
 }
 
 fn lattice<T: Real, const D: usize>(

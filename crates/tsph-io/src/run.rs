@@ -8,7 +8,7 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use tsph_core::tsph_kernels::Real;
-use tsph_core::{EnergyAccount, Instability, Probes, Solver};
+use tsph_core::{EnergyAccount, Instability, Probes, SetupError, Solver};
 
 /// What a run reports in `summary.json`.
 #[derive(Clone, Debug, Serialize, PartialEq)]
@@ -43,7 +43,7 @@ pub struct Summary {
     pub courant: f64,
     /// Fastest elastic wave speed c (m/s).
     pub wave_speed: f64,
-    /// `explicit` or `implicit` viscoplastic source.
+    /// The viscoplastic source update: `explicit`, `implicit` or `local`.
     pub source_update: String,
     /// The stiffness of the viscoplastic source, `E γ Δt / σY` (0 if
     /// elastic): the explicit source is accurate only when it is small.
@@ -210,9 +210,19 @@ pub enum RunError {
     /// The scene is invalid.
     #[error(transparent)]
     Scene(#[from] SceneError),
-    /// The setup could not be built.
-    #[error("{file}: {message}")]
+    /// The setup could not be built: the core's error, with the scene
+    /// field it concerns.
+    #[error("{file}: {}", setup_message(source))]
     Setup {
+        /// Scene file.
+        file: PathBuf,
+        /// The cause.
+        #[source]
+        source: SetupError,
+    },
+    /// The probes could not be placed.
+    #[error("{file}: field `probes`: {message}")]
+    Probes {
         /// Scene file.
         file: PathBuf,
         /// What failed.
@@ -318,10 +328,27 @@ pub fn prepare_solver<T: Real, const D: usize>(
     setup: tsph_core::Setup<T, D>,
     file: &Path,
 ) -> Result<Solver<T, D>, RunError> {
-    Solver::new(setup).map_err(|e| RunError::Setup {
+    Solver::new(setup).map_err(|source| RunError::Setup {
         file: file.to_path_buf(),
-        message: e.to_string(),
+        source,
     })
+}
+
+/// A setup error as the user reads it: the scene field it concerns, then
+/// the core's message (settings: the value and what is allowed).
+fn setup_message(e: &SetupError) -> String {
+    match e {
+        SetupError::Settings(s) => format!(
+            "field `discretisation.{}`: {} is not allowed: {}",
+            s.field, s.value, s.allowed
+        ),
+        SetupError::Boundary(b) => format!("field `boundaries`: {b}"),
+        SetupError::Load(l) => format!("field `loads`: {l}"),
+        SetupError::Parameter { name, .. } if *name == "density" => {
+            format!("field `material.density`: {e}")
+        }
+        other => other.to_string(),
+    }
 }
 
 /// Runs a scene in dimension `D` with float type `T`.
@@ -346,12 +373,12 @@ pub fn run<T: Real, const D: usize>(
         probe_every,
         stop_at_rest,
     } = build::<T, D>(scene, file)?;
-    let setup_err = |message: String| RunError::Setup {
+    let setup_err = |message: String| RunError::Probes {
         file: file.to_path_buf(),
         message,
     };
     let mut solver = prepare_solver(setup, file)?;
-    let mut probes = Probes::new(probes, &solver).map_err(|e| setup_err(format!("probes: {e}")))?;
+    let mut probes = Probes::new(probes, &solver).map_err(|e| setup_err(e.to_string()))?;
     prepare_output(out, opts.force)?;
 
     let started = Instant::now();
@@ -482,9 +509,9 @@ pub fn run<T: Real, const D: usize>(
         end_time: solver.time(),
         spacing: p.spacing.to_f64(),
         smoothing_length: solver.smoothing_length().to_f64(),
-        courant: (solver.dt() * solver.wave_speed() / p.spacing).to_f64(),
+        courant: solver.time_step().courant(),
         wave_speed: solver.wave_speed().to_f64(),
-        source_update: format!("{:?}", solver.settings().source_update).to_lowercase(),
+        source_update: solver.settings().source_update.name().to_string(),
         source_stiffness: solver.material().viscoplastic.map_or(0.0, |vp| {
             (solver.material().elastic.youngs_modulus() * vp.fluidity * solver.dt()
                 / vp.yield_stress)

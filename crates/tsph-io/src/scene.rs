@@ -6,6 +6,7 @@
 
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+use tsph_core::{Profile, Settings};
 
 /// A scene: geometry, material, discretisation, time, boundaries, probes.
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
@@ -26,9 +27,10 @@ pub struct Scene {
     /// `three_d` (3D). Default: the first of the dimension's list.
     #[serde(default)]
     pub stress_state: Option<StressStateSpec>,
-    /// Numerical parameters.
+    /// Numerical parameters: the core's [`Settings`], every field
+    /// defaulted (ranges and couplings: [`Settings::validate`]).
     #[serde(default)]
-    pub discretisation: Discretisation,
+    pub discretisation: Settings<f64>,
     /// Duration and output cadence.
     pub time: TimeSpec,
     /// Boundary groups.
@@ -173,147 +175,6 @@ fn default_floor() -> f64 {
     0.1
 }
 
-/// Operator corrections.
-#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
-#[serde(rename_all = "snake_case")]
-pub enum CorrectionSpec {
-    /// Shepard interpolation and the matrix-corrected Shepard gradient.
-    #[default]
-    Complete,
-    /// Eq. (19)–(20) literally.
-    GradientMatrixOnly,
-    /// Plain SPH.
-    None,
-}
-
-/// Numerical parameters.
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
-#[serde(deny_unknown_fields, default)]
-pub struct Discretisation {
-    /// h/Δx (> 0). Default 1.0.
-    pub smoothing_ratio: f64,
-    /// κ: support radius over h (> 0). Default 2.
-    pub support_factor: f64,
-    /// Corrections. Default `complete`.
-    pub correction: CorrectionSpec,
-    /// Kernel shape: `radial` (default, the paper's eq. 14) or
-    /// `tensor_product` (the product of the 1D B-spline along each axis:
-    /// a laterally uniform problem reduces exactly to the 1D scheme).
-    pub kernel: KernelSpec,
-    /// Courant number C in Δt = C Δx / c (> 0). Default 0.5.
-    pub courant: f64,
-    /// Explicit time step (s, > 0), overrides `courant`.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub time_step: Option<f64>,
-    /// Stop as unstable when kinetic + elastic energy exceeds this multiple
-    /// of the energy supplied (> 0). Default 10.
-    pub energy_growth_limit: f64,
-    /// `mirror` (default): ghost particles across symmetry and traction-free
-    /// sides; `direct`: the published treatment (conditions on the boundary
-    /// particles only).
-    pub boundary_treatment: BoundaryTreatmentSpec,
-    /// `explicit` (default, as published) or `implicit` (backward-Euler
-    /// overstress: bounded for stiff sources).
-    pub source_update: SourceUpdateSpec,
-    /// Images across traction-free and traction sides under `mirror`:
-    /// `parity` (default: the free face's parities; any point set) or
-    /// `linear` (every component continued odd about its face value on the
-    /// free sides of one axis, exact for linear fields such as bending;
-    /// needs lattice columns normal to the face; for beams).
-    pub free_face_image: FreeFaceImageSpec,
-    /// `trapezoid` (default: `u += Δt (vⁿ + vⁿ⁺¹)/2`) or `midpoint`
-    /// (`u += Δt Ĩ v^{n+½}`, the half-step velocity the stress sees: no
-    /// creep of `u` at a loaded steady state; with `hourglass`, use it with
-    /// `free_face_image = linear`).
-    pub displacement_update: DisplacementUpdateSpec,
-    /// Mass-proportional damping α (1/s, ≥ 0). Default 0.
-    pub mass_damping: f64,
-    /// Hourglass control strength α (dimensionless, ≥ 0). Default 0 (off).
-    pub hourglass: f64,
-    /// Absolute smoothing length h (m, > 0) overriding `smoothing_ratio`.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub smoothing_length: Option<f64>,
-}
-
-/// Kernel shapes.
-#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
-#[serde(rename_all = "snake_case")]
-pub enum KernelSpec {
-    /// `W(|X|)`, eq. (14).
-    #[default]
-    Radial,
-    /// `Π_d W₁(|X_d|)`.
-    TensorProduct,
-}
-
-/// Viscoplastic source updates.
-#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
-#[serde(rename_all = "snake_case")]
-pub enum SourceUpdateSpec {
-    /// Eq. (3) at the current stress.
-    #[default]
-    Explicit,
-    /// Backward-Euler overstress.
-    Implicit,
-    /// Backward-Euler overstress, and a return mapping at every real
-    /// particle in the second step.
-    Local,
-}
-
-/// Displacement integration.
-#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
-#[serde(rename_all = "snake_case")]
-pub enum DisplacementUpdateSpec {
-    /// Trapezoid rule on the real velocities.
-    #[default]
-    Trapezoid,
-    /// Midpoint rule on the interpolated half-step velocity.
-    Midpoint,
-}
-
-/// Images across free faces.
-#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
-#[serde(rename_all = "snake_case")]
-pub enum FreeFaceImageSpec {
-    /// The free face's parities.
-    #[default]
-    Parity,
-    /// Linear continuation through the face value.
-    Linear,
-}
-
-/// Boundary treatments.
-#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
-#[serde(rename_all = "snake_case")]
-pub enum BoundaryTreatmentSpec {
-    /// Mirror particles at symmetry and traction-free sides.
-    #[default]
-    Mirror,
-    /// Conditions imposed on boundary particles only.
-    Direct,
-}
-
-impl Default for Discretisation {
-    fn default() -> Self {
-        Self {
-            smoothing_ratio: 1.0,
-            support_factor: 2.0,
-            correction: CorrectionSpec::Complete,
-            kernel: KernelSpec::Radial,
-            courant: 0.5,
-            time_step: None,
-            energy_growth_limit: 10.0,
-            boundary_treatment: BoundaryTreatmentSpec::Mirror,
-            source_update: SourceUpdateSpec::Explicit,
-            free_face_image: FreeFaceImageSpec::Parity,
-            displacement_update: DisplacementUpdateSpec::Trapezoid,
-            mass_damping: 0.0,
-            hourglass: 0.0,
-            smoothing_length: None,
-        }
-    }
-}
-
 /// Duration and output cadence.
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -452,19 +313,8 @@ pub enum ConditionSpec {
         /// `uniform` (default) or `parabolic` (zero at the edges of the
         /// side, like the end shear of a beam).
         #[serde(default)]
-        profile: ProfileSpec,
+        profile: Profile,
     },
-}
-
-/// Distribution of a prescribed traction over its side.
-#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
-#[serde(rename_all = "snake_case")]
-pub enum ProfileSpec {
-    /// Uniform.
-    #[default]
-    Uniform,
-    /// Parabolic, zero at the edges of the side.
-    Parabolic,
 }
 
 /// A function of time.

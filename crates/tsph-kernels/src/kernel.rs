@@ -97,6 +97,11 @@ impl<T: Real, const D: usize> CubicBSpline<T, D> {
 /// The shape of the kernel in more than one dimension. In 1D both shapes
 /// are the B-spline of eq. (14).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(rename_all = "snake_case")
+)]
 pub enum KernelShape {
     /// `W(|X|)`: the round kernel of eq. (14) with the `D`-dimensional
     /// normalisation (the paper's kernel; default).

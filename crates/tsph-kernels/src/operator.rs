@@ -15,6 +15,11 @@ use rayon::prelude::*;
 
 /// Which consistency corrections an operator applies.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(rename_all = "snake_case")
+)]
 pub enum Correction {
     /// Shepard interpolation (eq. 18) and the matrix correction of eq. (20)
     /// applied to the gradient of the Shepard kernel (Bonet & Lok 1999):

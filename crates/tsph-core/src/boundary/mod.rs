@@ -5,8 +5,14 @@
 //! update; virtual particles are never constrained and only see boundary
 //! values through interpolation.
 
+pub mod mirror;
+mod plan;
+
+pub use plan::{BoundaryPlan, ImagePlan, OffsetTerm, PlanError};
+
 use crate::TimeFunction;
 use crate::geometry::Particles;
+use crate::state::State;
 use tsph_kernels::Real;
 use tsph_materials::voigt_index;
 
@@ -78,6 +84,11 @@ pub enum Condition {
 
 /// The distribution of a prescribed traction over a side.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(rename_all = "snake_case")
+)]
 pub enum Profile {
     /// The same value everywhere.
     #[default]
@@ -321,7 +332,61 @@ pub fn select<T: Real, const D: usize>(
     Ok((sel, side_normal))
 }
 
+impl Condition {
+    /// The same condition with every prescribed value (velocity, plane
+    /// velocity, traction) zero: the homogeneous problem whose step is a
+    /// linear map of the state ([`crate::stability`]).
+    pub fn homogeneous(&self) -> Self {
+        let zero = || TimeFunction::Constant(0.0);
+        match self {
+            Condition::Velocity { component, .. } => Condition::Velocity {
+                component: *component,
+                function: zero(),
+            },
+            Condition::Symmetry {
+                normal,
+                velocity: Some(_),
+            } => Condition::Symmetry {
+                normal: *normal,
+                velocity: Some(zero()),
+            },
+            Condition::Traction {
+                component, profile, ..
+            } => Condition::Traction {
+                component: *component,
+                function: zero(),
+                profile: *profile,
+            },
+            other => other.clone(),
+        }
+    }
+}
+
 impl Constraints {
+    /// Imposes the conditions at time `t` on `state`: prescribed velocity
+    /// components, then stress components held at zero, then prescribed
+    /// tractions. `values` receives the function values at `t` (one per
+    /// [`Constraints::functions`]).
+    pub fn impose<T: Real, const D: usize>(
+        &self,
+        values: &mut [T],
+        state: &mut State<T, D>,
+        t: f64,
+    ) {
+        for (v, f) in values.iter_mut().zip(&self.functions) {
+            *v = T::of(f.eval(t));
+        }
+        for &(p, comp, f) in &self.velocity {
+            state.velocity[p as usize][comp as usize] = values[f as usize];
+        }
+        for &(p, k) in &self.stress_zero {
+            state.stress[p as usize][k as usize] = T::zero();
+        }
+        for &(p, k, f, s) in &self.stress_value {
+            state.stress[p as usize][k as usize] = values[f as usize] * T::of(s);
+        }
+    }
+
     /// Resolves `groups` against the particle layout, checking selections,
     /// components and conflicts.
     pub fn compile<T: Real, const D: usize>(

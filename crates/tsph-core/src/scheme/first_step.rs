@@ -1,0 +1,130 @@
+//! The first step: real → virtual particles (paper eq. 22).
+
+use super::{Coefficients, Half, image, plastic_source, source};
+use crate::boundary::mirror::Ghosts;
+use crate::numerics::{strain_rate, stress_dot};
+use crate::state::State;
+use rayon::prelude::*;
+use tsph_kernels::nalgebra::{SMatrix, SVector};
+use tsph_kernels::{Operator, Real, Row};
+use tsph_materials::Sym3;
+
+/// The real particles' fields the first step reads: the state at `tⁿ`, the
+/// sources at `tⁿ` ([`super::real_sources`]) and the body force density.
+#[derive(Clone, Copy)]
+pub struct RealFields<'a, T, const D: usize> {
+    /// The state at `tⁿ`.
+    pub state: &'a State<T, D>,
+    /// Stress source at `tⁿ` (Pa/s).
+    pub source: &'a [Sym3<T>],
+    /// `ε̄̇vp` at `tⁿ` (1/s).
+    pub eq_rate: &'a [T],
+    /// Body force density (N/mᴰ), read when loads act.
+    pub body: &'a [SVector<T, D>],
+}
+
+/// `U^{n+½} = Ũⁿ + Δt/2 (S̃ⁿ − ∇̃·Fⁿ)` at every virtual particle from the
+/// real particles and their images `images` through `r2v` (eq. 22):
+/// `v^{n+½} = Ĩv + Δt/(2ρ) (∇̃·σ + Ĩb)`, `σ^{n+½} = Ĩσ + Δt/2 (D:ε̇(∇̃v) + ĨS)`,
+/// and the sources at n+½ (eq. 3) that the second step interpolates back
+/// (skipped under the local return, which replaces that interpolation).
+pub fn first_step<T: Real, const D: usize>(
+    c: &Coefficients<T>,
+    r2v: &Operator<T, D>,
+    images: &Ghosts<T, D>,
+    real: RealFields<'_, T, D>,
+    half: &mut Half<T, D>,
+) {
+    let nr = real.state.len();
+    (
+        half.velocity.par_iter_mut(),
+        half.stress.par_iter_mut(),
+        half.source.par_iter_mut(),
+        half.eq_rate.par_iter_mut(),
+    )
+        .into_par_iter()
+        .enumerate()
+        .with_min_len(128)
+        .for_each(|(i, (hv, hs, hsrc, hr))| {
+            let row = r2v.row(i);
+            let (v, s, l, mut div) = gather(&row, nr, real.state, images);
+            let mut sig = s + c
+                .stress_state
+                .stress_rate(&c.material.elastic, &strain_rate(&l))
+                * c.half_dt;
+            if c.has_loads {
+                // b is a vector: its images carry the velocity parity
+                for k in 0..row.sources.len() {
+                    let (p, g) = image(row.sources[k] as usize, nr, images);
+                    div += g.map_or(real.body[p], |g| images.vector(g, real.body)) * row.weights[k];
+                }
+            }
+            *hv = v + div * (c.rho_inv * c.half_dt);
+            if let Some(vp) = &c.material.viscoplastic {
+                let (src, eq, eqr) = interpolate_sources(&row, nr, real, images);
+                sig += src * c.half_dt;
+                // the n+½ sources feed only the interpolated source of the
+                // second step, which the local return replaces
+                if !c.local_return() {
+                    let eqh = eq + eqr * c.half_dt;
+                    let (s2, r2) = plastic_source(
+                        vp,
+                        &c.material,
+                        c.stress_state,
+                        &sig,
+                        eqh,
+                        c.second_source_dt(),
+                    );
+                    *hsrc = s2;
+                    *hr = r2;
+                }
+            }
+            *hs = sig;
+        });
+}
+
+/// `Ĩv`, `Ĩσ`, `∇̃v` and `∇̃·σ` of one row.
+#[inline(always)]
+fn gather<T: Real, const D: usize>(
+    row: &Row<'_, T, D>,
+    nr: usize,
+    state: &State<T, D>,
+    images: &Ghosts<T, D>,
+) -> (SVector<T, D>, Sym3<T>, SMatrix<T, D, D>, SVector<T, D>) {
+    let mut v = SVector::<T, D>::zeros();
+    let mut s = Sym3::<T>::zeros();
+    let mut l = SMatrix::<T, D, D>::zeros();
+    let mut div = SVector::<T, D>::zeros();
+    for k in 0..row.sources.len() {
+        let j = row.sources[k] as usize;
+        let w = row.weights[k];
+        let g = &row.gradients[k];
+        let (vj, sj) = source(j, nr, &state.velocity, &state.stress, images);
+        v += vj * w;
+        s += sj * w;
+        l += vj * g.transpose();
+        div += stress_dot(&sj, g);
+    }
+    (v, s, l, div)
+}
+
+/// `ĨS`, `Ĩε̄vp` and `Ĩε̄̇vp` of one row.
+#[inline(always)]
+fn interpolate_sources<T: Real, const D: usize>(
+    row: &Row<'_, T, D>,
+    nr: usize,
+    real: RealFields<'_, T, D>,
+    images: &Ghosts<T, D>,
+) -> (Sym3<T>, T, T) {
+    let mut src = Sym3::<T>::zeros();
+    let mut eq = T::zero();
+    let mut eqr = T::zero();
+    for k in 0..row.sources.len() {
+        let w = row.weights[k];
+        let (p, g) = image(row.sources[k] as usize, nr, images);
+        src += g.map_or(real.source[p], |g| images.tensor(g, real.source)) * w;
+        eq += real.state.eq_vp_strain[p] * w;
+        eqr += real.eq_rate[p] * w;
+    }
+    (src, eq, eqr)
+}

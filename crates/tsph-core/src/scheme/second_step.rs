@@ -1,0 +1,248 @@
+//! The second step: virtual → real particles (paper eq. 24), with the
+//! free-face stress rate, the local return mapping, the damping and the
+//! measured traction force.
+
+use super::{Coefficients, Half, image, plastic_source, source};
+use crate::boundary::mirror::Ghosts;
+use crate::numerics::{strain_rate, stress_dot};
+use crate::state::State;
+use rayon::prelude::*;
+use tsph_kernels::nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+use tsph_kernels::{Operator, Real, Row};
+use tsph_materials::Sym3;
+
+/// What the second step reads besides the virtual values: the operator,
+/// the virtual images, the real particles' state at `tⁿ`, volumes and body
+/// force, and the free-face axes of each real particle.
+#[derive(Clone, Copy)]
+pub struct SecondInputs<'a, T, const D: usize> {
+    /// The virtual → real operator.
+    pub v2r: &'a Operator<T, D>,
+    /// The images of the virtual particles.
+    pub images: &'a Ghosts<T, D>,
+    /// True when the images carry prescribed-traction offsets (their force
+    /// is then measured into [`SecondOutputs::traction_force`]).
+    pub has_tractions: bool,
+    /// The real state at `tⁿ`.
+    pub state: &'a State<T, D>,
+    /// Real particle volumes (mᴰ).
+    pub volumes: &'a [T],
+    /// Body force density at the real particles (N/mᴰ).
+    pub body: &'a [SVector<T, D>],
+    /// Normal axes (bits) of the free faces each real particle lies on
+    /// (empty when there are none).
+    pub free_axes: &'a [u8],
+}
+
+/// What the second step writes: the next state's velocity, stress and
+/// `ε̄vp`, and per real particle the dissipation, the damped energy, the
+/// traction force and `Ĩ v^{n+½}`.
+pub struct SecondOutputs<'a, T, const D: usize> {
+    /// The state at `t^{n+1}` (its displacement is left to
+    /// [`super::update_displacement`]).
+    pub next: &'a mut State<T, D>,
+    /// Energy the viscoplastic source removed (J per unit section/thickness).
+    pub dissipation: &'a mut [T],
+    /// Kinetic energy the damping removed.
+    pub damped: &'a mut [T],
+    /// Force density of the prescribed tractions (N/mᴰ).
+    pub traction_force: &'a mut [SVector<T, D>],
+    /// `Ĩ v^{n+½}` (m/s), under the midpoint displacement update.
+    pub mid_velocity: &'a mut [SVector<T, D>],
+}
+
+/// `U^{n+1} = Uⁿ + Δt (S̃^{n+½} − ∇̃·F^{n+½})` at every real particle from the
+/// virtual particles and their images (eq. 24):
+/// `v^{n+1} = vⁿ + Δt/ρ (∇̃·σ^{n+½} + b)`, then `e^{−αΔt}` damping;
+/// `σ^{n+1} = σⁿ + Δt (D:ε̇(∇̃v^{n+½}) + S̃)`, with the free-face rate
+/// ([`free_face_rate`]) on traction-free faces and, under the local
+/// return, each particle's own backward-Euler relaxation instead of `S̃`.
+pub fn second_step<T: Real, const D: usize>(
+    c: &Coefficients<T>,
+    input: SecondInputs<'_, T, D>,
+    half: &Half<T, D>,
+    out: SecondOutputs<'_, T, D>,
+) {
+    let n_virt = half.velocity.len();
+    let rho = c.material.density;
+    (
+        out.next.velocity.par_iter_mut(),
+        out.next.stress.par_iter_mut(),
+        out.next.eq_vp_strain.par_iter_mut(),
+        out.dissipation.par_iter_mut(),
+        out.damped.par_iter_mut(),
+        out.traction_force.par_iter_mut(),
+        out.mid_velocity.par_iter_mut(),
+    )
+        .into_par_iter()
+        .enumerate()
+        .with_min_len(128)
+        .for_each(|(i, (nv, ns, ne, nd, ndamp, ntf, nmid))| {
+            let row = input.v2r.row(i);
+            let gv = input.images;
+            let (l, div) = gather(&row, n_virt, half, gv);
+            if c.midpoint {
+                // Ĩ v^{n+½} for the displacement (a second pass, so that the
+                // trapezoid update pays nothing for it)
+                let mut vmid = SVector::<T, D>::zeros();
+                for k in 0..row.sources.len() {
+                    let j = row.sources[k] as usize;
+                    let vj = if j < n_virt {
+                        half.velocity[j]
+                    } else {
+                        gv.velocity(j - n_virt, &half.velocity)
+                    };
+                    vmid += vj * row.weights[k];
+                }
+                *nmid = vmid;
+            }
+            if input.has_tractions {
+                let mut f = SVector::<T, D>::zeros();
+                for k in 0..row.sources.len() {
+                    let j = row.sources[k] as usize;
+                    if j >= n_virt {
+                        f += stress_dot(&gv.stress_offset[j - n_virt], &row.gradients[k]);
+                    }
+                }
+                *ntf = f;
+            }
+            let state = input.state;
+            let mut v1 = state.velocity[i] + div * (c.rho_inv * c.dt);
+            if c.has_loads {
+                v1 += input.body[i] * (c.rho_inv * c.dt);
+            }
+            if c.decay < T::one() {
+                let v2 = v1 * c.decay;
+                *ndamp =
+                    T::of(0.5) * rho * input.volumes[i] * (v1.norm_squared() - v2.norm_squared());
+                v1 = v2;
+            }
+            *nv = v1;
+            let mut rate = c
+                .stress_state
+                .stress_rate(&c.material.elastic, &strain_rate(&l));
+            if let Some(&axes) = input.free_axes.get(i)
+                && axes != 0
+            {
+                rate = free_face_rate(rate, axes, &c.free_columns);
+            }
+            let sig = state.stress[i] + rate * c.dt;
+            let (sig, eq, dissipated) = viscoplastic_update(
+                c,
+                &row,
+                half,
+                gv,
+                sig,
+                state.eq_vp_strain[i],
+                state.stress[i],
+            );
+            if let Some(d) = dissipated {
+                *nd = d * input.volumes[i];
+            }
+            *ns = sig;
+            *ne = eq;
+        });
+}
+
+/// `∇̃v^{n+½}` and `∇̃·σ^{n+½}` of one row.
+#[inline(always)]
+fn gather<T: Real, const D: usize>(
+    row: &Row<'_, T, D>,
+    n_virt: usize,
+    half: &Half<T, D>,
+    images: &Ghosts<T, D>,
+) -> (SMatrix<T, D, D>, SVector<T, D>) {
+    let mut l = SMatrix::<T, D, D>::zeros();
+    let mut div = SVector::<T, D>::zeros();
+    for k in 0..row.sources.len() {
+        let j = row.sources[k] as usize;
+        let g = &row.gradients[k];
+        let (vj, sj) = source(j, n_virt, &half.velocity, &half.stress, images);
+        l += vj * g.transpose();
+        div += stress_dot(&sj, g);
+    }
+    (l, div)
+}
+
+/// The viscoplastic part of the stress update of one real particle from the
+/// elastic trial `sig` and `ε̄vpⁿ = eq`: the local return mapping, or the
+/// source interpolated from the virtual particles (eq. 24). Returns the
+/// stress, `ε̄vp^{n+1}` and, for a viscoplastic material, the energy density
+/// the source removed, `−σ_mid : C⁻¹ : (Δt S̃)` with `σ_mid` the mean of
+/// `σⁿ = sig_n` and `σ^{n+1}` (J/mᴰ; times the volume it is the account's
+/// dissipation).
+#[inline(always)]
+fn viscoplastic_update<T: Real, const D: usize>(
+    c: &Coefficients<T>,
+    row: &Row<'_, T, D>,
+    half: &Half<T, D>,
+    images: &Ghosts<T, D>,
+    mut sig: Sym3<T>,
+    mut eq: T,
+    sig_n: Sym3<T>,
+) -> (Sym3<T>, T, Option<T>) {
+    let Some(vp) = &c.material.viscoplastic else {
+        return (sig, eq, None);
+    };
+    let src = if c.local_return() {
+        let (src, r) = plastic_source(vp, &c.material, c.stress_state, &sig, eq, Some(c.dt));
+        sig += src * c.dt;
+        eq += r * c.dt;
+        src
+    } else {
+        let n_virt = half.velocity.len();
+        let mut src = Sym3::<T>::zeros();
+        let mut eqr = T::zero();
+        for k in 0..row.sources.len() {
+            let w = row.weights[k];
+            let (p, g) = image(row.sources[k] as usize, n_virt, images);
+            src += g.map_or(half.source[p], |g| images.tensor(g, &half.source)) * w;
+            eqr += half.eq_rate[p] * w;
+        }
+        sig += src * c.dt;
+        eq += eqr * c.dt;
+        src
+    };
+    let mid = (sig_n + sig) * T::of(0.5);
+    let removed = -c.material.elastic.energy_bilinear(&mid, &(src * c.dt));
+    (sig, eq, Some(removed))
+}
+
+/// The stress rate of a particle on traction-free faces with normal axes
+/// `axes` (bits): `rate = D:ε̇` plus `Σ_a c_a D:(e_a ⊗ e_a)` with the `c_a`
+/// that make every `σ̇_aa` zero. The face's normal strain rate is not what
+/// the operators see there (the even image of `v_n` has `∂v_n/∂n = 0` at the
+/// face), it is whatever keeps `σ_nn = 0`: the face then responds with the
+/// modulus of a free face (`4G(λ+G)/(λ+2G)` in plane strain instead of
+/// `λ+2G`), and `σ_zz` and the tangential stresses follow. Without it the
+/// face row is too stiff, without bound as ν → 0.5 (ARCHITECTURE.md,
+/// "Stability"). `columns[d] = D:(e_d ⊗ e_d)`.
+#[inline]
+pub fn free_face_rate<T: Real>(rate: Sym3<T>, axes: u8, columns: &[Sym3<T>; 3]) -> Sym3<T> {
+    // the face axes, in a fixed-size buffer (no allocation in the step)
+    let mut buf = [0usize; 3];
+    let mut k = 0;
+    for a in 0..3 {
+        if axes & (1 << a) != 0 {
+            buf[k] = a;
+            k += 1;
+        }
+    }
+    let list = &buf[..k];
+    let mut a = Matrix3::<T>::identity();
+    let mut b = Vector3::<T>::zeros();
+    for (r, &ar) in list.iter().enumerate() {
+        for (c, &ac) in list.iter().enumerate() {
+            a[(r, c)] = columns[ac][ar];
+        }
+        b[r] = -rate[ar];
+    }
+    let Some(c) = a.try_inverse().map(|inv| inv * b) else {
+        return rate;
+    };
+    let mut out = rate;
+    for (r, &ar) in list.iter().enumerate() {
+        out += columns[ar] * c[r];
+    }
+    out
+}

@@ -1,0 +1,134 @@
+//! The viscoplastic sources at the real particles (paper eq. 3).
+
+use super::Coefficients;
+use crate::state::State;
+use rayon::prelude::*;
+use tsph_kernels::Real;
+use tsph_materials::{Material, Perzyna, StressState, Sym3};
+
+/// Viscoplastic flow at a stress point: (stress source `−D:ε̇vp`, `ε̄̇vp`),
+/// eq. (3). With `implicit = Some(dt)` the rate of a backward-Euler update
+/// of the overstress over `dt` ([`Perzyna::flow_implicit`]).
+#[inline]
+pub fn plastic_source<T: Real>(
+    vp: &Perzyna<T>,
+    m: &Material<T>,
+    st: StressState,
+    sigma: &Sym3<T>,
+    eq: T,
+    implicit: Option<T>,
+) -> (Sym3<T>, T) {
+    let fl = match implicit {
+        None => vp.flow(sigma, eq),
+        Some(dt) => {
+            let f = tsph_materials::von_mises(sigma);
+            if f <= vp.current_yield(eq) {
+                return (Sym3::zeros(), T::zero());
+            }
+            let n = tsph_materials::deviator(sigma) * (T::of(1.5) / f);
+            let k = tsph_materials::contract(&n, &st.stress_rate(&m.elastic, &n));
+            vp.flow_implicit(sigma, eq, dt, k)
+        }
+    };
+    if fl.equivalent_rate == T::zero() {
+        return (Sym3::zeros(), T::zero());
+    }
+    (
+        -st.stress_rate(&m.elastic, &fl.strain_rate),
+        fl.equivalent_rate,
+    )
+}
+
+/// The sources `Sⁿ` and `ε̄̇vpⁿ` at the real particles at `tⁿ`, which the
+/// first step interpolates to the virtual particles (eq. 22). Nothing to do
+/// for an elastic material.
+pub fn real_sources<T: Real, const D: usize>(
+    c: &Coefficients<T>,
+    state: &State<T, D>,
+    source: &mut [Sym3<T>],
+    eq_rate: &mut [T],
+) {
+    let Some(vp) = &c.material.viscoplastic else {
+        return;
+    };
+    let first_dt = c.first_source_dt();
+    (source.par_iter_mut(), eq_rate.par_iter_mut())
+        .into_par_iter()
+        .enumerate()
+        .with_min_len(256)
+        .for_each(|(i, (s, r))| {
+            let (src, rate) = plastic_source(
+                vp,
+                &c.material,
+                c.stress_state,
+                &state.stress[i],
+                state.eq_vp_strain[i],
+                first_dt,
+            );
+            *s = src;
+            *r = rate;
+        });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::settings::{Settings, SourceUpdate};
+    use tsph_materials::{IsotropicElastic, voigt_index};
+
+    fn material() -> Material<f64> {
+        Material {
+            density: 2000.0,
+            elastic: IsotropicElastic::new(1e8, 0.0).expect("elastic"),
+            viscoplastic: Some(Perzyna::with_floor(1e5, -1e7, 1.0, 0.0, 0.1).expect("perzyna")),
+        }
+    }
+
+    #[test]
+    fn below_yield_there_is_no_source_and_above_it_relaxes_the_stress() {
+        let m = material();
+        let vp = m.viscoplastic.expect("viscoplastic");
+        let st = StressState::UniaxialStress;
+        let mut s = Sym3::<f64>::zeros();
+        s[voigt_index(0, 0)] = 0.5e5;
+        assert_eq!(plastic_source(&vp, &m, st, &s, 0.0, None).1, 0.0);
+        s[voigt_index(0, 0)] = 2e5;
+        let (src, rate) = plastic_source(&vp, &m, st, &s, 0.0, None);
+        assert!(rate > 0.0 && src[voigt_index(0, 0)] < 0.0);
+        // N = 0: ε̄̇vp = γ, the source −E γ in 1D
+        assert!((src[voigt_index(0, 0)] + 1e8).abs() < 1e-6);
+        // the backward-Euler rate is smaller than the explicit one
+        let (src_be, _) = plastic_source(&vp, &m, st, &s, 0.0, Some(1e-3));
+        assert!(src_be[voigt_index(0, 0)].abs() < src[voigt_index(0, 0)].abs());
+    }
+
+    #[test]
+    fn real_sources_fill_every_particle_and_skip_elastic_materials() {
+        let m = material();
+        let mut state = State::<f64, 1>::zeros(3);
+        state.stress[1][voigt_index(0, 0)] = 2e5;
+        let settings = Settings::<f64> {
+            source_update: SourceUpdate::Explicit,
+            ..Default::default()
+        };
+        let c = Coefficients::new(1e-6, m, StressState::UniaxialStress, &settings, false, 1);
+        let (mut src, mut rate) = (vec![Sym3::zeros(); 3], vec![0.0; 3]);
+        real_sources(&c, &state, &mut src, &mut rate);
+        assert_eq!(rate[0], 0.0);
+        assert!(rate[1] > 0.0);
+        let elastic = Coefficients::new(
+            1e-6,
+            Material {
+                viscoplastic: None,
+                ..m
+            },
+            StressState::UniaxialStress,
+            &settings,
+            false,
+            1,
+        );
+        let mut rate2 = vec![7.0; 3];
+        real_sources(&elastic, &state, &mut src, &mut rate2);
+        assert_eq!(rate2, vec![7.0; 3], "elastic: untouched");
+    }
+}
