@@ -28,6 +28,7 @@ mod numerics;
 mod probe;
 pub mod scheme;
 mod settings;
+mod setup;
 mod solver;
 pub mod stability;
 mod state;
@@ -47,7 +48,8 @@ pub use settings::{
     BoundaryTreatment, DisplacementUpdate, FreeFaceImage, Settings, SettingsError, SourceUpdate,
     TimeStep,
 };
-pub use solver::{Setup, SetupError, Solver};
+pub use setup::{Setup, SetupError};
+pub use solver::Solver;
 pub use state::State;
 pub use time_function::TimeFunction;
 pub use tsph_kernels;

@@ -1,7 +1,8 @@
 //! Measuring the growth of the linear scheme: the per-step amplification of
 //! its dominant mode, by power iteration.
 
-use crate::solver::{Setup, SetupError, Solver};
+use crate::setup::{Setup, SetupError};
+use crate::solver::Solver;
 use crate::state::State;
 use tsph_kernels::Real;
 use tsph_kernels::nalgebra::{Complex, DMatrix, Schur};

@@ -383,71 +383,9 @@ pub fn run<T: Real, const D: usize>(
 
     let started = Instant::now();
     let total = solver.steps_to(end_time);
-    let pvd_path = out.join(format!("{}.pvd", sanitize(&scene.name)));
-    let mut collection = Collection::default();
-    let probe_path = out.join("probes.csv");
-    let energy_path = out.join("energy.csv");
-    let mut probe_csv =
-        BufWriter::new(std::fs::File::create(&probe_path).map_err(out_err(&probe_path))?);
-    let mut energy_csv =
-        BufWriter::new(std::fs::File::create(&energy_path).map_err(out_err(&energy_path))?);
-    let header: Vec<&str> = probes.probes().iter().map(|p| p.name.as_str()).collect();
-    writeln!(
-        probe_csv,
-        "t{}{}",
-        if header.is_empty() { "" } else { "," },
-        header.join(",")
-    )
-    .map_err(out_err(&probe_path))?;
-    writeln!(
-        energy_csv,
-        "t,external_work,kinetic,elastic,dissipated,damped,hourglass,residual"
-    )
-    .map_err(out_err(&energy_path))?;
-    let mut values = Vec::with_capacity(header.len());
-    let mut record = |solver: &Solver<T, D>,
-                      probes: &mut Probes<T, D>,
-                      pcsv: &mut BufWriter<std::fs::File>,
-                      ecsv: &mut BufWriter<std::fs::File>|
-     -> Result<(), RunError> {
-        probes.sample(solver, &mut values);
-        pcsv.write_all(csv_row(solver.time(), &values).as_bytes())
-            .map_err(out_err(&probe_path))?;
-        let e = solver.energy();
-        ecsv.write_all(
-            csv_row(
-                solver.time(),
-                &[
-                    e.external_work,
-                    e.kinetic,
-                    e.elastic,
-                    e.dissipated,
-                    e.damped,
-                    e.hourglass,
-                    e.residual(),
-                ],
-            )
-            .as_bytes(),
-        )
-        .map_err(out_err(&energy_path))?;
-        Ok(())
-    };
-    let write_frame = |solver: &Solver<T, D>,
-                       collection: &mut Collection|
-     -> Result<(), RunError> {
-        let name = frame_name(collection.len());
-        let path = out.join(&name);
-        let bytes = vtu_bytes(frame_model(solver, &scene.name)).map_err(|e| RunError::Output {
-            path: path.clone(),
-            message: e.to_string(),
-        })?;
-        write_atomic(&path, &bytes).map_err(out_err(&path))?;
-        collection.push(solver.time(), name);
-        write_atomic(&pvd_path, collection.xml().as_bytes()).map_err(out_err(&pvd_path))
-    };
-
-    record(&solver, &mut probes, &mut probe_csv, &mut energy_csv)?;
-    write_frame(&solver, &mut collection)?;
+    let mut w = Outputs::create(out, &scene.name, &probes)?;
+    w.record(&solver, &mut probes)?;
+    w.frame(&solver)?;
     let frame_dt = end_time / frames as f64;
     let mut next_frame = 1usize;
     let mut failure = None;
@@ -464,16 +402,15 @@ pub fn run<T: Real, const D: usize>(
         });
         let last = k == total || at_rest;
         if k.is_multiple_of(probe_every as u64) || last {
-            record(&solver, &mut probes, &mut probe_csv, &mut energy_csv)?;
+            w.record(&solver, &mut probes)?;
         }
         let due = solver.time() >= next_frame as f64 * frame_dt - 1e-9 * solver.dt().to_f64();
         if due || last {
-            write_frame(&solver, &mut collection)?;
+            w.frame(&solver)?;
             while next_frame as f64 * frame_dt <= solver.time() + 1e-9 * solver.dt().to_f64() {
                 next_frame += 1;
             }
-            probe_csv.flush().map_err(out_err(&probe_path))?;
-            energy_csv.flush().map_err(out_err(&energy_path))?;
+            w.flush()?;
         }
         progress(k, total);
         if at_rest {
@@ -482,25 +419,155 @@ pub fn run<T: Real, const D: usize>(
         }
     }
     if failure.is_some() {
-        record(&solver, &mut probes, &mut probe_csv, &mut energy_csv)?;
-        write_frame(&solver, &mut collection)?;
+        w.record(&solver, &mut probes)?;
+        w.frame(&solver)?;
     }
-    probe_csv.flush().map_err(out_err(&probe_path))?;
-    energy_csv.flush().map_err(out_err(&energy_path))?;
-    let wall = started.elapsed().as_secs_f64();
+    w.flush()?;
+    let status = if failure.is_some() {
+        "unstable"
+    } else if stopped_at_rest {
+        "at_rest"
+    } else {
+        "completed"
+    };
+    let mut summary = summary(
+        &solver,
+        scene,
+        file,
+        status,
+        started.elapsed().as_secs_f64(),
+    );
+    summary.diagnosis = failure.as_ref().map(|e| e.to_string());
+    summary.frames = w.collection.len();
+    let sp = out.join("summary.json");
+    let text = serde_json::to_string_pretty(&summary).map_err(|e| RunError::Output {
+        path: sp.clone(),
+        message: e.to_string(),
+    })?;
+    write_atomic(&sp, text.as_bytes()).map_err(out_err(&sp))?;
+    match failure {
+        Some(instability) => Err(RunError::Unstable {
+            instability: Box::new(instability),
+            dir: out.to_path_buf(),
+            summary: Box::new(summary),
+        }),
+        None => Ok(summary),
+    }
+}
+
+/// The files a run writes as it goes: the probe and energy histories, the
+/// frames and the collection that lists them.
+struct Outputs<'a> {
+    out: &'a Path,
+    scene: &'a str,
+    pvd_path: PathBuf,
+    collection: Collection,
+    probe_path: PathBuf,
+    energy_path: PathBuf,
+    probe_csv: BufWriter<std::fs::File>,
+    energy_csv: BufWriter<std::fs::File>,
+    values: Vec<f64>,
+}
+
+impl<'a> Outputs<'a> {
+    /// Creates the CSV files with their headers.
+    fn create<T: Real, const D: usize>(
+        out: &'a Path,
+        scene: &'a str,
+        probes: &Probes<T, D>,
+    ) -> Result<Self, RunError> {
+        let probe_path = out.join("probes.csv");
+        let energy_path = out.join("energy.csv");
+        let mut probe_csv =
+            BufWriter::new(std::fs::File::create(&probe_path).map_err(out_err(&probe_path))?);
+        let mut energy_csv =
+            BufWriter::new(std::fs::File::create(&energy_path).map_err(out_err(&energy_path))?);
+        let header: Vec<&str> = probes.probes().iter().map(|p| p.name.as_str()).collect();
+        writeln!(
+            probe_csv,
+            "t{}{}",
+            if header.is_empty() { "" } else { "," },
+            header.join(",")
+        )
+        .map_err(out_err(&probe_path))?;
+        writeln!(
+            energy_csv,
+            "t,external_work,kinetic,elastic,dissipated,damped,hourglass,residual"
+        )
+        .map_err(out_err(&energy_path))?;
+        Ok(Self {
+            out,
+            scene,
+            pvd_path: out.join(format!("{}.pvd", sanitize(scene))),
+            collection: Collection::default(),
+            probe_path,
+            energy_path,
+            probe_csv,
+            energy_csv,
+            values: Vec::with_capacity(header.len()),
+        })
+    }
+
+    /// One row of each history.
+    fn record<T: Real, const D: usize>(
+        &mut self,
+        solver: &Solver<T, D>,
+        probes: &mut Probes<T, D>,
+    ) -> Result<(), RunError> {
+        probes.sample(solver, &mut self.values);
+        self.probe_csv
+            .write_all(csv_row(solver.time(), &self.values).as_bytes())
+            .map_err(out_err(&self.probe_path))?;
+        let e = solver.energy();
+        let row = [
+            e.external_work,
+            e.kinetic,
+            e.elastic,
+            e.dissipated,
+            e.damped,
+            e.hourglass,
+            e.residual(),
+        ];
+        self.energy_csv
+            .write_all(csv_row(solver.time(), &row).as_bytes())
+            .map_err(out_err(&self.energy_path))
+    }
+
+    /// A frame, written atomically, and the collection listing it.
+    fn frame<T: Real, const D: usize>(&mut self, solver: &Solver<T, D>) -> Result<(), RunError> {
+        let name = frame_name(self.collection.len());
+        let path = self.out.join(&name);
+        let bytes = vtu_bytes(frame_model(solver, self.scene)).map_err(|e| RunError::Output {
+            path: path.clone(),
+            message: e.to_string(),
+        })?;
+        write_atomic(&path, &bytes).map_err(out_err(&path))?;
+        self.collection.push(solver.time(), name);
+        write_atomic(&self.pvd_path, self.collection.xml().as_bytes())
+            .map_err(out_err(&self.pvd_path))
+    }
+
+    fn flush(&mut self) -> Result<(), RunError> {
+        self.probe_csv.flush().map_err(out_err(&self.probe_path))?;
+        self.energy_csv.flush().map_err(out_err(&self.energy_path))
+    }
+}
+
+/// The summary of a run that ended with `status` after `wall` seconds
+/// (diagnosis and frame count left for the caller).
+fn summary<T: Real, const D: usize>(
+    solver: &Solver<T, D>,
+    scene: &Scene,
+    file: &Path,
+    status: &str,
+    wall: f64,
+) -> Summary {
     let p = solver.particles();
-    let summary = Summary {
+    Summary {
         scene: scene.name.clone(),
         scene_file: file.display().to_string(),
-        status: if failure.is_some() {
-            "unstable"
-        } else if stopped_at_rest {
-            "at_rest"
-        } else {
-            "completed"
-        }
-        .into(),
-        diagnosis: failure.as_ref().map(|e| e.to_string()),
+        status: status.into(),
+        diagnosis: None,
         dimension: D,
         real_particles: p.real.len(),
         virtual_particles: p.virt.len(),
@@ -517,7 +584,7 @@ pub fn run<T: Real, const D: usize>(
                 / vp.yield_stress)
                 .to_f64()
         }),
-        frames: collection.len(),
+        frames: 0,
         threads: rayon::current_num_threads(),
         wall_time_s: wall,
         particle_steps_per_s: if wall > 0.0 {
@@ -526,21 +593,7 @@ pub fn run<T: Real, const D: usize>(
             0.0
         },
         energy: solver.energy().into(),
-        localisation: localisation(&solver),
-    };
-    let sp = out.join("summary.json");
-    let text = serde_json::to_string_pretty(&summary).map_err(|e| RunError::Output {
-        path: sp.clone(),
-        message: e.to_string(),
-    })?;
-    write_atomic(&sp, text.as_bytes()).map_err(out_err(&sp))?;
-    match failure {
-        Some(instability) => Err(RunError::Unstable {
-            instability: Box::new(instability),
-            dir: out.to_path_buf(),
-            summary: Box::new(summary),
-        }),
-        None => Ok(summary),
+        localisation: localisation(solver),
     }
 }
 

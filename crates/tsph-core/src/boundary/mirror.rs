@@ -247,8 +247,8 @@ impl<T: Real, const D: usize> Ghosts<T, D> {
         }
         // (particle, velocity coefficient, stress coefficient) of the value
         // being composed; reused per image
-        let mut terms: Vec<(usize, SVector<T, D>, Sym3<T>)> = Vec::new();
-        let mut next: Vec<(usize, SVector<T, D>, Sym3<T>)> = Vec::new();
+        let mut terms: Terms<T, D> = Vec::new();
+        let mut next: Terms<T, D> = Vec::new();
         for (i, x) in positions.iter().enumerate() {
             // per axis: the reflections available (none always is), as (index into `sides`, side)
             type Options<'a, T> = Vec<Vec<Option<(usize, &'a MirrorSide<T>)>>>;
@@ -264,81 +264,8 @@ impl<T: Real, const D: usize> Ghosts<T, D> {
                 let picks: Vec<(usize, &MirrorSide<T>)> =
                     (0..D).filter_map(|d| options[d][idx[d]]).collect();
                 if !picks.is_empty() {
-                    let mut p = *x;
-                    let mut bits = 0u8;
-                    terms.clear();
-                    terms.push((i, SVector::repeat(T::one()), Sym3::repeat(T::one())));
-                    for (si, s) in &picks {
-                        bits |= 1 << si;
-                        p[s.axis] = T::of(2.0) * s.at - p[s.axis];
-                        let (v, st) = parity::<T, D>(s.axis, s.kind);
-                        match &feet[*si] {
-                            None => {
-                                for t in terms.iter_mut() {
-                                    t.1.component_mul_assign(&v);
-                                    t.2.component_mul_assign(&st);
-                                }
-                            }
-                            Some(feet) => {
-                                // f(x̃) = 2 f_even(x_f) − f(x): every term
-                                // flips, and each even component gains the
-                                // face value at the term's foot
-                                let even_v =
-                                    v.map(|c| if c > T::zero() { T::of(2.0) } else { T::zero() });
-                                let even_s =
-                                    st.map(|c| if c > T::zero() { T::of(2.0) } else { T::zero() });
-                                next.clear();
-                                for &(q, cv, cs) in &terms {
-                                    next.push((q, -cv, -cs));
-                                    for &(a, w) in feet.of(q).ok_or(AnchorError {
-                                        particle: q,
-                                        axis: s.axis,
-                                    })? {
-                                        next.push((
-                                            a,
-                                            cv.component_mul(&even_v) * w,
-                                            cs.component_mul(&even_s) * w,
-                                        ));
-                                    }
-                                }
-                                std::mem::swap(&mut terms, &mut next);
-                            }
-                        }
-                    }
-                    // merge repeated particles; the parent's own term (first
-                    // for the parent) becomes the sign, the rest anchors
-                    let mut vs = SVector::<T, D>::zeros();
-                    let mut ss = Sym3::<T>::zeros();
-                    let first = g.anchors.len();
-                    for &(q, cv, cs) in &terms {
-                        if q == i {
-                            vs += cv;
-                            ss += cs;
-                        } else if let Some(a) = g.anchors[first..]
-                            .iter_mut()
-                            .find(|a| a.index as usize == q)
-                        {
-                            a.velocity += cv;
-                            a.stress += cs;
-                        } else {
-                            g.anchors.push(Anchor {
-                                index: q as u32,
-                                velocity: cv,
-                                stress: cs,
-                            });
-                        }
-                    }
-                    if linear {
-                        g.anchor_start.push(g.anchors.len() as u32);
-                    }
-                    g.positions.push(p);
-                    g.volumes.push(volumes[i]);
-                    g.parent.push(i as u32);
-                    g.velocity_sign.push(vs);
-                    g.stress_sign.push(ss);
-                    g.crossed.push(bits);
-                    g.stress_offset.push(Sym3::zeros());
-                    g.velocity_offset.push(SVector::zeros());
+                    let (p, bits) = compose(i, x, &picks, &feet, &mut terms, &mut next)?;
+                    g.push_image(i, p, bits, volumes[i], &terms, linear);
                 }
                 // odometer over the per-axis options
                 let mut d = 0;
@@ -360,6 +287,109 @@ impl<T: Real, const D: usize> Ghosts<T, D> {
         }
         Ok(g)
     }
+
+    /// Appends the image of particle `i` at `p` that crossed the sides
+    /// `bits`, its value the composed `terms`: the parent's own term (first
+    /// for the parent) becomes the sign, the rest anchors, repeated
+    /// particles merged.
+    fn push_image(
+        &mut self,
+        i: usize,
+        p: SVector<T, D>,
+        bits: u8,
+        volume: T,
+        terms: &Terms<T, D>,
+        linear: bool,
+    ) {
+        let mut vs = SVector::<T, D>::zeros();
+        let mut ss = Sym3::<T>::zeros();
+        let first = self.anchors.len();
+        for &(q, cv, cs) in terms {
+            if q == i {
+                vs += cv;
+                ss += cs;
+            } else if let Some(a) = self.anchors[first..]
+                .iter_mut()
+                .find(|a| a.index as usize == q)
+            {
+                a.velocity += cv;
+                a.stress += cs;
+            } else {
+                self.anchors.push(Anchor {
+                    index: q as u32,
+                    velocity: cv,
+                    stress: cs,
+                });
+            }
+        }
+        if linear {
+            self.anchor_start.push(self.anchors.len() as u32);
+        }
+        self.positions.push(p);
+        self.volumes.push(volume);
+        self.parent.push(i as u32);
+        self.velocity_sign.push(vs);
+        self.stress_sign.push(ss);
+        self.crossed.push(bits);
+        self.stress_offset.push(Sym3::zeros());
+        self.velocity_offset.push(SVector::zeros());
+    }
+}
+
+/// The terms of an image's value being composed: (particle, velocity
+/// coefficient, stress coefficient).
+type Terms<T, const D: usize> = Vec<(usize, SVector<T, D>, Sym3<T>)>;
+
+/// Composes the reflections `picks` of particle `i` at `x` (in axis order):
+/// the image position and the sides crossed (bits), the value's terms in
+/// `terms` (`next` is scratch).
+fn compose<T: Real, const D: usize>(
+    i: usize,
+    x: &SVector<T, D>,
+    picks: &[(usize, &MirrorSide<T>)],
+    feet: &[Option<Feet<T>>],
+    terms: &mut Terms<T, D>,
+    next: &mut Terms<T, D>,
+) -> Result<(SVector<T, D>, u8), AnchorError> {
+    let mut p = *x;
+    let mut bits = 0u8;
+    terms.clear();
+    terms.push((i, SVector::repeat(T::one()), Sym3::repeat(T::one())));
+    for (si, s) in picks {
+        bits |= 1 << si;
+        p[s.axis] = T::of(2.0) * s.at - p[s.axis];
+        let (v, st) = parity::<T, D>(s.axis, s.kind);
+        match &feet[*si] {
+            None => {
+                for t in terms.iter_mut() {
+                    t.1.component_mul_assign(&v);
+                    t.2.component_mul_assign(&st);
+                }
+            }
+            Some(feet) => {
+                // f(x̃) = 2 f_even(x_f) − f(x): every term flips, and each
+                // even component gains the face value at the term's foot
+                let even_v = v.map(|c| if c > T::zero() { T::of(2.0) } else { T::zero() });
+                let even_s = st.map(|c| if c > T::zero() { T::of(2.0) } else { T::zero() });
+                next.clear();
+                for &(q, cv, cs) in terms.iter() {
+                    next.push((q, -cv, -cs));
+                    for &(a, w) in feet.of(q).ok_or(AnchorError {
+                        particle: q,
+                        axis: s.axis,
+                    })? {
+                        next.push((
+                            a,
+                            cv.component_mul(&even_v) * w,
+                            cs.component_mul(&even_s) * w,
+                        ));
+                    }
+                }
+                std::mem::swap(terms, next);
+            }
+        }
+    }
+    Ok((p, bits))
 }
 
 /// The face values of a linearly continued side: per particle, the

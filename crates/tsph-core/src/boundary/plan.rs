@@ -7,8 +7,10 @@
 //! [`BoundaryPlan::compile`] is the only place outside [`super`] that reads
 //! a [`Condition`]: a new condition kind touches `boundary/` only.
 
+use super::conditions::{
+    BoundaryError, BoundaryGroup, Condition, Constraints, Profile, Selection, profile_weight,
+};
 use super::mirror::{AnchorError, Ghosts, MirrorKind, MirrorSide, parity};
-use super::{BoundaryError, BoundaryGroup, Condition, Constraints, Profile, Selection};
 use crate::geometry::{Face, ParticleSet, Particles};
 use crate::settings::{BoundaryTreatment, FreeFaceImage, Settings};
 use crate::time_function::TimeFunction;
@@ -297,7 +299,7 @@ impl<T: Real, const D: usize> ImagePlan<T, D> {
                 // the prescribed value at the foot of the image's parent
                 let mut foot = parents[self.ghosts.parent[gi] as usize];
                 foot[g.axis] = face_at;
-                let w = super::profile_weight(profile, g.face, &particles.real.positions, &foot);
+                let w = profile_weight(profile, g.face, &particles.real.positions, &foot);
                 let factor =
                     T::of(2.0 * w) * sign * later_parities::<T, D>(bits, &plan.sides, g.axis).1[k];
                 self.traction.push(OffsetTerm {

@@ -1,7 +1,7 @@
 //! The displacement of the real particles (an output, and the state of the
 //! hourglass control).
 
-use super::Coefficients;
+use super::coefficients::Coefficients;
 use crate::state::State;
 use rayon::prelude::*;
 use tsph_kernels::Real;

@@ -1,6 +1,9 @@
 //! The first step: real → virtual particles (paper eq. 22).
 
-use super::{Coefficients, Half, image, plastic_source, source};
+use super::coefficients::Coefficients;
+use super::gather::{image, source};
+use super::sources::plastic_source;
+use super::workspace::Half;
 use crate::boundary::mirror::Ghosts;
 use crate::numerics::{strain_rate, stress_dot};
 use crate::state::State;

@@ -24,6 +24,7 @@ mod check;
 mod coefficients;
 mod displacement;
 mod first_step;
+mod gather;
 mod second_step;
 mod sources;
 mod workspace;
@@ -35,37 +36,3 @@ pub use first_step::{RealFields, first_step};
 pub use second_step::{SecondInputs, SecondOutputs, free_face_rate, second_step};
 pub use sources::{plastic_source, real_sources};
 pub use workspace::{Half, Workspace};
-
-use crate::boundary::mirror::Ghosts;
-use tsph_kernels::Real;
-use tsph_kernels::nalgebra::SVector;
-use tsph_materials::Sym3;
-
-/// The velocity and stress of source `j` of an operator whose first `n`
-/// sources are particles and the rest the images `g` of them.
-#[inline(always)]
-fn source<T: Real, const D: usize>(
-    j: usize,
-    n: usize,
-    vel: &[SVector<T, D>],
-    sig: &[Sym3<T>],
-    g: &Ghosts<T, D>,
-) -> (SVector<T, D>, Sym3<T>) {
-    if j < n {
-        (vel[j], sig[j])
-    } else {
-        let k = j - n;
-        (g.velocity(k, vel), g.stress(k, sig))
-    }
-}
-
-/// The particle whose values source `j` carries, and the image index when
-/// `j` is an image (the first `n` sources are particles, the rest images).
-#[inline(always)]
-fn image<T: Real, const D: usize>(j: usize, n: usize, g: &Ghosts<T, D>) -> (usize, Option<usize>) {
-    if j < n {
-        (j, None)
-    } else {
-        (g.parent[j - n] as usize, Some(j - n))
-    }
-}

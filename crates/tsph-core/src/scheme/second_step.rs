@@ -2,7 +2,10 @@
 //! free-face stress rate, the local return mapping, the damping and the
 //! measured traction force.
 
-use super::{Coefficients, Half, image, plastic_source, source};
+use super::coefficients::Coefficients;
+use super::gather::{image, source};
+use super::sources::plastic_source;
+use super::workspace::Half;
 use crate::boundary::mirror::Ghosts;
 use crate::numerics::{strain_rate, stress_dot};
 use crate::state::State;

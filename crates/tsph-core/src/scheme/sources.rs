@@ -1,6 +1,6 @@
 //! The viscoplastic sources at the real particles (paper eq. 3).
 
-use super::Coefficients;
+use super::coefficients::Coefficients;
 use crate::state::State;
 use rayon::prelude::*;
 use tsph_kernels::Real;

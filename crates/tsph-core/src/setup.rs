@@ -1,0 +1,146 @@
+//! What defines a run ([`Setup`]), the errors of setting it up, and the
+//! two operators compiled from it.
+
+use crate::boundary::{BoundaryError, BoundaryGroup, BoundaryPlan, PlanError};
+use crate::geometry::Particles;
+use crate::hourglass::Hourglass;
+use crate::loads::Load;
+use crate::settings::{Settings, SettingsError};
+use tsph_kernels::nalgebra::SVector;
+use tsph_kernels::{Operator, OperatorError, OperatorSettings, Real};
+use tsph_materials::{Material, StressState};
+
+/// Everything that defines a run apart from its duration and outputs.
+#[derive(Clone, Debug)]
+pub struct Setup<T, const D: usize> {
+    /// Real and virtual particles and the boundary faces.
+    pub particles: Particles<T, D>,
+    /// The (homogeneous) material.
+    pub material: Material<T>,
+    /// The stress state; must belong to dimension `D`.
+    pub stress_state: StressState,
+    /// Boundary groups.
+    pub boundaries: Vec<BoundaryGroup>,
+    /// Loads on particle groups.
+    pub loads: Vec<Load>,
+    /// Numerical parameters.
+    pub settings: Settings<T>,
+}
+
+/// Errors raised while setting up a solver.
+#[derive(Debug, thiserror::Error)]
+pub enum SetupError {
+    /// The stress state does not belong to the dimension.
+    #[error("stress state {state:?} is for dimension {expected}, the particles are {dim}D")]
+    StressState {
+        /// The state given.
+        state: StressState,
+        /// Its dimension.
+        expected: usize,
+        /// The particle dimension.
+        dim: usize,
+    },
+    /// A parameter out of range.
+    #[error("{name} = {value}: {allowed}")]
+    Parameter {
+        /// Its name.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+        /// The allowed range.
+        allowed: &'static str,
+    },
+    /// A setting out of range or an unsupported combination of settings.
+    #[error(transparent)]
+    Settings(#[from] SettingsError),
+    /// Building an operator failed.
+    #[error("building the {which} operator: {source}")]
+    Operator {
+        /// `real→virtual` or `virtual→real`.
+        which: &'static str,
+        /// The cause.
+        source: OperatorError,
+    },
+    /// The boundary groups cannot be compiled.
+    #[error(transparent)]
+    Boundary(#[from] PlanError),
+    /// A load is invalid.
+    #[error(transparent)]
+    Load(BoundaryError),
+}
+
+/// The operator settings of a setup: `h` from the absolute smoothing length
+/// or `h/Δx`, and a kernel stretched like the lattice when its spacings
+/// differ per axis (`h_d = (h/Δx) Δx_d`, so that every axis sees the same
+/// number of neighbours; an absolute smoothing length keeps it round).
+pub(crate) fn operator_settings<T: Real, const D: usize>(
+    settings: &Settings<T>,
+    particles: &Particles<T, D>,
+) -> OperatorSettings<T> {
+    let h = settings
+        .smoothing_length
+        .unwrap_or(settings.smoothing_ratio * particles.spacing);
+    let mut stretch = [T::one(); 3];
+    if settings.smoothing_length.is_none() {
+        for (d, s) in stretch.iter_mut().enumerate().take(D) {
+            *s = particles.spacings[d] / particles.spacing;
+        }
+    }
+    OperatorSettings {
+        smoothing_length: h,
+        support_factor: settings.support_factor,
+        correction: settings.correction,
+        stretch,
+        kernel: settings.kernel,
+    }
+}
+
+/// The two operators of the scheme, each over its sources extended by
+/// their images (see [`crate::ImagePlan::extended`]).
+pub(crate) fn build_operators<T: Real, const D: usize>(
+    particles: &Particles<T, D>,
+    plan: &BoundaryPlan<T, D>,
+    os: &OperatorSettings<T>,
+) -> Result<(Operator<T, D>, Operator<T, D>), SetupError> {
+    let (rp, rv) = plan.real.extended(&particles.real, &plan.sides, plan.tol);
+    let (vp, vv) = plan.virt.extended(&particles.virt, &plan.sides, plan.tol);
+    let r2v = Operator::build(&rp, &rv, &particles.virt.positions, os).map_err(|source| {
+        SetupError::Operator {
+            which: "real→virtual",
+            source,
+        }
+    })?;
+    let v2r = Operator::build(&vp, &vv, &particles.real.positions, os).map_err(|source| {
+        SetupError::Operator {
+            which: "virtual→real",
+            source,
+        }
+    })?;
+    Ok((r2v, v2r))
+}
+
+/// The hourglass control of a setup, when `settings.hourglass > 0`.
+pub(crate) fn build_hourglass<T: Real, const D: usize>(
+    particles: &Particles<T, D>,
+    material: &Material<T>,
+    settings: &Settings<T>,
+    os: &OperatorSettings<T>,
+) -> Result<Option<Hourglass<T, D>>, SetupError> {
+    if settings.hourglass <= T::zero() {
+        return Ok(None);
+    }
+    Hourglass::build(
+        &particles.real.positions,
+        &particles.real.volumes,
+        material.elastic.youngs_modulus(),
+        settings.hourglass,
+        os.smoothing_length,
+        &SVector::from_fn(|d, _| os.stretch[d]),
+    )
+    .map(Some)
+    .ok_or(SetupError::Parameter {
+        name: "hourglass",
+        value: settings.hourglass.to_f64(),
+        allowed: "needs every real particle to have neighbours spanning the space",
+    })
+}
