@@ -248,6 +248,45 @@ fn incomplete_correction_fails_at_the_bar_ends() {
     assert!(e0 < 1e-13 && e1 < 1e-12 && e2 < 1e-12, "{e0} {e1} {e2}");
 }
 
+/// Plain SPH (`Correction::None`, eq. 15 and the raw kernel gradient):
+/// on a uniform lattice the interior reproduces a linear gradient only to
+/// the kernel sum's consistency error, and at the ends, where half the
+/// support is missing, the interpolation of a constant falls to 0.72 and
+/// the gradient of a linear field is 41 instead of 3 (measured at
+/// h/Δx = 1.2). The documented use of
+/// this option is that comparison (classical SPH), not production runs.
+#[test]
+fn uncorrected_operators_lose_consistency_at_the_ends() {
+    let (real, rvol) = lattice_1d(50, &[0.0]);
+    let (virt, _) = midpoints(&real);
+    let s = OperatorSettings {
+        smoothing_length: 1.2 / 49.0,
+        support_factor: 2.0,
+        correction: Correction::None,
+        stretch: [1.0; 3],
+        kernel: KernelShape::Radial,
+    };
+    let plain = Operator::build(&real, &rvol, &virt, &s).unwrap();
+    let ones = vec![1.0; real.len()];
+    let mut u = vec![0.0; virt.len()];
+    plain.interpolate(&ones, 0.0, &mut u);
+    eprintln!("plain SPH: Ĩ1 = {} (interior), {} (end)", u[24], u[0]);
+    assert!((u[24] - 1.0).abs() < 1e-2, "interior: {}", u[24]);
+    assert!(u[0] < 0.8, "end: the support is cut, {}", u[0]);
+    let f: Vec<f64> = real.iter().map(|x| 2.0 + 3.0 * x[0]).collect();
+    let mut g = vec![SVector::<f64, 1>::zeros(); virt.len()];
+    plain.gradient(&f, &mut g);
+    eprintln!(
+        "plain SPH: ∇̃(2 + 3x) = {} (interior), {} (end)",
+        g[24][0], g[0][0]
+    );
+    // measured −1.6 % in the interior at h/Δx = 1.2: not exact, unlike the
+    // corrected operators (1e-10 above), but small
+    let interior = (g[24][0] - 3.0).abs() / 3.0;
+    assert!(interior > 1e-3 && interior < 5e-2, "interior: {}", g[24][0]);
+    assert!((g[0][0] - 3.0).abs() > 1.0, "end: {}", g[0][0]);
+}
+
 #[test]
 fn isolated_target_is_an_error_not_a_panic() {
     let src = vec![SVector::<f64, 1>::new(0.0), SVector::<f64, 1>::new(0.1)];

@@ -539,3 +539,136 @@ impl<T: Real, const D: usize> BoundaryPlan<T, D> {
         self.virt.set_offsets(f, t_mid);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::settings::BoundaryTreatment;
+
+    fn side(name: &str, conditions: Vec<Condition>) -> BoundaryGroup {
+        BoundaryGroup {
+            name: name.into(),
+            selection: Selection::Side(name.into()),
+            conditions,
+        }
+    }
+
+    fn block() -> (Particles<f64, 2>, Vec<BoundaryGroup>) {
+        let p = Particles::<f64, 2>::lattice(
+            SVector::from([0.0, 0.0]),
+            SVector::from([1.0, 1.0]),
+            [5, 5],
+        )
+        .expect("lattice");
+        let groups = vec![
+            side(
+                "x_min",
+                vec![Condition::Symmetry {
+                    normal: None,
+                    velocity: Some(TimeFunction::Constant(0.5)),
+                }],
+            ),
+            side(
+                "y_min",
+                vec![Condition::Symmetry {
+                    normal: None,
+                    velocity: None,
+                }],
+            ),
+            side("x_max", vec![Condition::Fixed]),
+            side(
+                "y_max",
+                vec![Condition::Traction {
+                    component: 0,
+                    function: TimeFunction::Constant(1e3),
+                    profile: Profile::Uniform,
+                }],
+            ),
+        ];
+        (p, groups)
+    }
+
+    fn at(p: &Particles<f64, 2>, x: f64, y: f64) -> usize {
+        p.real
+            .positions
+            .iter()
+            .position(|q| (q[0] - x).abs() < 1e-12 && (q[1] - y).abs() < 1e-12)
+            .expect("particle")
+    }
+
+    #[test]
+    fn the_plan_reads_each_group_once_into_sides_images_and_masks() {
+        let (p, groups) = block();
+        let reach = SVector::from([0.5, 0.5]);
+        let s = Settings::<f64>::default();
+        let plan = BoundaryPlan::compile(&groups, &p, &s, &reach).expect("plan");
+        let kinds: Vec<_> = plan
+            .sides
+            .iter()
+            .map(|m| (m.axis, m.side, m.kind))
+            .collect();
+        assert_eq!(
+            kinds,
+            vec![
+                (0, 0, MirrorKind::Symmetry),
+                (1, 0, MirrorKind::Symmetry),
+                (0, 1, MirrorKind::NoSlip),
+                (1, 1, MirrorKind::TractionFree),
+            ]
+        );
+        let y_max = p.faces.iter().position(|f| f.name == "y_max");
+        assert_eq!(plan.traction_faces, vec![y_max.expect("face")]);
+        assert_eq!(plan.free_axes[at(&p, 1.0, 0.5)], 0);
+        assert_eq!(plan.free_axes[at(&p, 0.5, 1.0)], 0b10);
+        assert_eq!(plan.free_axes[at(&p, 0.0, 1.0)], 0b10);
+        assert_eq!(plan.free_axes[at(&p, 0.5, 0.5)], 0);
+        assert_eq!(plan.prescribed[at(&p, 0.0, 0.5)], 0b01);
+        assert_eq!(plan.prescribed[at(&p, 0.5, 0.0)], 0b10);
+        assert_eq!(plan.prescribed[at(&p, 1.0, 0.5)], 0b11);
+        assert_eq!(plan.prescribed[at(&p, 0.5, 1.0)], 0);
+        for images in [&plan.real, &plan.virt] {
+            assert!(!images.ghosts.is_empty());
+            assert!(!images.traction.is_empty());
+            assert!(images.velocity.iter().all(|o| o.component == 0));
+            assert!(images.velocity.iter().all(|o| o.factor.abs() == 2.0));
+        }
+        // the moving plane's offsets: 2 v̄ on the images across it
+        let mut plan = plan;
+        plan.set_offsets(0.0, 0.0);
+        for o in &plan.real.velocity {
+            let off = plan.real.ghosts.velocity_offset[o.image as usize][0];
+            assert_eq!(off, o.factor * 0.5);
+        }
+    }
+
+    #[test]
+    fn the_direct_treatment_has_constraints_but_no_images() {
+        let (p, groups) = block();
+        let s = Settings::<f64> {
+            boundary_treatment: BoundaryTreatment::Direct,
+            ..Default::default()
+        };
+        let plan =
+            BoundaryPlan::compile(&groups, &p, &s, &SVector::from([0.5, 0.5])).expect("plan");
+        assert!(plan.sides.is_empty() && plan.real.ghosts.is_empty());
+        assert!(!plan.real.has_offsets() && plan.traction_faces.is_empty());
+        assert!(!plan.constraints.velocity.is_empty());
+    }
+
+    #[test]
+    fn a_side_mirrored_two_ways_is_an_error() {
+        let (p, mut groups) = block();
+        groups[2]
+            .conditions
+            .push(Condition::TractionFree { normal: None });
+        let e = BoundaryPlan::compile(
+            &groups,
+            &p,
+            &Settings::default(),
+            &SVector::from([0.5, 0.5]),
+        )
+        .expect_err("conflict");
+        assert_eq!(e, PlanError::MirrorConflict("x_max".into()));
+        assert!(e.to_string().contains("x_max"));
+    }
+}

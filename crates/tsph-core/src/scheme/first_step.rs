@@ -131,3 +131,80 @@ fn interpolate_sources<T: Real, const D: usize>(
     }
     (src, eq, eqr)
 }
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::boundary::BoundaryPlan;
+    use crate::geometry::Particles;
+    use crate::settings::Settings;
+    use crate::setup::{build_operators, operator_settings};
+    use tsph_materials::{IsotropicElastic, Material, StressState, voigt_index};
+
+    /// A 1D bar of 11 real / 10 virtual particles, its plan (no
+    /// boundaries), operators and the step coefficients of an elastic
+    /// material (E = 1e8 Pa, ρ = 2000 kg/m³).
+    pub(crate) type Bar = (
+        Particles<f64, 1>,
+        BoundaryPlan<f64, 1>,
+        Operator<f64, 1>,
+        Operator<f64, 1>,
+        Coefficients<f64>,
+    );
+
+    pub(crate) fn bar() -> Bar {
+        let p = Particles::<f64, 1>::lattice(SVector::from([0.0]), SVector::from([1.0]), [11])
+            .expect("lattice");
+        let s = Settings::<f64>::default();
+        let os = operator_settings(&s, &p);
+        let reach = SVector::from([os.support_factor * os.smoothing_length]);
+        let plan = BoundaryPlan::compile(&[], &p, &s, &reach).expect("plan");
+        let (r2v, v2r) = build_operators(&p, &plan, &os).expect("operators");
+        let m = Material {
+            density: 2000.0,
+            elastic: IsotropicElastic::new(1e8, 0.0).expect("elastic"),
+            viscoplastic: None,
+        };
+        let c = Coefficients::new(1e-5, m, StressState::UniaxialStress, &s, false, 1);
+        (p, plan, r2v, v2r, c)
+    }
+
+    /// Linear velocity and uniform stress: the corrected gradient is exact
+    /// for them at every virtual particle, so eq. (22) gives
+    /// `σ^{n+½} = σ₀ + Δt/2 E a` everywhere and `v^{n+½} = a x` where the
+    /// support is symmetric (the Shepard interpolation reproduces constants
+    /// only: near the ends it is off by O(Δx) for a linear field).
+    #[test]
+    fn the_first_step_is_exact_for_a_linear_velocity_and_a_uniform_stress() {
+        let (p, plan, r2v, _, c) = bar();
+        let (a, s0) = (3.0, -2e5);
+        let mut state = State::<f64, 1>::zeros(p.real.len());
+        for (i, x) in p.real.positions.iter().enumerate() {
+            state.velocity[i][0] = a * x[0];
+            state.stress[i][voigt_index(0, 0)] = s0;
+        }
+        let nv = p.virt.len();
+        let mut half = crate::scheme::Workspace::<f64, 1>::new(p.real.len(), nv, 0).half;
+        let zeros_s = vec![Sym3::zeros(); p.real.len()];
+        let zeros = vec![0.0; p.real.len()];
+        let body = vec![SVector::zeros(); p.real.len()];
+        let real = RealFields {
+            state: &state,
+            source: &zeros_s,
+            eq_rate: &zeros,
+            body: &body,
+        };
+        first_step(&c, &r2v, &plan.real.ghosts, real, &mut half);
+        let e = 1e8;
+        for (k, x) in p.virt.positions.iter().enumerate() {
+            let interior = k >= 2 && k + 2 < nv;
+            let dv = (half.velocity[k][0] - a * x[0]).abs();
+            assert!(!interior || dv < 1e-12, "v at {k}: {dv}");
+            let expect = s0 + c.half_dt * e * a;
+            assert!(
+                (half.stress[k][voigt_index(0, 0)] - expect).abs() < 1e-9 * expect.abs(),
+                "σ at {k}"
+            );
+        }
+    }
+}

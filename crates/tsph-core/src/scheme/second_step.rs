@@ -249,3 +249,126 @@ pub fn free_face_rate<T: Real>(rate: Sym3<T>, axes: u8, columns: &[Sym3<T>; 3]) 
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scheme::Workspace;
+    use crate::scheme::first_step::tests::bar;
+    use tsph_materials::{IsotropicElastic, Perzyna, StressState, voigt_index};
+
+    /// Linear half-step velocity and stress at the virtual particles: eq.
+    /// (24) gives `v^{n+1} = vⁿ + Δt/ρ ∂σ/∂x` and `σ^{n+1} = σⁿ + Δt E ∂v/∂x`
+    /// exactly at every real particle, the ends included.
+    #[test]
+    fn the_second_step_is_exact_for_linear_half_step_fields() {
+        let (p, plan, _, v2r, c) = bar();
+        let (nr, nv) = (p.real.len(), p.virt.len());
+        let mut ws = Workspace::<f64, 1>::new(nr, nv, 0);
+        let (b, s1, g) = (2.0, 1e5, -4e5);
+        for (k, x) in p.virt.positions.iter().enumerate() {
+            ws.half.velocity[k][0] = b * x[0];
+            ws.half.stress[k][voigt_index(0, 0)] = s1 + g * x[0];
+        }
+        let state = State::<f64, 1>::zeros(nr);
+        let mut next = state.clone();
+        let input = SecondInputs {
+            v2r: &v2r,
+            images: &plan.virt.ghosts,
+            has_tractions: false,
+            state: &state,
+            volumes: &p.real.volumes,
+            body: &ws.body,
+            free_axes: &plan.free_axes,
+        };
+        let out = SecondOutputs {
+            next: &mut next,
+            dissipation: &mut ws.dissipation,
+            damped: &mut ws.damped,
+            traction_force: &mut ws.traction_force,
+            mid_velocity: &mut ws.mid_velocity,
+        };
+        second_step(&c, input, &ws.half, out);
+        for i in 0..nr {
+            let v = c.dt * g / c.material.density;
+            assert!((next.velocity[i][0] - v).abs() < 1e-9 * v.abs(), "v at {i}");
+            let s = c.dt * 1e8 * b;
+            assert!(
+                (next.stress[i][voigt_index(0, 0)] - s).abs() < 1e-9 * s.abs(),
+                "σ at {i}"
+            );
+        }
+    }
+
+    /// The local return relaxes an overstressed real particle toward the
+    /// yield surface, accumulates ε̄vp and books a positive dissipation.
+    #[test]
+    fn the_local_return_relaxes_the_overstress_and_dissipates() {
+        let (p, plan, _, v2r, c) = bar();
+        let mut c = Coefficients {
+            source_update: crate::settings::SourceUpdate::Local,
+            ..c
+        };
+        c.material.viscoplastic =
+            Some(Perzyna::with_floor(1e5, 0.0, 10.0, 0.0, 0.1).expect("perzyna"));
+        let (nr, nv) = (p.real.len(), p.virt.len());
+        let mut ws = Workspace::<f64, 1>::new(nr, nv, 0);
+        let mut state = State::<f64, 1>::zeros(nr);
+        for s in &mut state.stress {
+            s[voigt_index(0, 0)] = 3e5;
+        }
+        let mut next = state.clone();
+        let input = SecondInputs {
+            v2r: &v2r,
+            images: &plan.virt.ghosts,
+            has_tractions: false,
+            state: &state,
+            volumes: &p.real.volumes,
+            body: &ws.body,
+            free_axes: &plan.free_axes,
+        };
+        let out = SecondOutputs {
+            next: &mut next,
+            dissipation: &mut ws.dissipation,
+            damped: &mut ws.damped,
+            traction_force: &mut ws.traction_force,
+            mid_velocity: &mut ws.mid_velocity,
+        };
+        second_step(&c, input, &ws.half, out);
+        for i in 0..nr {
+            let s = next.stress[i][voigt_index(0, 0)];
+            assert!(s < 3e5 && s > 1e5, "relaxed toward the yield stress: {s}");
+            assert!(next.eq_vp_strain[i] > 0.0);
+            assert!(ws.dissipation[i] > 0.0);
+        }
+    }
+
+    /// On a face normal to x under plane strain a strain rate along y
+    /// alone gives `σ̇_xx = 0` and `σ̇_yy = 4G(λ+G)/(λ+2G) ε̇_yy`, the
+    /// modulus of a free face; on a corner of two faces both normal rates
+    /// vanish.
+    #[test]
+    fn the_free_face_rate_releases_the_normal_stress() {
+        let el = IsotropicElastic::<f64>::from_lame(2e9, 1e9).expect("elastic");
+        let st = StressState::PlaneStrain;
+        let columns: [Sym3<f64>; 3] = std::array::from_fn(|d| {
+            let mut e = Sym3::zeros();
+            if d < 2 {
+                e[voigt_index(d, d)] = 1.0;
+            }
+            st.stress_rate(&el, &e)
+        });
+        let mut e = Sym3::zeros();
+        e[voigt_index(1, 1)] = 1.0;
+        let rate = st.stress_rate(&el, &e);
+        let free = free_face_rate(rate, 0b01, &columns);
+        let (l, g) = (2e9, 1e9);
+        assert!(free[voigt_index(0, 0)].abs() < 1e-6);
+        let modulus = 4.0 * g * (l + g) / (l + 2.0 * g);
+        assert!((free[voigt_index(1, 1)] - modulus).abs() < 1e-6 * modulus);
+        let corner = free_face_rate(rate, 0b11, &columns);
+        assert!(corner[voigt_index(0, 0)].abs() < 1e-6);
+        assert!(corner[voigt_index(1, 1)].abs() < 1e-6);
+        assert_eq!(free_face_rate(rate, 0, &columns), rate);
+    }
+}
