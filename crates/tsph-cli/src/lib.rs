@@ -160,6 +160,7 @@ fn check<const D: usize>(
         "steps": solver.steps_to(built.end_time),
         "smoothing_length": solver.smoothing_length(),
         "wave_speed": solver.wave_speed(),
+        "courant": solver.time_step().courant(),
         "pairs": solver.real_to_virtual().n_pairs() + solver.virtual_to_real().n_pairs(),
     }))
 }

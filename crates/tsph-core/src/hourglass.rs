@@ -71,51 +71,6 @@ fn basis<T: Real, const D: usize>(xi: &SVector<T, D>) -> [T; 9] {
     out
 }
 
-/// Inverts the `q × q` matrix `m` (row-major) by Gauss–Jordan with partial
-/// pivoting; `None` if a pivot is below 1e-12 of the largest entry.
-fn invert<T: Real>(m: &[T], q: usize) -> Option<Vec<T>> {
-    let mut a = m.to_vec();
-    let mut inv = vec![T::zero(); q * q];
-    for i in 0..q {
-        inv[i * q + i] = T::one();
-    }
-    let scale = a.iter().fold(T::zero(), |s, x| s.max(x.abs()));
-    if !(scale > T::zero()) {
-        return None;
-    }
-    for c in 0..q {
-        let piv = (c..q).max_by(|&x, &y| {
-            a[x * q + c]
-                .abs()
-                .partial_cmp(&a[y * q + c].abs())
-                .unwrap_or(std::cmp::Ordering::Equal)
-        })?;
-        if a[piv * q + c].abs() <= scale * T::of(1e-12) {
-            return None;
-        }
-        for k in 0..q {
-            a.swap(c * q + k, piv * q + k);
-            inv.swap(c * q + k, piv * q + k);
-        }
-        let p = a[c * q + c];
-        for k in 0..q {
-            a[c * q + k] /= p;
-            inv[c * q + k] /= p;
-        }
-        for r in 0..q {
-            if r != c {
-                let f = a[r * q + c];
-                for k in 0..q {
-                    let (ac, ic) = (a[c * q + k], inv[c * q + k]);
-                    a[r * q + k] -= f * ac;
-                    inv[r * q + k] -= f * ic;
-                }
-            }
-        }
-    }
-    Some(inv)
-}
-
 /// The hourglass penalty on the real particles, built once from the
 /// reference configuration.
 #[derive(Clone, Debug)]
@@ -190,7 +145,8 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                     w.push(wij);
                     phi.extend_from_slice(&f[..q]);
                 }
-                let minv = invert(&m, q)?;
+                let mut minv = vec![T::zero(); q * q];
+                tsph_kernels::invert(&mut m, &mut minv, q).then_some(())?;
                 Some((nb, w, phi, minv))
             })
             .collect();

@@ -54,7 +54,7 @@ pub enum SetupError {
     #[error(transparent)]
     Settings(#[from] SettingsError),
     /// Building an operator failed.
-    #[error("building the {which} operator: {source}")]
+    #[error("building the {which} operator")]
     Operator {
         /// `real→virtual` or `virtual→real`.
         which: &'static str,

@@ -334,20 +334,20 @@ pub fn prepare_solver<T: Real, const D: usize>(
     })
 }
 
-/// A setup error as the user reads it: the scene field it concerns, then
-/// the core's message (settings: the value and what is allowed).
+/// Where a setup error lies in the scene, as the user reads it: the file
+/// and the scene field it concerns (the core's message follows as the
+/// error's source).
 fn setup_message(e: &SetupError) -> String {
     match e {
-        SetupError::Settings(s) => format!(
-            "field `discretisation.{}`: {} is not allowed: {}",
-            s.field, s.value, s.allowed
-        ),
-        SetupError::Boundary(b) => format!("field `boundaries`: {b}"),
-        SetupError::Load(l) => format!("field `loads`: {l}"),
+        SetupError::Settings(s) => format!("field `discretisation.{}`", s.field),
+        SetupError::Boundary(_) => "field `boundaries`".into(),
+        SetupError::Load(_) => "field `loads`".into(),
         SetupError::Parameter { name, .. } if *name == "density" => {
-            format!("field `material.density`: {e}")
+            "field `material.density`".into()
         }
-        other => other.to_string(),
+        SetupError::Parameter { name, .. } => format!("field `discretisation.{name}`"),
+        SetupError::Operator { .. } => "fields `geometry` and `discretisation`".into(),
+        SetupError::StressState { .. } => "field `stress_state`".into(),
     }
 }
 

@@ -365,7 +365,7 @@ pub struct ProbeSpec {
 #[derive(Debug, thiserror::Error)]
 pub enum SceneError {
     /// The file could not be read.
-    #[error("{file}: cannot read the scene file: {source}")]
+    #[error("{file}: cannot read the scene file")]
     Read {
         /// The file.
         file: PathBuf,

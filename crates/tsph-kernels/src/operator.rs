@@ -147,51 +147,81 @@ pub struct Row<'a, T, const D: usize> {
     pub gradients: &'a [SVector<T, D>],
 }
 
-/// Inverts a small square matrix by Gauss–Jordan elimination with partial
-/// pivoting. Hand-written because nalgebra's `try_inverse` on a generic `D`
-/// needs `DimMin` bounds that would leak into every generic signature above
-/// this crate. Returns `None` when a pivot is below `tol` times the largest
-/// entry.
-pub fn try_inverse<T: Real, const D: usize>(m: &SMatrix<T, D, D>) -> Option<SMatrix<T, D, D>> {
-    let mut a = *m;
-    let mut inv = SMatrix::<T, D, D>::identity();
-    let scale = m.iter().fold(T::zero(), |s, x| s.max(x.abs()));
-    if scale <= T::zero() || !scale.is_finite() {
-        return None;
+/// The relative pivot tolerance of [`invert`]: a pivot at most this many
+/// machine epsilons times the largest entry of the matrix makes it
+/// singular (2.2e-13 in `f64`, 1.2e-4 in `f32`).
+pub const PIVOT_TOLERANCE_EPSILONS: f64 = 1e3;
+
+/// Inverts the `q × q` matrix `a` (row-major, overwritten) into `inv`
+/// (row-major, `q²` entries) by Gauss–Jordan elimination with partial
+/// pivoting (the first largest pivot of each column). Returns `false` when
+/// the matrix is not finite or a pivot is at most
+/// [`PIVOT_TOLERANCE_EPSILONS`] `ε` times its largest entry. The one
+/// inverse of the project: the operators' correction matrices
+/// ([`try_inverse`]) and the hourglass control's moment matrices use it.
+/// Hand-written because nalgebra's `try_inverse` on a generic `D` needs
+/// `DimMin` bounds that would leak into every generic signature above this
+/// crate, and its LU on a dynamic matrix would allocate per target.
+pub fn invert<T: Real>(a: &mut [T], inv: &mut [T], q: usize) -> bool {
+    for r in 0..q {
+        for c in 0..q {
+            inv[r * q + c] = if r == c { T::one() } else { T::zero() };
+        }
     }
-    let tol = scale * T::default_epsilon() * T::of(1e3);
-    for col in 0..D {
+    let scale = a[..q * q].iter().fold(T::zero(), |s, x| s.max(x.abs()));
+    if scale <= T::zero() || !scale.is_finite() {
+        return false;
+    }
+    let tol = scale * T::default_epsilon() * T::of(PIVOT_TOLERANCE_EPSILONS);
+    for col in 0..q {
         let mut piv = col;
-        for r in col + 1..D {
-            if a[(r, col)].abs() > a[(piv, col)].abs() {
+        for r in col + 1..q {
+            if a[r * q + col].abs() > a[piv * q + col].abs() {
                 piv = r;
             }
         }
-        if a[(piv, col)].abs() <= tol {
-            return None;
+        if a[piv * q + col].abs() <= tol {
+            return false;
         }
-        a.swap_rows(col, piv);
-        inv.swap_rows(col, piv);
-        let p = a[(col, col)];
-        for c in 0..D {
-            a[(col, c)] /= p;
-            inv[(col, c)] /= p;
+        if piv != col {
+            for c in 0..q {
+                a.swap(col * q + c, piv * q + c);
+                inv.swap(col * q + c, piv * q + c);
+            }
         }
-        for r in 0..D {
+        let p = a[col * q + col];
+        for c in 0..q {
+            a[col * q + c] /= p;
+            inv[col * q + c] /= p;
+        }
+        for r in 0..q {
             if r != col {
-                let f = a[(r, col)];
+                let f = a[r * q + col];
                 if f != T::zero() {
-                    for c in 0..D {
-                        let ac = a[(col, c)];
-                        let ic = inv[(col, c)];
-                        a[(r, c)] -= f * ac;
-                        inv[(r, c)] -= f * ic;
+                    for c in 0..q {
+                        let (ac, ic) = (a[col * q + c], inv[col * q + c]);
+                        a[r * q + c] -= f * ac;
+                        inv[r * q + c] -= f * ic;
                     }
                 }
             }
         }
     }
-    Some(inv)
+    true
+}
+
+/// The inverse of a small square matrix by [`invert`]; `None` when it is
+/// singular to [`PIVOT_TOLERANCE_EPSILONS`].
+pub fn try_inverse<T: Real, const D: usize>(m: &SMatrix<T, D, D>) -> Option<SMatrix<T, D, D>> {
+    let mut a = [T::zero(); 9];
+    let mut inv = [T::zero(); 9];
+    for r in 0..D {
+        for c in 0..D {
+            a[r * D + c] = m[(r, c)];
+        }
+    }
+    invert(&mut a[..D * D], &mut inv[..D * D], D)
+        .then(|| SMatrix::<T, D, D>::from_fn(|r, c| inv[r * D + c]))
 }
 
 impl<T: Real, const D: usize> Operator<T, D> {

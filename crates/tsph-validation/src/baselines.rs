@@ -84,11 +84,7 @@ impl BarProblem {
         let perzyna = built.setup.material.viscoplastic;
         let dx = built.setup.particles.spacing;
         let c = bar.wave_speed();
-        let dt = built
-            .setup
-            .settings
-            .time_step
-            .unwrap_or(built.setup.settings.courant * dx / c);
+        let dt = tsph_core::TimeStep::new(&built.setup.settings, dx, c).dt;
         Ok(Self {
             bar,
             perzyna,

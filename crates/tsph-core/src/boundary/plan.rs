@@ -30,7 +30,7 @@ pub enum PlanError {
     )]
     MirrorConflict(String),
     /// Linear-continuation images found no face value for a particle.
-    #[error("{set} particles, free_face_image = \"linear\": {source}")]
+    #[error("{set} particles, free_face_image = \"linear\"")]
     Anchor {
         /// `real` or `virtual`.
         set: &'static str,

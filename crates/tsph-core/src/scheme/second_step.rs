@@ -220,6 +220,13 @@ fn viscoplastic_update<T: Real, const D: usize>(
 /// `λ+2G`), and `σ_zz` and the tangential stresses follow. Without it the
 /// face row is too stiff, without bound as ν → 0.5 (ARCHITECTURE.md,
 /// "Stability"). `columns[d] = D:(e_d ⊗ e_d)`.
+///
+/// The `k × k` system (`k` ≤ 3 face axes, padded to 3 × 3 with the identity)
+/// is solved by nalgebra's closed-form 3 × 3 inverse, not by
+/// [`tsph_kernels::invert`]: its matrix is the stress state's stiffness,
+/// never near singular, and the closed form is what the shipped results
+/// were computed with (another elimination order changes corner particles
+/// by round-off).
 #[inline]
 pub fn free_face_rate<T: Real>(rate: Sym3<T>, axes: u8, columns: &[Sym3<T>; 3]) -> Sym3<T> {
     // the face axes, in a fixed-size buffer (no allocation in the step)
