@@ -2,8 +2,7 @@
 //! time step) and the time loop that calls the stages of
 //! [`crate::scheme`] in the paper's order.
 
-use crate::boundary::mirror::{Ghosts, MirrorSide};
-use crate::boundary::{BoundaryPlan, Constraints};
+use crate::boundary::BoundaryPlan;
 use crate::energy::{EnergyAccount, EnergyLedger, StepEnergy, face_flux, kinetic_elastic, total};
 use crate::geometry::Particles;
 use crate::hourglass::Hourglass;
@@ -223,23 +222,11 @@ impl<T: Real, const D: usize> Solver<T, D> {
     pub fn virtual_to_real(&self) -> &Operator<T, D> {
         &self.v2r
     }
-    /// The compiled boundary plan.
+    /// The compiled boundary plan: the constraints, the mirrored sides
+    /// and the images of both particle sets.
     pub fn plan(&self) -> &BoundaryPlan<T, D> {
         &self.plan
     }
-    /// The mirrored sides (empty with [`crate::BoundaryTreatment::Direct`]).
-    pub fn mirror_sides(&self) -> &[MirrorSide<T>] {
-        &self.plan.sides
-    }
-    /// The images of the real and of the virtual particles.
-    pub fn ghosts(&self) -> (&Ghosts<T, D>, &Ghosts<T, D>) {
-        (&self.plan.real.ghosts, &self.plan.virt.ghosts)
-    }
-    /// The compiled boundary conditions.
-    pub fn constraints(&self) -> &Constraints {
-        &self.plan.constraints
-    }
-
     /// The number of steps of size `Δt` needed to reach `end_time` (s): the
     /// smallest `n` with `n Δt ≥ end_time` (up to rounding by 1e-9 Δt).
     pub fn steps_to(&self, end_time: f64) -> u64 {

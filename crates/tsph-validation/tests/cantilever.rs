@@ -169,7 +169,7 @@ fn the_end_traction_delivers_the_requested_force() {
         // the offsets are set from the time function in the step
         s.step().expect("one step");
         let v2r = s.virtual_to_real();
-        let (_, gv) = s.ghosts();
+        let gv = &s.plan().virt.ghosts;
         let nv = s.particles().virt.len();
         let vol = &s.particles().real.volumes;
         let mut r = [0.0f64; 2];
