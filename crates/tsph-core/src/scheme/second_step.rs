@@ -264,26 +264,21 @@ mod tests {
     use crate::scheme::first_step::tests::bar;
     use tsph_materials::{IsotropicElastic, Perzyna, StressState, voigt_index};
 
-    /// Linear half-step velocity and stress at the virtual particles: eq.
-    /// (24) gives `v^{n+1} = vⁿ + Δt/ρ ∂σ/∂x` and `σ^{n+1} = σⁿ + Δt E ∂v/∂x`
-    /// exactly at every real particle, the ends included.
-    #[test]
-    fn the_second_step_is_exact_for_linear_half_step_fields() {
-        let (p, plan, _, v2r, c) = bar();
-        let (nr, nv) = (p.real.len(), p.virt.len());
-        let mut ws = Workspace::<f64, 1>::new(nr, nv, 0);
-        let (b, s1, g) = (2.0, 1e5, -4e5);
-        for (k, x) in p.virt.positions.iter().enumerate() {
-            ws.half.velocity[k][0] = b * x[0];
-            ws.half.stress[k][voigt_index(0, 0)] = s1 + g * x[0];
-        }
-        let state = State::<f64, 1>::zeros(nr);
+    /// One second step on the bar from `state` and the half-step values in
+    /// `ws`; the next state.
+    fn step(
+        c: &Coefficients<f64>,
+        bar: &crate::scheme::first_step::tests::Bar,
+        state: &State<f64, 1>,
+        ws: &mut Workspace<f64, 1>,
+    ) -> State<f64, 1> {
+        let (p, plan, _, v2r, _) = bar;
         let mut next = state.clone();
         let input = SecondInputs {
-            v2r: &v2r,
+            v2r,
             images: &plan.virt.ghosts,
             has_tractions: false,
-            state: &state,
+            state,
             volumes: &p.real.volumes,
             body: &ws.body,
             free_axes: &plan.free_axes,
@@ -295,7 +290,26 @@ mod tests {
             traction_force: &mut ws.traction_force,
             mid_velocity: &mut ws.mid_velocity,
         };
-        second_step(&c, input, &ws.half, out);
+        second_step(c, input, &ws.half, out);
+        next
+    }
+
+    /// Linear half-step velocity and stress at the virtual particles: eq.
+    /// (24) gives `v^{n+1} = vⁿ + Δt/ρ ∂σ/∂x` and `σ^{n+1} = σⁿ + Δt E ∂v/∂x`
+    /// exactly at every real particle, the ends included.
+    #[test]
+    fn the_second_step_is_exact_for_linear_half_step_fields() {
+        let bar = bar();
+        let (p, c) = (&bar.0, bar.4);
+        let (nr, nv) = (p.real.len(), p.virt.len());
+        let mut ws = Workspace::<f64, 1>::new(nr, nv, 0);
+        let (b, s1, g) = (2.0, 1e5, -4e5);
+        for (k, x) in p.virt.positions.iter().enumerate() {
+            ws.half.velocity[k][0] = b * x[0];
+            ws.half.stress[k][voigt_index(0, 0)] = s1 + g * x[0];
+        }
+        let state = State::<f64, 1>::zeros(nr);
+        let next = step(&c, &bar, &state, &mut ws);
         for i in 0..nr {
             let v = c.dt * g / c.material.density;
             assert!((next.velocity[i][0] - v).abs() < 1e-9 * v.abs(), "v at {i}");
@@ -311,10 +325,11 @@ mod tests {
     /// yield surface, accumulates ε̄vp and books a positive dissipation.
     #[test]
     fn the_local_return_relaxes_the_overstress_and_dissipates() {
-        let (p, plan, _, v2r, c) = bar();
+        let bar = bar();
+        let p = &bar.0;
         let mut c = Coefficients {
             source_update: crate::settings::SourceUpdate::Local,
-            ..c
+            ..bar.4
         };
         c.material.viscoplastic =
             Some(Perzyna::with_floor(1e5, 0.0, 10.0, 0.0, 0.1).expect("perzyna"));
@@ -324,24 +339,7 @@ mod tests {
         for s in &mut state.stress {
             s[voigt_index(0, 0)] = 3e5;
         }
-        let mut next = state.clone();
-        let input = SecondInputs {
-            v2r: &v2r,
-            images: &plan.virt.ghosts,
-            has_tractions: false,
-            state: &state,
-            volumes: &p.real.volumes,
-            body: &ws.body,
-            free_axes: &plan.free_axes,
-        };
-        let out = SecondOutputs {
-            next: &mut next,
-            dissipation: &mut ws.dissipation,
-            damped: &mut ws.damped,
-            traction_force: &mut ws.traction_force,
-            mid_velocity: &mut ws.mid_velocity,
-        };
-        second_step(&c, input, &ws.half, out);
+        let next = step(&c, &bar, &state, &mut ws);
         for i in 0..nr {
             let s = next.stress[i][voigt_index(0, 0)];
             assert!(s < 3e5 && s > 1e5, "relaxed toward the yield stress: {s}");
