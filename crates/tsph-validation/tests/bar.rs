@@ -32,13 +32,22 @@ const OTHER: &[&str] = &[
     "probes.2.position=[0.75]",
 ];
 
+// The bounds below are the measured values plus about 15 % (30 % where
+// the value is small enough that a 15 % margin is below the changes a
+// round-off-level edit of the scheme can make): the computation is
+// deterministic, so the margin only admits small scheme changes, and a
+// larger change of the physics is meant to fail.
+// `the_bar_checks_catch_a_modulus_5_percent_off_and_a_fluidity_10_percent_off`
+// shows that a wrong parameter does.
+
+/// Measured e = 0.1098 at 50 real particles.
 #[test]
 fn viscoplastic_bar_at_the_papers_resolution() {
     let r = run("bar-1d.json", 50, &[]);
     assert!(r.bar.eq25_applies());
     let e = r.error();
     eprintln!("bar-1d, 50 real particles: e = {e:.4}");
-    assert!(e <= 0.15, "e = {e}");
+    assert!(e <= 0.125, "e = {e}");
 }
 
 #[test]
@@ -51,7 +60,11 @@ fn viscoplastic_bar_converges_under_refinement() {
     for w in es.windows(2) {
         assert!(w[1] < w[0], "e must decrease under refinement: {es:?}");
     }
-    assert!(es[3] <= 0.05, "e at 400 = {}", es[3]);
+    // measured 0.1098 / 0.0809 / 0.0529 / 0.0351: observed order 0.44,
+    // 0.61, 0.59 (the front is a discontinuity: below first order)
+    assert!(es[3] <= 0.040, "e at 400 = {}", es[3]);
+    let order = (es[1] / es[3]).log2() / 2.0;
+    assert!(order >= 0.5, "observed order from 100 to 400: {order}");
 }
 
 #[test]
@@ -59,7 +72,8 @@ fn viscoplastic_plateau_follows_the_analytic_line_at_200() {
     let r = run("bar-1d.json", 200, &[]);
     let d = r.plateau_max_deviation();
     eprintln!("bar-1d, 200: plateau max deviation {d:.4}");
-    assert!(d <= 0.02, "{d}");
+    // measured 0.0140
+    assert!(d <= 0.016, "{d}");
 }
 
 #[test]
@@ -67,10 +81,11 @@ fn another_parameter_set_meets_the_same_bounds() {
     let r = run("bar-1d.json", 50, OTHER);
     assert!(r.bar.eq25_applies(), "{:?}", r.bar);
     assert!((r.bar.t0() - 1.5 / (2e8f64 / 2500.0).sqrt()).abs() < 1e-12);
-    assert!(r.error() <= 0.15, "e = {}", r.error());
+    // measured e = 0.1016 at 50 and a plateau deviation of 0.0158 at 200
+    assert!(r.error() <= 0.115, "e = {}", r.error());
     let r = run("bar-1d.json", 200, OTHER);
     assert!(
-        r.plateau_max_deviation() <= 0.02,
+        r.plateau_max_deviation() <= 0.018,
         "{}",
         r.plateau_max_deviation()
     );
@@ -94,7 +109,74 @@ fn the_bar_checks_fail_when_the_physics_breaks() {
         50,
         &["discretisation.correction=gradient_matrix_only"],
     );
-    assert!(r.error() > 0.15, "{}", r.error());
+    assert!(r.error() > 0.125, "{}", r.error());
+}
+
+/// The reference and the bounds are sharp enough to catch a wrong
+/// parameter of the size a user could mistype: the modulus 5 % off or the
+/// fluidity 10 % off, either way, each run against the reference of the
+/// correct parameters. At 50–400 particles the scheme's own relaxation
+/// bias is larger than a 10 % change of γ (a fluidity 10 % low even fits
+/// the reference better there: e 0.0299 against 0.0351 at 400), so this
+/// runs at 1600 real particles, where the correct run's plateau deviation
+/// (0.0042) is below every wrong one's (≥ 0.0074). Measured at 1600:
+///
+/// | run | e | plateau deviation |
+/// | --- | --- | --- |
+/// | correct | 0.0154 | 0.0042 |
+/// | E + 5 % | 0.0539 | 0.0262 |
+/// | E − 5 % | 0.0746 | 0.0207 |
+/// | γ + 10 % | 0.0217 | 0.0151 |
+/// | γ − 10 % | 0.0148 | 0.0074 |
+///
+/// and on the second parameter set (γ = 0.5 1/s) the plateau deviation is
+/// 0.0002 against 0.0125 / 0.0123 with γ 10 % high / low.
+#[test]
+fn the_bar_checks_catch_a_modulus_5_percent_off_and_a_fluidity_10_percent_off() {
+    let (e_bound, plateau_bound) = (0.018, 0.0055);
+    let passes = |r: &BarRun| r.error() <= e_bound && r.plateau_max_deviation() <= plateau_bound;
+    let correct = run("bar-1d.json", 1600, &[]);
+    eprintln!(
+        "1600, correct: e {:.4}, plateau {:.4}",
+        correct.error(),
+        correct.plateau_max_deviation()
+    );
+    assert!(passes(&correct));
+    let wrong = [
+        ("material.elastic.youngs_modulus=8.4e7", "E + 5 %"),
+        ("material.elastic.youngs_modulus=7.6e7", "E − 5 %"),
+        ("material.viscoplastic.fluidity=1.1", "γ + 10 %"),
+        ("material.viscoplastic.fluidity=0.9", "γ − 10 %"),
+    ];
+    for (set, what) in wrong {
+        let mut r = run("bar-1d.json", 1600, &[set]);
+        // scored against the reference of the correct parameters
+        r.bar = correct.bar;
+        eprintln!(
+            "1600, {what}: e {:.4}, plateau {:.4}",
+            r.error(),
+            r.plateau_max_deviation()
+        );
+        assert!(!passes(&r), "{what} passes the bar checks");
+    }
+    let other = run("bar-1d.json", 1600, OTHER);
+    assert!(
+        other.plateau_max_deviation() <= 1e-3,
+        "{}",
+        other.plateau_max_deviation()
+    );
+    for gamma in ["0.55", "0.45"] {
+        let mut o = OTHER.to_vec();
+        let set = format!("material.viscoplastic.fluidity={gamma}");
+        o.push(&set);
+        let mut r = run("bar-1d.json", 1600, &o);
+        r.bar = other.bar;
+        assert!(
+            r.plateau_max_deviation() > 1e-3,
+            "γ = {gamma}: {}",
+            r.plateau_max_deviation()
+        );
+    }
 }
 
 #[test]
@@ -121,8 +203,13 @@ fn elastic_bar_plateau_arrival_and_overshoot() {
             "arrival lag {lag} s at {n}"
         );
         // The front of a second-order scheme overshoots (Gibbs); measured
-        // 6–19 % from 50 to 400 particles. 25 % flags a change of scheme.
-        assert!(over < 0.25, "overshoot {over} at {n}");
+        // 12.9 / 16.4 / 19.2 / 21.4 % at 50 / 100 / 200 / 400 particles,
+        // arrival 1.79 / 2.14 / 2.56 / 3.06 Δx/c (converging in time).
+        assert!(over < 0.245, "overshoot {over} at {n}");
+        assert!(
+            lag.abs() <= 3.5 * r.spacing / c,
+            "arrival lag {lag} s at {n}"
+        );
         arrivals.push(lag.abs());
     }
     for w in arrivals.windows(2) {
@@ -169,8 +256,8 @@ fn results_do_not_depend_on_the_number_of_threads() {
     assert_eq!(a, c);
 }
 
-/// The backward-Euler source meets the same bounds on the paper's bar
-/// (measured e = 0.128, 0.089, 0.055, 0.037 at 50–400).
+/// The backward-Euler source meets its bounds on the paper's bar
+/// (measured e = 0.1074, 0.0796, 0.0524, 0.0349 at 50–400).
 #[test]
 fn implicit_source_meets_the_bar_bounds() {
     let o = ["discretisation.source_update=implicit"];
@@ -179,7 +266,7 @@ fn implicit_source_meets_the_bar_bounds() {
         .map(|&n| run("bar-1d.json", n, &o).error())
         .collect();
     eprintln!("bar-1d, implicit source, e at 50/100/200/400: {es:.4?}");
-    assert!(es[0] <= 0.15 && es[3] <= 0.05, "{es:?}");
+    assert!(es[0] <= 0.122 && es[3] <= 0.040, "{es:?}");
     for w in es.windows(2) {
         assert!(w[1] < w[0], "{es:?}");
     }
@@ -228,6 +315,7 @@ fn a_stiff_source_is_stopped_explicitly_and_bounded_locally() {
     let (implicit, _) = peak("implicit");
     let (local, reflected) = peak("local");
     eprintln!("stiff source: peak |σ(L)| implicit {implicit:.4e} Pa, local {local:.4e} Pa");
-    assert!(implicit.is_finite());
+    // measured 1.006 × 2ρcv0: just above the elastic reflection, not far
+    assert!(implicit <= 1.02 * reflected, "{implicit}");
     assert!(local.is_finite() && local <= reflected, "{local}");
 }
