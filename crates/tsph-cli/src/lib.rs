@@ -59,8 +59,12 @@ pub enum Command {
 
 fn threads(n: Option<usize>) -> anyhow::Result<()> {
     if let Some(n) = n {
-        if n == 0 {
-            anyhow::bail!("--threads must be at least 1");
+        let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+        let most = (16 * cores).max(64);
+        if n == 0 || n > most {
+            anyhow::bail!(
+                "--threads {n} is not allowed: must lie in 1..={most} (16 per core, at least 64; this machine has {cores} cores)"
+            );
         }
         rayon::ThreadPoolBuilder::new()
             .num_threads(n)
@@ -152,12 +156,13 @@ fn check<const D: usize>(
 ) -> anyhow::Result<serde_json::Value> {
     let built = tsph_io::build::<f64, D>(sc, file)?;
     let solver = tsph_io::run::prepare_solver(built.setup, file)?;
+    let steps = tsph_io::build::step_count(&solver, built.end_time, built.max_steps, file)?;
     Ok(serde_json::json!({
         "scene": sc.name,
         "real_particles": solver.particles().real.len(),
         "virtual_particles": solver.particles().virt.len(),
         "dt": solver.dt(),
-        "steps": solver.steps_to(built.end_time),
+        "steps": steps,
         "smoothing_length": solver.smoothing_length(),
         "wave_speed": solver.wave_speed(),
         "courant": solver.time_step().courant(),

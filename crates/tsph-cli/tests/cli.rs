@@ -507,3 +507,84 @@ fn check_reports_the_setup_without_running() {
         &["poisson_ratio"],
     );
 }
+
+/// Inputs that would run for ever, take no step, exhaust the memory or the
+/// thread table, or let garbage be called a result: each is refused before
+/// the output folder is touched, with the field and the allowed range, and
+/// both `check` and `run` exit with status 1.
+#[test]
+fn inputs_that_would_hang_or_exhaust_the_machine_are_refused() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("o");
+    let o = out.to_str().expect("utf8");
+    let bar = scene("bar-1d.json");
+    let s = bar.to_str().expect("utf8");
+    let cases: [(&[&str], &[&str]); 10] = [
+        // c = inf: Δt underflows to 0
+        (
+            &["material.density=1e-308"],
+            &["wave speed", "material.density"],
+        ),
+        // Δt ≈ 1e148 s: no step before time.end
+        (&["material.density=1e308"], &["time.end", "no step"]),
+        (
+            &["discretisation.courant=1e-308"],
+            &["time.end", "time.max_steps"],
+        ),
+        (&["time.end=1e308"], &["time.end", "time.max_steps"]),
+        (&["discretisation.time_step=1e-308"], &["time.max_steps"]),
+        (
+            &["discretisation.time_step=1e308"],
+            &["Courant number", "exceeds 10"],
+        ),
+        (
+            &[
+                "geometry.lattice.min=[-1e308]",
+                "geometry.lattice.max=[1e308]",
+            ],
+            &["geometry.lattice", "finite"],
+        ),
+        (
+            &["discretisation.energy_growth_limit=1e300"],
+            &["discretisation.energy_growth_limit", "(0, 1000]"],
+        ),
+        (
+            &["material.elastic.youngs_modulus=1e308"],
+            &["time.max_steps"],
+        ),
+        (&["time.max_steps=0"], &["time.max_steps", ">= 1"]),
+    ];
+    for (sets, needles) in cases {
+        for cmd in ["check", "run"] {
+            let mut args = vec![cmd, s];
+            if cmd == "run" {
+                args.extend(["--out", o]);
+            }
+            for set in sets {
+                args.extend(["--set", set]);
+            }
+            assert_fails(&run(&args), needles);
+        }
+    }
+    let shear = scene("shear-band.json");
+    let huge = [
+        (shear.clone(), "geometry.lattice.real_counts=[31623,31623]"),
+        (shear, "geometry.lattice.real_counts=[100000000,100000000]"),
+        (
+            scene("confined-column-3d.json"),
+            "geometry.lattice.real_counts=[100000000,100000000,100000000]",
+        ),
+    ];
+    for (sc, set) in &huge {
+        let sc = sc.to_str().expect("utf8");
+        assert_fails(
+            &run(&["run", sc, "--out", o, "--set", set]),
+            &["geometry.lattice.real_counts", "GB", "available"],
+        );
+    }
+    assert_fails(
+        &run(&["run", s, "--out", o, "--threads", "100000"]),
+        &["--threads", "must lie in"],
+    );
+    assert!(!out.exists(), "no output folder is created for bad input");
+}

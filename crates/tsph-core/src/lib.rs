@@ -46,9 +46,9 @@ pub use probe::{Probe, Probes, Quantity, Sampling, carried_components};
 pub use scheme::{Instability, InstabilityKind};
 pub use settings::{
     BoundaryTreatment, DisplacementUpdate, FreeFaceImage, Settings, SettingsError, SourceUpdate,
-    TimeStep,
+    TimeStep, show,
 };
-pub use setup::{Setup, SetupError};
+pub use setup::{MAX_COURANT, Setup, SetupError};
 pub use solver::Solver;
 pub use state::State;
 pub use time_function::TimeFunction;

@@ -36,7 +36,9 @@ pub struct Settings<T> {
     pub time_step: Option<T>,
     /// The run stops as unstable when the kinetic plus elastic energy exceeds
     /// this many times the energy that entered the body (initial energy plus
-    /// the largest |external work| so far; > 0, default 10).
+    /// the largest |external work| so far; in (0, 1000], default 10: a
+    /// larger limit would let a run that created that much energy be
+    /// reported as completed).
     pub energy_growth_limit: T,
     /// How symmetry and traction-free sides close the operators (default
     /// [`BoundaryTreatment::Mirror`]).
@@ -223,10 +225,21 @@ pub struct SettingsError {
     pub allowed: String,
 }
 
+/// A number as the error messages print it: plain for 1e-4 ≤ |x| < 1e6
+/// (and 0), in exponent notation otherwise (`1e308`, not 309 digits).
+pub fn show(x: f64) -> String {
+    let a = x.abs();
+    if x == 0.0 || (1e-4..1e6).contains(&a) || !x.is_finite() {
+        format!("{x}")
+    } else {
+        format!("{x:e}")
+    }
+}
+
 impl<T: Real> Settings<T> {
     /// Checks every range and every coupling between options. Ranges:
-    /// `smoothing_ratio` and `courant` in (0, 10]; `support_factor`,
-    /// `energy_growth_limit`, `time_step` and `smoothing_length` > 0;
+    /// `smoothing_ratio` and `courant` in (0, 10]; `energy_growth_limit` in
+    /// (0, 1000]; `support_factor`, `time_step` and `smoothing_length` > 0;
     /// `mass_damping` and `hourglass` ≥ 0; all finite. Couplings: the
     /// hourglass control needs the midpoint displacement (on the trapezoid
     /// integral the `O(Δt)` steady real velocity keeps loading the control
@@ -235,7 +248,7 @@ impl<T: Real> Settings<T> {
     pub fn validate(&self) -> Result<(), SettingsError> {
         let bad = |field, v: T, allowed: &str| SettingsError {
             field,
-            value: format!("{}", v.to_f64()),
+            value: show(v.to_f64()),
             allowed: allowed.to_string(),
         };
         let positive = |field, v: T, unit: &str| {
@@ -281,6 +294,13 @@ impl<T: Real> Settings<T> {
             self.energy_growth_limit,
             "dimensionless",
         )?;
+        if self.energy_growth_limit > T::of(1000.0) {
+            return Err(bad(
+                "energy_growth_limit",
+                self.energy_growth_limit,
+                "must lie in (0, 1000]: a run that creates more energy than that is not a result",
+            ));
+        }
         non_negative("mass_damping", self.mass_damping, "1/s")?;
         non_negative("hourglass", self.hourglass, "dimensionless")?;
         if self.hourglass > T::zero() && self.displacement_update != DisplacementUpdate::Midpoint {
@@ -371,7 +391,8 @@ mod tests {
     fn defaults_are_valid_and_every_range_is_checked() {
         Settings::<f64>::default().validate().expect("defaults");
         type Edit = fn(&mut Settings<f64>);
-        let cases: [(&str, Edit); 10] = [
+        let cases: [(&str, Edit); 11] = [
+            ("energy_growth_limit", |s| s.energy_growth_limit = 1e300),
             ("smoothing_ratio", |s| s.smoothing_ratio = 0.0),
             ("smoothing_ratio", |s| s.smoothing_ratio = 10.5),
             ("support_factor", |s| s.support_factor = f64::NAN),
@@ -429,6 +450,9 @@ mod tests {
             5000.0,
         );
         assert_eq!(fixed.dt, 1e-6);
+        assert_eq!(show(0.01), "0.01");
+        assert_eq!(show(1e308), "1e308");
+        assert_eq!(show(-2.5e-7), "-2.5e-7");
         assert!((fixed.courant() - 0.25).abs() < 1e-12);
     }
 }

@@ -5,7 +5,7 @@ use crate::boundary::{BoundaryError, BoundaryGroup, BoundaryPlan, PlanError};
 use crate::geometry::Particles;
 use crate::hourglass::Hourglass;
 use crate::loads::Load;
-use crate::settings::{Settings, SettingsError};
+use crate::settings::{Settings, SettingsError, show};
 use tsph_kernels::nalgebra::SVector;
 use tsph_kernels::{Operator, OperatorError, OperatorSettings, Real};
 use tsph_materials::{Material, StressState};
@@ -67,6 +67,42 @@ pub enum SetupError {
     /// A load is invalid.
     #[error(transparent)]
     Load(BoundaryError),
+    /// The time step cannot be taken: the wave speed or `Δt` is not a
+    /// finite positive number, or the Courant number is out of range.
+    #[error("{0}")]
+    TimeStep(String),
+}
+
+/// The largest Courant number `c Δt / Δx` a run may take, also with an
+/// explicit `time_step` (the same bound as [`Settings::courant`]'s).
+pub const MAX_COURANT: f64 = 10.0;
+
+/// Checks that a time step can be taken: the wave speed `c` (m/s) and `Δt`
+/// (s) finite and positive, and `c Δt / Δx ≤` [`MAX_COURANT`].
+pub(crate) fn check_time_step<T: Real>(
+    ts: &crate::settings::TimeStep<T>,
+) -> Result<(), SetupError> {
+    let (c, dt) = (ts.wave_speed.to_f64(), ts.dt.to_f64());
+    let (sc, sdt) = (show(c), show(dt));
+    if !(c > 0.0 && c.is_finite()) {
+        return Err(SetupError::TimeStep(format!(
+            "the elastic wave speed c = {sc} m/s is not a finite number > 0: the moduli and the density give no usable wave speed (check material.density and the elastic constants)"
+        )));
+    }
+    if !(dt > 0.0 && dt.is_finite()) {
+        return Err(SetupError::TimeStep(format!(
+            "the time step Δt = {sdt} s is not a finite number > 0 (c = {sc} m/s, Δx = {} m)",
+            show(ts.spacing.to_f64())
+        )));
+    }
+    let courant = ts.courant();
+    if !(courant <= MAX_COURANT) {
+        return Err(SetupError::TimeStep(format!(
+            "the Courant number c Δt / Δx = {} exceeds {MAX_COURANT} (Δt = {sdt} s, c = {sc} m/s): the step would be unstable; lower discretisation.time_step",
+            show(courant)
+        )));
+    }
+    Ok(())
 }
 
 /// The operator settings of a setup: `h` from the absolute smoothing length

@@ -10,7 +10,9 @@ use crate::loads::LoadPlan;
 use crate::numerics::det_sum;
 use crate::scheme::{self, Coefficients, Diagnostics, Instability, Workspace};
 use crate::settings::{Settings, TimeStep};
-use crate::setup::{Setup, SetupError, build_hourglass, build_operators, operator_settings};
+use crate::setup::{
+    Setup, SetupError, build_hourglass, build_operators, check_time_step, operator_settings,
+};
 use crate::state::State;
 use tsph_kernels::nalgebra::SVector;
 use tsph_kernels::{Operator, OperatorSettings, Real};
@@ -69,6 +71,9 @@ impl<T: Real, const D: usize> Solver<T, D> {
             });
         }
         settings.validate()?;
+        let wave_speed = stress_state.wave_speed(&material.elastic, material.density);
+        let time_step = TimeStep::new(&settings, particles.spacing, wave_speed);
+        check_time_step(&time_step)?;
         let os = operator_settings(&settings, &particles);
         let reach = SVector::<T, D>::from_fn(|d, _| {
             settings.support_factor * os.smoothing_length * os.stretch[d]
@@ -78,8 +83,6 @@ impl<T: Real, const D: usize> Solver<T, D> {
         let (r2v, v2r) = build_operators(&particles, &plan, &os)?;
         plan.normalise_tractions(&particles, &r2v, &v2r);
         let hourglass = build_hourglass(&particles, &material, &settings, &os)?;
-        let wave_speed = stress_state.wave_speed(&material.elastic, material.density);
-        let time_step = TimeStep::new(&settings, particles.spacing, wave_speed);
         let (nr, nv) = (particles.real.len(), particles.virt.len());
         let workspace = Workspace::new(nr, nv, plan.constraints.functions.len());
         let mut s = Self {

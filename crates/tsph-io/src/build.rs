@@ -23,6 +23,8 @@ pub struct Built<T, const D: usize> {
     pub probe_every: usize,
     /// The rest criterion, if any: `(kinetic ratio, earliest time)`.
     pub stop_at_rest: Option<(f64, f64)>,
+    /// The most steps the run may take.
+    pub max_steps: u64,
 }
 
 struct Ctx<'a> {
@@ -43,7 +45,10 @@ impl Ctx<'_> {
         } else {
             Err(self.err(
                 field,
-                format!("{v} is not allowed: must be a finite number > 0 ({unit})"),
+                format!(
+                    "{} is not allowed: must be a finite number > 0 ({unit})",
+                    show(v)
+                ),
             ))
         }
     }
@@ -194,7 +199,44 @@ pub fn build<T: Real, const D: usize>(
         frames: scene.time.frames,
         probe_every: scene.time.probe_every,
         stop_at_rest,
+        max_steps: scene.time.max_steps,
     })
+}
+
+/// The number of steps a built scene takes with `solver`: at least one, at
+/// most `time.max_steps`; otherwise an error that names the fields.
+pub fn step_count<T: Real, const D: usize>(
+    solver: &Solver<T, D>,
+    end_time: f64,
+    max_steps: u64,
+    file: &Path,
+) -> Result<u64, SceneError> {
+    let ctx = Ctx { file };
+    let n = solver.steps_to(end_time);
+    let dt = solver.dt().to_f64();
+    if n == 0 {
+        return Err(ctx.err(
+            "time.end",
+            format!(
+                "{} s is shorter than one time step (Δt = {} s from the material, the spacing and the Courant number): the run would take no step",
+                show(end_time),
+                show(dt)
+            ),
+        ));
+    }
+    if n > max_steps {
+        let steps = (end_time / dt).ceil();
+        return Err(ctx.err(
+            "time.end",
+            format!(
+                "{} s needs {} steps of Δt = {} s, more than time.max_steps = {max_steps}: check the time, the material and the Courant number, or raise time.max_steps",
+                show(end_time),
+                show(steps),
+                show(dt)
+            ),
+        ));
+    }
+    Ok(n)
 }
 
 /// The elastic constants: exactly one pair.
@@ -305,6 +347,9 @@ fn time(ctx: &Ctx, t: &TimeSpec) -> Result<Option<(f64, f64)>, SceneError> {
     }
     if t.probe_every == 0 {
         return Err(ctx.err("time.probe_every", "0 is not allowed: must be >= 1"));
+    }
+    if t.max_steps == 0 {
+        return Err(ctx.err("time.max_steps", "0 is not allowed: must be >= 1"));
     }
     let Some(r) = t.stop_at_rest else {
         return Ok(None);
@@ -494,8 +539,59 @@ fn lattice<T: Real, const D: usize>(
                 ),
             ));
         }
+        let extent = lat.max[d] - lat.min[d];
+        let spacing = extent / (counts[d] - 1) as f64;
+        if !extent.is_finite() || !(spacing > f64::MIN_POSITIVE) {
+            return Err(ctx.err(
+                "geometry.lattice",
+                format!(
+                    "axis {d}: the extent max − min = {} m with {} particles gives a spacing of {} m; both must be finite numbers > 0",
+                    show(extent),
+                    counts[d],
+                    show(spacing)
+                ),
+            ));
+        }
     }
+    check_memory(ctx, &counts)?;
     Particles::lattice(min, max, counts).map_err(|e| ctx.err("geometry.lattice", e.to_string()))
+}
+
+/// An upper estimate of the memory a run needs per real particle (bytes):
+/// the state, the workspace and the two operators' rows, whose length grows
+/// like 3ᴰ neighbours (measured 2.2–2.6 KB per real particle in 2D).
+fn bytes_per_particle(dim: usize) -> f64 {
+    400.0 * 3f64.powi(dim as i32)
+}
+
+/// The memory this machine has available (bytes), from `/proc/meminfo`;
+/// `None` where it cannot be read.
+fn available_memory() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024.0)
+}
+
+/// Refuses a lattice whose estimated memory exceeds what the machine has
+/// available (or 2⁴⁸ bytes where that cannot be read), before anything is
+/// allocated.
+fn check_memory(ctx: &Ctx, counts: &[usize]) -> Result<(), SceneError> {
+    let real: f64 = counts.iter().map(|&c| c as f64).product();
+    let need = real * bytes_per_particle(counts.len());
+    let have = available_memory().unwrap_or(2f64.powi(48));
+    if need > have {
+        return Err(ctx.err(
+            "geometry.lattice.real_counts",
+            format!(
+                "{counts:?} is {} real particles, which need about {} GB; this machine has {:.1} GB available",
+                show(real),
+                show((need / 1e9 * 10.0).round() / 10.0),
+                have / 1e9
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// One line of a point-set CSV file.

@@ -348,6 +348,7 @@ fn setup_message(e: &SetupError) -> String {
         SetupError::Parameter { name, .. } => format!("field `discretisation.{name}`"),
         SetupError::Operator { .. } => "fields `geometry` and `discretisation`".into(),
         SetupError::StressState { .. } => "field `stress_state`".into(),
+        SetupError::TimeStep(_) => "fields `material` and `discretisation`".into(),
     }
 }
 
@@ -372,6 +373,7 @@ pub fn run<T: Real, const D: usize>(
         frames,
         probe_every,
         stop_at_rest,
+        max_steps,
     } = build::<T, D>(scene, file)?;
     let setup_err = |message: String| RunError::Probes {
         file: file.to_path_buf(),
@@ -379,10 +381,10 @@ pub fn run<T: Real, const D: usize>(
     };
     let mut solver = prepare_solver(setup, file)?;
     let mut probes = Probes::new(probes, &solver).map_err(|e| setup_err(e.to_string()))?;
+    let total = crate::build::step_count(&solver, end_time, max_steps, file)?;
     prepare_output(out, opts.force)?;
 
     let started = Instant::now();
-    let total = solver.steps_to(end_time);
     let mut w = Outputs::create(out, &scene.name, &probes)?;
     w.record(&solver, &mut probes)?;
     w.frame(&solver)?;

@@ -193,6 +193,15 @@ pub struct TimeSpec {
     /// with `mass_damping`). Default: run to `end`.
     #[serde(default)]
     pub stop_at_rest: Option<RestSpec>,
+    /// The most steps a run may take (≥ 1). A scene whose `end / Δt` needs
+    /// more is refused before it starts, so that a mistyped time or
+    /// modulus cannot run for ever. Default 100000000.
+    #[serde(default = "default_max_steps")]
+    pub max_steps: u64,
+}
+
+fn default_max_steps() -> u64 {
+    100_000_000
 }
 
 /// The rest criterion: after `after` (s), stop when the kinetic energy is
