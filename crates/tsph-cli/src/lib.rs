@@ -170,7 +170,8 @@ fn check<const D: usize>(
     }))
 }
 
-/// Prints an error as one paragraph and returns the exit code.
+/// Prints an error as one paragraph and returns the exit code: 3 for an
+/// unstable run, 4 for a suspect one (energy account failed), 1 otherwise.
 pub fn report(e: &anyhow::Error) -> i32 {
     let mut msg = e.to_string();
     for cause in e.chain().skip(1) {
@@ -178,11 +179,9 @@ pub fn report(e: &anyhow::Error) -> i32 {
         msg.push_str(&cause.to_string());
     }
     eprintln!("tsph: error: {msg}");
-    if e.downcast_ref::<tsph_io::RunError>()
-        .is_some_and(|r| matches!(r, tsph_io::RunError::Unstable { .. }))
-    {
-        3
-    } else {
-        1
+    match e.downcast_ref::<tsph_io::RunError>() {
+        Some(tsph_io::RunError::Unstable { .. }) => 3,
+        Some(tsph_io::RunError::Suspect { .. }) => 4,
+        _ => 1,
     }
 }

@@ -588,3 +588,80 @@ fn inputs_that_would_hang_or_exhaust_the_machine_are_refused() {
     );
     assert!(!out.exists(), "no output folder is created for bad input");
 }
+
+/// Garbage is never called a result: a run whose energy account misses
+/// most of the energy supplied (h/Δx = 0.3 on the bar: −98 %) ends
+/// `suspect` with exit status 4; a run that goes non-finite (a drive of
+/// 1e150 m/s) stops as unstable with exit status 3 and writes no
+/// non-finite number; prescribed values whose energy is not finite at
+/// t = 0 are refused with exit status 1.
+#[test]
+fn garbage_is_never_reported_as_completed_and_nothing_non_finite_is_written() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let sc = scene("bar-1d.json");
+    let s = sc.to_str().expect("utf8");
+    let out = dir.path().join("suspect");
+    let o = out.to_str().expect("utf8");
+    let r = run(&[
+        "run",
+        s,
+        "--out",
+        o,
+        "-q",
+        "--set",
+        "discretisation.smoothing_ratio=0.3",
+    ]);
+    assert_eq!(r.status.code(), Some(4), "{}", stderr(&r));
+    assert!(stderr(&r).contains("energy account"), "{}", stderr(&r));
+    let summary = std::fs::read_to_string(out.join("summary.json")).expect("summary");
+    assert!(summary.contains("\"status\": \"suspect\""), "{summary}");
+    // the same run within the limit it is given is completed
+    let out2 = dir.path().join("allowed");
+    let o2 = out2.to_str().expect("utf8");
+    let r = run(&[
+        "run",
+        s,
+        "--out",
+        o2,
+        "-q",
+        "--set",
+        "discretisation.smoothing_ratio=0.3",
+        "--set",
+        "discretisation.energy_residual_limit=1",
+    ]);
+    assert!(r.status.success(), "{}", stderr(&r));
+    let out3 = dir.path().join("nonfinite");
+    let o3 = out3.to_str().expect("utf8");
+    let drive = "boundaries.0.conditions.0.velocity.value.step.value";
+    let r = run(&[
+        "run",
+        s,
+        "--out",
+        o3,
+        "-q",
+        "--set",
+        &format!("{drive}=1e150"),
+    ]);
+    assert_eq!(r.status.code(), Some(3), "{}", stderr(&r));
+    for f in ["probes.csv", "energy.csv", "summary.json"] {
+        let text = std::fs::read_to_string(out3.join(f))
+            .expect(f)
+            .to_lowercase();
+        assert!(
+            !text.contains("nan") && !text.contains("inf"),
+            "{f}: {text}"
+        );
+    }
+    assert!(
+        std::fs::read_to_string(out3.join("summary.json"))
+            .expect("summary")
+            .contains("\"status\": \"unstable\"")
+    );
+    let out4 = dir.path().join("initial");
+    let o4 = out4.to_str().expect("utf8");
+    assert_fails(
+        &run(&["run", s, "--out", o4, "--set", &format!("{drive}=1e200")]),
+        &["boundaries", "t = 0", "non-finite"],
+    );
+    assert!(!out4.exists());
+}

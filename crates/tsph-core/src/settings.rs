@@ -40,6 +40,11 @@ pub struct Settings<T> {
     /// larger limit would let a run that created that much energy be
     /// reported as completed).
     pub energy_growth_limit: T,
+    /// A run that ends with its energy account missing more than this
+    /// fraction of the energy that entered the body (`|residual| /
+    /// (initial + |external work|)`, in (0, 1], default 0.5) is reported as
+    /// `suspect`, not completed: its fields are not a result.
+    pub energy_residual_limit: T,
     /// How symmetry and traction-free sides close the operators (default
     /// [`BoundaryTreatment::Mirror`]).
     pub boundary_treatment: BoundaryTreatment,
@@ -200,6 +205,7 @@ impl<T: Real> Default for Settings<T> {
             courant: T::of(0.5),
             time_step: None,
             energy_growth_limit: T::of(10.0),
+            energy_residual_limit: T::of(0.5),
             boundary_treatment: BoundaryTreatment::Mirror,
             source_update: SourceUpdate::Explicit,
             mass_damping: T::zero(),
@@ -239,7 +245,7 @@ pub fn show(x: f64) -> String {
 impl<T: Real> Settings<T> {
     /// Checks every range and every coupling between options. Ranges:
     /// `smoothing_ratio` and `courant` in (0, 10]; `energy_growth_limit` in
-    /// (0, 1000]; `support_factor`, `time_step` and `smoothing_length` > 0;
+    /// (0, 1000]; `energy_residual_limit` in (0, 1]; `support_factor`, `time_step` and `smoothing_length` > 0;
     /// `mass_damping` and `hourglass` ≥ 0; all finite. Couplings: the
     /// hourglass control needs the midpoint displacement (on the trapezoid
     /// integral the `O(Δt)` steady real velocity keeps loading the control
@@ -301,6 +307,10 @@ impl<T: Real> Settings<T> {
                 "must lie in (0, 1000]: a run that creates more energy than that is not a result",
             ));
         }
+        let r = self.energy_residual_limit;
+        if !(r > T::zero() && r <= T::one()) {
+            return Err(bad("energy_residual_limit", r, "must lie in (0, 1]"));
+        }
         non_negative("mass_damping", self.mass_damping, "1/s")?;
         non_negative("hourglass", self.hourglass, "dimensionless")?;
         if self.hourglass > T::zero() && self.displacement_update != DisplacementUpdate::Midpoint {
@@ -333,6 +343,7 @@ impl<T: Real> Settings<T> {
             courant: c(self.courant),
             time_step: self.time_step.map(c),
             energy_growth_limit: c(self.energy_growth_limit),
+            energy_residual_limit: c(self.energy_residual_limit),
             boundary_treatment: self.boundary_treatment,
             source_update: self.source_update,
             free_face_image: self.free_face_image,
@@ -391,7 +402,8 @@ mod tests {
     fn defaults_are_valid_and_every_range_is_checked() {
         Settings::<f64>::default().validate().expect("defaults");
         type Edit = fn(&mut Settings<f64>);
-        let cases: [(&str, Edit); 11] = [
+        let cases: [(&str, Edit); 12] = [
+            ("energy_residual_limit", |s| s.energy_residual_limit = 1.5),
             ("energy_growth_limit", |s| s.energy_growth_limit = 1e300),
             ("smoothing_ratio", |s| s.smoothing_ratio = 0.0),
             ("smoothing_ratio", |s| s.smoothing_ratio = 10.5),

@@ -71,6 +71,9 @@ pub enum SetupError {
     /// finite positive number, or the Courant number is out of range.
     #[error("{0}")]
     TimeStep(String),
+    /// The state at t = 0, with the conditions imposed, is not finite.
+    #[error("{0}")]
+    InitialState(String),
 }
 
 /// The largest Courant number `c Δt / Δx` a run may take, also with an

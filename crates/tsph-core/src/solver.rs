@@ -8,7 +8,7 @@ use crate::geometry::Particles;
 use crate::hourglass::Hourglass;
 use crate::loads::LoadPlan;
 use crate::numerics::det_sum;
-use crate::scheme::{self, Coefficients, Diagnostics, Instability, Workspace};
+use crate::scheme::{self, Coefficients, Diagnostics, Instability, InstabilityKind, Workspace};
 use crate::settings::{Settings, TimeStep};
 use crate::setup::{
     Setup, SetupError, build_hourglass, build_operators, check_time_step, operator_settings,
@@ -105,6 +105,21 @@ impl<T: Real, const D: usize> Solver<T, D> {
             ledger: EnergyLedger::default(),
         };
         s.reset_energy();
+        // the prescribed values at t = 0: finite, and of finite energy
+        let a = s.ledger.account;
+        let initial = scheme::check(&s.state, a.kinetic + a.elastic, 0.0, 1.0, &s.diagnostics());
+        if let Some(InstabilityKind::NonFinite { particle, field }) = initial.map(|i| i.kind) {
+            let what = match field {
+                "energy" => format!(
+                    "a non-finite energy (kinetic {:e} J, elastic {:e} J)",
+                    a.kinetic, a.elastic
+                ),
+                f => format!("real particle {particle} a non-finite {f}"),
+            };
+            return Err(SetupError::InitialState(format!(
+                "the conditions at t = 0 give {what}: check the prescribed values"
+            )));
+        }
         Ok(s)
     }
 
@@ -237,10 +252,28 @@ impl<T: Real, const D: usize> Solver<T, D> {
     }
 
     /// Advances the solution by one step `Δt`, the stages of
-    /// [`crate::scheme`] in the paper's order. Allocates nothing. On
-    /// instability the state is left at the failed step so that it can be
-    /// inspected or written out.
+    /// [`crate::scheme`] in the paper's order. Allocates nothing. When the
+    /// step grows the energy beyond the limit the state is left at that
+    /// step, so that it can be inspected or written out; a step that makes
+    /// a value non-finite is undone (state, time, step count and energy
+    /// account are those before it), so that no non-finite value leaves the
+    /// solver.
     pub fn step(&mut self) -> Result<(), Instability> {
+        let before = self.ledger;
+        let result = self.advance();
+        if let Err(e) = &result
+            && matches!(e.kind, InstabilityKind::NonFinite { .. })
+        {
+            std::mem::swap(&mut self.state, &mut self.next);
+            self.time -= self.time_step.dt.to_f64();
+            self.steps -= 1;
+            self.ledger = before;
+        }
+        result
+    }
+
+    /// One step, the stages in order (see [`Solver::step`]).
+    fn advance(&mut self) -> Result<(), Instability> {
         let c = Coefficients::new(
             self.time_step.dt,
             self.material,
@@ -364,25 +397,24 @@ impl<T: Real, const D: usize> Solver<T, D> {
         self.ledger.close_step(step);
     }
 
-    /// The stability check of the state just reached.
-    fn check(&self) -> Result<(), Instability> {
-        let a = self.ledger.account;
-        let at = Diagnostics {
+    /// Where the solver is, for a diagnosis.
+    fn diagnostics(&self) -> Diagnostics<'_, T, D> {
+        Diagnostics {
             step: self.steps,
             time: self.time,
             positions: &self.particles.real.positions,
             courant: self.time_step.courant(),
             smoothing_ratio: (self.operator_settings.smoothing_length / self.particles.spacing)
                 .to_f64(),
-        };
+        }
+    }
+
+    /// The stability check of the state just reached.
+    fn check(&self) -> Result<(), Instability> {
+        let a = self.ledger.account;
+        let (energy, supplied) = (a.kinetic + a.elastic, self.ledger.supplied());
         let limit = self.settings.energy_growth_limit.to_f64();
-        match scheme::check(
-            &self.state,
-            a.kinetic + a.elastic,
-            self.ledger.supplied(),
-            limit,
-            &at,
-        ) {
+        match scheme::check(&self.state, energy, supplied, limit, &self.diagnostics()) {
             Some(e) => Err(e),
             None => Ok(()),
         }

@@ -17,8 +17,9 @@ pub struct Summary {
     pub scene: String,
     /// Scene file.
     pub scene_file: String,
-    /// `completed`, `at_rest` (stopped early by `time.stop_at_rest`) or
-    /// `unstable`.
+    /// `completed`, `at_rest` (stopped early by `time.stop_at_rest`),
+    /// `unstable` (stopped with a diagnosis) or `suspect` (ended, but the
+    /// energy account misses more than `energy_residual_limit`).
     pub status: String,
     /// The instability diagnosis, if any.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -248,6 +249,16 @@ pub enum RunError {
         /// The cause.
         message: String,
     },
+    /// The run ended, but its energy account misses more than
+    /// `energy_residual_limit` of the energy supplied: the outputs are
+    /// written and the summary says `suspect`.
+    #[error("{} The outputs are in {dir}, summary.json with \"status\": \"suspect\".", summary.diagnosis.as_deref().unwrap_or("suspect run."))]
+    Suspect {
+        /// The output folder.
+        dir: PathBuf,
+        /// The summary written.
+        summary: Box<Summary>,
+    },
     /// The run became unstable; outputs up to that point were written.
     #[error(
         "{instability} The outputs up to that step, including a last frame and summary.json, are in {dir}."
@@ -349,6 +360,7 @@ fn setup_message(e: &SetupError) -> String {
         SetupError::Operator { .. } => "fields `geometry` and `discretisation`".into(),
         SetupError::StressState { .. } => "field `stress_state`".into(),
         SetupError::TimeStep(_) => "fields `material` and `discretisation`".into(),
+        SetupError::InitialState(_) => "field `boundaries`".into(),
     }
 }
 
@@ -421,25 +433,39 @@ pub fn run<T: Real, const D: usize>(
         }
     }
     if failure.is_some() {
-        w.record(&solver, &mut probes)?;
-        w.frame(&solver)?;
+        // the state at the failure (the last finite one when a step went
+        // non-finite), unless it was just written
+        if w.recorded != Some(solver.steps()) {
+            w.record(&solver, &mut probes)?;
+        }
+        if w.framed != Some(solver.steps()) {
+            w.frame(&solver)?;
+        }
     }
     w.flush()?;
+    let energy = solver.energy();
+    let limit = solver.settings().energy_residual_limit.to_f64();
+    let suspect = failure.is_none() && !(energy.relative_residual().abs() <= limit);
     let status = if failure.is_some() {
         "unstable"
+    } else if suspect {
+        "suspect"
     } else if stopped_at_rest {
         "at_rest"
     } else {
         "completed"
     };
-    let mut summary = summary(
-        &solver,
-        scene,
-        file,
-        status,
-        started.elapsed().as_secs_f64(),
-    );
+    let wall = started.elapsed().as_secs_f64();
+    let mut summary = summary(&solver, scene, file, status, wall);
     summary.diagnosis = failure.as_ref().map(|e| e.to_string());
+    if suspect {
+        summary.diagnosis = Some(format!(
+            "the energy account misses {:.1} % of the energy that entered the body (residual {:.4e} J, external work {:.4e} J), more than discretisation.energy_residual_limit = {limit}: the scheme created or lost that energy, so the fields are not a result; check h/dx, the Courant number and the boundary closures (ARCHITECTURE.md, \"Energy account\")",
+            100.0 * energy.relative_residual().abs(),
+            energy.residual(),
+            energy.external_work
+        ));
+    }
     summary.frames = w.collection.len();
     let sp = out.join("summary.json");
     let text = serde_json::to_string_pretty(&summary).map_err(|e| RunError::Output {
@@ -450,6 +476,10 @@ pub fn run<T: Real, const D: usize>(
     match failure {
         Some(instability) => Err(RunError::Unstable {
             instability: Box::new(instability),
+            dir: out.to_path_buf(),
+            summary: Box::new(summary),
+        }),
+        None if suspect => Err(RunError::Suspect {
             dir: out.to_path_buf(),
             summary: Box::new(summary),
         }),
@@ -469,6 +499,9 @@ struct Outputs<'a> {
     probe_csv: BufWriter<std::fs::File>,
     energy_csv: BufWriter<std::fs::File>,
     values: Vec<f64>,
+    /// The step of the last history row and of the last frame.
+    recorded: Option<u64>,
+    framed: Option<u64>,
 }
 
 impl<'a> Outputs<'a> {
@@ -507,6 +540,8 @@ impl<'a> Outputs<'a> {
             probe_csv,
             energy_csv,
             values: Vec::with_capacity(header.len()),
+            recorded: None,
+            framed: None,
         })
     }
 
@@ -517,6 +552,7 @@ impl<'a> Outputs<'a> {
         probes: &mut Probes<T, D>,
     ) -> Result<(), RunError> {
         probes.sample(solver, &mut self.values);
+        self.recorded = Some(solver.steps());
         self.probe_csv
             .write_all(csv_row(solver.time(), &self.values).as_bytes())
             .map_err(out_err(&self.probe_path))?;
@@ -545,6 +581,7 @@ impl<'a> Outputs<'a> {
         })?;
         write_atomic(&path, &bytes).map_err(out_err(&path))?;
         self.collection.push(solver.time(), name);
+        self.framed = Some(solver.steps());
         write_atomic(&self.pvd_path, self.collection.xml().as_bytes())
             .map_err(out_err(&self.pvd_path))
     }

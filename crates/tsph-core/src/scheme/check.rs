@@ -46,9 +46,12 @@ pub struct Instability {
 impl Instability {
     fn describe(&self) -> String {
         let what = match &self.kind {
-            InstabilityKind::NonFinite { particle, field } => {
-                format!("the {field} of real particle {particle} became non-finite")
+            InstabilityKind::NonFinite { field, .. } if *field == "energy" => {
+                "the kinetic + elastic energy became non-finite (the step was undone: the last state is the one before it)".to_string()
             }
+            InstabilityKind::NonFinite { particle, field } => format!(
+                "the {field} of real particle {particle} became non-finite (the step was undone: the last state is the one before it)"
+            ),
             InstabilityKind::EnergyGrowth { energy, supplied } => format!(
                 "kinetic + elastic energy {energy:.4e} J exceeds the limit set by the energy supplied, {supplied:.4e} J"
             ),
