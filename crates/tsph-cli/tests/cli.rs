@@ -665,3 +665,98 @@ fn garbage_is_never_reported_as_completed_and_nothing_non_finite_is_written() {
     );
     assert!(!out4.exists());
 }
+
+/// `--force` removes only what the folder's manifest lists: files that
+/// look like outputs but that tsph did not write there (a user's `.pvd`,
+/// `.tmp`, an edited frame, a folder named `x.pvd`) make it refuse, with
+/// their names, before anything is removed. A folder held by a live run is
+/// refused; the lock of a dead process is not. `--out` at a file is
+/// refused. A finished run leaves no lock and lists every file it wrote.
+#[test]
+fn force_removes_only_what_tsph_wrote_and_a_live_run_locks_its_folder() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("o");
+    let o = out.to_str().expect("utf8");
+    let sc = scene("bar-1d.json");
+    let s = sc.to_str().expect("utf8");
+    let short = ["--set", "time.end=0.002", "--set", "time.frames=4"];
+    let go = |extra: &[&str]| {
+        let mut a = vec!["run", s, "--out", o, "-q"];
+        a.extend_from_slice(&short);
+        a.extend_from_slice(extra);
+        run(&a)
+    };
+    assert!(go(&[]).status.success());
+    assert!(!out.join("tsph.lock").exists(), "the lock is released");
+    let manifest: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("tsph-manifest.json")).expect("manifest"),
+    )
+    .expect("json");
+    let listed: Vec<&str> = manifest["files"]
+        .as_array()
+        .expect("files")
+        .iter()
+        .map(|f| f.as_str().expect("name"))
+        .collect();
+    for e in std::fs::read_dir(&out).expect("dir") {
+        let name = e.expect("entry").file_name().into_string().expect("utf8");
+        assert!(
+            name == "tsph-manifest.json" || listed.contains(&name.as_str()),
+            "{name} is not in the manifest {listed:?}"
+        );
+    }
+    let snapshot = |d: &Path| {
+        let mut v: Vec<String> = std::fs::read_dir(d)
+            .expect("dir")
+            .map(|e| e.expect("entry").file_name().into_string().expect("utf8"))
+            .collect();
+        v.sort();
+        v
+    };
+    // a user's files with output-like names: refused, nothing removed
+    for f in [
+        "my_combined_view.pvd",
+        "thesis_draft.tmp",
+        "frame_final_edited.vtu",
+    ] {
+        std::fs::write(out.join(f), "mine").expect("write");
+    }
+    let before = snapshot(&out);
+    assert_fails(
+        &go(&["--force"]),
+        &[
+            "did not write",
+            "my_combined_view.pvd",
+            "thesis_draft.tmp",
+            "frame_final_edited.vtu",
+        ],
+    );
+    assert_eq!(snapshot(&out), before, "nothing removed");
+    for f in [
+        "my_combined_view.pvd",
+        "thesis_draft.tmp",
+        "frame_final_edited.vtu",
+    ] {
+        std::fs::remove_file(out.join(f)).expect("remove");
+    }
+    std::fs::create_dir(out.join("x.pvd")).expect("mkdir");
+    let before = snapshot(&out);
+    assert_fails(&go(&["--force"]), &["x.pvd"]);
+    assert_eq!(snapshot(&out), before, "nothing removed");
+    std::fs::remove_dir(out.join("x.pvd")).expect("rmdir");
+    // a live run's lock refuses, --force or not; a dead one's does not
+    let mut child = Command::new("sleep").arg("30").spawn().expect("sleep");
+    std::fs::write(out.join("tsph.lock"), child.id().to_string()).expect("lock");
+    assert_fails(&go(&["--force"]), &["in use", &child.id().to_string()]);
+    child.kill().expect("kill");
+    child.wait().expect("wait");
+    let r = go(&["--force"]);
+    assert!(r.status.success(), "{}", stderr(&r));
+    // --out at a file
+    let file = dir.path().join("a_file");
+    std::fs::write(&file, "x").expect("write");
+    assert_fails(
+        &run(&["run", s, "--out", file.to_str().expect("utf8"), "-q"]),
+        &["not a folder"],
+    );
+}

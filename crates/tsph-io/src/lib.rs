@@ -19,5 +19,7 @@ pub mod run;
 pub mod scene;
 
 pub use build::{Built, build, parse_quantity};
-pub use run::{EnergySummary, RunError, RunOptions, Summary, prepare_output, run, run_scene};
+pub use run::{
+    EnergySummary, OutputLock, RunError, RunOptions, Summary, prepare_output, run, run_scene,
+};
 pub use scene::{Scene, SceneError, apply_override, load, parse};

@@ -202,6 +202,7 @@ pub fn is_run_output(name: &str) -> bool {
     name == "probes.csv"
         || name == "energy.csv"
         || name == "summary.json"
+        || name == MANIFEST
         || name.ends_with(".pvd")
         || (name.starts_with("frame_") && name.ends_with(".vtu"))
         || name.ends_with(".tmp")
@@ -210,6 +211,53 @@ pub fn is_run_output(name: &str) -> bool {
 /// The path of frame `k`.
 pub fn frame_name(k: usize) -> String {
     format!("frame_{k:05}.vtu")
+}
+
+/// The file in an output folder that lists every file the run wrote there:
+/// `--force` removes only what it names.
+pub const MANIFEST: &str = "tsph-manifest.json";
+
+/// The lock file a run holds in its output folder for its life: it holds
+/// the process id, so a lock left by a killed run (a dead process) does not
+/// block.
+pub const LOCK: &str = "tsph.lock";
+
+/// The files listed in `dir`'s manifest; `None` when there is none (or it
+/// cannot be read).
+pub fn read_manifest(dir: &Path) -> Option<Vec<String>> {
+    let text = std::fs::read_to_string(dir.join(MANIFEST)).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    v.get("files")?
+        .as_array()?
+        .iter()
+        .map(|f| f.as_str().map(str::to_string))
+        .collect()
+}
+
+/// Writes `dir`'s manifest (atomically).
+pub fn write_manifest(dir: &Path, files: &[String]) -> std::io::Result<()> {
+    let v = serde_json::json!({ "written_by": "tsph", "files": files });
+    let text = serde_json::to_string_pretty(&v).map_err(std::io::Error::other)?;
+    write_atomic(&dir.join(MANIFEST), text.as_bytes())
+}
+
+/// True when `name` is accounted for by `manifest`: listed, the manifest
+/// itself, the lock, or the temporary file of one of those (a write a kill
+/// interrupted).
+pub fn accounted(name: &str, manifest: &[String]) -> bool {
+    let base = name.strip_suffix(".tmp").unwrap_or(name);
+    base == MANIFEST || base == LOCK || manifest.iter().any(|m| m == base)
+}
+
+/// The process id holding `dir`'s lock, if the lock exists and that process
+/// is alive (Linux: `/proc/<pid>` exists).
+pub fn live_lock(dir: &Path) -> Option<u32> {
+    let pid: u32 = std::fs::read_to_string(dir.join(LOCK))
+        .ok()?
+        .trim()
+        .parse()
+        .ok()?;
+    (pid != std::process::id() && Path::new(&format!("/proc/{pid}")).exists()).then_some(pid)
 }
 
 /// Lists the earlier run outputs in `dir`.

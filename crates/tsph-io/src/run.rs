@@ -241,6 +241,28 @@ pub enum RunError {
         /// How many others.
         count: usize,
     },
+    /// `--force` into a folder that holds files that look like run
+    /// outputs but are not in its manifest: nothing was removed.
+    #[error(
+        "{dir} holds files tsph did not write there ({}): --force removes only the files of the folder's manifest ({MANIFEST}); move these away or choose another --out folder",
+        files.join(", ")
+    )]
+    Unaccounted {
+        /// The folder.
+        dir: PathBuf,
+        /// The files it cannot account for.
+        files: Vec<String>,
+    },
+    /// Another run, still alive, writes into the folder.
+    #[error(
+        "{dir} is in use by a running tsph (process {pid}, lock {LOCK}); wait for it or choose another --out folder"
+    )]
+    Locked {
+        /// The folder.
+        dir: PathBuf,
+        /// The process holding the lock.
+        pid: u32,
+    },
     /// Writing an output failed.
     #[error("writing {path}: {message}")]
     Output {
@@ -290,27 +312,76 @@ fn out_err(path: &Path) -> impl Fn(std::io::Error) -> RunError + '_ {
     }
 }
 
-/// Checks the output folder: refuses to overwrite an earlier run unless
-/// `force`, in which case its files (and only those) are removed.
-pub fn prepare_output(dir: &Path, force: bool) -> Result<(), RunError> {
+/// Makes `dir` ready for a run and locks it for the run's life (the lock
+/// is released when the returned guard is dropped). A folder that holds an
+/// earlier run is refused unless `force`; with `force`, only the files its
+/// manifest ([`MANIFEST`]) lists are removed, and the folder is refused
+/// (nothing removed) when anything else in it looks like a run output (a
+/// `.pvd`, a `frame_*.vtu`, a `.tmp`, the CSV or summary names, or a folder
+/// named like one). Files with other names are left alone. A folder locked
+/// by a live run is refused, `force` or not.
+pub fn prepare_output(dir: &Path, force: bool) -> Result<OutputLock, RunError> {
+    if dir.exists() && !dir.is_dir() {
+        return Err(RunError::Output {
+            path: dir.to_path_buf(),
+            message: "exists and is not a folder: choose another --out".into(),
+        });
+    }
+    if let Some(pid) = live_lock(dir) {
+        return Err(RunError::Locked {
+            dir: dir.to_path_buf(),
+            pid,
+        });
+    }
     let old = existing_outputs(dir).map_err(out_err(dir))?;
     if !old.is_empty() {
         if !force {
             return Err(RunError::OutputExists {
                 dir: dir.to_path_buf(),
-                first: old[0]
-                    .file_name()
-                    .and_then(|s| s.to_str())
-                    .unwrap_or("?")
-                    .to_string(),
+                first: file_name(&old[0]),
                 count: old.len() - 1,
+            });
+        }
+        let manifest = read_manifest(dir).unwrap_or_default();
+        let unknown: Vec<String> = old
+            .iter()
+            .filter(|p| p.is_dir() || !accounted(&file_name(p), &manifest))
+            .map(|p| file_name(p))
+            .collect();
+        if !unknown.is_empty() {
+            return Err(RunError::Unaccounted {
+                dir: dir.to_path_buf(),
+                files: unknown,
             });
         }
         for f in &old {
             std::fs::remove_file(f).map_err(out_err(f))?;
         }
     }
-    std::fs::create_dir_all(dir).map_err(out_err(dir))
+    std::fs::create_dir_all(dir).map_err(out_err(dir))?;
+    let lock = dir.join(LOCK);
+    std::fs::write(&lock, std::process::id().to_string()).map_err(out_err(&lock))?;
+    Ok(OutputLock { path: lock })
+}
+
+fn file_name(p: &Path) -> String {
+    p.file_name()
+        .and_then(|s| s.to_str())
+        .unwrap_or("?")
+        .to_string()
+}
+
+/// The lock a run holds on its output folder; removed when dropped.
+#[derive(Debug)]
+pub struct OutputLock {
+    path: PathBuf,
+}
+
+impl Drop for OutputLock {
+    fn drop(&mut self) {
+        // a lock that cannot be removed is stale once this process ends
+        let _ = std::fs::remove_file(&self.path);
+    }
 }
 
 /// Runs a parsed scene of any dimension into `out`.
@@ -394,7 +465,7 @@ pub fn run<T: Real, const D: usize>(
     let mut solver = prepare_solver(setup, file)?;
     let mut probes = Probes::new(probes, &solver).map_err(|e| setup_err(e.to_string()))?;
     let total = crate::build::step_count(&solver, end_time, max_steps, file)?;
-    prepare_output(out, opts.force)?;
+    let _lock = prepare_output(out, opts.force)?;
 
     let started = Instant::now();
     let mut w = Outputs::create(out, &scene.name, &probes)?;
@@ -492,6 +563,8 @@ pub fn run<T: Real, const D: usize>(
 struct Outputs<'a> {
     out: &'a Path,
     scene: &'a str,
+    /// Every file this run writes in `out` (its manifest).
+    written: Vec<String>,
     pvd_path: PathBuf,
     collection: Collection,
     probe_path: PathBuf,
@@ -530,10 +603,19 @@ impl<'a> Outputs<'a> {
             "t,external_work,kinetic,elastic,dissipated,damped,hourglass,residual"
         )
         .map_err(out_err(&energy_path))?;
+        let pvd = format!("{}.pvd", sanitize(scene));
+        let written = vec![
+            "probes.csv".to_string(),
+            "energy.csv".to_string(),
+            "summary.json".to_string(),
+            pvd.clone(),
+        ];
+        write_manifest(out, &written).map_err(out_err(&out.join(MANIFEST)))?;
         Ok(Self {
             out,
             scene,
-            pvd_path: out.join(format!("{}.pvd", sanitize(scene))),
+            written,
+            pvd_path: out.join(pvd),
             collection: Collection::default(),
             probe_path,
             energy_path,
@@ -575,6 +657,9 @@ impl<'a> Outputs<'a> {
     fn frame<T: Real, const D: usize>(&mut self, solver: &Solver<T, D>) -> Result<(), RunError> {
         let name = frame_name(self.collection.len());
         let path = self.out.join(&name);
+        // listed before it is written, so that a kill leaves no unlisted file
+        self.written.push(name.clone());
+        write_manifest(self.out, &self.written).map_err(out_err(&self.out.join(MANIFEST)))?;
         let bytes = vtu_bytes(frame_model(solver, self.scene)).map_err(|e| RunError::Output {
             path: path.clone(),
             message: e.to_string(),
