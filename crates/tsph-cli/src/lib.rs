@@ -74,6 +74,29 @@ fn threads(n: Option<usize>) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A flag that SIGINT and SIGTERM set: the run finishes its step, writes
+/// a last frame and its summary and stops as `interrupted`. A second
+/// signal, once the flag is set, exits at once with status 130.
+#[cfg(unix)]
+fn interrupt_flag() -> anyhow::Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for sig in [SIGINT, SIGTERM] {
+        // the shutdown first: it fires only once the flag is already set
+        signal_hook::flag::register_conditional_shutdown(sig, 130, flag.clone())?;
+        signal_hook::flag::register(sig, flag.clone())?;
+    }
+    Ok(flag)
+}
+
+/// Without Unix signals a run is not interruptible cleanly.
+#[cfg(not(unix))]
+fn interrupt_flag() -> anyhow::Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
+    Ok(std::sync::Arc::new(std::sync::atomic::AtomicBool::new(
+        false,
+    )))
+}
+
 /// Executes a parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
@@ -113,7 +136,10 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 &sc,
                 &scene,
                 &out,
-                &tsph_io::RunOptions { force },
+                &tsph_io::RunOptions {
+                    force,
+                    interrupt: Some(interrupt_flag()?),
+                },
                 &mut progress,
             );
             bar.finish_and_clear();
@@ -171,7 +197,8 @@ fn check<const D: usize>(
 }
 
 /// Prints an error as one paragraph and returns the exit code: 3 for an
-/// unstable run, 4 for a suspect one (energy account failed), 1 otherwise.
+/// unstable run, 4 for a suspect one (energy account failed), 130 for an
+/// interrupted one, 1 otherwise.
 pub fn report(e: &anyhow::Error) -> i32 {
     let mut msg = e.to_string();
     for cause in e.chain().skip(1) {
@@ -182,6 +209,7 @@ pub fn report(e: &anyhow::Error) -> i32 {
     match e.downcast_ref::<tsph_io::RunError>() {
         Some(tsph_io::RunError::Unstable { .. }) => 3,
         Some(tsph_io::RunError::Suspect { .. }) => 4,
+        Some(tsph_io::RunError::Interrupted { .. }) => 130,
         _ => 1,
     }
 }

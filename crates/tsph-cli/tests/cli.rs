@@ -760,3 +760,69 @@ fn force_removes_only_what_tsph_wrote_and_a_live_run_locks_its_folder() {
         &["not a folder"],
     );
 }
+
+/// SIGINT and SIGTERM stop a run cleanly: it finishes the step, writes a
+/// last frame and the summary with `"status": "interrupted"` and exits
+/// with 130; both CSVs end on the same row, the `.pvd` lists exactly the
+/// frames on disk, and neither a `.tmp` nor the lock is left.
+#[cfg(unix)]
+#[test]
+fn a_signal_stops_a_run_cleanly() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let sc = scene("bar-1d.json");
+    for signal in ["-INT", "-TERM"] {
+        let out = dir.path().join(signal.trim_start_matches('-'));
+        let mut child = tsph()
+            .args([
+                "run",
+                sc.to_str().expect("utf8"),
+                "--out",
+                out.to_str().expect("utf8"),
+                "-q",
+                "--set",
+                "geometry.lattice.real_counts=[4000]",
+                "--set",
+                "time.end=1",
+            ])
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("tsph starts");
+        // until the run has written its first frame
+        let t0 = std::time::Instant::now();
+        while !out.join("frame_00000.vtu").exists() {
+            assert!(t0.elapsed().as_secs() < 60, "no first frame");
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        std::thread::sleep(std::time::Duration::from_millis(300));
+        let killed = Command::new("kill")
+            .args([signal, &child.id().to_string()])
+            .status()
+            .expect("kill");
+        assert!(killed.success());
+        let o = child.wait_with_output().expect("wait");
+        assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
+        let summary = std::fs::read_to_string(out.join("summary.json")).expect("summary");
+        assert!(summary.contains("\"status\": \"interrupted\""), "{summary}");
+        let rows = |f: &str| {
+            std::fs::read_to_string(out.join(f))
+                .expect(f)
+                .lines()
+                .count()
+        };
+        assert_eq!(rows("probes.csv"), rows("energy.csv"));
+        assert!(rows("probes.csv") > 2);
+        let names: Vec<String> = std::fs::read_dir(&out)
+            .expect("dir")
+            .map(|e| e.expect("entry").file_name().into_string().expect("utf8"))
+            .collect();
+        let frames = names.iter().filter(|n| n.ends_with(".vtu")).count();
+        let pvd = std::fs::read_to_string(out.join("bar-1d.pvd")).expect("pvd");
+        assert_eq!(pvd.matches("<DataSet").count(), frames);
+        assert!(
+            !names
+                .iter()
+                .any(|n| n.ends_with(".tmp") || n == "tsph.lock"),
+            "{names:?}"
+        );
+    }
+}

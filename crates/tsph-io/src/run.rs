@@ -18,8 +18,9 @@ pub struct Summary {
     /// Scene file.
     pub scene_file: String,
     /// `completed`, `at_rest` (stopped early by `time.stop_at_rest`),
-    /// `unstable` (stopped with a diagnosis) or `suspect` (ended, but the
-    /// energy account misses more than `energy_residual_limit`).
+    /// `unstable` (stopped with a diagnosis), `interrupted` (by a signal) or
+    /// `suspect` (ended, but the energy account misses more than
+    /// `energy_residual_limit`).
     pub status: String,
     /// The instability diagnosis, if any.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -253,6 +254,19 @@ pub enum RunError {
         /// The files it cannot account for.
         files: Vec<String>,
     },
+    /// The run was interrupted (SIGINT, SIGTERM) and stopped after a step,
+    /// with a last frame and its summary.
+    #[error(
+        "interrupted at t = {} s after {} steps; the outputs up to then, a last frame and summary.json with \"status\": \"interrupted\", are in {dir}",
+        summary.end_time,
+        summary.steps
+    )]
+    Interrupted {
+        /// The output folder.
+        dir: PathBuf,
+        /// The summary written.
+        summary: Box<Summary>,
+    },
     /// Another run, still alive, writes into the folder.
     #[error(
         "{dir} is in use by a running tsph (process {pid}, lock {LOCK}); wait for it or choose another --out folder"
@@ -300,6 +314,9 @@ pub enum RunError {
 pub struct RunOptions {
     /// Replace the outputs of an earlier run in the output folder.
     pub force: bool,
+    /// When set (e.g. by a signal handler), the run stops after the current
+    /// step with a last frame and its summary, as `interrupted`.
+    pub interrupt: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
 
 /// Receives progress: `(steps done, steps in total)`.
@@ -475,6 +492,7 @@ pub fn run<T: Real, const D: usize>(
     let mut next_frame = 1usize;
     let mut failure = None;
     let mut stopped_at_rest = false;
+    let mut interrupted = false;
     progress(0, total);
     for k in 1..=total {
         if let Err(e) = solver.step() {
@@ -502,8 +520,13 @@ pub fn run<T: Real, const D: usize>(
             stopped_at_rest = true;
             break;
         }
+        let stop = opts.interrupt.as_ref();
+        if stop.is_some_and(|f| f.load(std::sync::atomic::Ordering::Relaxed)) && k < total {
+            interrupted = true;
+            break;
+        }
     }
-    if failure.is_some() {
+    if failure.is_some() || interrupted {
         // the state at the failure (the last finite one when a step went
         // non-finite), unless it was just written
         if w.recorded != Some(solver.steps()) {
@@ -516,9 +539,11 @@ pub fn run<T: Real, const D: usize>(
     w.flush()?;
     let energy = solver.energy();
     let limit = solver.settings().energy_residual_limit.to_f64();
-    let suspect = failure.is_none() && !(energy.relative_residual().abs() <= limit);
+    let suspect = failure.is_none() && !interrupted && !(energy.relative_residual().abs() <= limit);
     let status = if failure.is_some() {
         "unstable"
+    } else if interrupted {
+        "interrupted"
     } else if suspect {
         "suspect"
     } else if stopped_at_rest {
@@ -547,6 +572,10 @@ pub fn run<T: Real, const D: usize>(
     match failure {
         Some(instability) => Err(RunError::Unstable {
             instability: Box::new(instability),
+            dir: out.to_path_buf(),
+            summary: Box::new(summary),
+        }),
+        None if interrupted => Err(RunError::Interrupted {
             dir: out.to_path_buf(),
             summary: Box::new(summary),
         }),
@@ -603,6 +632,9 @@ impl<'a> Outputs<'a> {
             "t,external_work,kinetic,elastic,dissipated,damped,hourglass,residual"
         )
         .map_err(out_err(&energy_path))?;
+        // the headers reach the files before the first step
+        probe_csv.flush().map_err(out_err(&probe_path))?;
+        energy_csv.flush().map_err(out_err(&energy_path))?;
         let pvd = format!("{}.pvd", sanitize(scene));
         let written = vec![
             "probes.csv".to_string(),
