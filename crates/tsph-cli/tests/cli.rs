@@ -772,7 +772,7 @@ fn a_signal_stops_a_run_cleanly() {
     let sc = scene("bar-1d.json");
     for signal in ["-INT", "-TERM"] {
         let out = dir.path().join(signal.trim_start_matches('-'));
-        let mut child = tsph()
+        let child = tsph()
             .args([
                 "run",
                 sc.to_str().expect("utf8"),
