@@ -692,16 +692,18 @@ fn force_removes_only_what_tsph_wrote_and_a_live_run_locks_its_folder() {
         &std::fs::read_to_string(out.join("tsph-manifest.json")).expect("manifest"),
     )
     .expect("json");
-    let listed: Vec<&str> = manifest["files"]
+    let mut listed: Vec<String> = manifest["files"]
         .as_array()
         .expect("files")
         .iter()
-        .map(|f| f.as_str().expect("name"))
+        .map(|f| f.as_str().expect("name").to_string())
         .collect();
+    let frames = manifest["frames"].as_u64().expect("frames");
+    listed.extend((0..frames).map(|k| format!("frame_{k:05}.vtu")));
     for e in std::fs::read_dir(&out).expect("dir") {
         let name = e.expect("entry").file_name().into_string().expect("utf8");
         assert!(
-            name == "tsph-manifest.json" || listed.contains(&name.as_str()),
+            name == "tsph-manifest.json" || listed.contains(&name),
             "{name} is not in the manifest {listed:?}"
         );
     }
@@ -825,4 +827,42 @@ fn a_signal_stops_a_run_cleanly() {
             "{names:?}"
         );
     }
+}
+
+/// Names that would corrupt the outputs or the messages are refused: a
+/// probe named `t` (the time column) or holding a control character, an
+/// empty group or load name, a group without conditions; a side mirrored
+/// two ways names both kinds.
+#[test]
+fn names_and_conflicts_are_checked_with_their_fields() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("o");
+    let o = out.to_str().expect("utf8");
+    let bar = scene("bar-1d.json");
+    let s = bar.to_str().expect("utf8");
+    let cases: [(&str, &[&str]); 4] = [
+        ("probes.0.name=t", &["probes.0.name", "`t`"]),
+        ("probes.0.name=\"a\\tb\"", &["probes.0.name", "printable"]),
+        ("boundaries.0.name=\"\"", &["boundaries.0.name", "empty"]),
+        (
+            "boundaries.0.conditions=[]",
+            &["boundaries.0.conditions", "at least one"],
+        ),
+    ];
+    for (set, needles) in cases {
+        assert_fails(&run(&["check", s, "--set", set]), needles);
+    }
+    let cantilever = scene("cantilever.json");
+    assert_fails(
+        &run(&[
+            "run",
+            cantilever.to_str().expect("utf8"),
+            "--out",
+            o,
+            "--set",
+            "boundaries.1.conditions=[{\"traction_free\":{}},{\"symmetry\":{}}]",
+        ]),
+        &["boundaries", "y_max", "traction_free", "symmetry"],
+    );
+    assert!(!out.exists());
 }

@@ -385,6 +385,18 @@ fn boundary<const D: usize>(
     b: &BoundarySpec,
 ) -> Result<BoundaryGroup, SceneError> {
     let f = format!("boundaries.{gi}");
+    if b.name.trim().is_empty() {
+        return Err(ctx.err(
+            format!("{f}.name"),
+            "must not be empty (it names the group in messages)",
+        ));
+    }
+    if b.conditions.is_empty() {
+        return Err(ctx.err(
+            format!("{f}.conditions"),
+            "is empty: give at least one condition (fixed, velocity, traction_free, symmetry, traction)",
+        ));
+    }
     let selection = selection(ctx, &format!("{f}.select"), &b.select)?;
     let mut conditions = Vec::new();
     for (ci, c) in b.conditions.iter().enumerate() {
@@ -433,6 +445,12 @@ fn boundary<const D: usize>(
 /// Load `li` of the scene.
 fn load<const D: usize>(ctx: &Ctx, li: usize, l: &LoadSpec) -> Result<Load, SceneError> {
     let f = format!("loads.{li}");
+    if l.name.trim().is_empty() {
+        return Err(ctx.err(
+            format!("{f}.name"),
+            "must not be empty (it names the load in messages)",
+        ));
+    }
     let selection = selection(ctx, &format!("{f}.select"), &l.select)?;
     let component = axis::<D>(ctx, l.component, &format!("{f}.component"))?;
     if !l.total.is_finite() {
@@ -474,12 +492,14 @@ fn probes<T: Real, const D: usize>(
         let f = format!("probes.{pi}");
         if probes.iter().any(|q| q.name == p.name)
             || p.name.is_empty()
-            || p.name.contains([',', '\n', '"'])
+            || p.name == "t"
+            || p.name.contains([',', '"'])
+            || p.name.chars().any(char::is_control)
         {
             return Err(ctx.err(
                 format!("{f}.name"),
                 format!(
-                    "`{}`: probe names must be unique, non-empty and free of commas and quotes",
+                    "{:?}: probe names must be unique, non-empty, not `t` (the time column), printable and free of commas and quotes",
                     p.name
                 ),
             ));

@@ -222,31 +222,49 @@ pub const MANIFEST: &str = "tsph-manifest.json";
 /// block.
 pub const LOCK: &str = "tsph.lock";
 
-/// The files listed in `dir`'s manifest; `None` when there is none (or it
-/// cannot be read).
-pub fn read_manifest(dir: &Path) -> Option<Vec<String>> {
+/// What an output folder's manifest lists: the run's fixed files and the
+/// number of frames (`frame_00000.vtu` … in order), so that its size does
+/// not grow with the frames.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Manifest {
+    /// The files other than the frames.
+    pub files: Vec<String>,
+    /// Frames `0..frames` (a frame is counted before it is written).
+    pub frames: usize,
+}
+
+/// `dir`'s manifest; `None` when there is none (or it cannot be read).
+pub fn read_manifest(dir: &Path) -> Option<Manifest> {
     let text = std::fs::read_to_string(dir.join(MANIFEST)).ok()?;
     let v: serde_json::Value = serde_json::from_str(&text).ok()?;
-    v.get("files")?
+    let files = v
+        .get("files")?
         .as_array()?
         .iter()
         .map(|f| f.as_str().map(str::to_string))
-        .collect()
+        .collect::<Option<Vec<String>>>()?;
+    let frames = usize::try_from(v.get("frames")?.as_u64()?).ok()?;
+    Some(Manifest { files, frames })
 }
 
 /// Writes `dir`'s manifest (atomically).
-pub fn write_manifest(dir: &Path, files: &[String]) -> std::io::Result<()> {
-    let v = serde_json::json!({ "written_by": "tsph", "files": files });
+pub fn write_manifest(dir: &Path, m: &Manifest) -> std::io::Result<()> {
+    let v = serde_json::json!({ "written_by": "tsph", "files": m.files, "frames": m.frames });
     let text = serde_json::to_string_pretty(&v).map_err(std::io::Error::other)?;
     write_atomic(&dir.join(MANIFEST), text.as_bytes())
 }
 
-/// True when `name` is accounted for by `manifest`: listed, the manifest
-/// itself, the lock, or the temporary file of one of those (a write a kill
-/// interrupted).
-pub fn accounted(name: &str, manifest: &[String]) -> bool {
+/// True when `name` is accounted for by `manifest`: listed, one of its
+/// frames, the manifest itself, the lock, or the temporary file of one of
+/// those (a write a kill interrupted).
+pub fn accounted(name: &str, manifest: &Manifest) -> bool {
     let base = name.strip_suffix(".tmp").unwrap_or(name);
-    base == MANIFEST || base == LOCK || manifest.iter().any(|m| m == base)
+    let frame = base
+        .strip_prefix("frame_")
+        .and_then(|r| r.strip_suffix(".vtu"))
+        .and_then(|k| k.parse::<usize>().ok())
+        .is_some_and(|k| k < manifest.frames && frame_name(k) == base);
+    frame || base == MANIFEST || base == LOCK || manifest.files.iter().any(|m| m == base)
 }
 
 /// The process id holding `dir`'s lock, if the lock exists and that process

@@ -593,7 +593,7 @@ struct Outputs<'a> {
     out: &'a Path,
     scene: &'a str,
     /// Every file this run writes in `out` (its manifest).
-    written: Vec<String>,
+    written: Manifest,
     pvd_path: PathBuf,
     collection: Collection,
     probe_path: PathBuf,
@@ -636,12 +636,15 @@ impl<'a> Outputs<'a> {
         probe_csv.flush().map_err(out_err(&probe_path))?;
         energy_csv.flush().map_err(out_err(&energy_path))?;
         let pvd = format!("{}.pvd", sanitize(scene));
-        let written = vec![
-            "probes.csv".to_string(),
-            "energy.csv".to_string(),
-            "summary.json".to_string(),
-            pvd.clone(),
-        ];
+        let written = Manifest {
+            files: vec![
+                "probes.csv".to_string(),
+                "energy.csv".to_string(),
+                "summary.json".to_string(),
+                pvd.clone(),
+            ],
+            frames: 0,
+        };
         write_manifest(out, &written).map_err(out_err(&out.join(MANIFEST)))?;
         Ok(Self {
             out,
@@ -690,7 +693,7 @@ impl<'a> Outputs<'a> {
         let name = frame_name(self.collection.len());
         let path = self.out.join(&name);
         // listed before it is written, so that a kill leaves no unlisted file
-        self.written.push(name.clone());
+        self.written.frames += 1;
         write_manifest(self.out, &self.written).map_err(out_err(&self.out.join(MANIFEST)))?;
         let bytes = vtu_bytes(frame_model(solver, self.scene)).map_err(|e| RunError::Output {
             path: path.clone(),

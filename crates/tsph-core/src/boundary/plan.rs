@@ -26,9 +26,18 @@ pub enum PlanError {
     Boundary(#[from] BoundaryError),
     /// A side is given two conditions that mirror it differently.
     #[error(
-        "side `{0}` is given conditions that mirror it differently (symmetry, traction_free or traction, fixed): give it one kind"
+        "side `{side}` is given a {} condition and a {} condition, which mirror it differently: give it one kind",
+        kind_name(*first),
+        kind_name(*second)
     )]
-    MirrorConflict(String),
+    MirrorConflict {
+        /// The side.
+        side: String,
+        /// The kind of the first condition.
+        first: MirrorKind,
+        /// The kind of the conflicting one.
+        second: MirrorKind,
+    },
     /// Linear-continuation images found no face value for a particle.
     #[error("{set} particles, free_face_image = \"linear\"")]
     Anchor {
@@ -37,6 +46,15 @@ pub enum PlanError {
         /// The cause.
         source: AnchorError,
     },
+}
+
+/// The scene's names of the conditions that mirror a side one way.
+fn kind_name(k: MirrorKind) -> &'static str {
+    match k {
+        MirrorKind::Symmetry => "symmetry",
+        MirrorKind::TractionFree => "traction_free (or traction)",
+        MirrorKind::NoSlip => "fixed",
+    }
 }
 
 /// One term of an image's offset: the `component` of image `image`'s
@@ -189,7 +207,11 @@ fn mirror_sides<T: Real, const D: usize>(
         for &kind in &g.mirrors {
             match out.iter().find(|(n, _)| *n == name) {
                 Some((_, m)) if m.kind != kind => {
-                    return Err(PlanError::MirrorConflict(name.to_string()));
+                    return Err(PlanError::MirrorConflict {
+                        side: name.to_string(),
+                        first: m.kind,
+                        second: kind,
+                    });
                 }
                 Some(_) => {}
                 None => out.push((
@@ -668,7 +690,18 @@ mod tests {
             &SVector::from([0.5, 0.5]),
         )
         .expect_err("conflict");
-        assert_eq!(e, PlanError::MirrorConflict("x_max".into()));
-        assert!(e.to_string().contains("x_max"));
+        assert_eq!(
+            e,
+            PlanError::MirrorConflict {
+                side: "x_max".into(),
+                first: MirrorKind::NoSlip,
+                second: MirrorKind::TractionFree,
+            }
+        );
+        let m = e.to_string();
+        assert!(
+            m.contains("x_max") && m.contains("fixed") && m.contains("traction_free"),
+            "{m}"
+        );
     }
 }
