@@ -171,6 +171,14 @@ impl EnergyLedger {
     }
 }
 
+/// `Σ ½ ρ Ω |w|²` of a velocity field `w` (J per unit section / thickness),
+/// independent of the thread count.
+pub fn kinetic<T: Real, const D: usize>(rho: T, volumes: &[T], w: &[SVector<T, D>]) -> f64 {
+    det_sum(volumes.len(), |i| {
+        (T::of(0.5) * rho * volumes[i] * w[i].norm_squared()).to_f64()
+    })
+}
+
 /// `Σ ½ ρ Ω |v|²` and `Σ Ω ½ σ : C⁻¹ : σ` (J per unit section / thickness),
 /// independent of the thread count.
 pub fn kinetic_elastic<T: Real, const D: usize>(
@@ -178,11 +186,8 @@ pub fn kinetic_elastic<T: Real, const D: usize>(
     volumes: &[T],
     state: &State<T, D>,
 ) -> (f64, f64) {
-    let rho = material.density;
     let el = &material.elastic;
-    let k = det_sum(volumes.len(), |i| {
-        (T::of(0.5) * rho * volumes[i] * state.velocity[i].norm_squared()).to_f64()
-    });
+    let k = kinetic(material.density, volumes, &state.velocity);
     let e = det_sum(volumes.len(), |i| {
         (volumes[i] * el.energy_density(&state.stress[i])).to_f64()
     });
@@ -211,6 +216,25 @@ pub fn face_flux<T: Real, const D: usize>(
         }
     }
     p
+}
+
+/// The work of the prescribed tractions' force density `force` (N/mᴰ) on
+/// the real velocities over a step, `Σ Ω f·(vⁿ + vⁿ⁺¹) Δt/2` (J); 0 when
+/// there are none (`present` false).
+pub fn traction_work<T: Real, const D: usize>(
+    present: bool,
+    volumes: &[T],
+    force: &[SVector<T, D>],
+    v0: &[SVector<T, D>],
+    v1: &[SVector<T, D>],
+    half_dt: T,
+) -> f64 {
+    if !present {
+        return 0.0;
+    }
+    det_sum(v0.len(), |i| {
+        (volumes[i] * force[i].dot(&((v0[i] + v1[i]) * half_dt))).to_f64()
+    })
 }
 
 /// The sum of a per-particle energy (J), independent of the thread count.

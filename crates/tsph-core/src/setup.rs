@@ -183,3 +183,30 @@ pub(crate) fn build_hourglass<T: Real, const D: usize>(
         allowed: "needs every real particle to have neighbours spanning the space",
     })
 }
+
+/// Checks the state at t = 0 with the conditions imposed: the prescribed
+/// values must be finite and of finite energy (`account` is the energy
+/// account started from that state).
+pub(crate) fn check_initial<T: Real, const D: usize>(
+    state: &crate::state::State<T, D>,
+    account: &crate::energy::EnergyAccount,
+    at: &crate::scheme::Diagnostics<'_, T, D>,
+) -> Result<(), SetupError> {
+    let a = account;
+    let initial = crate::scheme::check(state, a.kinetic + a.elastic, 0.0, 1.0, at);
+    if let Some(crate::scheme::InstabilityKind::NonFinite { particle, field }) =
+        initial.map(|i| i.kind)
+    {
+        let what = match field {
+            "energy" => format!(
+                "a non-finite energy (kinetic {:e} J, elastic {:e} J)",
+                a.kinetic, a.elastic
+            ),
+            f => format!("real particle {particle} a non-finite {f}"),
+        };
+        return Err(SetupError::InitialState(format!(
+            "the conditions at t = 0 give {what}: check the prescribed values"
+        )));
+    }
+    Ok(())
+}

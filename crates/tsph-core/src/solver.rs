@@ -3,15 +3,17 @@
 //! [`crate::scheme`] in the paper's order.
 
 use crate::boundary::BoundaryPlan;
-use crate::energy::{EnergyAccount, EnergyLedger, StepEnergy, face_flux, kinetic_elastic, total};
+use crate::energy::{
+    EnergyAccount, EnergyLedger, StepEnergy, face_flux, kinetic_elastic, total, traction_work,
+};
 use crate::geometry::Particles;
 use crate::hourglass::Hourglass;
 use crate::loads::LoadPlan;
-use crate::numerics::det_sum;
 use crate::scheme::{self, Coefficients, Diagnostics, Instability, InstabilityKind, Workspace};
 use crate::settings::{Settings, TimeStep};
 use crate::setup::{
-    Setup, SetupError, build_hourglass, build_operators, check_time_step, operator_settings,
+    Setup, SetupError, build_hourglass, build_operators, check_initial, check_time_step,
+    operator_settings,
 };
 use crate::state::State;
 use tsph_kernels::nalgebra::SVector;
@@ -105,21 +107,8 @@ impl<T: Real, const D: usize> Solver<T, D> {
             ledger: EnergyLedger::default(),
         };
         s.reset_energy();
-        // the prescribed values at t = 0: finite, and of finite energy
         let a = s.ledger.account;
-        let initial = scheme::check(&s.state, a.kinetic + a.elastic, 0.0, 1.0, &s.diagnostics());
-        if let Some(InstabilityKind::NonFinite { particle, field }) = initial.map(|i| i.kind) {
-            let what = match field {
-                "energy" => format!(
-                    "a non-finite energy (kinetic {:e} J, elastic {:e} J)",
-                    a.kinetic, a.elastic
-                ),
-                f => format!("real particle {particle} a non-finite {f}"),
-            };
-            return Err(SetupError::InitialState(format!(
-                "the conditions at t = 0 give {what}: check the prescribed values"
-            )));
-        }
+        check_initial(&s.state, &a, &s.diagnostics())?;
         Ok(s)
     }
 
@@ -168,14 +157,11 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// steady state, where the kinetic energy of the real velocities does
     /// not.
     pub fn motion_energy(&self) -> f64 {
-        let (rho, vol, r) = (
-            self.material.density,
+        let (vol, rate) = (
             &self.particles.real.volumes,
             &self.workspace.displacement_rate,
         );
-        det_sum(vol.len(), |i| {
-            (T::of(0.5) * rho * vol[i] * r[i].norm_squared()).to_f64()
-        })
+        crate::energy::kinetic(self.material.density, vol, rate)
     }
 
     /// Time step `Δt` (s).
@@ -346,13 +332,8 @@ impl<T: Real, const D: usize> Solver<T, D> {
     fn load_work(&self, half_dt: T) -> f64 {
         let (v0, v1) = (&self.state.velocity, &self.next.velocity);
         let (ws, vol) = (&self.workspace, &self.particles.real.volumes);
-        let mut work = 0.0;
-        if !self.plan.virt.traction.is_empty() {
-            let f = &ws.traction_force;
-            work += det_sum(v0.len(), |i| {
-                (vol[i] * f[i].dot(&((v0[i] + v1[i]) * half_dt))).to_f64()
-            });
-        }
+        let tractions = !self.plan.virt.traction.is_empty();
+        let work = traction_work(tractions, vol, &ws.traction_force, v0, v1, half_dt);
         work + self
             .loads
             .work(vol, &ws.body, |p| (v0[p] + v1[p]) * half_dt)
