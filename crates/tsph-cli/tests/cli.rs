@@ -852,6 +852,19 @@ fn names_and_conflicts_are_checked_with_their_fields() {
     for (set, needles) in cases {
         assert_fails(&run(&["check", s, "--set", set]), needles);
     }
+    assert_fails(
+        &run(&["check", s, "--set", "time.end=1e400"]),
+        &["time.end=1e400", "out of the range"],
+    );
+    assert_fails(
+        &run(&[
+            "check",
+            s,
+            "--set",
+            "material.elastic={\"lame_lambda\":1e308,\"shear_modulus\":1e308}",
+        ]),
+        &["material.elastic", "not finite"],
+    );
     let cantilever = scene("cantilever.json");
     assert_fails(
         &run(&[

@@ -444,8 +444,17 @@ pub fn apply_override(doc: &mut serde_json::Value, spec: &str) -> Result<(), Sce
     let (path, raw) = spec
         .split_once('=')
         .ok_or_else(|| bad("expected PATH=VALUE"))?;
-    let value: serde_json::Value =
-        serde_json::from_str(raw).unwrap_or_else(|_| serde_json::Value::String(raw.to_string()));
+    let value: serde_json::Value = match serde_json::from_str(raw) {
+        Ok(v) => v,
+        // a number too large for a double is an error, not a string
+        Err(_) if raw.trim().parse::<f64>().is_ok_and(|x| !x.is_finite()) => {
+            return Err(bad(&format!(
+                "`{}` is a number out of the range of a double (|x| ≤ 1.8e308)",
+                raw.trim()
+            )));
+        }
+        Err(_) => serde_json::Value::String(raw.to_string()),
+    };
     let mut cur = doc;
     let segs: Vec<&str> = path.split('.').collect();
     if segs.iter().any(|s| s.is_empty()) {

@@ -24,6 +24,18 @@ pub struct IsotropicElastic<T> {
     poisson_ratio: T,
 }
 
+/// An error when the `E` and `ν` derived from a pair of moduli (`given`)
+/// are not finite: the moduli are too large for the float type.
+fn finite_derived<T: Real>(e: T, nu: T, given: impl Fn() -> String) -> Result<(), ElasticError> {
+    if e.is_finite() && nu.is_finite() {
+        return Ok(());
+    }
+    Err(ElasticError::Moduli(format!(
+        "{}: the Young's modulus and Poisson's ratio computed from them are not finite (the moduli overflow the float type)",
+        given()
+    )))
+}
+
 impl<T: Real> IsotropicElastic<T> {
     /// From Young's modulus `E` (Pa, > 0) and Poisson's ratio `ν` (in (−1, 0.5)).
     pub fn new(youngs_modulus: T, poisson_ratio: T) -> Result<Self, ElasticError> {
@@ -50,6 +62,9 @@ impl<T: Real> IsotropicElastic<T> {
         }
         let e = shear * (T::of(3.0) * lambda + T::of(2.0) * shear) / (lambda + shear);
         let nu = lambda / (T::of(2.0) * (lambda + shear));
+        finite_derived(e, nu, || {
+            format!("λ = {:e}, G = {:e}", lambda.to_f64(), shear.to_f64())
+        })?;
         Self::new(e, nu)
     }
 
@@ -65,6 +80,9 @@ impl<T: Real> IsotropicElastic<T> {
         let e = T::of(9.0) * bulk * shear / (T::of(3.0) * bulk + shear);
         let nu =
             (T::of(3.0) * bulk - T::of(2.0) * shear) / (T::of(2.0) * (T::of(3.0) * bulk + shear));
+        finite_derived(e, nu, || {
+            format!("K = {:e}, G = {:e}", bulk.to_f64(), shear.to_f64())
+        })?;
         Self::new(e, nu)
     }
 
@@ -210,6 +228,14 @@ impl StressState {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn overflowing_moduli_are_named_not_reported_as_nan() {
+        let e = IsotropicElastic::<f64>::from_lame(1e308, 1e308).expect_err("overflow");
+        assert!(e.to_string().contains("not finite"), "{e}");
+        assert!(!e.to_string().contains("NaN Pa"), "{e}");
+        assert!(IsotropicElastic::<f64>::from_bulk_shear(1e308, 1e308).is_err());
+    }
 
     #[test]
     fn conversions_round_trip() {
