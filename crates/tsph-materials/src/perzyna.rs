@@ -165,9 +165,11 @@ impl<T: Real> Perzyna<T> {
     /// The returned rate is `Δε̄/dt` along `n`. For `dt γ k / F0 → 0` it
     /// tends to [`Perzyna::flow`]; for a stiff source (large γ, large N) it
     /// stays bounded: the stress cannot be pushed through the yield surface
-    /// in one step, whatever γ and N. The root is bracketed in
-    /// `[0, (F − r σY)/k]` and found by bisection to 1e-14 relative (60
-    /// halvings), so it exists and is unique for H ≤ 0 and H > 0 alike.
+    /// in one step, whatever γ, N and softening: the increment is bracketed
+    /// in `[0, (F − r σY)/k]`, so the relaxed `F − k Δε̄` lies between the
+    /// floor `r σY` and the trial `F` (tested for N = 0…10, γ dt up to 1e6
+    /// and softening to the floor). The root is found by bisection to 1e-14
+    /// relative (60 halvings); at the bracket end it is the end itself.
     pub fn flow_implicit(&self, sigma: &Sym3<T>, eq_strain: T, dt: T, k: T) -> Flow<T> {
         let f = von_mises(sigma);
         let f0 = self.current_yield(eq_strain);
@@ -185,9 +187,12 @@ impl<T: Real> Perzyna<T> {
         let mut lo = T::zero();
         let mut hi = (f - self.floor_ratio * self.yield_stress).max(T::zero()) / k;
         if g(hi) < T::zero() {
-            // cannot happen (φ = 0 once F has dropped to the floor), but keep
-            // the explicit bound as a safe answer
-            hi = dt * self.fluidity * self.overstress(f, f0);
+            // At `hi` F has dropped to the floor, where φ = 0 in exact
+            // arithmetic; with N = 0 (a step) round-off can leave F a hair
+            // above it, φ = 1 and g(hi) < 0. The root is then the bracket end:
+            // the stress returned onto the floored yield surface (taking the
+            // explicit increment here instead drove the stress through zero
+            // to 6.5e7 Pa on the bar at γ = 1e4, 1e6).
             lo = hi;
         }
         for _ in 0..60 {
@@ -293,6 +298,40 @@ mod tests {
         let s0 = Sym3::<f64>::from_column_slice(&[-4.1e5, 0.0, 0.0, 0.0, 0.0, 0.0]);
         let r = m0.flow_implicit(&s0, 0.0, 1.0, e);
         assert!(((4.1e5 - e * r.equivalent_rate) - 4e5).abs() < 1e-3);
+    }
+
+    /// The return never leaves `[r σY, F_trial]`: for N = 0…10, γ Δt from
+    /// 1e-8 to 1e6 s·(1/s), softening from none to H = −E, trial stresses
+    /// from just above yield to 100 σY and any accumulated strain, the
+    /// relaxed `F − k Δε̄` lies between the floor and the trial value.
+    #[test]
+    fn the_return_stays_between_the_floor_and_the_trial_stress() {
+        let e = 8e7;
+        let mut worst: f64 = 0.0;
+        for n in [0.0, 0.5, 1.0, 2.0, 10.0] {
+            for h in [0.0, -8e6, -8e7] {
+                for gdt in [1e-8, 1e-3, 1.0, 1e2, 1e4, 1e6] {
+                    let m = Perzyna::new(4e5, h, 1.0, n).unwrap();
+                    for eq in [0.0, 0.01, 0.0433, 0.2, 10.0] {
+                        let f0 = m.current_yield(eq);
+                        for over in [1.0 + 1e-12, 1.01, 1.5, 3.0, 100.0] {
+                            let f = f0 * over;
+                            let sig =
+                                Sym3::<f64>::from_column_slice(&[-f, 0.0, 0.0, 0.0, 0.0, 0.0]);
+                            let fl = m.flow_implicit(&sig, eq, gdt, e);
+                            let after = f - e * fl.equivalent_rate * gdt;
+                            let floor = m.floor_ratio * m.yield_stress;
+                            assert!(
+                                after >= floor * (1.0 - 1e-9) && after <= f,
+                                "N {n}, H {h}, γΔt {gdt}, ε̄ {eq}, F {f}: F after {after}"
+                            );
+                            worst = worst.max((floor - after) / floor);
+                        }
+                    }
+                }
+            }
+        }
+        eprintln!("largest undershoot of the floor: {worst:e} of r σY");
     }
 
     #[test]

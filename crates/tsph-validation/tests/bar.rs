@@ -319,3 +319,46 @@ fn a_stiff_source_is_stopped_explicitly_and_bounded_locally() {
     assert!(implicit <= 1.02 * reflected, "{implicit}");
     assert!(local.is_finite() && local <= reflected, "{local}");
 }
+
+/// The local return mapping is robust at the extremes: on the paper's bar
+/// (softening H = −E/10 down to the floor) with γ from 1e-2 to 1e6 1/s and
+/// N = 0, 1, 10, every run completes, |σ(L)| never exceeds the elastic
+/// reflection 2ρcv0 by more than its Gibbs overshoot (measured at most
+/// 1.128 × 2ρcv0, at γ = 1e-2 where the bar is nearly elastic; the elastic
+/// bar's overshoot is 12.9 % at 50 particles), and the energy account
+/// never shows energy created (relative residual measured 0.0029 … 0.184,
+/// numerical dissipation at the stiff end). Before the return's bracket
+/// end was kept (`Perzyna::flow_implicit`), γ = 1e4 and 1e6 with N = 0
+/// drove the wall particle through zero to 6.5e7 Pa.
+#[test]
+fn the_local_source_is_bounded_for_any_fluidity_and_exponent() {
+    for gamma in ["1e-2", "1", "1e2", "1e4", "1e6"] {
+        for n in ["0", "1", "10"] {
+            let o = [
+                format!("material.viscoplastic.fluidity={gamma}"),
+                format!("material.viscoplastic.exponent={n}"),
+                "discretisation.source_update=local".to_string(),
+            ];
+            let r = run_bar(&scene("bar-1d.json"), &o, "stress_at_L", 0.01)
+                .unwrap_or_else(|e| panic!("γ = {gamma}, N = {n}: {e}"));
+            let peak = r.stress.iter().map(|(_, s)| s.abs()).fold(0.0, f64::max);
+            let residual = r
+                .energy
+                .last()
+                .map(|&(_, work, res)| res / work.abs().max(f64::MIN_POSITIVE))
+                .unwrap_or(0.0);
+            eprintln!(
+                "γ = {gamma}, N = {n}: peak |σ(L)| / 2ρcv0 = {:.3}, residual {residual:.4}",
+                peak / r.bar.reflected()
+            );
+            assert!(
+                peak <= 1.2 * r.bar.reflected(),
+                "γ = {gamma}, N = {n}: {peak}"
+            );
+            assert!(
+                residual > -0.01,
+                "γ = {gamma}, N = {n}: energy created, {residual}"
+            );
+        }
+    }
+}
