@@ -43,6 +43,9 @@ pub struct Solver<T, const D: usize> {
     state: State<T, D>,
     next: State<T, D>,
     workspace: Workspace<T, D>,
+    /// The constants of every step (Δt, 1/ρ, damping, free-face columns),
+    /// derived once.
+    coefficients: Coefficients<T>,
     ledger: EnergyLedger,
 }
 
@@ -87,6 +90,14 @@ impl<T: Real, const D: usize> Solver<T, D> {
         let hourglass = build_hourglass(&particles, &material, &settings, &os)?;
         let (nr, nv) = (particles.real.len(), particles.virt.len());
         let workspace = Workspace::new(nr, nv, plan.constraints.functions.len());
+        let coefficients = Coefficients::new(
+            time_step.dt,
+            material,
+            stress_state,
+            &settings,
+            !loads.is_empty(),
+            D,
+        );
         let mut s = Self {
             particles,
             material,
@@ -104,6 +115,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
             state: State::zeros(nr),
             next: State::zeros(nr),
             workspace,
+            coefficients,
             ledger: EnergyLedger::default(),
         };
         s.reset_energy();
@@ -245,29 +257,20 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// account are those before it), so that no non-finite value leaves the
     /// solver.
     pub fn step(&mut self) -> Result<(), Instability> {
-        let before = self.ledger;
+        let (ledger, time, steps) = (self.ledger, self.time, self.steps);
         let result = self.advance();
         if let Err(e) = &result
             && matches!(e.kind, InstabilityKind::NonFinite { .. })
         {
             std::mem::swap(&mut self.state, &mut self.next);
-            self.time -= self.time_step.dt.to_f64();
-            self.steps -= 1;
-            self.ledger = before;
+            (self.ledger, self.time, self.steps) = (ledger, time, steps);
         }
         result
     }
 
     /// One step, the stages in order (see [`Solver::step`]).
     fn advance(&mut self) -> Result<(), Instability> {
-        let c = Coefficients::new(
-            self.time_step.dt,
-            self.material,
-            self.stress_state,
-            &self.settings,
-            !self.loads.is_empty(),
-            D,
-        );
+        let c = self.coefficients;
         let t_mid = self.time + 0.5 * c.dt.to_f64();
         let t_new = self.time + c.dt.to_f64();
         let ws = &mut self.workspace;
