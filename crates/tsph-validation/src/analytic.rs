@@ -21,6 +21,11 @@ pub struct Bar {
     pub fluidity: f64,
     /// Perzyna exponent N (eq. 25 needs N = 0).
     pub exponent: f64,
+    /// Hardening (> 0) or softening (< 0) modulus H (Pa), 0 if elastic.
+    pub hardening: f64,
+    /// Floor of the current yield stress as a fraction of σY (the scene's
+    /// `yield_floor_ratio`), 1 if elastic.
+    pub floor_ratio: f64,
 }
 
 impl Bar {
@@ -53,10 +58,17 @@ impl Bar {
             }
         }
         let (v0, pulse) = drive.ok_or_else(|| anyhow::anyhow!("no velocity step found"))?;
-        let (yield_stress, fluidity, exponent) = match &s.material.viscoplastic {
-            Some(p) => (p.yield_stress, p.fluidity, p.exponent),
-            None => (f64::INFINITY, 0.0, 0.0),
-        };
+        let (yield_stress, fluidity, exponent, hardening, floor_ratio) =
+            match &s.material.viscoplastic {
+                Some(p) => (
+                    p.yield_stress,
+                    p.fluidity,
+                    p.exponent,
+                    p.hardening_modulus,
+                    p.yield_floor_ratio,
+                ),
+                None => (f64::INFINITY, 0.0, 0.0, 0.0, 1.0),
+            };
         Ok(Self {
             density: s.material.density,
             youngs_modulus: e,
@@ -66,6 +78,8 @@ impl Bar {
             yield_stress,
             fluidity,
             exponent,
+            hardening,
+            floor_ratio,
         })
     }
 
@@ -86,35 +100,60 @@ impl Bar {
     pub fn reflected(&self) -> f64 {
         2.0 * self.density * self.wave_speed() * self.v0
     }
-    /// True when eq. 25 applies: the incident wave is elastic and the
-    /// reflected one yields, `ρ c v0 ≤ σY < 2 ρ c v0`, and the relaxed stress
-    /// stays above yield until `tr`, with `N = 0`.
+    /// True when nothing yields on `t0 < t < tr`: the reflected stress
+    /// `2 ρ c v0` is at or below yield (or γ = 0), and d'Alembert's
+    /// `|σ(L, t)| = 2 ρ c v0` is exact there.
+    pub fn elastic(&self) -> bool {
+        self.fluidity == 0.0 || self.reflected() <= self.yield_stress
+    }
+
+    /// True when eq. 25 is exact on `t0 < t < tr`. Its derivation (along a
+    /// C+ characteristic `d(σ − ρ c v) = −E ε̇vp dt`, `validation-cases.md`)
+    /// needs:
+    /// - `N = 0`, so that the relaxation rate is `E γ` whatever the
+    ///   overstress;
+    /// - an elastic incident wave and a yielding reflected one,
+    ///   `ρ c v0 ≤ σY < 2 ρ c v0`;
+    /// - no second reflection: the C+ characteristic that reaches the wall
+    ///   at `tr` leaves `x = 0` at `tf`, which must be before the reflected
+    ///   front arrives there at `2 t0`: `tf < 2 t0`;
+    /// - the reflected zone yielding throughout: its stress is uniform,
+    ///   `2 ρ c v0 − ½ E γ (t − t0)`, and must stay above the largest
+    ///   current yield stress in it, `σY` at the front when `H ≤ 0`,
+    ///   `σY + H γ tf` at the wall when `H > 0`.
+    ///
+    /// Otherwise the reference is [`crate::characteristics::Characteristics`].
     pub fn eq25_applies(&self) -> bool {
         let inc = 0.5 * self.reflected();
+        let relaxed = self.reflected() - 0.5 * self.youngs_modulus * self.fluidity * self.pulse;
         self.exponent == 0.0
+            && self.fluidity > 0.0
             && inc <= self.yield_stress
             && self.yield_stress < 2.0 * inc
-            && self.magnitude(self.tr() - 1e-12) > self.yield_stress
+            && self.pulse < 2.0 * self.t0()
+            && relaxed > self.yield_stress + self.hardening.max(0.0) * self.fluidity * self.pulse
     }
 
     /// `|σ(L, t)|` (Pa) on `t0 < t < tr` (eq. 25):
     /// `2 v0 sqrt(ρE) − ½ E γ (t − t0)` when the reflected wave yields,
-    /// `2 ρ c v0` (d'Alembert) when the bar is elastic; 0 before `t0`.
-    /// Outside the window, or for a yielding bar with `N ≠ 0`, eq. 25 does
-    /// not apply and the value is not defined (NaN).
+    /// `2 ρ c v0` (d'Alembert) when the bar is [`Bar::elastic`]; 0 before
+    /// `t0`. Outside the window, or where neither closed form is exact
+    /// ([`Bar::eq25_applies`]), the value is not defined (NaN).
     pub fn magnitude(&self, t: f64) -> f64 {
         let t0 = self.t0();
         if t < t0 {
             return 0.0;
         }
-        if t > self.tr() || (self.exponent != 0.0 && self.yield_stress < self.reflected()) {
+        if t > self.tr() {
             return f64::NAN;
         }
         let el = 2.0 * self.v0 * (self.density * self.youngs_modulus).sqrt();
-        if self.yield_stress < el {
+        if self.elastic() {
+            el
+        } else if self.eq25_applies() {
             el - 0.5 * self.youngs_modulus * self.fluidity * (t - t0)
         } else {
-            el
+            f64::NAN
         }
     }
 }
@@ -134,6 +173,8 @@ mod tests {
             yield_stress: 4e5,
             fluidity: 1.0,
             exponent: 0.0,
+            hardening: -8e6,
+            floor_ratio: 0.1,
         };
         assert!((b.t0() - 5e-3).abs() < 1e-15);
         assert!((b.magnitude(5e-3) - 8e5).abs() < 1e-6);

@@ -1,6 +1,7 @@
 //! Running the bar scenes in memory and measuring σ(L, t).
 
 use crate::analytic::Bar;
+use crate::characteristics::{Characteristics, interpolate};
 use std::path::Path;
 use tsph_core::{Probes, Solver};
 use tsph_io::{build, load};
@@ -21,6 +22,51 @@ pub struct BarRun {
     pub spacing: f64,
     /// Real particles.
     pub real_particles: usize,
+    /// The method-of-characteristics `σ(L, t)` (Pa) the run is scored
+    /// against where neither eq. 25 nor d'Alembert holds, computed on
+    /// first use ([`BarRun::reference`]).
+    pub(crate) reference: std::cell::OnceCell<Option<History>>,
+}
+
+/// The cells of the method-of-characteristics reference a bar run is
+/// scored against: 2000 for `N = 0` (exact relaxation; on the paper's bar
+/// within `E γ Δt / 2` = 1.25e-4 of `2 ρ c v0` of eq. 25), 500 for `N > 0`
+/// (sub-stepped, ~50 times dearer a cell; halving the cells changes the
+/// wall stress by 6.5e-3 of `2 ρ c v0` at 250 → 500 with N = 1, γ = 25,
+/// first order), both far below the scheme's errors at the resolutions
+/// scored (`tests/characteristics.rs`).
+pub fn reference_cells(bar: &Bar) -> usize {
+    if bar.exponent == 0.0 { 2000 } else { 500 }
+}
+
+/// The reference `σ(L, t)` of `bar` to `end` (s) where no closed form
+/// holds ([`Bar::elastic`], [`Bar::eq25_applies`]), else `None`.
+pub fn reference(bar: &Bar, end: f64) -> anyhow::Result<Option<History>> {
+    if bar.elastic() || bar.eq25_applies() {
+        return Ok(None);
+    }
+    let moc = Characteristics::new(*bar, reference_cells(bar))?;
+    Ok(Some(moc.wall_stress(end)))
+}
+
+impl BarRun {
+    /// A run of `bar` with its `σ(L, t)` history.
+    pub fn new(
+        bar: Bar,
+        stress: History,
+        energy: Vec<(f64, f64, f64)>,
+        spacing: f64,
+        real_particles: usize,
+    ) -> Self {
+        Self {
+            bar,
+            stress,
+            energy,
+            spacing,
+            real_particles,
+            reference: std::cell::OnceCell::new(),
+        }
+    }
 }
 
 /// A run recorded every step.
@@ -88,13 +134,13 @@ pub fn run_bar(
 ) -> anyhow::Result<BarRun> {
     let bar = Bar::from_scene(&load(scene, overrides)?)?;
     let r = record::<1>(scene, overrides, probe, Some(end))?;
-    Ok(BarRun {
+    Ok(BarRun::new(
         bar,
-        stress: r.probe,
-        energy: r.energy,
-        spacing: r.spacing,
-        real_particles: r.real_particles,
-    })
+        r.probe,
+        r.energy,
+        r.spacing,
+        r.real_particles,
+    ))
 }
 
 /// Mean of `f(t, |σ|)` over the samples with `a < t < b`.
@@ -108,12 +154,45 @@ fn mean_over(h: &History, a: f64, b: f64, f: impl Fn(f64, f64) -> f64) -> f64 {
 }
 
 impl BarRun {
+    /// The method-of-characteristics `σ(L, t)` (Pa) to the end of the run
+    /// where neither eq. 25 nor d'Alembert holds, `None` where one does
+    /// (or where the reference cannot be computed: `E + H ≤ 0`; the
+    /// scores are then NaN). Computed once, on first use.
+    pub fn reference(&self) -> Option<&History> {
+        self.reference
+            .get_or_init(|| {
+                let end = self.stress.last().map_or(0.0, |p| p.0);
+                reference(&self.bar, end).ok().flatten()
+            })
+            .as_ref()
+    }
+
+    /// The exact `|σ(L, t)|` (Pa) on `t0 < t < tr`: eq. 25 or d'Alembert
+    /// where one holds, else the method-of-characteristics reference.
+    pub fn exact(&self, t: f64) -> f64 {
+        match self.reference() {
+            Some(h) => interpolate(h, t).abs(),
+            None => self.bar.magnitude(t),
+        }
+    }
+
+    /// Scores this run against the problem and reference of `other` (a run
+    /// of the correct parameters), to show that a wrong parameter fails.
+    pub fn score_against(&mut self, other: &BarRun) {
+        self.bar = other.bar;
+        self.reference = std::cell::OnceCell::new();
+        if let Some(h) = other.reference.get() {
+            let _ = self.reference.set(h.clone());
+        }
+    }
+
     /// The error `e`: the mean over `t0 < t < tr` of
-    /// `| |σ(L,t)| − σ_exact(t) |`, divided by `2 ρ c v0`.
+    /// `| |σ(L,t)| − σ_exact(t) |` ([`BarRun::exact`]), divided by
+    /// `2 ρ c v0`.
     pub fn error(&self) -> f64 {
         let b = &self.bar;
         mean_over(&self.stress, b.t0(), b.tr(), |t, s| {
-            (s - b.magnitude(t)).abs()
+            (s - self.exact(t)).abs()
         }) / b.reflected()
     }
 
@@ -124,7 +203,7 @@ impl BarRun {
         self.stress
             .iter()
             .filter(|(t, _)| *t > b.t0() + 1e-3 && *t < b.tr() - 0.5e-3)
-            .map(|(t, s)| (s.abs() - b.magnitude(*t)).abs() / b.magnitude(*t))
+            .map(|(t, s)| (s.abs() - self.exact(*t)).abs() / self.exact(*t))
             .fold(0.0, f64::max)
     }
 
@@ -155,7 +234,7 @@ impl BarRun {
         self.stress
             .iter()
             .filter(|(t, _)| *t > b.t0() && *t < b.tr())
-            .map(|(t, s)| (s.abs() - b.magnitude(*t)) / b.reflected())
+            .map(|(t, s)| (s.abs() - self.exact(*t)) / b.reflected())
             .fold(f64::NEG_INFINITY, f64::max)
     }
 

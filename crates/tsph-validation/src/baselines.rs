@@ -114,13 +114,7 @@ impl BarProblem {
             Method::FemTaylorGalerkin => self.taylor_galerkin(steps),
             Method::ClassicalSph => self.classical_sph(steps),
         };
-        BarRun {
-            bar: self.bar,
-            stress,
-            energy: Vec::new(),
-            spacing: self.dx(),
-            real_particles: self.nodes,
-        }
+        BarRun::new(self.bar, stress, Vec::new(), self.dx(), self.nodes)
     }
 
     /// Backward-Euler Perzyna update of a uniaxial stress: the trial stress

@@ -2,12 +2,15 @@
 //!
 //! Analytic solutions and reference cases for tsph, and the tests that pin
 //! them: the 1D bar against eq. 25 and d'Alembert ([`analytic::Bar`],
-//! [`bar::run_bar`]). Nothing depends on this crate.
+//! [`bar::run_bar`]), and where eq. 25 does not hold against a
+//! method-of-characteristics solution ([`characteristics::Characteristics`]).
+//! Nothing depends on this crate.
 
 pub mod analytic;
 pub mod bar;
 pub mod baselines;
 pub mod cantilever;
+pub mod characteristics;
 pub mod column;
 pub mod figures;
 

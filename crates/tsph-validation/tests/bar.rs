@@ -151,7 +151,7 @@ fn the_bar_checks_catch_a_modulus_5_percent_off_and_a_fluidity_10_percent_off() 
     for (set, what) in wrong {
         let mut r = run("bar-1d.json", 1600, &[set]);
         // scored against the reference of the correct parameters
-        r.bar = correct.bar;
+        r.score_against(&correct);
         eprintln!(
             "1600, {what}: e {:.4}, plateau {:.4}",
             r.error(),
@@ -170,13 +170,92 @@ fn the_bar_checks_catch_a_modulus_5_percent_off_and_a_fluidity_10_percent_off() 
         let set = format!("material.viscoplastic.fluidity={gamma}");
         o.push(&set);
         let mut r = run("bar-1d.json", 1600, &o);
-        r.bar = other.bar;
+        r.score_against(&other);
         assert!(
             r.plateau_max_deviation() > 1e-3,
             "γ = {gamma}: {}",
             r.plateau_max_deviation()
         );
     }
+}
+
+/// Where eq. 25 does not hold the run is scored against the
+/// method-of-characteristics reference (`tests/characteristics.rs`), and
+/// the scheme converges to it. The incident wave yields with E doubled
+/// (ρ c v0 = 5.7e5 Pa > σY) or with σY = 3e5 Pa; eq. 25's line is 0.27 –
+/// 0.31 away there. Measured e against the reference:
+///
+/// | set | 50 | 200 | 400 |
+/// | --- | --- | --- | --- |
+/// | E doubled | 0.0385 | 0.0230 | 0.0171 |
+/// | σY = 3e5 | 0.0551 | 0.0321 | 0.0246 |
+///
+/// (0.0094 and 0.0138 at 1600), bounded by the measured values plus 15 %.
+/// On the E-doubled set a modulus 5 % low is caught at 400 (e 0.0467) and
+/// one 5 % high at 1600 (0.0159 against 0.0094), a fluidity 10 % low at
+/// 400 (0.0250 against 0.0171). A fluidity 10 % high is not caught at
+/// these resolutions (e 0.0130 at 400, 0.0085 at 1600): the smeared
+/// front relaxes more slowly than the sharp one, a bias of the same size
+/// as the 10 % (the paper's set catches it at 1600, above).
+#[test]
+fn where_eq25_does_not_hold_the_bar_converges_to_the_characteristics_reference() {
+    let sets = [
+        (
+            "E doubled",
+            "material.elastic.youngs_modulus=1.6e8",
+            [0.044, 0.0265, 0.0197],
+        ),
+        (
+            "σY = 3e5",
+            "material.viscoplastic.yield_stress=3e5",
+            [0.063, 0.037, 0.0283],
+        ),
+    ];
+    for (what, set, bounds) in sets {
+        let mut es = Vec::new();
+        for (n, bound) in [50, 200, 400].into_iter().zip(bounds) {
+            let r = run("bar-1d.json", n, &[set]);
+            assert!(!r.bar.eq25_applies() && r.reference().is_some(), "{what}");
+            let e = r.error();
+            eprintln!("{what}, {n}: e against the characteristics reference {e:.4}");
+            assert!(e <= bound, "{what}, {n}: e = {e}");
+            es.push(e);
+        }
+        assert!(es[0] > es[1] && es[1] > es[2], "{what}: {es:?}");
+    }
+    let correct = run(
+        "bar-1d.json",
+        400,
+        &["material.elastic.youngs_modulus=1.6e8"],
+    );
+    for wrong in [
+        "material.elastic.youngs_modulus=1.52e8",
+        "material.viscoplastic.fluidity=0.9",
+    ] {
+        let o = ["material.elastic.youngs_modulus=1.6e8", wrong];
+        let mut r = run("bar-1d.json", 400, &o);
+        r.score_against(&correct);
+        eprintln!("E doubled, 400, {wrong}: e {:.4}", r.error());
+        assert!(r.error() > 0.0197, "{wrong}: {}", r.error());
+    }
+    let correct = run(
+        "bar-1d.json",
+        1600,
+        &["material.elastic.youngs_modulus=1.6e8"],
+    );
+    let mut high = run(
+        "bar-1d.json",
+        1600,
+        &["material.elastic.youngs_modulus=1.68e8"],
+    );
+    high.score_against(&correct);
+    eprintln!(
+        "E doubled, 1600: e {:.4}, E 5 % higher {:.4}",
+        correct.error(),
+        high.error()
+    );
+    assert!(correct.error() <= 0.0108, "{}", correct.error());
+    assert!(high.error() > 0.0108, "{}", high.error());
 }
 
 #[test]
@@ -347,9 +426,13 @@ fn the_local_source_is_bounded_for_any_fluidity_and_exponent() {
                 .last()
                 .map(|&(_, work, res)| res / work.abs().max(f64::MIN_POSITIVE))
                 .unwrap_or(0.0);
+            // e against eq. 25 or the characteristics reference, scored for
+            // N = 0 (exact relaxation; the sub-stepped N > 0 reference
+            // would double the test's time)
+            let e = if n == "0" { r.error() } else { f64::NAN };
             eprintln!(
-                "γ = {gamma}, N = {n}: peak |σ(L)| / 2ρcv0 = {:.3}, residual {residual:.4}",
-                peak / r.bar.reflected()
+                "γ = {gamma}, N = {n}: peak |σ(L)| / 2ρcv0 = {:.3}, residual {residual:.4}, e {e:.4}",
+                peak / r.bar.reflected(),
             );
             assert!(
                 peak <= 1.2 * r.bar.reflected(),
@@ -361,4 +444,30 @@ fn the_local_source_is_bounded_for_any_fluidity_and_exponent() {
             );
         }
     }
+}
+
+/// At the stiff end the local source converges to the characteristics
+/// reference (which, with the paper's softening, drops the reflected
+/// stress to the floor `r σY` within `1/γ`): γ = 1e4 1/s, N = 0, measured
+/// e = 0.2597 / 0.0892 / 0.0341 at 50 / 200 / 800 real particles (the
+/// same at γ = 1e6), bounded by those plus 15 %. At 50 the relaxation
+/// is not resolved: e is 2.3 times that of the paper's γ = 1. (At
+/// γ = 1e2 the error is not monotone, 0.119 / 0.206 / 0.052: the
+/// relaxation time 1/γ then spans a few steps at 200; not asserted.)
+#[test]
+fn the_local_source_converges_to_the_reference_at_the_stiff_end() {
+    let mut es = Vec::new();
+    for (n, bound) in [(50, 0.30), (200, 0.103), (800, 0.039)] {
+        let o = [
+            "material.viscoplastic.fluidity=1e4",
+            "discretisation.source_update=local",
+        ];
+        let r = run("bar-1d.json", n, &o);
+        assert!(r.reference().is_some());
+        let e = r.error();
+        eprintln!("γ = 1e4, N = 0, local, {n}: e {e:.4}");
+        assert!(e <= bound, "{n}: {e}");
+        es.push(e);
+    }
+    assert!(es[0] > es[1] && es[1] > es[2], "{es:?}");
 }
