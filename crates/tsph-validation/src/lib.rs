@@ -13,6 +13,7 @@ pub mod cantilever;
 pub mod characteristics;
 pub mod column;
 pub mod figures;
+pub mod shear_band;
 
 /// The workspace root (for locating `scenes/`).
 pub fn workspace_root() -> std::path::PathBuf {

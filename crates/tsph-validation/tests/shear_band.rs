@@ -4,7 +4,7 @@
 
 use tsph_core::Solver;
 use tsph_io::{build, load};
-use tsph_validation::scene;
+use tsph_validation::{scene, shear_band};
 
 #[test]
 fn elastic_shear_band_configuration_stays_bounded_for_ten_end_times() {
@@ -120,4 +120,82 @@ fn softening_shear_band_energy_closes_and_the_band_sharpens_under_refinement() {
         100.0 * published
     );
     assert!(published < 0.0, "{published}");
+}
+
+/// The zero-energy mode of the softening zone, measured on the final
+/// (30 ms) displacement with [`shear_band::modes`] against the platen
+/// travel (8 mm): the odd/even part along any lattice line away from the
+/// singular corner (0.1 m) below 5 % of it, and no two lattice neighbours
+/// farther apart than it anywhere. Measured at 21 × 41 / 41 × 81:
+///
+/// | hourglass α | odd/even away from the corner | largest neighbour jump |
+/// | --- | --- | --- |
+/// | 0 (the shipped scene) | 7.88 / 2.72 mm | 92.3 / 118.3 mm |
+/// | 0.1 (midpoint update) | 0.120 / 0.126 mm | 5.80 / 5.23 mm |
+///
+/// Without the control the free face next to the corner alternates
+/// (+60.2, −31.6, +25.2 mm at y = 0.025, 0.05, 0.075 m at 21 × 41); with
+/// α = 0.1 it reads 5.7, 5.9, 4.8 mm. α = 0.1 is the smallest of 0.01,
+/// 0.03, 0.1, 0.3 that meets both criteria at 21 × 41 (odd/even
+/// including the corner: 2.21, 1.96, 1.39, 0.96 mm); the corner's own kink
+/// (0 to 5.7 mm over one spacing) stays, as a stress singularity should.
+/// Away from the corner the band sharpens under refinement.
+#[test]
+fn the_hourglass_control_removes_the_zero_energy_mode_of_the_band() {
+    let travel = 8e-3;
+    let corner = [0.5, 0.0];
+    let run = |counts: [usize; 2], hourglass: bool| {
+        let path = scene("shear-band.json");
+        let mut o = vec![format!(
+            "geometry.lattice.real_counts=[{}, {}]",
+            counts[0], counts[1]
+        )];
+        if hourglass {
+            o.push("discretisation.hourglass=0.1".to_string());
+            o.push("discretisation.displacement_update=midpoint".to_string());
+        }
+        let sc = load(&path, &o).expect("scene");
+        let built = build::<f64, 2>(&sc, &path).expect("build");
+        let end = built.end_time;
+        let mut solver = Solver::new(built.setup).expect("solver");
+        for _ in 0..solver.steps_to(end) {
+            solver.step().expect("stays stable");
+        }
+        (
+            shear_band::modes(&solver, corner, 0.1),
+            shear_band::modes(&solver, corner, 0.0),
+            shear_band::band_without_corner(&solver, corner, 0.1),
+        )
+    };
+    let mut sharpness = Vec::new();
+    for counts in [[21, 41], [41, 81]] {
+        let (away, all, band) = run(counts, true);
+        eprintln!(
+            "{counts:?}, α = 0.1: away from the corner ε̄vp max {:.4}, p99/median {:.1}; top-5 % share within 0.1 m of it {:.3}",
+            band.0, band.2, band.3
+        );
+        sharpness.push(band.2);
+        eprintln!(
+            "{counts:?}, α = 0.1: odd/even {:.3} mm away from the corner, largest jump {:.3} mm",
+            away.odd_even * 1e3,
+            all.neighbour_jump * 1e3
+        );
+        // measured 0.120 / 0.126 mm (1.5 %, 1.6 %) and 5.80 / 5.23 mm
+        assert!(away.odd_even <= 0.05 * travel, "{counts:?}: {away:?}");
+        assert!(all.neighbour_jump <= travel, "{counts:?}: {all:?}");
+        let (away, all, _) = run(counts, false);
+        eprintln!(
+            "{counts:?}, no control: odd/even {:.3} mm away from the corner, largest jump {:.3} mm",
+            away.odd_even * 1e3,
+            all.neighbour_jump * 1e3
+        );
+        assert!(
+            away.odd_even > 0.05 * travel && all.neighbour_jump > travel,
+            "the measure must see the mode of the uncontrolled band: {away:?}, {all:?}"
+        );
+    }
+    // away from the corner the band sharpens under refinement (measured
+    // p99/median 28.2 → 47.7; the corner's share of the top-5 % strain
+    // 0.58 → 0.39, its maximum ε̄vp 0.19 → 0.38: not converged)
+    assert!(sharpness[1] > sharpness[0], "{sharpness:?}");
 }
