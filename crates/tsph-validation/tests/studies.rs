@@ -1,0 +1,101 @@
+//! Release-mode studies: runs too long for the debug suite, run by their
+//! own CI step (`.ci/run`, "studies") with
+//! `cargo nextest run --release -p tsph-validation --test studies --run-ignored only`.
+//! Ignored in `scripts/test` so that it stays a few minutes, never
+//! skipped in CI. Each bound is the measured value plus a margin stated
+//! beside it, and each study shows that a wrong parameter fails it.
+
+use tsph_validation::cantilever::{Level, StudyRow, study};
+use tsph_validation::scene;
+
+fn cantilever(levels: &[usize], overrides: &[&str]) -> Vec<StudyRow> {
+    let levels: Vec<Level> = levels.iter().map(|&r| Level::uniform(r)).collect();
+    let o: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+    let rows = study(&scene("cantilever.json"), &levels, None, &o).expect("runs");
+    for r in &rows {
+        eprintln!(
+            "{overrides:?} {} x {}: tip {:.6} m, error {:+.4}, {}",
+            r.rows, r.columns, r.tip_deflection, r.relative_error, r.status
+        );
+    }
+    rows
+}
+
+/// The cantilever's convergence study (paper Fig. 3) on the levels CI can
+/// afford, run to rest: the error against Timoshenko falls monotonically
+/// at about second order. Measured +0.1244 / +0.0189 at 3 × 21 / 5 × 41
+/// (observed order 2.72; +0.0036 at 9 × 81, order 2.41, by
+/// `tsph-validate cantilever --levels 3,5,9`, 5 minutes); with the
+/// tensor-product kernel +0.0965 / +0.0127 (order 2.93). Bounds: the
+/// measured errors plus 15 %, the order at least 2.3.
+fn converges(kernel: &str, bounds: [f64; 2]) {
+    let rows = cantilever(&[3, 5], &[kernel]);
+    let e: Vec<f64> = rows.iter().map(|r| r.relative_error).collect();
+    for (r, bound) in rows.iter().zip(bounds) {
+        assert_eq!(r.status, "at_rest", "{kernel}: {} x {}", r.rows, r.columns);
+        assert!(r.relative_error.abs() <= bound, "{kernel}: {e:?}");
+    }
+    assert!(e[1].abs() < e[0].abs(), "{kernel}: {e:?}");
+    // the spacing halves from 3 x 21 to 5 x 41
+    let order = (e[0].abs() / e[1].abs()).log2();
+    assert!(order >= 2.3, "{kernel}: observed order {order}");
+}
+
+#[test]
+#[ignore = "release-mode study: .ci/run runs it in its own step"]
+fn the_cantilever_converges_monotonically_at_second_order() {
+    converges("discretisation.kernel=radial", [0.143, 0.0217]);
+}
+
+#[test]
+#[ignore = "release-mode study: .ci/run runs it in its own step"]
+fn the_cantilever_converges_monotonically_with_the_tensor_product_kernel() {
+    converges("discretisation.kernel=tensor_product", [0.111, 0.0146]);
+}
+
+/// A modulus 5 % off either way moves the 5 × 41 tip by −3.0 % / +7.3 %
+/// of Timoshenko's deflection for the paper's E (measured) and fails the
+/// 5 × 41 bound of the study (0.0217).
+#[test]
+#[ignore = "release-mode study: .ci/run runs it in its own step"]
+fn the_cantilever_study_catches_a_modulus_5_percent_off() {
+    for modulus in ["8.4e9", "7.6e9"] {
+        let set = format!("material.elastic.youngs_modulus={modulus}");
+        let rows = cantilever(&[5], &[&set]);
+        assert!(
+            rows[0].relative_error.abs() > 0.0217,
+            "E = {modulus}: {}",
+            rows[0].relative_error
+        );
+    }
+}
+
+/// The shear band at 61 × 121 (the README's finest level): the energy
+/// account closes with a positive residual below the 41 × 81 one (measured
+/// +1.99 % at 41 × 81 in the debug suite, +1.10 % here) and the band is
+/// sharper (p99/median of ε̄vp 72 against 65). Bounds: the residual in
+/// (0, 1.3 %], p99/median above 65.
+#[test]
+#[ignore = "release-mode study: .ci/run runs it in its own step"]
+fn the_shear_band_at_61_by_121_closes_its_energy_and_sharpens() {
+    use tsph_core::Solver;
+    let path = scene("shear-band.json");
+    let o = vec!["geometry.lattice.real_counts=[61, 121]".to_string()];
+    let sc = tsph_io::load(&path, &o).expect("scene");
+    let built = tsph_io::build::<f64, 2>(&sc, &path).expect("build");
+    let end = built.end_time;
+    let mut solver = Solver::new(built.setup).expect("solver");
+    for _ in 0..solver.steps_to(end) {
+        solver.step().expect("stays stable");
+    }
+    let e = solver.energy();
+    let residual = e.residual() / e.external_work;
+    let l = tsph_io::run::localisation(&solver).expect("yielded");
+    eprintln!(
+        "shear band 61 x 121: residual {:.3} %, p99/median {:.1}",
+        100.0 * residual,
+        l.p99 / l.median
+    );
+    assert!(residual > 0.0 && residual <= 0.013, "{residual}");
+    assert!(l.p99 / l.median > 65.0, "{}", l.p99 / l.median);
+}
