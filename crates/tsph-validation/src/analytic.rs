@@ -83,6 +83,24 @@ impl Bar {
         })
     }
 
+    /// The paper's bar (§4.1, `scenes/bar-1d.json`): ρ = 2000 kg/m³,
+    /// E = 8e7 Pa, L = 1 m, v0 = 1 m/s for tf = 2.5 ms, σY = 4e5 Pa,
+    /// γ = 1 1/s, N = 0, H = −E/10, floor 0.1 σY.
+    pub fn paper() -> Self {
+        Self {
+            density: 2000.0,
+            youngs_modulus: 8e7,
+            length: 1.0,
+            v0: 1.0,
+            pulse: 2.5e-3,
+            yield_stress: 4e5,
+            fluidity: 1.0,
+            exponent: 0.0,
+            hardening: -8e6,
+            floor_ratio: 0.1,
+        }
+    }
+
     /// Wave speed `c = sqrt(E/ρ)` (m/s).
     pub fn wave_speed(&self) -> f64 {
         (self.youngs_modulus / self.density).sqrt()
@@ -164,21 +182,18 @@ mod tests {
 
     #[test]
     fn paper_values() {
-        let b = Bar {
-            density: 2000.0,
-            youngs_modulus: 8e7,
-            length: 1.0,
-            v0: 1.0,
-            pulse: 2.5e-3,
-            yield_stress: 4e5,
-            fluidity: 1.0,
-            exponent: 0.0,
-            hardening: -8e6,
-            floor_ratio: 0.1,
-        };
+        let b = Bar::paper();
         assert!((b.t0() - 5e-3).abs() < 1e-15);
         assert!((b.magnitude(5e-3) - 8e5).abs() < 1e-6);
         assert!((b.magnitude(7.5e-3) - 7e5).abs() < 1e-6);
         assert!(b.eq25_applies());
+    }
+
+    /// The shipped scene is the paper's bar.
+    #[test]
+    fn the_shipped_scene_is_the_papers_bar() {
+        let path = crate::scene("bar-1d.json");
+        let s = tsph_io::load(&path, &[]).expect("scene");
+        assert_eq!(Bar::from_scene(&s).expect("bar"), Bar::paper());
     }
 }

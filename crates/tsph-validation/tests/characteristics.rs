@@ -8,22 +8,6 @@ use tsph_validation::analytic::Bar;
 use tsph_validation::bar::History;
 use tsph_validation::characteristics::{Characteristics, interpolate};
 
-/// The paper's bar (§4.1).
-fn paper() -> Bar {
-    Bar {
-        density: 2000.0,
-        youngs_modulus: 8e7,
-        length: 1.0,
-        v0: 1.0,
-        pulse: 2.5e-3,
-        yield_stress: 4e5,
-        fluidity: 1.0,
-        exponent: 0.0,
-        hardening: -8e6,
-        floor_ratio: 0.1,
-    }
-}
-
 fn wall(bar: Bar, cells: usize) -> History {
     Characteristics::new(bar, cells)
         .expect("valid reference")
@@ -71,7 +55,7 @@ fn difference(bar: &Bar, a: &History, b: &History) -> f64 {
 /// or a fluidity 10 % off breaks that bound by far.
 #[test]
 fn the_reference_reproduces_eq25_where_it_holds() {
-    let mut other = paper();
+    let mut other = Bar::paper();
     other.youngs_modulus = 2e8;
     other.density = 2500.0;
     other.yield_stress = 7e5;
@@ -80,7 +64,7 @@ fn the_reference_reproduces_eq25_where_it_holds() {
     other.length = 1.5;
     other.v0 = 0.8;
     other.pulse = 3e-3;
-    for bar in [paper(), other] {
+    for bar in [Bar::paper(), other] {
         assert!(bar.eq25_applies(), "{bar:?}");
         for cells in [250, 500, 1000, 2000] {
             let m = Characteristics::new(bar, cells).unwrap();
@@ -123,11 +107,11 @@ fn the_reference_is_dalembert_for_an_elastic_bar() {
     for bar in [
         Bar {
             fluidity: 0.0,
-            ..paper()
+            ..Bar::paper()
         },
         Bar {
             yield_stress: 1e6,
-            ..paper()
+            ..Bar::paper()
         },
     ] {
         assert!(bar.elastic());
@@ -148,7 +132,7 @@ fn where_eq25_does_not_hold_the_reference_converges_and_differs_from_it() {
             "E doubled",
             Bar {
                 youngs_modulus: 1.6e8,
-                ..paper()
+                ..Bar::paper()
             },
             0.25,
         ),
@@ -156,7 +140,7 @@ fn where_eq25_does_not_hold_the_reference_converges_and_differs_from_it() {
             "σY = 3e5",
             Bar {
                 yield_stress: 3e5,
-                ..paper()
+                ..Bar::paper()
             },
             0.25,
         ),
@@ -165,7 +149,7 @@ fn where_eq25_does_not_hold_the_reference_converges_and_differs_from_it() {
             Bar {
                 exponent: 1.0,
                 fluidity: 25.0,
-                ..paper()
+                ..Bar::paper()
             },
             0.9,
         ),
@@ -200,7 +184,7 @@ fn where_eq25_does_not_hold_the_reference_converges_and_differs_from_it() {
 fn the_reference_has_the_elastic_and_the_rate_independent_limits() {
     let slow = Bar {
         fluidity: 1e-9,
-        ..paper()
+        ..Bar::paper()
     };
     let (_, max) = deviation(&slow, &wall(slow, 400), |_| slow.reflected());
     assert!(max <= 1e-9, "γ → 0: {max}");
@@ -210,7 +194,7 @@ fn the_reference_has_the_elastic_and_the_rate_independent_limits() {
             fluidity,
             exponent: n,
             hardening: 0.0,
-            ..paper()
+            ..Bar::paper()
         };
         let h = wall(stiff, 250);
         let o: Vec<f64> = window(&stiff)
@@ -232,7 +216,7 @@ fn the_reference_has_the_elastic_and_the_rate_independent_limits() {
     assert!((ratio / 100f64.powf(0.1) - 1.0).abs() <= 0.02, "{ratio}");
     let soft = Bar {
         fluidity: 1e6,
-        ..paper()
+        ..Bar::paper()
     };
     let h = wall(soft, 500);
     let floor = soft.floor_ratio * soft.yield_stress;
@@ -252,7 +236,7 @@ fn the_sub_step_tolerance_is_tight_enough() {
     let bar = Bar {
         exponent: 1.0,
         fluidity: 25.0,
-        ..paper()
+        ..Bar::paper()
     };
     let m = Characteristics::new(bar, 100).unwrap();
     let a = m.clone().wall_stress(bar.tr());
@@ -267,12 +251,12 @@ fn the_sub_step_tolerance_is_tight_enough() {
 /// Bad parameters are errors, not a wrong reference.
 #[test]
 fn the_reference_rejects_what_it_cannot_solve() {
-    assert!(Characteristics::new(paper(), 0).is_err());
+    assert!(Characteristics::new(Bar::paper(), 0).is_err());
     assert!(
         Characteristics::new(
             Bar {
                 hardening: -8e7,
-                ..paper()
+                ..Bar::paper()
             },
             10
         )
@@ -282,7 +266,7 @@ fn the_reference_rejects_what_it_cannot_solve() {
         Characteristics::new(
             Bar {
                 density: 0.0,
-                ..paper()
+                ..Bar::paper()
             },
             10
         )

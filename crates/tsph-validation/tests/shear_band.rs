@@ -75,9 +75,9 @@ fn the_2d_viscoplastic_state_does_not_depend_on_the_number_of_threads() {
     }
 }
 
-/// The shear band with the paper's softening, to the scene's end (30 ms), at
-/// 21 × 41 and 41 × 81: `(residual / external work, p99/median of ε̄vp)`.
-fn softening_run(counts: [usize; 2], extra: &[&str]) -> (f64, f64) {
+/// The shipped shear band on a `counts` lattice with `extra` overrides, run
+/// to the scene's end (30 ms).
+fn run_to_end(counts: [usize; 2], extra: &[&str]) -> Solver<f64, 2> {
     let path = scene("shear-band.json");
     let mut o = vec![format!(
         "geometry.lattice.real_counts=[{}, {}]",
@@ -91,6 +91,13 @@ fn softening_run(counts: [usize; 2], extra: &[&str]) -> (f64, f64) {
     for _ in 0..solver.steps_to(end) {
         solver.step().expect("stays stable");
     }
+    solver
+}
+
+/// The shear band with the paper's softening, to the scene's end (30 ms), at
+/// 21 × 41 and 41 × 81: `(residual / external work, p99/median of ε̄vp)`.
+fn softening_run(counts: [usize; 2], extra: &[&str]) -> (f64, f64) {
+    let solver = run_to_end(counts, extra);
     let e = solver.energy();
     let l = tsph_io::run::localisation(&solver).expect("yielded");
     (e.residual() / e.external_work, l.p99 / l.median)
@@ -144,23 +151,12 @@ fn softening_shear_band_energy_closes_and_the_band_sharpens_under_refinement() {
 fn the_hourglass_control_removes_the_zero_energy_mode_of_the_band() {
     let travel = 8e-3;
     let corner = [0.5, 0.0];
+    let control = [
+        "discretisation.hourglass=0.1",
+        "discretisation.displacement_update=midpoint",
+    ];
     let run = |counts: [usize; 2], hourglass: bool| {
-        let path = scene("shear-band.json");
-        let mut o = vec![format!(
-            "geometry.lattice.real_counts=[{}, {}]",
-            counts[0], counts[1]
-        )];
-        if hourglass {
-            o.push("discretisation.hourglass=0.1".to_string());
-            o.push("discretisation.displacement_update=midpoint".to_string());
-        }
-        let sc = load(&path, &o).expect("scene");
-        let built = build::<f64, 2>(&sc, &path).expect("build");
-        let end = built.end_time;
-        let mut solver = Solver::new(built.setup).expect("solver");
-        for _ in 0..solver.steps_to(end) {
-            solver.step().expect("stays stable");
-        }
+        let solver = run_to_end(counts, if hourglass { &control } else { &[] });
         (
             shear_band::modes(&solver, corner, 0.1),
             shear_band::modes(&solver, corner, 0.0),
