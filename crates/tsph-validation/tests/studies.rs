@@ -99,3 +99,68 @@ fn the_shear_band_at_61_by_121_closes_its_energy_and_sharpens() {
     assert!(residual > 0.0 && residual <= 0.013, "{residual}");
     assert!(l.p99 / l.median > 65.0, "{}", l.p99 / l.median);
 }
+
+/// The shear band's corner under refinement and the yield floor, with the
+/// hourglass control that removes the lattice mode (α = 0.1, midpoint;
+/// `tests/shear_band.rs`). Measured max ε̄vp at 21 × 41 → 41 × 81:
+///
+/// | floor r | at the corner | away from it (0.1 m) | p99/median away | residual |
+/// | --- | --- | --- | --- | --- |
+/// | 0.1 | 0.194 → 0.383 | 0.051 → 0.119 | 28.2 → 47.7 | 1.72 / 1.79 % |
+/// | 0.3 | 0.178 → 0.334 | 0.048 → 0.084 | 26.5 → 35.7 | 1.03 / 0.96 % |
+/// | 0.5 | 0.161 → 0.308 | 0.043 → 0.064 | 22.6 → 25.3 | 0.59 / 0.57 % |
+///
+/// The corner's value nearly doubles when the spacing halves at every
+/// floor (× 1.97 / 1.88 / 1.91): a singularity, `∝ 1/Δx`, that the floor
+/// lowers by a fifth but does not remove; it is not a converging
+/// quantity. Away from the corner the band's growth under refinement
+/// slows as the floor rises (max × 2.36 / 1.75 / 1.50): the softening
+/// localises it. Asserted: the corner's ratio in [1.7, 2.2] at each floor,
+/// and the growth away from it falling with the floor.
+#[test]
+#[ignore = "release-mode study: .ci/run runs it in its own step"]
+fn the_shear_band_corner_is_singular_at_every_yield_floor() {
+    use tsph_core::Solver;
+    use tsph_validation::shear_band::band_without_corner;
+    let corner = [0.5, 0.0];
+    let max_strain = |counts: &str, floor: &str| {
+        let path = scene("shear-band.json");
+        let o = [
+            format!("geometry.lattice.real_counts={counts}"),
+            format!("material.viscoplastic.yield_floor_ratio={floor}"),
+            "discretisation.hourglass=0.1".to_string(),
+            "discretisation.displacement_update=midpoint".to_string(),
+        ];
+        let sc = tsph_io::load(&path, &o).expect("scene");
+        let built = tsph_io::build::<f64, 2>(&sc, &path).expect("build");
+        let end = built.end_time;
+        let mut s = Solver::new(built.setup).expect("solver");
+        for _ in 0..s.steps_to(end) {
+            s.step().expect("stays stable");
+        }
+        (
+            band_without_corner(&s, corner, 0.0).0,
+            band_without_corner(&s, corner, 0.1).0,
+        )
+    };
+    let mut growth_away = Vec::new();
+    for floor in ["0.1", "0.3", "0.5"] {
+        let (c1, a1) = max_strain("[21, 41]", floor);
+        let (c2, a2) = max_strain("[41, 81]", floor);
+        eprintln!(
+            "floor {floor}: corner {c1:.4} → {c2:.4} (× {:.2}), away {a1:.4} → {a2:.4} (× {:.2})",
+            c2 / c1,
+            a2 / a1
+        );
+        assert!(
+            (1.7..=2.2).contains(&(c2 / c1)),
+            "floor {floor}: {}",
+            c2 / c1
+        );
+        growth_away.push(a2 / a1);
+    }
+    assert!(
+        growth_away[0] > growth_away[1] && growth_away[1] > growth_away[2],
+        "{growth_away:?}"
+    );
+}
