@@ -20,6 +20,7 @@ use tsph_materials::{Material, Sym3};
 /// where `residual` is what the scheme itself loses (numerical dissipation,
 /// positive) or gains (negative: a warning sign).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct EnergyAccount {
     /// `Σ ½ ρ Ω |v|²` now.
     pub kinetic: f64,
@@ -86,6 +87,7 @@ impl EnergyAccount {
 /// displacement update, the work measured on the real velocities as under
 /// the trapezoid one, kept for the growth check only.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct EnergyLedger {
     /// The account.
     pub account: EnergyAccount,
@@ -119,6 +121,28 @@ pub struct StepEnergy {
     pub displacement_work: Option<f64>,
     /// `Δt` (s).
     pub dt: f64,
+}
+
+impl EnergyLedger {
+    /// True when every sum of the ledger is finite.
+    pub fn is_finite(&self) -> bool {
+        let a = &self.account;
+        [
+            a.initial,
+            a.external_work,
+            a.kinetic,
+            a.elastic,
+            a.dissipated,
+            a.damped,
+            a.hourglass,
+            self.last_power,
+            self.peak_work,
+            self.guard_work,
+            self.peak_guard,
+        ]
+        .iter()
+        .all(|x| x.is_finite())
+    }
 }
 
 impl EnergyLedger {

@@ -20,6 +20,7 @@
 //! in `tsph-kernels`; constitutive laws in `tsph-materials`.
 
 mod boundary;
+pub mod checkpoint;
 mod energy;
 mod geometry;
 pub mod hourglass;
@@ -39,6 +40,7 @@ pub use boundary::{
     BoundaryError, BoundaryGroup, BoundaryPlan, Condition, Constraints, ImagePlan, OffsetTerm,
     PlanError, Profile, Selection, profile_weight, select,
 };
+pub use checkpoint::{Checkpoint, RestoreError};
 pub use energy::{EnergyAccount, EnergyLedger, StepEnergy};
 pub use geometry::{Face, GeometryError, ParticleSet, Particles, SIDE_NAMES};
 pub use loads::{Load, LoadPlan};

@@ -3,6 +3,7 @@
 //! [`crate::scheme`] in the paper's order.
 
 use crate::boundary::BoundaryPlan;
+use crate::checkpoint::{Checkpoint, RestoreError};
 use crate::energy::{
     EnergyAccount, EnergyLedger, StepEnergy, face_flux, kinetic_elastic, total, traction_work,
 };
@@ -243,6 +244,67 @@ impl<T: Real, const D: usize> Solver<T, D> {
     pub fn plan(&self) -> &BoundaryPlan<T, D> {
         &self.plan
     }
+    /// The state between steps ([`Checkpoint`]): a solver built from the
+    /// same setup and [`Solver::restore`]d from it continues bit-identically.
+    pub fn checkpoint(&self) -> Checkpoint<T, D> {
+        Checkpoint {
+            time: self.time,
+            steps: self.steps,
+            state: self.state.clone(),
+            ledger: self.ledger,
+        }
+    }
+
+    /// Puts back the state of a [`Solver::checkpoint`] taken from a solver
+    /// of the same setup. Refused, leaving the solver as it was, when the
+    /// fields are not one value per real particle, a value is not finite,
+    /// or the time is not within one step of `steps × Δt`.
+    pub fn restore(&mut self, c: Checkpoint<T, D>) -> Result<(), RestoreError> {
+        let n = self.state.len();
+        let st = &c.state;
+        for (field, found) in [
+            ("velocity", st.velocity.len()),
+            ("stress", st.stress.len()),
+            ("displacement", st.displacement.len()),
+            ("eq_vp_strain", st.eq_vp_strain.len()),
+        ] {
+            if found != n {
+                return Err(RestoreError::Particles {
+                    field,
+                    expected: n,
+                    found,
+                });
+            }
+        }
+        let finite = |x: &T| x.is_finite();
+        for (field, ok) in [
+            ("velocity", st.velocity.iter().all(|v| v.iter().all(finite))),
+            ("stress", st.stress.iter().all(|s| s.iter().all(finite))),
+            (
+                "displacement",
+                st.displacement.iter().all(|u| u.iter().all(finite)),
+            ),
+            ("eq_vp_strain", st.eq_vp_strain.iter().all(finite)),
+            ("ledger", c.ledger.is_finite()),
+        ] {
+            if !ok {
+                return Err(RestoreError::NonFinite { field });
+            }
+        }
+        let dt = self.coefficients.dt.to_f64();
+        let expected = c.steps as f64 * dt;
+        if !(c.time >= 0.0 && (c.time - expected).abs() <= dt) {
+            return Err(RestoreError::Time {
+                time: c.time,
+                steps: c.steps,
+                dt,
+            });
+        }
+        (self.time, self.steps, self.ledger) = (c.time, c.steps, c.ledger);
+        self.state = c.state;
+        Ok(())
+    }
+
     /// The number of steps of size `Δt` needed to reach `end_time` (s): the
     /// smallest `n` with `n Δt ≥ end_time` (up to rounding by 1e-9 Δt).
     pub fn steps_to(&self, end_time: f64) -> u64 {

@@ -8,6 +8,14 @@ use tsph_materials::Sym3;
 /// field (structure of arrays). The virtual particles carry none: their
 /// values are rebuilt every step ([`crate::scheme::Workspace`]).
 #[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    serde(bound(
+        serialize = "T: Real + serde::Serialize",
+        deserialize = "T: Real + serde::Deserialize<'de>"
+    ))
+)]
 pub struct State<T, const D: usize> {
     /// Velocity `v` (m/s).
     pub velocity: Vec<SVector<T, D>>,

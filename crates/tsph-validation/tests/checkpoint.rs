@@ -1,0 +1,91 @@
+//! A solver restored from a checkpoint continues bit-identically, on every
+//! shipped scene (1D, 2D, 3D; viscoplastic sources, tractions, moving
+//! planes, mass damping, the hourglass control), through a JSON round
+//! trip of the checkpoint; and a checkpoint that does not fit is refused.
+
+use tsph_core::{Checkpoint, RestoreError, Solver};
+use tsph_io::{build, load};
+use tsph_validation::scene;
+
+fn solver<const D: usize>(name: &str) -> Solver<f64, D> {
+    let path = scene(name);
+    let sc = load(&path, &[]).expect("scene");
+    Solver::new(build::<f64, D>(&sc, &path).expect("build").setup).expect("solver")
+}
+
+/// `before` steps, a checkpoint through JSON into a fresh solver, `after`
+/// more steps on both: the same bits.
+fn resumes<const D: usize>(name: &str, before: usize, after: usize) {
+    let mut a = solver::<D>(name);
+    for _ in 0..before {
+        a.step().expect("stable");
+    }
+    let json = serde_json::to_string(&a.checkpoint()).expect("serialises");
+    let back: Checkpoint<f64, D> = serde_json::from_str(&json).expect("parses");
+    assert_eq!(back, a.checkpoint(), "{name}: the JSON round trip is exact");
+    let mut b = solver::<D>(name);
+    b.restore(back).expect("fits");
+    for _ in 0..after {
+        a.step().expect("stable");
+        b.step().expect("stable");
+    }
+    assert_eq!(a.time(), b.time(), "{name}");
+    assert_eq!(a.steps(), b.steps(), "{name}");
+    assert!(a.state() == b.state(), "{name}: the states differ");
+    assert_eq!(a.energy(), b.energy(), "{name}");
+    assert!(
+        a.state().velocity.iter().any(|v| v.norm() > 0.0),
+        "{name}: nothing moved"
+    );
+}
+
+#[test]
+fn a_restored_solver_continues_bit_identically_on_every_shipped_scene() {
+    resumes::<1>("bar-1d.json", 300, 200);
+    resumes::<1>("bar-1d-elastic.json", 300, 200);
+    resumes::<2>("cantilever.json", 400, 300);
+    resumes::<2>("shear-band.json", 300, 200);
+    resumes::<2>("confined-column-2d.json", 200, 100);
+    resumes::<3>("confined-column-3d.json", 60, 40);
+}
+
+#[test]
+fn a_checkpoint_that_does_not_fit_is_refused_and_leaves_the_solver_alone() {
+    let mut a = solver::<1>("bar-1d.json");
+    for _ in 0..10 {
+        a.step().expect("stable");
+    }
+    let good = a.checkpoint();
+    let mut b = solver::<1>("bar-1d.json");
+    let fresh = b.checkpoint();
+
+    let mut short = good.clone();
+    short.state.stress.pop();
+    assert!(matches!(
+        b.restore(short),
+        Err(RestoreError::Particles {
+            field: "stress",
+            ..
+        })
+    ));
+    let mut nan = good.clone();
+    nan.state.velocity[3][0] = f64::NAN;
+    assert_eq!(
+        b.restore(nan),
+        Err(RestoreError::NonFinite { field: "velocity" })
+    );
+    let mut late = good.clone();
+    late.time *= 3.0;
+    assert!(matches!(b.restore(late), Err(RestoreError::Time { .. })));
+    assert_eq!(
+        b.checkpoint(),
+        fresh,
+        "a refused checkpoint changes nothing"
+    );
+
+    // a checkpoint of another discretisation (a finer bar) does not fit
+    let path = scene("bar-1d.json");
+    let sc = load(&path, &["geometry.lattice.real_counts=[60]".to_string()]).expect("scene");
+    let mut finer = Solver::<f64, 1>::new(build(&sc, &path).expect("build").setup).expect("solver");
+    assert!(finer.restore(good).is_err());
+}
