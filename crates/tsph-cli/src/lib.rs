@@ -45,6 +45,15 @@ pub enum Command {
         /// Worker threads (default: all cores). Results do not depend on it.
         #[arg(long)]
         threads: Option<usize>,
+        /// Write `checkpoint.json` into the output folder every this many
+        /// steps (an interrupted run always writes one).
+        #[arg(long, value_name = "STEPS", value_parser = clap::value_parser!(u64).range(1..))]
+        checkpoint_every: Option<u64>,
+        /// Continue the run whose `checkpoint.json` is in the output folder
+        /// (same scene and --set values): its histories and frames come out
+        /// as those of an uninterrupted run.
+        #[arg(long, conflicts_with = "force")]
+        resume: bool,
     },
     /// Check a scene without running it: parse, validate, build the
     /// operators, and print the particle counts and the time step.
@@ -107,6 +116,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             force,
             quiet,
             threads: n,
+            checkpoint_every,
+            resume,
         } => {
             threads(n)?;
             let sc = tsph_io::load(&scene, &overrides)?;
@@ -125,7 +136,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 b
             };
             let mut progress = |k: u64, total: u64| {
-                if k == 0 {
+                if bar.length() != Some(total) {
+                    // the first call: step 0, or the checkpoint's on --resume
                     bar.set_length(total);
                 }
                 if k.is_multiple_of(64) || k == total {
@@ -139,6 +151,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 &tsph_io::RunOptions {
                     force,
                     interrupt: Some(interrupt_flag()?),
+                    checkpoint_every,
+                    resume,
                 },
                 &mut progress,
             );

@@ -9,12 +9,14 @@
 //!   [`tsph_core::Setup`];
 //! * [`output`]: VTK XML `.vtu` frames (vtkio), the `.pvd` collection that
 //!   ParaView opens as an animation, CSV histories;
-//! * [`run()`]: the time loop with its outputs and `summary.json`.
+//! * [`run()`]: the time loop with its outputs and `summary.json`;
+//! * [`resume`]: checkpoints in the output folder and resuming from them.
 //!
 //! The scheme itself is in `tsph-core`; the command line in `tsph-cli`.
 
 pub mod build;
 pub mod output;
+pub mod resume;
 pub mod run;
 pub mod scene;
 

@@ -161,6 +161,10 @@ impl Collection {
     pub fn push(&mut self, time: f64, file: String) {
         self.entries.push((time, file));
     }
+    /// The frames listed: `(time in s, file name)`.
+    pub fn entries(&self) -> &[(f64, String)] {
+        &self.entries
+    }
     /// Number of frames.
     pub fn len(&self) -> usize {
         self.entries.len()
@@ -203,6 +207,7 @@ pub fn is_run_output(name: &str) -> bool {
         || name == "energy.csv"
         || name == "summary.json"
         || name == MANIFEST
+        || name == crate::resume::CHECKPOINT
         || name.ends_with(".pvd")
         || (name.starts_with("frame_") && name.ends_with(".vtu"))
         || name.ends_with(".tmp")

@@ -2,6 +2,7 @@
 
 use crate::build::{Built, build};
 use crate::output::*;
+use crate::resume;
 use crate::scene::{Scene, SceneError};
 use serde::Serialize;
 use std::io::{BufWriter, Write};
@@ -277,6 +278,15 @@ pub enum RunError {
         /// The process holding the lock.
         pid: u32,
     },
+    /// The checkpoint to resume from is missing, unreadable, of another
+    /// scene, or does not fit the solver.
+    #[error("cannot resume from {path}: {message}")]
+    Resume {
+        /// The checkpoint file.
+        path: PathBuf,
+        /// The cause.
+        message: String,
+    },
     /// Writing an output failed.
     #[error("writing {path}: {message}")]
     Output {
@@ -315,8 +325,15 @@ pub struct RunOptions {
     /// Replace the outputs of an earlier run in the output folder.
     pub force: bool,
     /// When set (e.g. by a signal handler), the run stops after the current
-    /// step with a last frame and its summary, as `interrupted`.
+    /// step with a checkpoint ([`crate::resume`]), a last frame and its
+    /// summary, as `interrupted`.
     pub interrupt: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+    /// Write a checkpoint every this many steps (`None`: only when
+    /// interrupted).
+    pub checkpoint_every: Option<u64>,
+    /// Continue the run whose checkpoint is in the output folder instead
+    /// of starting afresh (the scene must be the same).
+    pub resume: bool,
 }
 
 /// Receives progress: `(steps done, steps in total)`.
@@ -376,6 +393,29 @@ pub fn prepare_output(dir: &Path, force: bool) -> Result<OutputLock, RunError> {
         }
     }
     std::fs::create_dir_all(dir).map_err(out_err(dir))?;
+    take_lock(dir)
+}
+
+/// Locks the folder of a run to resume (nothing is removed): refused when
+/// it holds no checkpoint or a live run holds it.
+pub fn lock_for_resume(dir: &Path) -> Result<OutputLock, RunError> {
+    let checkpoint = dir.join(resume::CHECKPOINT);
+    if !checkpoint.is_file() {
+        return Err(RunError::Resume {
+            path: checkpoint,
+            message: "nothing to resume: no such file (a run writes it with --checkpoint-every or when interrupted)".into(),
+        });
+    }
+    if let Some(pid) = live_lock(dir) {
+        return Err(RunError::Locked {
+            dir: dir.to_path_buf(),
+            pid,
+        });
+    }
+    take_lock(dir)
+}
+
+fn take_lock(dir: &Path) -> Result<OutputLock, RunError> {
     let lock = dir.join(LOCK);
     std::fs::write(&lock, std::process::id().to_string()).map_err(out_err(&lock))?;
     Ok(OutputLock { path: lock })
@@ -459,7 +499,7 @@ fn setup_message(e: &SetupError) -> String {
 /// and the collection are written atomically as the run goes; the CSV
 /// histories are flushed at each frame. On instability a last frame and
 /// the summary are written, then [`RunError::Unstable`] is returned.
-pub fn run<T: Real, const D: usize>(
+pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usize>(
     scene: &Scene,
     file: &Path,
     out: &Path,
@@ -482,19 +522,35 @@ pub fn run<T: Real, const D: usize>(
     let mut solver = prepare_solver(setup, file)?;
     let mut probes = Probes::new(probes, &solver).map_err(|e| setup_err(e.to_string()))?;
     let total = crate::build::step_count(&solver, end_time, max_steps, file)?;
-    let _lock = prepare_output(out, opts.force)?;
+    let scene_value = serde_json::to_value(scene).map_err(|e| setup_err(e.to_string()))?;
+    let _lock = if opts.resume {
+        lock_for_resume(out)?
+    } else {
+        prepare_output(out, opts.force)?
+    };
 
     let started = Instant::now();
-    let mut w = Outputs::create(out, &scene.name, &probes)?;
-    w.record(&solver, &mut probes)?;
-    w.frame(&solver)?;
+    let mut w = Outputs::open(
+        out,
+        scene,
+        &scene_value,
+        opts.resume,
+        &mut solver,
+        &mut probes,
+    )?;
     let frame_dt = end_time / frames as f64;
+    // the first frame time after t (the frames due up to t are written)
+    let eps = 1e-9 * solver.dt().to_f64();
     let mut next_frame = 1usize;
+    while next_frame as f64 * frame_dt <= solver.time() + eps {
+        next_frame += 1;
+    }
     let mut failure = None;
     let mut stopped_at_rest = false;
     let mut interrupted = false;
-    progress(0, total);
-    for k in 1..=total {
+    let checkpoint = |w: &mut Outputs, solver: &Solver<T, D>| w.checkpoint(&scene_value, solver);
+    progress(solver.steps(), total);
+    for k in (solver.steps() + 1)..=total {
         if let Err(e) = solver.step() {
             failure = Some(e);
             break;
@@ -507,10 +563,10 @@ pub fn run<T: Real, const D: usize>(
         if k.is_multiple_of(probe_every as u64) || last {
             w.record(&solver, &mut probes)?;
         }
-        let due = solver.time() >= next_frame as f64 * frame_dt - 1e-9 * solver.dt().to_f64();
+        let due = solver.time() >= next_frame as f64 * frame_dt - eps;
         if due || last {
             w.frame(&solver)?;
-            while next_frame as f64 * frame_dt <= solver.time() + 1e-9 * solver.dt().to_f64() {
+            while next_frame as f64 * frame_dt <= solver.time() + eps {
                 next_frame += 1;
             }
             w.flush()?;
@@ -523,7 +579,15 @@ pub fn run<T: Real, const D: usize>(
         let stop = opts.interrupt.as_ref();
         if stop.is_some_and(|f| f.load(std::sync::atomic::Ordering::Relaxed)) && k < total {
             interrupted = true;
+            // before the extra row and frame of the interruption, which an
+            // uninterrupted run does not write
+            w.flush()?;
+            checkpoint(&mut w, &solver)?;
             break;
+        }
+        if opts.checkpoint_every.is_some_and(|n| k.is_multiple_of(n)) && !last {
+            w.flush()?;
+            checkpoint(&mut w, &solver)?;
         }
     }
     if failure.is_some() || interrupted {
@@ -537,6 +601,41 @@ pub fn run<T: Real, const D: usize>(
         }
     }
     w.flush()?;
+    let ending = Ending {
+        failure,
+        interrupted,
+        stopped_at_rest,
+        frames: w.collection.len(),
+        wall: started.elapsed().as_secs_f64(),
+    };
+    conclude(&solver, scene, file, out, ending)
+}
+
+/// How the time loop of a run ended.
+struct Ending {
+    failure: Option<Instability>,
+    interrupted: bool,
+    stopped_at_rest: bool,
+    frames: usize,
+    wall: f64,
+}
+
+/// Writes the summary of a run that ended as `ending` says and returns it,
+/// or the error its status calls for.
+fn conclude<T: Real, const D: usize>(
+    solver: &Solver<T, D>,
+    scene: &Scene,
+    file: &Path,
+    out: &Path,
+    ending: Ending,
+) -> Result<Summary, RunError> {
+    let Ending {
+        failure,
+        interrupted,
+        stopped_at_rest,
+        frames,
+        wall,
+    } = ending;
     let energy = solver.energy();
     let limit = solver.settings().energy_residual_limit.to_f64();
     let suspect = failure.is_none() && !interrupted && !(energy.relative_residual().abs() <= limit);
@@ -551,8 +650,7 @@ pub fn run<T: Real, const D: usize>(
     } else {
         "completed"
     };
-    let wall = started.elapsed().as_secs_f64();
-    let mut summary = summary(&solver, scene, file, status, wall);
+    let mut summary = summary(solver, scene, file, status, wall);
     summary.diagnosis = failure.as_ref().map(|e| e.to_string());
     if suspect {
         summary.diagnosis = Some(format!(
@@ -562,7 +660,7 @@ pub fn run<T: Real, const D: usize>(
             energy.external_work
         ));
     }
-    summary.frames = w.collection.len();
+    summary.frames = frames;
     let sp = out.join("summary.json");
     let text = serde_json::to_string_pretty(&summary).map_err(|e| RunError::Output {
         path: sp.clone(),
@@ -601,6 +699,8 @@ struct Outputs<'a> {
     probe_csv: BufWriter<std::fs::File>,
     energy_csv: BufWriter<std::fs::File>,
     values: Vec<f64>,
+    /// History rows written.
+    rows: u64,
     /// The step of the last history row and of the last frame.
     recorded: Option<u64>,
     framed: Option<u64>,
@@ -657,9 +757,117 @@ impl<'a> Outputs<'a> {
             probe_csv,
             energy_csv,
             values: Vec::with_capacity(header.len()),
+            rows: 0,
             recorded: None,
             framed: None,
         })
+    }
+
+    /// The outputs of a fresh run with its first row and frame, or, with
+    /// `resume`, those of the run whose checkpoint is in `out` with the
+    /// solver restored from it.
+    fn open<T: Real + for<'de> serde::Deserialize<'de>, const D: usize>(
+        out: &'a Path,
+        scene: &'a Scene,
+        scene_value: &serde_json::Value,
+        resume: bool,
+        solver: &mut Solver<T, D>,
+        probes: &mut Probes<T, D>,
+    ) -> Result<Self, RunError> {
+        if resume {
+            let c = resume::read::<T, D>(out, scene_value)?;
+            let at = out.join(resume::CHECKPOINT);
+            solver.restore(c.solver).map_err(|e| RunError::Resume {
+                path: at,
+                message: e.to_string(),
+            })?;
+            Self::reopen(out, &scene.name, c.rows, c.frames)
+        } else {
+            let mut w = Self::create(out, &scene.name, probes)?;
+            w.record(solver, probes)?;
+            w.frame(solver)?;
+            Ok(w)
+        }
+    }
+
+    /// Opens the outputs of a run to resume: the histories cut back to
+    /// their header and `rows` rows and opened for appending, the
+    /// collection listing `frames` again.
+    fn reopen(
+        out: &'a Path,
+        scene: &'a str,
+        rows: u64,
+        frames: Vec<(f64, String)>,
+    ) -> Result<Self, RunError> {
+        let probe_path = out.join("probes.csv");
+        let energy_path = out.join("energy.csv");
+        let append = |p: &Path| -> Result<BufWriter<std::fs::File>, RunError> {
+            resume::truncate_lines(p, rows + 1)?;
+            let f = std::fs::OpenOptions::new()
+                .append(true)
+                .open(p)
+                .map_err(out_err(p))?;
+            Ok(BufWriter::new(f))
+        };
+        let (probe_csv, energy_csv) = (append(&probe_path)?, append(&energy_path)?);
+        let pvd = format!("{}.pvd", sanitize(scene));
+        let mut written = read_manifest(out).unwrap_or_default();
+        for f in [
+            "probes.csv",
+            "energy.csv",
+            "summary.json",
+            pvd.as_str(),
+            resume::CHECKPOINT,
+        ] {
+            if !written.files.iter().any(|x| x == f) {
+                written.files.push(f.to_string());
+            }
+        }
+        // frames the interrupted run wrote after the checkpoint stay listed
+        // until this run writes them again
+        written.frames = written.frames.max(frames.len());
+        write_manifest(out, &written).map_err(out_err(&out.join(MANIFEST)))?;
+        let mut collection = Collection::default();
+        for (t, f) in frames {
+            collection.push(t, f);
+        }
+        let pvd_path = out.join(pvd);
+        write_atomic(&pvd_path, collection.xml().as_bytes()).map_err(out_err(&pvd_path))?;
+        Ok(Self {
+            out,
+            scene,
+            written,
+            pvd_path,
+            collection,
+            probe_path,
+            energy_path,
+            probe_csv,
+            energy_csv,
+            values: Vec::new(),
+            rows,
+            recorded: None,
+            framed: None,
+        })
+    }
+
+    /// Writes the checkpoint of `solver` (after the rows and frames of its
+    /// step), listing it in the manifest first.
+    fn checkpoint<T: Real + serde::Serialize, const D: usize>(
+        &mut self,
+        scene: &serde_json::Value,
+        solver: &Solver<T, D>,
+    ) -> Result<(), RunError> {
+        if !self.written.files.iter().any(|x| x == resume::CHECKPOINT) {
+            self.written.files.push(resume::CHECKPOINT.to_string());
+            write_manifest(self.out, &self.written).map_err(out_err(&self.out.join(MANIFEST)))?;
+        }
+        let c = resume::RunCheckpoint {
+            scene: scene.clone(),
+            rows: self.rows,
+            frames: self.collection.entries().to_vec(),
+            solver: solver.checkpoint(),
+        };
+        resume::write(self.out, &c)
     }
 
     /// One row of each history.
@@ -670,6 +878,7 @@ impl<'a> Outputs<'a> {
     ) -> Result<(), RunError> {
         probes.sample(solver, &mut self.values);
         self.recorded = Some(solver.steps());
+        self.rows += 1;
         self.probe_csv
             .write_all(csv_row(solver.time(), &self.values).as_bytes())
             .map_err(out_err(&self.probe_path))?;

@@ -1,0 +1,140 @@
+//! A run interrupted (or killed after a checkpoint) and resumed writes the
+//! same histories and frames, byte for byte, as one that ran through; a
+//! resume with another scene, or without a checkpoint, is refused.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use tsph_io::{RunError, RunOptions, load, run_scene};
+
+fn scene(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../scenes")
+        .join(name)
+}
+
+/// Runs `name` into `out`; with `stop_at`, raises the interrupt flag after
+/// that step (as a signal would).
+fn go(
+    name: &str,
+    overrides: &[String],
+    out: &Path,
+    opts: RunOptions,
+    stop_at: Option<u64>,
+) -> Result<tsph_io::Summary, RunError> {
+    let path = scene(name);
+    let sc = load(&path, overrides).expect("scene");
+    let flag = Arc::new(AtomicBool::new(false));
+    let opts = RunOptions {
+        interrupt: Some(flag.clone()),
+        ..opts
+    };
+    let mut progress = |k: u64, _: u64| {
+        if stop_at == Some(k) {
+            flag.store(true, Ordering::Relaxed);
+        }
+    };
+    run_scene(&sc, &path, out, &opts, &mut progress)
+}
+
+/// Every history, frame and collection of `a` equals that of `b`.
+fn same_outputs(a: &Path, b: &Path) {
+    let mut names: Vec<String> = std::fs::read_dir(a)
+        .expect("folder")
+        .filter_map(|e| e.ok()?.file_name().into_string().ok())
+        .filter(|n| n.ends_with(".csv") || n.ends_with(".vtu") || n.ends_with(".pvd"))
+        .collect();
+    names.sort();
+    assert!(names.iter().any(|n| n.ends_with(".vtu")), "{names:?}");
+    for n in &names {
+        let (x, y) = (std::fs::read(a.join(n)), std::fs::read(b.join(n)));
+        assert!(x.expect("read") == y.expect("read"), "{n} differs");
+    }
+    let count = |d: &Path| {
+        std::fs::read_dir(d)
+            .expect("folder")
+            .filter_map(|e| e.ok()?.file_name().into_string().ok())
+            .filter(|n| n.ends_with(".vtu"))
+            .count()
+    };
+    assert_eq!(count(a), count(b), "frame count");
+}
+
+#[test]
+fn an_interrupted_run_resumes_to_the_same_bytes() {
+    let dir = tempfile::tempdir().expect("tmp");
+    for (name, overrides, stop) in [
+        ("bar-1d.json", vec![], 77),
+        ("shear-band.json", vec!["time.end=0.012".to_string()], 170),
+    ] {
+        let whole = dir.path().join(format!("{name}-whole"));
+        let parts = dir.path().join(format!("{name}-parts"));
+        go(name, &overrides, &whole, RunOptions::default(), None).expect("runs");
+        let cut = go(name, &overrides, &parts, RunOptions::default(), Some(stop));
+        assert!(
+            matches!(cut, Err(RunError::Interrupted { .. })),
+            "{name}: {cut:?}"
+        );
+        assert!(parts.join("checkpoint.json").is_file());
+        let resume = RunOptions {
+            resume: true,
+            ..RunOptions::default()
+        };
+        let s = go(name, &overrides, &parts, resume, None).expect("resumes");
+        assert_eq!(s.status, "completed", "{name}");
+        same_outputs(&whole, &parts);
+    }
+}
+
+/// A run killed after its last checkpoint (here: stopped, then its
+/// histories and frames written beyond the checkpoint left as a kill
+/// leaves them) resumes from the checkpoint to the same bytes; the rows
+/// written after it are cut away.
+#[test]
+fn a_run_resumes_from_its_last_periodic_checkpoint() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let (whole, parts) = (dir.path().join("whole"), dir.path().join("parts"));
+    go("bar-1d.json", &[], &whole, RunOptions::default(), None).expect("runs");
+    let every = RunOptions {
+        checkpoint_every: Some(40),
+        ..RunOptions::default()
+    };
+    // the checkpoint of step 80 (of 123); then a run interrupted at 110,
+    // with the checkpoint of step 80 put back in place of its own, as if
+    // killed between 80 and 110 with rows and frames written past 80
+    let cut = go("bar-1d.json", &[], &parts, every.clone(), Some(80));
+    assert!(matches!(cut, Err(RunError::Interrupted { .. })), "{cut:?}");
+    let at_80 = std::fs::read(parts.join("checkpoint.json")).expect("checkpoint");
+    std::fs::remove_dir_all(&parts).expect("clean");
+    let cut = go("bar-1d.json", &[], &parts, every, Some(110));
+    assert!(matches!(cut, Err(RunError::Interrupted { .. })), "{cut:?}");
+    std::fs::write(parts.join("checkpoint.json"), at_80).expect("put back");
+    let resume = RunOptions {
+        resume: true,
+        ..RunOptions::default()
+    };
+    go("bar-1d.json", &[], &parts, resume, None).expect("resumes");
+    same_outputs(&whole, &parts);
+}
+
+#[test]
+fn a_resume_needs_the_same_scene_and_a_checkpoint() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let out = dir.path().join("run");
+    let resume = RunOptions {
+        resume: true,
+        ..RunOptions::default()
+    };
+    let none = go("bar-1d.json", &[], &out, resume.clone(), None);
+    let msg = none.expect_err("nothing to resume").to_string();
+    assert!(
+        msg.contains("checkpoint.json") && msg.contains("nothing to resume"),
+        "{msg}"
+    );
+    let _ = go("bar-1d.json", &[], &out, RunOptions::default(), Some(50));
+    let other = ["material.density=2100".to_string()];
+    let msg = go("bar-1d.json", &other, &out, resume, None)
+        .expect_err("another scene")
+        .to_string();
+    assert!(msg.contains("another scene"), "{msg}");
+}
