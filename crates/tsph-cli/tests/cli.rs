@@ -879,3 +879,99 @@ fn names_and_conflicts_are_checked_with_their_fields() {
     );
     assert!(!out.exists());
 }
+
+/// A run killed (SIGKILL: no handler, no last write) at 20 moments from
+/// its first frames to its last resumes with `--resume` from its last
+/// checkpoint, or starts again with `--force` when it died before the
+/// first one, and always ends with the histories, frames and collection of
+/// the run that went through, byte for byte; no partial file is left.
+#[cfg(unix)]
+#[test]
+fn a_run_killed_at_any_moment_resumes_to_the_same_bytes() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let sc = scene("bar-1d.json");
+    let sc = sc.to_str().expect("utf8");
+    let base = [
+        "--set",
+        "geometry.lattice.real_counts=[400]",
+        "-q",
+        "--checkpoint-every",
+        "25",
+    ];
+    let whole = dir.path().join("whole");
+    let w = whole.to_str().expect("utf8");
+    let o = tsph()
+        .args(["run", sc, "--out", w])
+        .args(base)
+        .output()
+        .expect("runs");
+    assert!(o.status.success(), "{}", stderr(&o));
+    let outputs = |d: &Path| {
+        let mut v: Vec<(String, Vec<u8>)> = std::fs::read_dir(d)
+            .expect("dir")
+            .map(|e| e.expect("entry").path())
+            .filter(|p| {
+                let n = p.to_string_lossy();
+                n.ends_with(".csv") || n.ends_with(".vtu") || n.ends_with(".pvd")
+            })
+            .map(|p| {
+                let name = p.file_name().expect("name").to_string_lossy().into_owned();
+                (name, std::fs::read(&p).expect("read"))
+            })
+            .collect();
+        v.sort();
+        v
+    };
+    let reference = outputs(&whole);
+    let (mut resumed, mut restarted) = (0, 0);
+    for moment in 0..20 {
+        let out = dir.path().join(format!("killed-{moment}"));
+        let o_ = out.to_str().expect("utf8");
+        let mut child = tsph()
+            .args(["run", sc, "--out", o_])
+            .args(base)
+            .spawn()
+            .expect("tsph starts");
+        // the run's frames are its clock: 101 in all, killed after 5 k
+        let frame = out.join(format!("frame_{:05}.vtu", 5 * moment));
+        let t0 = std::time::Instant::now();
+        while !frame.exists() && child.try_wait().expect("wait").is_none() {
+            assert!(t0.elapsed().as_secs() < 120, "no frame {}", 5 * moment);
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        let _ = child.kill();
+        let _ = child.wait();
+        let again = if out.join("checkpoint.json").exists() {
+            resumed += 1;
+            "--resume"
+        } else {
+            restarted += 1;
+            "--force"
+        };
+        let o = tsph()
+            .args(["run", sc, "--out", o_, again])
+            .args(base)
+            .output()
+            .expect("runs");
+        assert!(
+            o.status.success(),
+            "moment {moment}, {again}: {}",
+            stderr(&o)
+        );
+        let got = outputs(&out);
+        assert_eq!(got.len(), reference.len(), "moment {moment}, {again}");
+        for ((n, a), (m, b)) in reference.iter().zip(&got) {
+            assert!(n == m && a == b, "moment {moment}, {again}: {n} differs");
+        }
+        let names: Vec<String> = std::fs::read_dir(&out)
+            .expect("dir")
+            .map(|e| e.expect("entry").file_name().into_string().expect("utf8"))
+            .collect();
+        assert!(!names.iter().any(|n| n.ends_with(".tmp")), "{names:?}");
+    }
+    eprintln!("killed 20 times: {resumed} resumed, {restarted} started again");
+    assert!(
+        resumed >= 10,
+        "the kills mostly came after a checkpoint: {resumed}"
+    );
+}

@@ -790,15 +790,21 @@ impl<'a> Outputs<'a> {
         }
     }
 
-    /// Opens the outputs of a run to resume: the histories cut back to
-    /// their header and `rows` rows and opened for appending, the
-    /// collection listing `frames` again.
+    /// Opens the outputs of a run to resume: partial (`.tmp`) files
+    /// removed, the histories cut back to their header and `rows` rows and
+    /// opened for appending, the collection listing `frames` again.
     fn reopen(
         out: &'a Path,
         scene: &'a str,
         rows: u64,
         frames: Vec<(f64, String)>,
     ) -> Result<Self, RunError> {
+        // partial writes of the interrupted run (a kill inside `write_atomic`)
+        for f in existing_outputs(out).map_err(out_err(out))? {
+            if file_name(&f).ends_with(".tmp") {
+                std::fs::remove_file(&f).map_err(out_err(&f))?;
+            }
+        }
         let probe_path = out.join("probes.csv");
         let energy_path = out.join("energy.csv");
         let append = |p: &Path| -> Result<BufWriter<std::fs::File>, RunError> {
