@@ -55,6 +55,22 @@ pub enum Command {
         #[arg(long, conflicts_with = "force")]
         resume: bool,
     },
+    /// Continue the run whose `checkpoint.json` is in DIR, with the scene
+    /// (and --set values) it was started with: the histories and frames
+    /// come out as those of an uninterrupted run.
+    Resume {
+        /// The output folder of the run.
+        dir: PathBuf,
+        /// No progress bar.
+        #[arg(short, long)]
+        quiet: bool,
+        /// Worker threads (default: all cores). Results do not depend on it.
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Write `checkpoint.json` every this many steps.
+        #[arg(long, value_name = "STEPS", value_parser = clap::value_parser!(u64).range(1..))]
+        checkpoint_every: Option<u64>,
+    },
     /// Check a scene without running it: parse, validate, build the
     /// operators, and print the particle counts and the time step.
     Check {
@@ -121,57 +137,29 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         } => {
             threads(n)?;
             let sc = tsph_io::load(&scene, &overrides)?;
-            let bar = if quiet || !std::io::stderr().is_terminal() {
-                ProgressBar::hidden()
-            } else {
-                let b = ProgressBar::with_draw_target(Some(0), ProgressDrawTarget::stderr());
-                b.set_style(
-                    ProgressStyle::with_template(
-                        "{spinner} {msg} [{bar:40}] {pos}/{len} steps, {per_sec}, eta {eta}",
-                    )
-                    .unwrap_or_else(|_| ProgressStyle::default_bar())
-                    .progress_chars("=> "),
-                );
-                b.set_message(sc.name.clone());
-                b
+            let opts = tsph_io::RunOptions {
+                force,
+                interrupt: Some(interrupt_flag()?),
+                checkpoint_every,
+                resume,
             };
-            let mut progress = |k: u64, total: u64| {
-                if bar.length() != Some(total) {
-                    // the first call: step 0, or the checkpoint's on --resume
-                    bar.set_length(total);
-                }
-                if k.is_multiple_of(64) || k == total {
-                    bar.set_position(k);
-                }
+            execute(&sc, &scene, &out, &opts, quiet)
+        }
+        Command::Resume {
+            dir,
+            quiet,
+            threads: n,
+            checkpoint_every,
+        } => {
+            threads(n)?;
+            let (sc, scene) = tsph_io::resume::scene_of(&dir)?;
+            let opts = tsph_io::RunOptions {
+                force: false,
+                interrupt: Some(interrupt_flag()?),
+                checkpoint_every,
+                resume: true,
             };
-            let res = tsph_io::run_scene(
-                &sc,
-                &scene,
-                &out,
-                &tsph_io::RunOptions {
-                    force,
-                    interrupt: Some(interrupt_flag()?),
-                    checkpoint_every,
-                    resume,
-                },
-                &mut progress,
-            );
-            bar.finish_and_clear();
-            let summary = res?;
-            if !quiet {
-                eprintln!(
-                    "{}: {} real / {} virtual particles, {} steps of {:.4e} s in {:.2} s; energy residual {:.3e} of the energy supplied. Results in {}",
-                    summary.scene,
-                    summary.real_particles,
-                    summary.virtual_particles,
-                    summary.steps,
-                    summary.dt,
-                    summary.wall_time_s,
-                    summary.energy.relative_residual,
-                    out.display()
-                );
-            }
-            Ok(())
+            execute(&sc, &scene, &dir, &opts, quiet)
         }
         Command::Check { scene, overrides } => {
             let sc = tsph_io::load(&scene, &overrides)?;
@@ -188,6 +176,57 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
     }
+}
+
+/// Runs a scene (or resumes it, as `opts` say) with a progress bar, and
+/// prints the one-line report.
+fn execute(
+    sc: &tsph_io::Scene,
+    scene: &std::path::Path,
+    out: &std::path::Path,
+    opts: &tsph_io::RunOptions,
+    quiet: bool,
+) -> anyhow::Result<()> {
+    let bar = if quiet || !std::io::stderr().is_terminal() {
+        ProgressBar::hidden()
+    } else {
+        let b = ProgressBar::with_draw_target(Some(0), ProgressDrawTarget::stderr());
+        b.set_style(
+            ProgressStyle::with_template(
+                "{spinner} {msg} [{bar:40}] {pos}/{len} steps, {per_sec}, eta {eta}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+        b.set_message(sc.name.clone());
+        b
+    };
+    let mut progress = |k: u64, total: u64| {
+        if bar.length() != Some(total) {
+            // the first call: step 0, or the checkpoint's on --resume
+            bar.set_length(total);
+        }
+        if k.is_multiple_of(64) || k == total {
+            bar.set_position(k);
+        }
+    };
+    let res = tsph_io::run_scene(sc, scene, out, opts, &mut progress);
+    bar.finish_and_clear();
+    let summary = res?;
+    if !quiet {
+        eprintln!(
+            "{}: {} real / {} virtual particles, {} steps of {:.4e} s in {:.2} s; energy residual {:.3e} of the energy supplied. Results in {}",
+            summary.scene,
+            summary.real_particles,
+            summary.virtual_particles,
+            summary.steps,
+            summary.dt,
+            summary.wall_time_s,
+            summary.energy.relative_residual,
+            out.display()
+        );
+    }
+    Ok(())
 }
 
 fn check<const D: usize>(

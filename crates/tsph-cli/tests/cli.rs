@@ -881,7 +881,8 @@ fn names_and_conflicts_are_checked_with_their_fields() {
 }
 
 /// A run killed (SIGKILL: no handler, no last write) at 20 moments from
-/// its first frames to its last resumes with `--resume` from its last
+/// its first frames to its last resumes (`run --resume`, or `tsph resume
+/// DIR`, which reads the scene from the checkpoint) from its last
 /// checkpoint, or starts again with `--force` when it died before the
 /// first one, and always ends with the histories, frames and collection of
 /// the run that went through, byte for byte; no partial file is left.
@@ -948,11 +949,17 @@ fn a_run_killed_at_any_moment_resumes_to_the_same_bytes() {
             restarted += 1;
             "--force"
         };
-        let o = tsph()
-            .args(["run", sc, "--out", o_, again])
-            .args(base)
-            .output()
-            .expect("runs");
+        // every other resume by `tsph resume DIR`, which reads the scene
+        // from the checkpoint
+        let o = if again == "--resume" && moment % 2 == 1 {
+            tsph().args(["resume", o_, "-q"]).output().expect("runs")
+        } else {
+            tsph()
+                .args(["run", sc, "--out", o_, again])
+                .args(base)
+                .output()
+                .expect("runs")
+        };
         assert!(
             o.status.success(),
             "moment {moment}, {again}: {}",

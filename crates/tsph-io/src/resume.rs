@@ -9,7 +9,10 @@
 //! the rows of the checkpoint, lists its frames again and continues: the
 //! histories and frames of a resumed run are those of an uninterrupted one,
 //! byte for byte (`tests/resume.rs`). JSON with `float_roundtrip`, so
-//! every value reads back to the same bits.
+//! every value reads back to the same bits, in an envelope
+//! `{"format": 1, "crc32": …, "checkpoint": {…}}`: a checkpoint of another
+//! format version, or one whose text no longer matches its CRC-32
+//! (crc32fast) is refused, as is one written for another scene.
 
 use crate::run::RunError;
 use serde::{Deserialize, Serialize};
@@ -21,6 +24,26 @@ use tsph_core::tsph_kernels::Real;
 /// The checkpoint file in the output folder.
 pub const CHECKPOINT: &str = "checkpoint.json";
 
+/// The version of the checkpoint format this tsph writes and reads.
+pub const FORMAT: u32 = 1;
+
+/// The file: the format version, the CRC-32 of the checkpoint's text, and
+/// that text.
+#[derive(Deserialize)]
+struct Envelope<'a> {
+    format: u32,
+    crc32: u32,
+    #[serde(borrow)]
+    checkpoint: &'a serde_json::value::RawValue,
+}
+
+/// The part of a checkpoint that says which scene it belongs to.
+#[derive(Deserialize)]
+struct Head {
+    scene: serde_json::Value,
+    scene_file: std::path::PathBuf,
+}
+
 /// What a resumed run needs besides the solver's state.
 #[derive(Serialize, Deserialize)]
 #[serde(bound(
@@ -30,6 +53,8 @@ pub const CHECKPOINT: &str = "checkpoint.json";
 pub(crate) struct RunCheckpoint<T, const D: usize> {
     /// The scene, as the run read it.
     pub scene: serde_json::Value,
+    /// The scene file it was read from (for messages).
+    pub scene_file: std::path::PathBuf,
     /// History rows written (each CSV has these after its header).
     pub rows: u64,
     /// The frames listed in the collection: `(time, file)`.
@@ -58,8 +83,53 @@ pub(crate) fn write<T: Real + Serialize, const D: usize>(
     c: &RunCheckpoint<T, D>,
 ) -> Result<(), RunError> {
     let path = out.join(CHECKPOINT);
-    let text = serde_json::to_string(c).map_err(|e| err(&path, e.to_string()))?;
+    let body = serde_json::to_string(c).map_err(|e| err(&path, e.to_string()))?;
+    let text = format!(
+        "{{\"format\":{FORMAT},\"crc32\":{},\"checkpoint\":{body}}}",
+        crc32fast::hash(body.as_bytes())
+    );
     crate::output::write_atomic(&path, text.as_bytes()).map_err(|e| err(&path, e.to_string()))
+}
+
+/// The checkpoint's text in `out`, its envelope checked.
+fn body(out: &Path) -> Result<String, RunError> {
+    let path = out.join(CHECKPOINT);
+    let text = std::fs::read_to_string(&path).map_err(|e| {
+        refuse(
+            &path,
+            format!("nothing to resume: {e} (a run writes it with --checkpoint-every or when interrupted)"),
+        )
+    })?;
+    let env: Envelope = serde_json::from_str(&text)
+        .map_err(|e| refuse(&path, format!("not a readable checkpoint: {e}")))?;
+    if env.format != FORMAT {
+        return Err(refuse(
+            &path,
+            format!(
+                "it has format {}, this tsph reads format {FORMAT}: resume with the tsph that wrote it, or start again with --force",
+                env.format
+            ),
+        ));
+    }
+    let body = env.checkpoint.get();
+    if crc32fast::hash(body.as_bytes()) != env.crc32 {
+        return Err(refuse(
+            &path,
+            "it is damaged (its CRC-32 does not match its contents): start again with --force",
+        ));
+    }
+    Ok(body.to_string())
+}
+
+/// The scene (as the run read it, `--set` values applied) and the scene
+/// file of the checkpoint in `out`: what `tsph resume DIR` runs.
+pub fn scene_of(out: &Path) -> Result<(crate::Scene, std::path::PathBuf), RunError> {
+    let path = out.join(CHECKPOINT);
+    let head: Head = serde_json::from_str(&body(out)?)
+        .map_err(|e| refuse(&path, format!("not a readable checkpoint: {e}")))?;
+    let scene = serde_json::from_value(head.scene)
+        .map_err(|e| refuse(&path, format!("its scene does not read: {e}")))?;
+    Ok((scene, head.scene_file))
 }
 
 /// Reads the checkpoint in `out` and checks that it was taken with `scene`.
@@ -68,13 +138,7 @@ pub(crate) fn read<T: Real + for<'de> Deserialize<'de>, const D: usize>(
     scene: &serde_json::Value,
 ) -> Result<RunCheckpoint<T, D>, RunError> {
     let path = out.join(CHECKPOINT);
-    let text = std::fs::read_to_string(&path).map_err(|e| {
-        refuse(
-            &path,
-            format!("nothing to resume: {e} (a run writes it with --checkpoint-every or when interrupted)"),
-        )
-    })?;
-    let c: RunCheckpoint<T, D> = serde_json::from_str(&text)
+    let c: RunCheckpoint<T, D> = serde_json::from_str(&body(out)?)
         .map_err(|e| refuse(&path, format!("not a readable checkpoint: {e}")))?;
     if &c.scene != scene {
         return Err(refuse(

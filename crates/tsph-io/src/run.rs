@@ -548,7 +548,8 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
     let mut failure = None;
     let mut stopped_at_rest = false;
     let mut interrupted = false;
-    let checkpoint = |w: &mut Outputs, solver: &Solver<T, D>| w.checkpoint(&scene_value, solver);
+    let checkpoint =
+        |w: &mut Outputs, solver: &Solver<T, D>| w.checkpoint(&scene_value, file, solver);
     progress(solver.steps(), total);
     for k in (solver.steps() + 1)..=total {
         if let Err(e) = solver.step() {
@@ -861,6 +862,7 @@ impl<'a> Outputs<'a> {
     fn checkpoint<T: Real + serde::Serialize, const D: usize>(
         &mut self,
         scene: &serde_json::Value,
+        file: &Path,
         solver: &Solver<T, D>,
     ) -> Result<(), RunError> {
         if !self.written.files.iter().any(|x| x == resume::CHECKPOINT) {
@@ -869,6 +871,7 @@ impl<'a> Outputs<'a> {
         }
         let c = resume::RunCheckpoint {
             scene: scene.clone(),
+            scene_file: file.to_path_buf(),
             rows: self.rows,
             frames: self.collection.entries().to_vec(),
             solver: solver.checkpoint(),

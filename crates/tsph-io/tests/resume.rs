@@ -138,3 +138,56 @@ fn a_resume_needs_the_same_scene_and_a_checkpoint() {
         .to_string();
     assert!(msg.contains("another scene"), "{msg}");
 }
+
+/// A damaged checkpoint (its text changed after it was written), one of
+/// another format version, and one cut short are refused with the file
+/// named; the folder is left as it was.
+#[test]
+fn a_damaged_or_foreign_checkpoint_is_refused() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let out = dir.path().join("run");
+    let _ = go("bar-1d.json", &[], &out, RunOptions::default(), Some(50));
+    let path = out.join("checkpoint.json");
+    let good = std::fs::read_to_string(&path).expect("checkpoint");
+    let resume = RunOptions {
+        resume: true,
+        ..RunOptions::default()
+    };
+    // one digit of the state changed: still JSON, no longer its CRC
+    let k = good.find("\"velocity\":[[").expect("velocity") + 13;
+    let digit = good[k..]
+        .find(|c: char| c.is_ascii_digit() && c != '0')
+        .expect("digit")
+        + k;
+    let mut damaged = good.clone().into_bytes();
+    damaged[digit] = if damaged[digit] == b'9' {
+        b'8'
+    } else {
+        damaged[digit] + 1
+    };
+    let cases = [
+        (String::from_utf8(damaged).expect("utf8"), "damaged"),
+        (good.replacen("\"format\":1", "\"format\":2", 1), "format 2"),
+        (
+            good[..good.len() / 2].to_string(),
+            "not a readable checkpoint",
+        ),
+    ];
+    for (text, needle) in cases {
+        std::fs::write(&path, &text).expect("write");
+        let before = std::fs::read(out.join("probes.csv")).expect("probes");
+        let msg = go("bar-1d.json", &[], &out, resume.clone(), None)
+            .expect_err(needle)
+            .to_string();
+        assert!(
+            msg.contains(needle) && msg.contains("checkpoint.json"),
+            "{msg}"
+        );
+        assert_eq!(
+            std::fs::read(out.join("probes.csv")).expect("probes"),
+            before
+        );
+    }
+    std::fs::write(&path, &good).expect("write");
+    go("bar-1d.json", &[], &out, resume, None).expect("the good one resumes");
+}
