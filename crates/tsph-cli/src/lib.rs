@@ -17,6 +17,21 @@ pub struct Cli {
     pub command: Command,
 }
 
+/// The options of a running scene, for `run` and `resume`.
+#[derive(Debug, clap::Args)]
+pub struct Running {
+    /// No progress bar (it is also off when stderr is not a terminal).
+    #[arg(short, long)]
+    pub quiet: bool,
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Write `checkpoint.json` into the output folder every this many
+    /// steps (an interrupted run always writes one).
+    #[arg(long, value_name = "STEPS", value_parser = clap::value_parser!(u64).range(1..))]
+    pub checkpoint_every: Option<u64>,
+}
+
 /// Subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
@@ -39,16 +54,9 @@ pub enum Command {
         /// files tsph writes are removed).
         #[arg(long)]
         force: bool,
-        /// No progress bar (it is also off when stderr is not a terminal).
-        #[arg(short, long)]
-        quiet: bool,
-        /// Worker threads (default: all cores). Results do not depend on it.
-        #[arg(long)]
-        threads: Option<usize>,
-        /// Write `checkpoint.json` into the output folder every this many
-        /// steps (an interrupted run always writes one).
-        #[arg(long, value_name = "STEPS", value_parser = clap::value_parser!(u64).range(1..))]
-        checkpoint_every: Option<u64>,
+        /// Progress, threads and checkpoints.
+        #[command(flatten)]
+        running: Running,
         /// Continue the run whose `checkpoint.json` is in the output folder
         /// (same scene and --set values): its histories and frames come out
         /// as those of an uninterrupted run.
@@ -61,15 +69,9 @@ pub enum Command {
     Resume {
         /// The output folder of the run.
         dir: PathBuf,
-        /// No progress bar.
-        #[arg(short, long)]
-        quiet: bool,
-        /// Worker threads (default: all cores). Results do not depend on it.
-        #[arg(long)]
-        threads: Option<usize>,
-        /// Write `checkpoint.json` every this many steps.
-        #[arg(long, value_name = "STEPS", value_parser = clap::value_parser!(u64).range(1..))]
-        checkpoint_every: Option<u64>,
+        /// Progress, threads and checkpoints.
+        #[command(flatten)]
+        running: Running,
     },
     /// Check a scene without running it: parse, validate, build the
     /// operators, and print the particle counts and the time step.
@@ -130,36 +132,15 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             out,
             overrides,
             force,
-            quiet,
-            threads: n,
-            checkpoint_every,
+            running,
             resume,
         } => {
-            threads(n)?;
             let sc = tsph_io::load(&scene, &overrides)?;
-            let opts = tsph_io::RunOptions {
-                force,
-                interrupt: Some(interrupt_flag()?),
-                checkpoint_every,
-                resume,
-            };
-            execute(&sc, &scene, &out, &opts, quiet)
+            execute(&sc, &scene, &out, force, resume, &running)
         }
-        Command::Resume {
-            dir,
-            quiet,
-            threads: n,
-            checkpoint_every,
-        } => {
-            threads(n)?;
+        Command::Resume { dir, running } => {
             let (sc, scene) = tsph_io::resume::scene_of(&dir)?;
-            let opts = tsph_io::RunOptions {
-                force: false,
-                interrupt: Some(interrupt_flag()?),
-                checkpoint_every,
-                resume: true,
-            };
-            execute(&sc, &scene, &dir, &opts, quiet)
+            execute(&sc, &scene, &dir, false, true, &running)
         }
         Command::Check { scene, overrides } => {
             let sc = tsph_io::load(&scene, &overrides)?;
@@ -178,15 +159,24 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
-/// Runs a scene (or resumes it, as `opts` say) with a progress bar, and
-/// prints the one-line report.
+/// Runs a scene into `out` (or resumes the run there) with a progress
+/// bar, and prints the one-line report.
 fn execute(
     sc: &tsph_io::Scene,
     scene: &std::path::Path,
     out: &std::path::Path,
-    opts: &tsph_io::RunOptions,
-    quiet: bool,
+    force: bool,
+    resume: bool,
+    running: &Running,
 ) -> anyhow::Result<()> {
+    threads(running.threads)?;
+    let opts = &tsph_io::RunOptions {
+        force,
+        interrupt: Some(interrupt_flag()?),
+        checkpoint_every: running.checkpoint_every,
+        resume,
+    };
+    let quiet = running.quiet;
     let bar = if quiet || !std::io::stderr().is_terminal() {
         ProgressBar::hidden()
     } else {
