@@ -871,7 +871,9 @@ impl<'a> Outputs<'a> {
         }
         let c = resume::RunCheckpoint {
             scene: scene.clone(),
-            scene_file: file.to_path_buf(),
+            // absolute: `tsph resume DIR` may run from another folder, and
+            // a points scene reads its CSV relative to the scene file
+            scene_file: std::fs::canonicalize(file).unwrap_or_else(|_| file.to_path_buf()),
             rows: self.rows,
             frames: self.collection.entries().to_vec(),
             solver: solver.checkpoint(),
