@@ -880,25 +880,19 @@ fn names_and_conflicts_are_checked_with_their_fields() {
     assert!(!out.exists());
 }
 
-/// A run killed (SIGKILL: no handler, no last write) at 20 moments from
-/// its first frames to its last resumes (`run --resume`, or `tsph resume
-/// DIR`, which reads the scene from the checkpoint) from its last
+/// A run killed (SIGKILL: no handler, no last write) at `moments` moments
+/// from its first frames to its last resumes (`run --resume`, or `tsph
+/// resume DIR`, which reads the scene from the checkpoint) from its last
 /// checkpoint, or starts again with `--force` when it died before the
 /// first one, and always ends with the histories, frames and collection of
 /// the run that went through, byte for byte; no partial file is left.
+/// Returns how many were resumed.
 #[cfg(unix)]
-#[test]
-fn a_run_killed_at_any_moment_resumes_to_the_same_bytes() {
+fn killed_runs_resume(name: &str, set: &str, moments: usize, frames_apart: usize) -> usize {
     let dir = tempfile::tempdir().expect("tempdir");
-    let sc = scene("bar-1d.json");
+    let sc = scene(name);
     let sc = sc.to_str().expect("utf8");
-    let base = [
-        "--set",
-        "geometry.lattice.real_counts=[400]",
-        "-q",
-        "--checkpoint-every",
-        "25",
-    ];
+    let base = ["--set", set, "-q", "--checkpoint-every", "25"];
     let whole = dir.path().join("whole");
     let w = whole.to_str().expect("utf8");
     let o = tsph()
@@ -924,8 +918,8 @@ fn a_run_killed_at_any_moment_resumes_to_the_same_bytes() {
         v
     };
     let reference = outputs(&whole);
-    let (mut resumed, mut restarted) = (0, 0);
-    for moment in 0..20 {
+    let mut resumed = 0;
+    for moment in 0..moments {
         let out = dir.path().join(format!("killed-{moment}"));
         let o_ = out.to_str().expect("utf8");
         let mut child = tsph()
@@ -933,11 +927,15 @@ fn a_run_killed_at_any_moment_resumes_to_the_same_bytes() {
             .args(base)
             .spawn()
             .expect("tsph starts");
-        // the run's frames are its clock: 101 in all, killed after 5 k
-        let frame = out.join(format!("frame_{:05}.vtu", 5 * moment));
+        // the run's frames are its clock
+        let frame = out.join(format!("frame_{:05}.vtu", frames_apart * moment));
         let t0 = std::time::Instant::now();
         while !frame.exists() && child.try_wait().expect("wait").is_none() {
-            assert!(t0.elapsed().as_secs() < 120, "no frame {}", 5 * moment);
+            assert!(
+                t0.elapsed().as_secs() < 120,
+                "no frame {}",
+                frames_apart * moment
+            );
             std::thread::sleep(std::time::Duration::from_millis(1));
         }
         let _ = child.kill();
@@ -946,7 +944,6 @@ fn a_run_killed_at_any_moment_resumes_to_the_same_bytes() {
             resumed += 1;
             "--resume"
         } else {
-            restarted += 1;
             "--force"
         };
         // every other resume by `tsph resume DIR`, which reads the scene
@@ -962,13 +959,20 @@ fn a_run_killed_at_any_moment_resumes_to_the_same_bytes() {
         };
         assert!(
             o.status.success(),
-            "moment {moment}, {again}: {}",
+            "{name}, moment {moment}, {again}: {}",
             stderr(&o)
         );
         let got = outputs(&out);
-        assert_eq!(got.len(), reference.len(), "moment {moment}, {again}");
+        assert_eq!(
+            got.len(),
+            reference.len(),
+            "{name}, moment {moment}, {again}"
+        );
         for ((n, a), (m, b)) in reference.iter().zip(&got) {
-            assert!(n == m && a == b, "moment {moment}, {again}: {n} differs");
+            assert!(
+                n == m && a == b,
+                "{name}, moment {moment}, {again}: {n} differs"
+            );
         }
         let names: Vec<String> = std::fs::read_dir(&out)
             .expect("dir")
@@ -976,9 +980,20 @@ fn a_run_killed_at_any_moment_resumes_to_the_same_bytes() {
             .collect();
         assert!(!names.iter().any(|n| n.ends_with(".tmp")), "{names:?}");
     }
-    eprintln!("killed 20 times: {resumed} resumed, {restarted} started again");
+    eprintln!("{name}: killed {moments} times, {resumed} resumed");
+    resumed
+}
+
+/// The long bar (400 particles, 101 frames) killed at 20 moments and the
+/// shear band (12 ms, 61 frames) at 10.
+#[cfg(unix)]
+#[test]
+fn a_run_killed_at_any_moment_resumes_to_the_same_bytes() {
+    let bar = killed_runs_resume("bar-1d.json", "geometry.lattice.real_counts=[400]", 20, 5);
+    assert!(bar >= 10, "the kills mostly came after a checkpoint: {bar}");
+    let band = killed_runs_resume("shear-band.json", "time.end=0.012", 10, 6);
     assert!(
-        resumed >= 10,
-        "the kills mostly came after a checkpoint: {resumed}"
+        band >= 5,
+        "the kills mostly came after a checkpoint: {band}"
     );
 }
