@@ -6,6 +6,20 @@
 use tsph_core::Solver;
 use tsph_core::tsph_kernels::Real;
 
+/// The shipped shear band (`scenes/shear-band.json`) with `overrides`
+/// (`PATH=VALUE`, as `tsph run --set`), run in memory to the scene's end.
+pub fn run_to_end(overrides: &[String]) -> anyhow::Result<Solver<f64, 2>> {
+    let path = crate::scene("shear-band.json");
+    let sc = tsph_io::load(&path, overrides)?;
+    let built = tsph_io::build::<f64, 2>(&sc, &path)?;
+    let end = built.end_time;
+    let mut solver = Solver::new(built.setup)?;
+    for _ in 0..solver.steps_to(end) {
+        solver.step()?;
+    }
+    Ok(solver)
+}
+
 /// The odd/even content of a 2D lattice displacement field.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Modes {

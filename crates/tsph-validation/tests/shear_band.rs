@@ -78,20 +78,12 @@ fn the_2d_viscoplastic_state_does_not_depend_on_the_number_of_threads() {
 /// The shipped shear band on a `counts` lattice with `extra` overrides, run
 /// to the scene's end (30 ms).
 fn run_to_end(counts: [usize; 2], extra: &[&str]) -> Solver<f64, 2> {
-    let path = scene("shear-band.json");
     let mut o = vec![format!(
         "geometry.lattice.real_counts=[{}, {}]",
         counts[0], counts[1]
     )];
     o.extend(extra.iter().map(|s| s.to_string()));
-    let sc = load(&path, &o).expect("scene");
-    let built = build::<f64, 2>(&sc, &path).expect("build");
-    let end = built.end_time;
-    let mut solver = Solver::new(built.setup).expect("solver");
-    for _ in 0..solver.steps_to(end) {
-        solver.step().expect("stays stable");
-    }
-    solver
+    shear_band::run_to_end(&o).expect("runs and stays stable")
 }
 
 /// The shear band with the paper's softening, to the scene's end (30 ms), at

@@ -7,6 +7,7 @@
 
 use tsph_validation::cantilever::{Level, StudyRow, study};
 use tsph_validation::scene;
+use tsph_validation::shear_band::run_to_end;
 
 fn cantilever(levels: &[usize], overrides: &[&str]) -> Vec<StudyRow> {
     let levels: Vec<Level> = levels.iter().map(|&r| Level::uniform(r)).collect();
@@ -78,16 +79,8 @@ fn the_cantilever_study_catches_a_modulus_5_percent_off() {
 #[test]
 #[ignore = "release-mode study: .ci/run runs it in its own step"]
 fn the_shear_band_at_61_by_121_closes_its_energy_and_sharpens() {
-    use tsph_core::Solver;
-    let path = scene("shear-band.json");
-    let o = vec!["geometry.lattice.real_counts=[61, 121]".to_string()];
-    let sc = tsph_io::load(&path, &o).expect("scene");
-    let built = tsph_io::build::<f64, 2>(&sc, &path).expect("build");
-    let end = built.end_time;
-    let mut solver = Solver::new(built.setup).expect("solver");
-    for _ in 0..solver.steps_to(end) {
-        solver.step().expect("stays stable");
-    }
+    let o = ["geometry.lattice.real_counts=[61, 121]".to_string()];
+    let solver = run_to_end(&o).expect("runs and stays stable");
     let e = solver.energy();
     let residual = e.residual() / e.external_work;
     let l = tsph_io::run::localisation(&solver).expect("yielded");
@@ -120,24 +113,16 @@ fn the_shear_band_at_61_by_121_closes_its_energy_and_sharpens() {
 #[test]
 #[ignore = "release-mode study: .ci/run runs it in its own step"]
 fn the_shear_band_corner_is_singular_at_every_yield_floor() {
-    use tsph_core::Solver;
     use tsph_validation::shear_band::band_without_corner;
     let corner = [0.5, 0.0];
     let max_strain = |counts: &str, floor: &str| {
-        let path = scene("shear-band.json");
         let o = [
             format!("geometry.lattice.real_counts={counts}"),
             format!("material.viscoplastic.yield_floor_ratio={floor}"),
             "discretisation.hourglass=0.1".to_string(),
             "discretisation.displacement_update=midpoint".to_string(),
         ];
-        let sc = tsph_io::load(&path, &o).expect("scene");
-        let built = tsph_io::build::<f64, 2>(&sc, &path).expect("build");
-        let end = built.end_time;
-        let mut s = Solver::new(built.setup).expect("solver");
-        for _ in 0..s.steps_to(end) {
-            s.step().expect("stays stable");
-        }
+        let s = run_to_end(&o).expect("runs and stays stable");
         (
             band_without_corner(&s, corner, 0.0).0,
             band_without_corner(&s, corner, 0.1).0,
