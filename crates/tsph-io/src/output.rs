@@ -10,8 +10,18 @@ use tsph_core::tsph_materials::{VOIGT_NAMES, voigt_index, von_mises};
 use tsph_core::{Solver, State};
 use vtkio::model::*;
 
-/// Writes `bytes` to `path` atomically (temporary file + rename).
+/// Writes `bytes` to `path` atomically (temporary file + rename), forced
+/// to the disk before the rename so that a power loss cannot leave an
+/// empty file under the name.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    replace(path, bytes, true)
+}
+
+/// Writes `bytes` to `path` by temporary file and rename, with or without
+/// forcing the data to the disk first. Without, the rename still protects
+/// against a killed process (the old or the new file, never a cut one);
+/// only a power loss can lose the new text.
+fn replace(path: &Path, bytes: &[u8], sync: bool) -> std::io::Result<()> {
     let tmp = path.with_extension(format!(
         "{}.tmp",
         path.extension().and_then(|e| e.to_str()).unwrap_or("")
@@ -19,7 +29,9 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
-        f.sync_data()?;
+        if sync {
+            f.sync_data()?;
+        }
     }
     std::fs::rename(&tmp, path)
 }
@@ -176,16 +188,75 @@ impl Collection {
     /// The XML text. Written by hand: vtkio has no PVD support, and the
     /// format is four fixed lines around one element per frame.
     pub fn xml(&self) -> String {
-        let mut s = String::from(
-            "<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\" byte_order=\"LittleEndian\">\n  <Collection>\n",
-        );
+        let mut s = String::from(PVD_HEAD);
         for (t, f) in &self.entries {
-            s.push_str(&format!(
-                "    <DataSet timestep=\"{t:e}\" group=\"\" part=\"0\" file=\"{f}\"/>\n"
-            ));
+            s.push_str(&pvd_entry(*t, f));
         }
-        s.push_str("  </Collection>\n</VTKFile>\n");
+        s.push_str(PVD_TAIL);
         s
+    }
+}
+
+const PVD_HEAD: &str = "<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\" byte_order=\"LittleEndian\">\n  <Collection>\n";
+const PVD_TAIL: &str = "  </Collection>\n</VTKFile>\n";
+
+fn pvd_entry(t: f64, file: &str) -> String {
+    format!("    <DataSet timestep=\"{t:e}\" group=\"\" part=\"0\" file=\"{file}\"/>\n")
+}
+
+/// A `.pvd` collection kept on disk while frames are added to it, at a cost
+/// per frame that does not grow with the number of frames: the file is
+/// written whole (atomically) once, and each frame then overwrites only
+/// the closing lines with its element and the closing lines again, in one
+/// positioned write. The text on disk is always [`Collection::xml`] of the
+/// frames added so far.
+///
+/// A positioned write of a few hundred bytes is done by the kernel as a
+/// whole before a signal (even SIGKILL) ends the process, so a killed run
+/// leaves the old or the new collection, never a cut one. A power loss in
+/// the middle of a write can cut it; a resumed run rewrites the collection
+/// whole from its checkpoint.
+#[derive(Debug)]
+pub struct CollectionFile {
+    file: std::fs::File,
+    collection: Collection,
+    /// Where the closing lines start.
+    tail_at: u64,
+}
+
+impl CollectionFile {
+    /// Writes `collection` to `path` atomically and keeps it open for
+    /// appending.
+    pub fn create(path: &Path, collection: Collection) -> std::io::Result<Self> {
+        let text = collection.xml();
+        write_atomic(path, text.as_bytes())?;
+        let file = std::fs::OpenOptions::new().write(true).open(path)?;
+        Ok(Self {
+            file,
+            collection,
+            tail_at: (text.len() - PVD_TAIL.len()) as u64,
+        })
+    }
+
+    /// Adds a frame (time in s, file name relative to the collection).
+    pub fn push(&mut self, time: f64, name: String) -> std::io::Result<()> {
+        use std::os::unix::fs::FileExt;
+        let entry = pvd_entry(time, &name);
+        let bytes = format!("{entry}{PVD_TAIL}");
+        self.file.write_all_at(bytes.as_bytes(), self.tail_at)?;
+        self.tail_at += entry.len() as u64;
+        self.collection.push(time, name);
+        Ok(())
+    }
+
+    /// Forces the collection to the disk.
+    pub fn sync(&self) -> std::io::Result<()> {
+        self.file.sync_data()
+    }
+
+    /// The frames listed.
+    pub fn collection(&self) -> &Collection {
+        &self.collection
     }
 }
 
@@ -252,11 +323,14 @@ pub fn read_manifest(dir: &Path) -> Option<Manifest> {
     Some(Manifest { files, frames })
 }
 
-/// Writes `dir`'s manifest (atomically).
+/// Writes `dir`'s manifest by temporary file and rename, not forced to the
+/// disk: it is rewritten at every frame, and a manifest lost to a power
+/// loss only makes `--force` refuse the folder (what the manifest does not
+/// name is never removed).
 pub fn write_manifest(dir: &Path, m: &Manifest) -> std::io::Result<()> {
     let v = serde_json::json!({ "written_by": "tsph", "files": m.files, "frames": m.frames });
     let text = serde_json::to_string_pretty(&v).map_err(std::io::Error::other)?;
-    write_atomic(&dir.join(MANIFEST), text.as_bytes())
+    replace(&dir.join(MANIFEST), text.as_bytes(), false)
 }
 
 /// True when `name` is accounted for by `manifest`: listed, one of its
@@ -298,4 +372,39 @@ pub fn existing_outputs(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
     }
     v.sort();
     Ok(v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_collection_on_disk_is_always_the_whole_xml() {
+        let dir = std::env::temp_dir().join(format!("tsph-pvd-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("c.pvd");
+        let mut start = Collection::default();
+        start.push(0.0, frame_name(0));
+        let mut file = CollectionFile::create(&path, start).unwrap();
+        assert_eq!(
+            std::fs::read_to_string(&path).unwrap(),
+            file.collection().xml()
+        );
+        for k in 1..50 {
+            file.push(k as f64 * 2.5e-4, frame_name(k)).unwrap();
+            assert_eq!(
+                std::fs::read_to_string(&path).unwrap(),
+                file.collection().xml(),
+                "after frame {k}"
+            );
+        }
+        assert_eq!(file.collection().len(), 50);
+        // an empty collection is a valid one too
+        let empty = CollectionFile::create(&path, Collection::default()).unwrap();
+        assert_eq!(
+            std::fs::read_to_string(&path).unwrap(),
+            empty.collection().xml()
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

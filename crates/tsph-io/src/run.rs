@@ -602,11 +602,12 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
         }
     }
     w.flush()?;
+    w.pvd.sync().map_err(out_err(&w.pvd_path))?;
     let ending = Ending {
         failure,
         interrupted,
         stopped_at_rest,
-        frames: w.collection.len(),
+        frames: w.pvd.collection().len(),
         wall: started.elapsed().as_secs_f64(),
     };
     conclude(&solver, scene, file, out, ending)
@@ -694,7 +695,7 @@ struct Outputs<'a> {
     /// Every file this run writes in `out` (its manifest).
     written: Manifest,
     pvd_path: PathBuf,
-    collection: Collection,
+    pvd: CollectionFile,
     probe_path: PathBuf,
     energy_path: PathBuf,
     probe_csv: BufWriter<std::fs::File>,
@@ -747,12 +748,15 @@ impl<'a> Outputs<'a> {
             frames: 0,
         };
         write_manifest(out, &written).map_err(out_err(&out.join(MANIFEST)))?;
+        let pvd_path = out.join(pvd);
+        let pvd =
+            CollectionFile::create(&pvd_path, Collection::default()).map_err(out_err(&pvd_path))?;
         Ok(Self {
             out,
             scene,
             written,
-            pvd_path: out.join(pvd),
-            collection: Collection::default(),
+            pvd_path,
+            pvd,
             probe_path,
             energy_path,
             probe_csv,
@@ -839,13 +843,13 @@ impl<'a> Outputs<'a> {
             collection.push(t, f);
         }
         let pvd_path = out.join(pvd);
-        write_atomic(&pvd_path, collection.xml().as_bytes()).map_err(out_err(&pvd_path))?;
+        let pvd = CollectionFile::create(&pvd_path, collection).map_err(out_err(&pvd_path))?;
         Ok(Self {
             out,
             scene,
             written,
             pvd_path,
-            collection,
+            pvd,
             probe_path,
             energy_path,
             probe_csv,
@@ -869,13 +873,15 @@ impl<'a> Outputs<'a> {
             self.written.files.push(resume::CHECKPOINT.to_string());
             write_manifest(self.out, &self.written).map_err(out_err(&self.out.join(MANIFEST)))?;
         }
+        // the checkpoint names the frames listed: they reach the disk first
+        self.pvd.sync().map_err(out_err(&self.pvd_path))?;
         let c = resume::RunCheckpoint {
             scene: scene.clone(),
             // absolute: `tsph resume DIR` may run from another folder, and
             // a points scene reads its CSV relative to the scene file
             scene_file: std::fs::canonicalize(file).unwrap_or_else(|_| file.to_path_buf()),
             rows: self.rows,
-            frames: self.collection.entries().to_vec(),
+            frames: self.pvd.collection().entries().to_vec(),
             solver: solver.checkpoint(),
         };
         resume::write(self.out, &c)
@@ -910,7 +916,7 @@ impl<'a> Outputs<'a> {
 
     /// A frame, written atomically, and the collection listing it.
     fn frame<T: Real, const D: usize>(&mut self, solver: &Solver<T, D>) -> Result<(), RunError> {
-        let name = frame_name(self.collection.len());
+        let name = frame_name(self.pvd.collection().len());
         let path = self.out.join(&name);
         // listed before it is written, so that a kill leaves no unlisted file
         self.written.frames += 1;
@@ -920,9 +926,9 @@ impl<'a> Outputs<'a> {
             message: e.to_string(),
         })?;
         write_atomic(&path, &bytes).map_err(out_err(&path))?;
-        self.collection.push(solver.time(), name);
         self.framed = Some(solver.steps());
-        write_atomic(&self.pvd_path, self.collection.xml().as_bytes())
+        self.pvd
+            .push(solver.time(), name)
             .map_err(out_err(&self.pvd_path))
     }
 
