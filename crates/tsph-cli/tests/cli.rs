@@ -293,6 +293,97 @@ fn help_explains_every_option() {
     }
 }
 
+/// The frames of a lattice scene carry the lattice's cells (VTK lines,
+/// quadrilaterals, hexahedra: types 3, 9, 12), so that ParaView's Contour,
+/// Surface and Plot Over Line work on them as they are; run by
+/// `tests/python/contour.py` with Python's `vtk`. With vertex cells, as
+/// before, the contour of the 2D column was empty and none of the line's
+/// 201 samples was inside a cell.
+#[test]
+fn lattice_frames_can_be_contoured_and_probed_along_a_line() {
+    let Some(python) = python_with_vtk() else {
+        return;
+    };
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cases = [
+        ("bar-1d.json", "time.end=0.004", "stress_xx", 3, [50, 1, 1]),
+        (
+            "confined-column-2d.json",
+            "time.end=0.004",
+            "stress_yy",
+            9,
+            [5, 100, 1],
+        ),
+        (
+            "confined-column-3d.json",
+            "time.end=0.002",
+            "stress_zz",
+            12,
+            [5, 100, 5],
+        ),
+    ];
+    for (file, end, array, kind, counts) in cases {
+        let out = dir.path().join(file);
+        let sc = scene(file);
+        assert!(
+            run(&[
+                "run",
+                sc.to_str().expect("utf8"),
+                "--out",
+                out.to_str().expect("utf8"),
+                "-q",
+                "--set",
+                end
+            ])
+            .status
+            .success()
+        );
+        let o = Command::new(&python)
+            .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/contour.py"))
+            .arg(&out)
+            .arg(array)
+            .output()
+            .expect("python starts");
+        assert!(o.status.success(), "{}", stderr(&o));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
+        let cells: usize = counts.iter().map(|c| c.max(&2) - 1).product();
+        assert_eq!(v["points"], counts.iter().product::<usize>(), "{file}");
+        assert_eq!(v["cells"], cells, "{file}");
+        assert_eq!(v["cell_types"], serde_json::json!([kind]), "{file}");
+        assert!(v["contour_cells"].as_u64() > Some(0), "{file}: {v}");
+        assert_eq!(v["line_valid"], v["line_samples"], "{file}: {v}");
+        let (lo, hi) = (
+            v["range"][0].as_f64().expect("lo"),
+            v["range"][1].as_f64().expect("hi"),
+        );
+        assert!(hi > lo, "{file}: the field varies");
+        // interpolation within a cell stays within its nodes' values
+        let margin = 1e-9 * (hi - lo);
+        for x in v["line_values"].as_array().expect("samples") {
+            let x = x.as_f64().expect("f64");
+            assert!(x >= lo - margin && x <= hi + margin, "{file}: {x}");
+        }
+    }
+}
+
+/// The Python of `TSPH_PYTHON` (with `vtk`), or `None` with a loud note
+/// outside CI (in CI its absence fails the test).
+fn python_with_vtk() -> Option<String> {
+    match std::env::var("TSPH_PYTHON") {
+        Ok(p) => Some(p),
+        Err(_) => {
+            assert!(
+                std::env::var("CI").is_err(),
+                "CI must set TSPH_PYTHON to a Python with vtk (see .ci/run)"
+            );
+            eprintln!(
+                "NOT RUN: set TSPH_PYTHON to a Python with `vtk` (scripts/test does) to read the output with VTK"
+            );
+            None
+        }
+    }
+}
+
 /// Reads an output folder with `tests/python/read_output.py` (the `.pvd`
 /// parsed as XML, the last frame by `vtkXMLUnstructuredGridReader`).
 fn read_with_vtk(python: &str, out: &Path) -> serde_json::Value {
@@ -322,18 +413,8 @@ fn values(v: &serde_json::Value, name: &str) -> Vec<f64> {
 /// test says loudly that it did not run.
 #[test]
 fn vtk_reader_sees_the_solver_state() {
-    let python = match std::env::var("TSPH_PYTHON") {
-        Ok(p) => p,
-        Err(_) => {
-            assert!(
-                std::env::var("CI").is_err(),
-                "CI must set TSPH_PYTHON to a Python with vtk (see .ci/run)"
-            );
-            eprintln!(
-                "NOT RUN: set TSPH_PYTHON to a Python with `vtk` (scripts/test does) to read the output with VTK"
-            );
-            return;
-        }
+    let Some(python) = python_with_vtk() else {
+        return;
     };
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path().join("o");
@@ -368,7 +449,7 @@ fn vtk_reader_sees_the_solver_state() {
     let st = solver.state();
     let n = st.velocity.len();
     assert_eq!(v["points"], n);
-    assert_eq!(v["cells"], n);
+    assert_eq!(v["cells"], n - 1, "the lattice's lines");
     let times = v["times"].as_array().expect("times");
     assert_eq!(times.len(), 11, "t = 0 and 10 intervals");
     assert_eq!(times[0].as_f64(), Some(0.0));

@@ -5,7 +5,7 @@
 
 use std::path::Path;
 use tsph_core::Solver;
-use tsph_io::output::{frame_model, vtu_bytes, write_atomic};
+use tsph_io::output::{FrameCells, frame_model, vtu_bytes, write_atomic};
 
 const SCENE: &str = r#"{
   "name": "block",
@@ -33,7 +33,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     write_atomic(
         Path::new(&out),
-        &vtu_bytes(frame_model(&solver, &scene.name))?,
+        &vtu_bytes(frame_model(&solver, &scene.name, FrameCells::of(&scene)))?,
     )?;
     println!(
         "t = {:.4e} s, energy {:?}; wrote {out}",

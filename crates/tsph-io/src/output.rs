@@ -53,13 +53,95 @@ fn pad3<T: Real>(v: &[T]) -> [f64; 3] {
     a
 }
 
+/// The cells of a frame: what ParaView's filters see between the points.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FrameCells<'a> {
+    /// One vertex cell per real particle (point sets: there is no mesh).
+    Vertices,
+    /// The cells of the lattice whose nodes the real particles are, given
+    /// by its node counts per axis (x fastest, the order of
+    /// `Particles::lattice`): lines in 1D, quadrilaterals in 2D, hexahedra
+    /// in 3D, so that Contour, Surface and Plot Over Line work on the
+    /// point fields without a Delaunay filter.
+    Lattice(&'a [usize]),
+}
+
+impl<'a> FrameCells<'a> {
+    /// The cells of `scene`'s frames: its lattice's, or vertices for a
+    /// point set.
+    pub fn of(scene: &'a crate::Scene) -> Self {
+        match &scene.geometry {
+            crate::scene::Geometry::Lattice(l) => FrameCells::Lattice(&l.real_counts),
+            _ => FrameCells::Vertices,
+        }
+    }
+}
+
+/// The connectivity, offsets and types of `cells` over `n` points; vertex
+/// cells when the lattice counts do not multiply to `n`.
+fn cell_list(cells: FrameCells, n: usize) -> (Vec<u64>, Vec<u64>, Vec<CellType>) {
+    let counts = match cells {
+        FrameCells::Lattice(c) if !c.is_empty() && c.iter().product::<usize>() == n => c,
+        _ => {
+            return (
+                (0..n as u64).collect(),
+                (1..=n as u64).collect(),
+                vec![CellType::Vertex; n],
+            );
+        }
+    };
+    let nx = counts[0];
+    let ny = counts.get(1).copied().unwrap_or(1);
+    let node = |i: usize, j: usize, k: usize| (i + nx * (j + ny * k)) as u64;
+    let (kind, corners): (CellType, &[[usize; 3]]) = match counts.len() {
+        1 => (CellType::Line, &[[0, 0, 0], [1, 0, 0]]),
+        2 => (
+            CellType::Quad,
+            &[[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]],
+        ),
+        _ => (
+            CellType::Hexahedron,
+            &[
+                [0, 0, 0],
+                [1, 0, 0],
+                [1, 1, 0],
+                [0, 1, 0],
+                [0, 0, 1],
+                [1, 0, 1],
+                [1, 1, 1],
+                [0, 1, 1],
+            ],
+        ),
+    };
+    let cells_along = |d: usize| counts.get(d).map_or(1, |c| c.saturating_sub(1));
+    let (cx, cy, cz) = (cells_along(0), cells_along(1), cells_along(2));
+    let m = cx * cy * cz;
+    let mut connectivity = Vec::with_capacity(m * corners.len());
+    let mut offsets = Vec::with_capacity(m);
+    for k in 0..cz {
+        for j in 0..cy {
+            for i in 0..cx {
+                for c in corners {
+                    connectivity.push(node(i + c[0], j + c[1], k + c[2]));
+                }
+                offsets.push(connectivity.len() as u64);
+            }
+        }
+    }
+    (connectivity, offsets, vec![kind; m])
+}
+
 /// Builds the VTK model of the real particles at the solver's current time:
 /// points at the *reference* positions (use Warp By Vector on
-/// `displacement` for the deformed configuration), one vertex cell per
-/// particle, and the point fields `velocity`, `displacement` (3-vectors),
-/// `stress` (3 × 3 tensor), `stress_<ij>` for the meaningful components,
+/// `displacement` for the deformed configuration), the cells `cells`, and
+/// the point fields `velocity`, `displacement` (3-vectors), `stress`
+/// (3 × 3 tensor), `stress_<ij>` for the meaningful components,
 /// `von_mises_stress`, `eq_vp_strain` and `volume`.
-pub fn frame_model<T: Real, const D: usize>(solver: &Solver<T, D>, title: &str) -> Vtk {
+pub fn frame_model<T: Real, const D: usize>(
+    solver: &Solver<T, D>,
+    title: &str,
+    cells: FrameCells,
+) -> Vtk {
     let p = solver.particles();
     let st: &State<T, D> = solver.state();
     let n = p.real.len();
@@ -132,6 +214,7 @@ pub fn frame_model<T: Real, const D: usize>(solver: &Solver<T, D>, title: &str) 
             data: v.into(),
         }));
     }
+    let (connectivity, offsets, types) = cell_list(cells, n);
     Vtk {
         version: Version::new_xml(1, 0),
         title: title.to_string(),
@@ -141,10 +224,10 @@ pub fn frame_model<T: Real, const D: usize>(solver: &Solver<T, D>, title: &str) 
             points: points.into(),
             cells: Cells {
                 cell_verts: VertexNumbers::XML {
-                    connectivity: (0..n as u64).collect(),
-                    offsets: (1..=n as u64).collect(),
+                    connectivity,
+                    offsets,
                 },
-                types: vec![CellType::Vertex; n],
+                types,
             },
             data: Attributes {
                 point: attrs,
@@ -377,6 +460,33 @@ pub fn existing_outputs(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_lattice_gets_its_cells_and_a_point_set_its_vertices() {
+        let (c, o, t) = cell_list(FrameCells::Vertices, 3);
+        assert_eq!(
+            (c, o, t),
+            (vec![0, 1, 2], vec![1, 2, 3], vec![CellType::Vertex; 3])
+        );
+        // counts that do not match the points fall back to vertices
+        let (_, _, t) = cell_list(FrameCells::Lattice(&[2, 2]), 5);
+        assert_eq!(t, vec![CellType::Vertex; 5]);
+        let (c, o, t) = cell_list(FrameCells::Lattice(&[3]), 3);
+        assert_eq!(
+            (c, o, t),
+            (vec![0, 1, 1, 2], vec![2, 4], vec![CellType::Line; 2])
+        );
+        // 3 × 2 nodes, x fastest: two quadrilaterals, counter-clockwise
+        let (c, o, t) = cell_list(FrameCells::Lattice(&[3, 2]), 6);
+        assert_eq!(c, vec![0, 1, 4, 3, 1, 2, 5, 4]);
+        assert_eq!((o, t), (vec![4, 8], vec![CellType::Quad; 2]));
+        // one hexahedron: the bottom face, then the top face above it
+        let (c, o, t) = cell_list(FrameCells::Lattice(&[2, 2, 2]), 8);
+        assert_eq!(c, vec![0, 1, 3, 2, 4, 5, 7, 6]);
+        assert_eq!((o, t), (vec![8], vec![CellType::Hexahedron]));
+        let (_, o, _) = cell_list(FrameCells::Lattice(&[4, 3, 5]), 60);
+        assert_eq!(o.len(), 3 * 2 * 4);
+    }
 
     #[test]
     fn the_collection_on_disk_is_always_the_whole_xml() {

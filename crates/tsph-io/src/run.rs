@@ -692,6 +692,8 @@ fn conclude<T: Real, const D: usize>(
 struct Outputs<'a> {
     out: &'a Path,
     scene: &'a str,
+    /// The cells the frames carry (the lattice's, or vertices).
+    cells: FrameCells<'a>,
     /// Every file this run writes in `out` (its manifest).
     written: Manifest,
     pvd_path: PathBuf,
@@ -712,7 +714,7 @@ impl<'a> Outputs<'a> {
     /// Creates the CSV files with their headers.
     fn create<T: Real, const D: usize>(
         out: &'a Path,
-        scene: &'a str,
+        scene: &'a Scene,
         probes: &Probes<T, D>,
     ) -> Result<Self, RunError> {
         let probe_path = out.join("probes.csv");
@@ -737,7 +739,7 @@ impl<'a> Outputs<'a> {
         // the headers reach the files before the first step
         probe_csv.flush().map_err(out_err(&probe_path))?;
         energy_csv.flush().map_err(out_err(&energy_path))?;
-        let pvd = format!("{}.pvd", sanitize(scene));
+        let pvd = format!("{}.pvd", sanitize(&scene.name));
         let written = Manifest {
             files: vec![
                 "probes.csv".to_string(),
@@ -753,7 +755,8 @@ impl<'a> Outputs<'a> {
             CollectionFile::create(&pvd_path, Collection::default()).map_err(out_err(&pvd_path))?;
         Ok(Self {
             out,
-            scene,
+            scene: &scene.name,
+            cells: FrameCells::of(scene),
             written,
             pvd_path,
             pvd,
@@ -786,9 +789,9 @@ impl<'a> Outputs<'a> {
                 path: at,
                 message: e.to_string(),
             })?;
-            Self::reopen(out, &scene.name, c.rows, c.frames)
+            Self::reopen(out, scene, c.rows, c.frames)
         } else {
-            let mut w = Self::create(out, &scene.name, probes)?;
+            let mut w = Self::create(out, scene, probes)?;
             w.record(solver, probes)?;
             w.frame(solver)?;
             Ok(w)
@@ -800,7 +803,7 @@ impl<'a> Outputs<'a> {
     /// opened for appending, the collection listing `frames` again.
     fn reopen(
         out: &'a Path,
-        scene: &'a str,
+        scene: &'a Scene,
         rows: u64,
         frames: Vec<(f64, String)>,
     ) -> Result<Self, RunError> {
@@ -821,7 +824,7 @@ impl<'a> Outputs<'a> {
             Ok(BufWriter::new(f))
         };
         let (probe_csv, energy_csv) = (append(&probe_path)?, append(&energy_path)?);
-        let pvd = format!("{}.pvd", sanitize(scene));
+        let pvd = format!("{}.pvd", sanitize(&scene.name));
         let mut written = read_manifest(out).unwrap_or_default();
         for f in [
             "probes.csv",
@@ -846,7 +849,8 @@ impl<'a> Outputs<'a> {
         let pvd = CollectionFile::create(&pvd_path, collection).map_err(out_err(&pvd_path))?;
         Ok(Self {
             out,
-            scene,
+            scene: &scene.name,
+            cells: FrameCells::of(scene),
             written,
             pvd_path,
             pvd,
@@ -921,9 +925,11 @@ impl<'a> Outputs<'a> {
         // listed before it is written, so that a kill leaves no unlisted file
         self.written.frames += 1;
         write_manifest(self.out, &self.written).map_err(out_err(&self.out.join(MANIFEST)))?;
-        let bytes = vtu_bytes(frame_model(solver, self.scene)).map_err(|e| RunError::Output {
-            path: path.clone(),
-            message: e.to_string(),
+        let bytes = vtu_bytes(frame_model(solver, self.scene, self.cells)).map_err(|e| {
+            RunError::Output {
+                path: path.clone(),
+                message: e.to_string(),
+            }
         })?;
         write_atomic(&path, &bytes).map_err(out_err(&path))?;
         self.framed = Some(solver.steps());
