@@ -423,16 +423,74 @@ pub fn parse(text: &str, path: &Path, overrides: &[String]) -> Result<Scene, Sce
         field,
         message,
     };
-    let mut value: serde_json::Value = serde_json::from_str(text)
-        .map_err(|e| perr(String::new(), format!("invalid JSON: {e}")))?;
+    let mut value = parse_json(text).map_err(|(field, message)| perr(field, message))?;
     for o in overrides {
         apply_override(&mut value, o)?;
     }
     let scene: Scene = serde_path_to_error::deserialize(&value).map_err(|e| {
-        let field = e.path().to_string();
+        let field = dotted(e.path());
         perr(field, e.into_inner().to_string())
     })?;
     Ok(scene)
+}
+
+/// Parses JSON text; an error gives the dotted path of the field being
+/// read where the text went wrong (as far as it was read), and a message
+/// with the line and column that says what JSON allows where the usual
+/// mistakes are made (`NaN` and `Infinity` are not JSON, a number must fit
+/// a double).
+fn parse_json(text: &str) -> Result<serde_json::Value, (String, String)> {
+    let mut de = serde_json::Deserializer::from_str(text);
+    let value: serde_json::Value =
+        serde_path_to_error::deserialize(&mut de).map_err(|e| {
+            let field = dotted(e.path());
+            let inner = e.into_inner();
+            (field, json_message(text, &inner))
+        })?;
+    de.end()
+        .map_err(|e| (String::new(), json_message(text, &e)))?;
+    Ok(value)
+}
+
+/// A field path as `--set` takes it: keys and array indices joined by
+/// dots (`geometry.lattice.real_counts.1`); a segment serde could not name
+/// (a key not yet read) is left out.
+fn dotted(path: &serde_path_to_error::Path) -> String {
+    use serde_path_to_error::Segment;
+    let parts: Vec<String> = path
+        .iter()
+        .filter_map(|s| match s {
+            Segment::Seq { index } => Some(index.to_string()),
+            Segment::Map { key } => Some(key.clone()),
+            Segment::Enum { variant } => Some(variant.clone()),
+            Segment::Unknown => None,
+        })
+        .collect();
+    parts.join(".")
+}
+
+/// What a JSON syntax error means, with its line and column.
+fn json_message(text: &str, e: &serde_json::Error) -> String {
+    let at = format!("line {} column {}", e.line(), e.column());
+    let rest = text
+        .lines()
+        .nth(e.line().saturating_sub(1))
+        .and_then(|l| l.get(e.column().saturating_sub(1)..))
+        .unwrap_or("")
+        .trim_start();
+    let word = |w: &str| rest.starts_with(w) || rest.starts_with(&format!("-{w}"));
+    let inner = e.to_string();
+    if word("NaN") || word("Infinity") || word("inf") {
+        format!(
+            "invalid JSON at {at}: `NaN` and `Infinity` are not JSON numbers; every number must be finite"
+        )
+    } else if inner.starts_with("number out of range") {
+        format!(
+            "invalid JSON at {at}: a number out of the range of a double (|x| ≤ 1.8e308)"
+        )
+    } else {
+        format!("invalid JSON: {inner}")
+    }
 }
 
 /// Applies one override `a.b.c=value` to a JSON document: `value` is parsed as
