@@ -178,6 +178,18 @@ pub fn build<T: Real, const D: usize>(
         .enumerate()
         .map(|(gi, b)| boundary::<D>(&ctx, gi, b))
         .collect::<Result<Vec<_>, _>>()?;
+    // a group's name is how the solver's messages point back to it
+    for (gi, b) in scene.boundaries.iter().enumerate() {
+        if let Some(first) = scene.boundaries[..gi].iter().position(|o| o.name == b.name) {
+            return Err(ctx.err(
+                format!("boundaries.{gi}.name"),
+                format!(
+                    "`{}` already names boundaries.{first}: group names must be unique",
+                    b.name
+                ),
+            ));
+        }
+    }
     let loads = scene
         .loads
         .iter()
@@ -328,7 +340,10 @@ fn stress_state<const D: usize>(
             };
             return Err(ctx.err(
                 "stress_state",
-                format!("{s:?} is not a {D}D stress state (allowed: {allowed})"),
+                format!(
+                    "{} is not a {D}D stress state (allowed: {allowed})",
+                    serde_json::to_value(s).map_or_else(|_| format!("{s:?}"), |v| v.to_string())
+                ),
             ));
         }
         (None, _) => unreachable!("D is 1, 2 or 3"),
@@ -593,6 +608,16 @@ fn available_memory() -> Option<f64> {
     Some(kb * 1024.0)
 }
 
+/// Bytes as GB with three significant digits (`24.8`, `3.6e10`).
+fn gigabytes(bytes: f64) -> String {
+    let gb = bytes / 1e9;
+    if gb < 1e4 {
+        format!("{gb:.1}")
+    } else {
+        format!("{gb:.2e}")
+    }
+}
+
 /// Refuses a lattice whose estimated memory exceeds what the machine has
 /// available (or 2⁴⁸ bytes where that cannot be read), before anything is
 /// allocated.
@@ -606,7 +631,7 @@ fn check_memory(ctx: &Ctx, counts: &[usize]) -> Result<(), SceneError> {
             format!(
                 "{counts:?} is {} real particles, which need about {} GB; this machine has {:.1} GB available",
                 show(real),
-                show((need / 1e9 * 10.0).round() / 10.0),
+                gigabytes(need),
                 have / 1e9
             ),
         ));

@@ -9,7 +9,7 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use tsph_core::tsph_kernels::Real;
-use tsph_core::{EnergyAccount, Instability, Probes, SetupError, Solver};
+use tsph_core::{BoundaryError, EnergyAccount, Instability, PlanError, Probes, SetupError, Solver};
 
 /// What a run reports in `summary.json`.
 #[derive(Clone, Debug, Serialize, PartialEq)]
@@ -215,10 +215,12 @@ pub enum RunError {
     Scene(#[from] SceneError),
     /// The setup could not be built: the core's error, with the scene
     /// field it concerns.
-    #[error("{file}: {}", setup_message(source))]
+    #[error("{file}: {field}")]
     Setup {
         /// Scene file.
         file: PathBuf,
+        /// Where the error lies in the scene: `field `…``, or `fields …`.
+        field: String,
         /// The cause.
         #[source]
         source: SetupError,
@@ -467,18 +469,27 @@ pub fn prepare_solver<T: Real, const D: usize>(
     setup: tsph_core::Setup<T, D>,
     file: &Path,
 ) -> Result<Solver<T, D>, RunError> {
+    let groups: Vec<String> = setup.boundaries.iter().map(|g| g.name.clone()).collect();
     Solver::new(setup).map_err(|source| RunError::Setup {
         file: file.to_path_buf(),
+        field: setup_message(&source, &groups),
         source,
     })
 }
 
-/// Where a setup error lies in the scene, as the user reads it: the file
-/// and the scene field it concerns (the core's message follows as the
-/// error's source).
-fn setup_message(e: &SetupError) -> String {
+/// Where a setup error lies in the scene, as the user reads it: the scene
+/// field it concerns (the core's message follows as the error's source).
+/// A boundary error names its group, found among `groups` (the scene's
+/// boundary groups in order, their names unique).
+fn setup_message(e: &SetupError, groups: &[String]) -> String {
     match e {
         SetupError::Settings(s) => format!("field `discretisation.{}`", s.field),
+        SetupError::Boundary(PlanError::Boundary(b)) => {
+            format!("field `{}`", boundary_field(b, groups))
+        }
+        SetupError::Boundary(PlanError::Anchor { .. }) => {
+            "field `discretisation.free_face_image`".into()
+        }
         SetupError::Boundary(_) => "field `boundaries`".into(),
         SetupError::Load(_) => "field `loads`".into(),
         SetupError::Parameter { name, .. } if *name == "density" => {
@@ -489,6 +500,26 @@ fn setup_message(e: &SetupError) -> String {
         SetupError::StressState { .. } => "field `stress_state`".into(),
         SetupError::TimeStep(_) => "fields `material` and `discretisation`".into(),
         SetupError::InitialState(_) => "field `boundaries`".into(),
+    }
+}
+
+/// The scene field of a boundary error: the group's entry and, where the
+/// error says, the part of it that is wrong.
+fn boundary_field(e: &BoundaryError, groups: &[String]) -> String {
+    let at = |group: &str, part: &str| match groups.iter().position(|g| g == group) {
+        Some(k) => format!("boundaries.{k}{part}"),
+        None => "boundaries".to_string(),
+    };
+    match e {
+        BoundaryError::Empty { group } => at(group, ".select"),
+        BoundaryError::UnknownSide { group, .. } => at(group, ".select.side"),
+        BoundaryError::Index { group, .. } => at(group, ".select.indices"),
+        BoundaryError::BoxShape { group, .. } => at(group, ".select.box"),
+        BoundaryError::Component { group, .. }
+        | BoundaryError::NoNormal { group }
+        | BoundaryError::Function { group, .. } => at(group, ".conditions"),
+        BoundaryError::Conflict { second, .. } => at(second, ".conditions"),
+        BoundaryError::TractionConflict { .. } => "boundaries".to_string(),
     }
 }
 

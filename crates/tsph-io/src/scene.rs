@@ -424,6 +424,21 @@ pub fn parse(text: &str, path: &Path, overrides: &[String]) -> Result<Scene, Sce
         message,
     };
     let mut value = parse_json(text).map_err(|(field, message)| perr(field, message))?;
+    if !value.is_object() {
+        let kind = match value {
+            serde_json::Value::Array(_) => "an array",
+            serde_json::Value::String(_) => "a string",
+            serde_json::Value::Number(_) => "a number",
+            serde_json::Value::Bool(_) => "a boolean",
+            _ => "null",
+        };
+        return Err(perr(
+            String::new(),
+            format!(
+                "a scene is a JSON object ({{ \"name\": …, \"dimension\": …, … }}); this file holds {kind}"
+            ),
+        ));
+    }
     for o in overrides {
         apply_override(&mut value, o)?;
     }
@@ -441,12 +456,11 @@ pub fn parse(text: &str, path: &Path, overrides: &[String]) -> Result<Scene, Sce
 /// a double).
 fn parse_json(text: &str) -> Result<serde_json::Value, (String, String)> {
     let mut de = serde_json::Deserializer::from_str(text);
-    let value: serde_json::Value =
-        serde_path_to_error::deserialize(&mut de).map_err(|e| {
-            let field = dotted(e.path());
-            let inner = e.into_inner();
-            (field, json_message(text, &inner))
-        })?;
+    let value: serde_json::Value = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        let field = dotted(e.path());
+        let inner = e.into_inner();
+        (field, json_message(text, &inner))
+    })?;
     de.end()
         .map_err(|e| (String::new(), json_message(text, &e)))?;
     Ok(value)
@@ -485,9 +499,7 @@ fn json_message(text: &str, e: &serde_json::Error) -> String {
             "invalid JSON at {at}: `NaN` and `Infinity` are not JSON numbers; every number must be finite"
         )
     } else if inner.starts_with("number out of range") {
-        format!(
-            "invalid JSON at {at}: a number out of the range of a double (|x| ≤ 1.8e308)"
-        )
+        format!("invalid JSON at {at}: a number out of the range of a double (|x| ≤ 1.8e308)")
     } else {
         format!("invalid JSON: {inner}")
     }

@@ -216,7 +216,9 @@ pub enum BoundaryError {
     /// Two groups prescribe different values of the same velocity component
     /// of one particle.
     #[error(
-        "conflicting conditions: groups `{first}` and `{second}` prescribe different values of velocity component {component} at real particle {particle} ({position:?})"
+        "conflicting conditions: {} prescribe different values of velocity component {} at real particle {particle} ({position:?})",
+        if first == second { format!("two conditions of group `{first}`") } else { format!("groups `{first}` and `{second}`") },
+        ["x", "y", "z"].get(*component).copied().unwrap_or("?")
     )]
     Conflict {
         /// First group.
