@@ -223,7 +223,7 @@ pub enum RunError {
         field: String,
         /// The cause.
         #[source]
-        source: SetupError,
+        source: Box<SetupError>,
     },
     /// The probes could not be placed.
     #[error("{file}: field `probes`: {message}")]
@@ -473,7 +473,7 @@ pub fn prepare_solver<T: Real, const D: usize>(
     Solver::new(setup).map_err(|source| RunError::Setup {
         file: file.to_path_buf(),
         field: setup_message(&source, &groups),
-        source,
+        source: Box::new(source),
     })
 }
 
