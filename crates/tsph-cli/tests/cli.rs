@@ -623,7 +623,7 @@ fn inputs_that_would_hang_or_exhaust_the_machine_are_refused() {
                 "geometry.lattice.min=[-1e308]",
                 "geometry.lattice.max=[1e308]",
             ],
-            &["geometry.lattice", "finite"],
+            &["geometry.lattice.min", "±1e150 m"],
         ),
         (
             &["discretisation.energy_growth_limit=1e300"],

@@ -50,7 +50,7 @@ pub use settings::{
     BoundaryTreatment, DisplacementUpdate, FreeFaceImage, Settings, SettingsError, SourceUpdate,
     TimeStep, show,
 };
-pub use setup::{MAX_COURANT, Setup, SetupError};
+pub use setup::{MAX_COORDINATE, MAX_COURANT, Setup, SetupError};
 pub use solver::Solver;
 pub use state::State;
 pub use time_function::TimeFunction;

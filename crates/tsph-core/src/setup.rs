@@ -41,7 +41,7 @@ pub enum SetupError {
         dim: usize,
     },
     /// A parameter out of range.
-    #[error("{name} = {value}: {allowed}")]
+    #[error("{name} = {}: {allowed}", show(*value))]
     Parameter {
         /// Its name.
         name: &'static str,
@@ -106,6 +106,71 @@ pub(crate) fn check_time_step<T: Real>(
         )));
     }
     Ok(())
+}
+
+/// The largest coordinate magnitude a particle may have (m): distances
+/// are squared in the neighbour search and the kernel, and mirror images
+/// lie up to twice as far out, so coordinates beyond ±1e150 m would
+/// overflow to infinity.
+pub const MAX_COORDINATE: f64 = 1e150;
+
+/// Checks that every particle lies within ±[`MAX_COORDINATE`] m.
+pub(crate) fn check_coordinates<T: Real, const D: usize>(
+    particles: &Particles<T, D>,
+) -> Result<(), SetupError> {
+    let far = particles
+        .real
+        .positions
+        .iter()
+        .chain(&particles.virt.positions)
+        .flat_map(|x| x.iter())
+        .map(|c| c.to_f64().abs())
+        .fold(0.0, f64::max);
+    if !(far <= MAX_COORDINATE) {
+        return Err(SetupError::Parameter {
+            name: "coordinates",
+            value: far,
+            allowed: "every particle coordinate must lie within ±1e150 m (distances are squared)",
+        });
+    }
+    Ok(())
+}
+
+/// Checks that the smoothing length `h` and the support `κ h_d` along
+/// every axis are normal positive numbers: a subnormal ratio or factor
+/// passes the settings' `> 0` check but underflows to 0 once multiplied
+/// by the spacing.
+pub(crate) fn check_support<T: Real, const D: usize>(
+    settings: &Settings<T>,
+    h: T,
+    reach: &SVector<T, D>,
+) -> Result<(), SetupError> {
+    let normal = |x: f64| x.is_finite() && x >= f64::MIN_POSITIVE;
+    let (field, value) = if !normal(h.to_f64()) {
+        match settings.smoothing_length {
+            Some(l) => ("smoothing_length", l.to_f64()),
+            None => ("smoothing_ratio", settings.smoothing_ratio.to_f64()),
+        }
+    } else if !reach.iter().all(|r| normal(r.to_f64())) {
+        ("support_factor", settings.support_factor.to_f64())
+    } else {
+        return Ok(());
+    };
+    Err(SetupError::Settings(SettingsError {
+        field,
+        value: show(value),
+        allowed: format!(
+            "gives a smoothing length h = {} m and a support κh of {} m, which must be finite numbers ≥ {:e} (the smallest normal double)",
+            show(h.to_f64()),
+            show(
+                reach
+                    .iter()
+                    .map(|r| r.to_f64())
+                    .fold(f64::INFINITY, f64::min)
+            ),
+            f64::MIN_POSITIVE
+        ),
+    }))
 }
 
 /// The operator settings of a setup: `h` from the absolute smoothing length

@@ -13,8 +13,8 @@ use crate::loads::LoadPlan;
 use crate::scheme::{self, Coefficients, Diagnostics, Instability, InstabilityKind, Workspace};
 use crate::settings::{Settings, TimeStep};
 use crate::setup::{
-    Setup, SetupError, build_hourglass, build_operators, check_initial, check_time_step,
-    operator_settings,
+    Setup, SetupError, build_hourglass, build_operators, check_coordinates, check_initial,
+    check_support, check_time_step, operator_settings,
 };
 use crate::state::State;
 use tsph_kernels::nalgebra::SVector;
@@ -80,10 +80,12 @@ impl<T: Real, const D: usize> Solver<T, D> {
         let wave_speed = stress_state.wave_speed(&material.elastic, material.density);
         let time_step = TimeStep::new(&settings, particles.spacing, wave_speed);
         check_time_step(&time_step)?;
+        check_coordinates(&particles)?;
         let os = operator_settings(&settings, &particles);
         let reach = SVector::<T, D>::from_fn(|d, _| {
             settings.support_factor * os.smoothing_length * os.stretch[d]
         });
+        check_support(&settings, os.smoothing_length, &reach)?;
         let mut plan = BoundaryPlan::compile(&boundaries, &particles, &settings, &reach)?;
         let loads = LoadPlan::compile(&loads, &particles).map_err(SetupError::Load)?;
         let (r2v, v2r) = build_operators(&particles, &plan, &os)?;

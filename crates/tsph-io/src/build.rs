@@ -166,7 +166,7 @@ pub fn build<T: Real, const D: usize>(
         ));
     }
     let particles = match &scene.geometry {
-        Geometry::Lattice(lat) => lattice::<T, D>(&ctx, lat)?,
+        Geometry::Lattice(lat) => lattice::<T, D>(&ctx, lat, &scene.discretisation)?,
         Geometry::Points(p) => points::<T, D>(&ctx, p)?,
     };
     let material = material::<T>(&ctx, &scene.material)?;
@@ -545,6 +545,7 @@ fn probes<T: Real, const D: usize>(
 fn lattice<T: Real, const D: usize>(
     ctx: &Ctx<'_>,
     lat: &LatticeSpec,
+    settings: &Settings<f64>,
 ) -> Result<Particles<T, D>, SceneError> {
     let min = ctx.vector::<T, D>("geometry.lattice.min", &lat.min)?;
     let max = ctx.vector::<T, D>("geometry.lattice.max", &lat.max)?;
@@ -574,6 +575,17 @@ fn lattice<T: Real, const D: usize>(
                 ),
             ));
         }
+        for (name, x) in [("min", lat.min[d]), ("max", lat.max[d])] {
+            if !(x.abs() <= tsph_core::MAX_COORDINATE) {
+                return Err(ctx.err(
+                    format!("geometry.lattice.{name}"),
+                    format!(
+                        "entry {d} ({}) must lie within ±1e150 m (distances are squared, mirror images lie twice as far out)",
+                        show(x)
+                    ),
+                ));
+            }
+        }
         let extent = lat.max[d] - lat.min[d];
         let spacing = extent / (counts[d] - 1) as f64;
         if !extent.is_finite() || !(spacing > f64::MIN_POSITIVE) {
@@ -588,15 +600,57 @@ fn lattice<T: Real, const D: usize>(
             ));
         }
     }
-    check_memory(ctx, &counts)?;
+    let spacings: Vec<f64> = (0..D)
+        .map(|d| (lat.max[d] - lat.min[d]) / (counts[d] - 1) as f64)
+        .collect();
+    check_memory(ctx, &counts, &spacings, settings)?;
     Particles::lattice(min, max, counts).map_err(|e| ctx.err("geometry.lattice", e.to_string()))
 }
 
-/// An upper estimate of the memory a run needs per real particle (bytes):
-/// the state, the workspace and the two operators' rows, whose length grows
-/// like 3ᴰ neighbours (measured 2.2–2.6 KB per real particle in 2D).
-fn bytes_per_particle(dim: usize) -> f64 {
-    400.0 * 3f64.powi(dim as i32)
+/// Lattice nodes within a particle's support `κ h` on a lattice of
+/// spacings `Δx_d` (m): the support's volume in lattice cells,
+/// `ω_D Π_d (κ h_d / Δx_d)` for the round kernel (`ω` = 2, π, 4π/3) and
+/// `Π_d (2 κ h_d / Δx_d)` for the tensor-product kernel's box, at least 1
+/// and at most `particles` (all of them).
+fn neighbours_per_particle(settings: &Settings<f64>, spacings: &[f64], particles: f64) -> f64 {
+    let omega = match settings.kernel {
+        tsph_core::tsph_kernels::KernelShape::TensorProduct => 2f64.powi(spacings.len() as i32),
+        tsph_core::tsph_kernels::KernelShape::Radial => {
+            [2.0, std::f64::consts::PI, 4.0 / 3.0 * std::f64::consts::PI]
+                [spacings.len().clamp(1, 3) - 1]
+        }
+    };
+    let reach: f64 = spacings
+        .iter()
+        .map(|&dx| {
+            let ratio = settings
+                .smoothing_length
+                .map_or(settings.smoothing_ratio, |h| h / dx);
+            (settings.support_factor * ratio).max(0.0)
+        })
+        .product();
+    (omega * reach).clamp(1.0, particles.max(1.0))
+}
+
+/// An upper estimate of the memory a run needs per real particle (bytes)
+/// with `neighbours` lattice nodes in its support: the state and the
+/// workspace (1000 B, real and virtual together), and per node an index,
+/// a weight and a gradient (`8 (D + 2)` B) in each direction (real →
+/// virtual, virtual → real), three times over for the mirror images and
+/// the operators' build. Measured on the shipped scenes (allocation peak
+/// of parse to two steps, test `the_shipped_scenes_stay_within_their_estimate`):
+/// the 3D column (tensor-product box) 21.6 MB against 30.5 MB estimated;
+/// in 2D the estimate is 4.5 KB per real particle at h/Δx 1.2, against
+/// 2.2–2.6 KB of resident memory measured.
+fn bytes_per_particle(dim: usize, neighbours: f64) -> f64 {
+    1000.0 + 6.0 * 8.0 * (dim as f64 + 2.0) * neighbours
+}
+
+/// The memory of a run on a lattice of `counts` nodes per axis (bytes).
+fn lattice_bytes(counts: &[usize], spacings: &[f64], settings: &Settings<f64>) -> f64 {
+    let real: f64 = counts.iter().map(|&c| c as f64).product();
+    let neighbours = neighbours_per_particle(settings, spacings, 2.0 * real);
+    real * bytes_per_particle(counts.len(), neighbours)
 }
 
 /// The memory this machine has available (bytes), from `/proc/meminfo`;
@@ -606,6 +660,29 @@ fn available_memory() -> Option<f64> {
     let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
     let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kb * 1024.0)
+}
+
+/// The memory a scene's run is estimated to need (bytes), from its
+/// lattice's particle count and the neighbours its support holds
+/// ([`bytes_per_particle`]): the figure run and check refuse a lattice
+/// by. `None` for a point set (its size is the file's).
+pub fn memory_estimate(scene: &Scene) -> Option<f64> {
+    match &scene.geometry {
+        Geometry::Lattice(l) => {
+            let spacings: Vec<f64> = (0..l.real_counts.len())
+                .map(|d| {
+                    let (a, b) = (l.min.get(d)?, l.max.get(d)?);
+                    Some((b - a) / (l.real_counts[d].max(2) - 1) as f64)
+                })
+                .collect::<Option<_>>()?;
+            Some(lattice_bytes(
+                &l.real_counts,
+                &spacings,
+                &scene.discretisation,
+            ))
+        }
+        Geometry::Points(_) => None,
+    }
 }
 
 /// Bytes as GB with three significant digits (`24.8`, `3.6e10`).
@@ -621,16 +698,23 @@ fn gigabytes(bytes: f64) -> String {
 /// Refuses a lattice whose estimated memory exceeds what the machine has
 /// available (or 2⁴⁸ bytes where that cannot be read), before anything is
 /// allocated.
-fn check_memory(ctx: &Ctx, counts: &[usize]) -> Result<(), SceneError> {
+fn check_memory(
+    ctx: &Ctx,
+    counts: &[usize],
+    spacings: &[f64],
+    settings: &Settings<f64>,
+) -> Result<(), SceneError> {
     let real: f64 = counts.iter().map(|&c| c as f64).product();
-    let need = real * bytes_per_particle(counts.len());
+    let need = lattice_bytes(counts, spacings, settings);
     let have = available_memory().unwrap_or(2f64.powi(48));
-    if need > have {
+    if !(need <= have) {
+        let neighbours = neighbours_per_particle(settings, spacings, 2.0 * real);
         return Err(ctx.err(
             "geometry.lattice.real_counts",
             format!(
-                "{counts:?} is {} real particles, which need about {} GB; this machine has {:.1} GB available",
+                "{counts:?} is {} real particles with about {} neighbours each (discretisation.smoothing_ratio, smoothing_length and support_factor set the support), which need about {} GB; this machine has {:.1} GB available",
                 show(real),
+                show(neighbours.round()),
                 gigabytes(need),
                 have / 1e9
             ),

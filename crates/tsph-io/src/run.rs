@@ -495,6 +495,7 @@ fn setup_message(e: &SetupError, groups: &[String]) -> String {
         SetupError::Parameter { name, .. } if *name == "density" => {
             "field `material.density`".into()
         }
+        SetupError::Parameter { name, .. } if *name == "coordinates" => "field `geometry`".into(),
         SetupError::Parameter { name, .. } => format!("field `discretisation.{name}`"),
         SetupError::Operator { .. } => "fields `geometry` and `discretisation`".into(),
         SetupError::StressState { .. } => "field `stress_state`".into(),

@@ -45,10 +45,19 @@ impl<T: Real, const D: usize> CellList<T, D> {
                 hi[d] = hi[d].max(p[d]);
             }
         }
+        // At most about two cells per point: a radius tiny against the
+        // extent (or a few points far apart) would otherwise ask for more
+        // cells than memory holds. Larger cells find the same neighbours
+        // (the query reaches as many cells as the radius needs, and sorts).
+        let max_cells = 2.0 * points.len() as f64 + 64.0;
+        let cells_along = |cell: T, d: usize| ((hi[d] - lo[d]) / cell).floor().to_f64() + 1.0;
+        let mut cell_size = cell_size;
+        while (0..D).map(|d| cells_along(cell_size, d)).product::<f64>() > max_cells {
+            cell_size = cell_size + cell_size;
+        }
         let mut dims = [1usize; D];
         for d in 0..D {
-            let n = ((hi[d] - lo[d]) / cell_size).floor().to_f64() as usize + 1;
-            dims[d] = n.max(1);
+            dims[d] = (cells_along(cell_size, d) as usize).max(1);
         }
         let ncell: usize = dims.iter().product();
         let mut counts = vec![0usize; ncell + 1];
@@ -173,6 +182,20 @@ mod tests {
                 assert_eq!(got, want, "point {i}, radius {radius}");
             }
         }
+    }
+
+    #[test]
+    fn a_radius_tiny_against_the_extent_needs_no_more_cells_than_points() {
+        let pts = vec![
+            SVector::<f64, 2>::new(0.0, 0.0),
+            SVector::<f64, 2>::new(1e300, -1e300),
+            SVector::<f64, 2>::new(1.0, 0.0),
+        ];
+        let cl = CellList::new(&pts, 5e-324);
+        assert!(cl.starts.len() <= 2 * pts.len() + 65);
+        let mut got = Vec::new();
+        cl.within(&pts[0], 1.0, &mut got);
+        assert_eq!(got, vec![0, 2]);
     }
 
     #[test]
