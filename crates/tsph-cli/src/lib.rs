@@ -27,9 +27,11 @@ pub struct Running {
     #[arg(long)]
     pub threads: Option<usize>,
     /// Write `checkpoint.json` into the output folder every this many
-    /// steps (an interrupted run always writes one).
-    #[arg(long, value_name = "STEPS", value_parser = clap::value_parser!(u64).range(1..))]
-    pub checkpoint_every: Option<u64>,
+    /// steps (`500`) or this much wall time (`90s`, `15min`, `2h`), keeping
+    /// the one before as `checkpoint.previous.json` (an interrupted run
+    /// always writes one).
+    #[arg(long, value_name = "STEPS|TIME")]
+    pub checkpoint_every: Option<tsph_io::resume::CheckpointEvery>,
 }
 
 /// Subcommands.

@@ -362,6 +362,7 @@ pub fn is_run_output(name: &str) -> bool {
         || name == "summary.json"
         || name == MANIFEST
         || name == crate::resume::CHECKPOINT
+        || name == crate::resume::PREVIOUS
         || name.ends_with(".pvd")
         || (name.starts_with("frame_") && name.ends_with(".vtu"))
         || name.ends_with(".tmp")

@@ -1,7 +1,8 @@
 //! Checkpoints of a run in its output folder, and resuming from one.
 //!
 //! A run with `--checkpoint-every N` writes [`CHECKPOINT`] atomically every
-//! `N` steps, and every run writes one when it is interrupted. It holds
+//! `N` steps (or seconds: [`CheckpointEvery`]), keeping the one before as
+//! [`PREVIOUS`], and every run writes one when it is interrupted. It holds
 //! the scene the run was started with (after `--set`), the solver's state
 //! between steps ([`tsph_core::Checkpoint`]), the number of history rows
 //! written and the frames listed. `--resume` refuses a folder whose
@@ -23,6 +24,52 @@ use tsph_core::tsph_kernels::Real;
 
 /// The checkpoint file in the output folder.
 pub const CHECKPOINT: &str = "checkpoint.json";
+
+/// The checkpoint before it: a new checkpoint first moves the last one
+/// here, so the folder always holds a complete one, and `--resume` falls
+/// back to this one when [`CHECKPOINT`] is missing or damaged.
+pub const PREVIOUS: &str = "checkpoint.previous.json";
+
+/// How often a run writes a checkpoint.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum CheckpointEvery {
+    /// Every this many steps (≥ 1).
+    Steps(u64),
+    /// At the first step after this many seconds of wall time since the
+    /// last one (> 0).
+    Seconds(f64),
+}
+
+impl std::str::FromStr for CheckpointEvery {
+    type Err = String;
+    /// `500` (steps), or a wall time: `90s`, `15min`, `2h`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let s = s.trim();
+        let bad = || {
+            format!(
+                "`{s}`: give a number of steps (`500`) or a wall time (`90s`, `15min`, `2h`), more than 0"
+            )
+        };
+        if let Ok(n) = s.parse::<u64>() {
+            return if n >= 1 {
+                Ok(Self::Steps(n))
+            } else {
+                Err(bad())
+            };
+        }
+        let (number, scale) = [("min", 60.0), ("s", 1.0), ("h", 3600.0)]
+            .iter()
+            .find_map(|(unit, scale)| s.strip_suffix(unit).map(|n| (n.trim(), *scale)))
+            .ok_or_else(bad)?;
+        let x: f64 = number.parse().map_err(|_| bad())?;
+        let seconds = x * scale;
+        if seconds > 0.0 && seconds.is_finite() {
+            Ok(Self::Seconds(seconds))
+        } else {
+            Err(bad())
+        }
+    }
+}
 
 /// The version of the checkpoint format this tsph writes and reads.
 pub const FORMAT: u32 = 1;
@@ -88,12 +135,28 @@ pub(crate) fn write<T: Real + Serialize, const D: usize>(
         "{{\"format\":{FORMAT},\"crc32\":{},\"checkpoint\":{body}}}",
         crc32fast::hash(body.as_bytes())
     );
+    // the last checkpoint is kept until the new one is complete
+    if path.is_file() {
+        let previous = out.join(PREVIOUS);
+        std::fs::rename(&path, &previous).map_err(|e| err(&previous, e.to_string()))?;
+    }
     crate::output::write_atomic(&path, text.as_bytes()).map_err(|e| err(&path, e.to_string()))
 }
 
-/// The checkpoint's text in `out`, its envelope checked.
+/// The text of the checkpoint in `out`, its envelope checked: the last
+/// one, or the one before it when the last is missing or damaged (a kill
+/// between moving the last one aside and writing the new one, or a disk
+/// that lost it). The error is the last one's when neither reads.
 fn body(out: &Path) -> Result<String, RunError> {
-    let path = out.join(CHECKPOINT);
+    match body_of(&out.join(CHECKPOINT)) {
+        Ok(b) => Ok(b),
+        Err(last) => body_of(&out.join(PREVIOUS)).map_err(|_| last),
+    }
+}
+
+/// The text of the checkpoint `path`, its envelope checked.
+fn body_of(path: &Path) -> Result<String, RunError> {
+    let path = path.to_path_buf();
     let text = std::fs::read_to_string(&path).map_err(|e| {
         refuse(
             &path,

@@ -330,9 +330,9 @@ pub struct RunOptions {
     /// step with a checkpoint ([`crate::resume`]), a last frame and its
     /// summary, as `interrupted`.
     pub interrupt: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
-    /// Write a checkpoint every this many steps (`None`: only when
-    /// interrupted).
-    pub checkpoint_every: Option<u64>,
+    /// Write a checkpoint every this many steps or seconds of wall time
+    /// (`None`: only when interrupted).
+    pub checkpoint_every: Option<resume::CheckpointEvery>,
     /// Continue the run whose checkpoint is in the output folder instead
     /// of starting afresh (the scene must be the same).
     pub resume: bool,
@@ -402,7 +402,7 @@ pub fn prepare_output(dir: &Path, force: bool) -> Result<OutputLock, RunError> {
 /// it holds no checkpoint or a live run holds it.
 pub fn lock_for_resume(dir: &Path) -> Result<OutputLock, RunError> {
     let checkpoint = dir.join(resume::CHECKPOINT);
-    if !checkpoint.is_file() {
+    if !checkpoint.is_file() && !dir.join(resume::PREVIOUS).is_file() {
         return Err(RunError::Resume {
             path: checkpoint,
             message: "nothing to resume: no such file (a run writes it with --checkpoint-every or when interrupted)".into(),
@@ -562,6 +562,7 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
     };
 
     let started = Instant::now();
+    let mut last_checkpoint = started;
     let mut w = Outputs::open(
         out,
         scene,
@@ -618,9 +619,17 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
             checkpoint(&mut w, &solver)?;
             break;
         }
-        if opts.checkpoint_every.is_some_and(|n| k.is_multiple_of(n)) && !last {
+        let due = match opts.checkpoint_every {
+            Some(resume::CheckpointEvery::Steps(n)) => k.is_multiple_of(n),
+            Some(resume::CheckpointEvery::Seconds(s)) => {
+                last_checkpoint.elapsed().as_secs_f64() >= s
+            }
+            None => false,
+        };
+        if due && !last {
             w.flush()?;
             checkpoint(&mut w, &solver)?;
+            last_checkpoint = Instant::now();
         }
     }
     if failure.is_some() || interrupted {
@@ -864,6 +873,7 @@ impl<'a> Outputs<'a> {
             "summary.json",
             pvd.as_str(),
             resume::CHECKPOINT,
+            resume::PREVIOUS,
         ] {
             if !written.files.iter().any(|x| x == f) {
                 written.files.push(f.to_string());
@@ -907,6 +917,7 @@ impl<'a> Outputs<'a> {
     ) -> Result<(), RunError> {
         if !self.written.files.iter().any(|x| x == resume::CHECKPOINT) {
             self.written.files.push(resume::CHECKPOINT.to_string());
+            self.written.files.push(resume::PREVIOUS.to_string());
             write_manifest(self.out, &self.written).map_err(out_err(&self.out.join(MANIFEST)))?;
         }
         // the checkpoint names the frames listed: they reach the disk first

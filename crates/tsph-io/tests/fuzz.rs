@@ -166,7 +166,11 @@ where
     let started = Instant::now();
     let mut cases = 0u64;
     loop {
-        let config = Config::default();
+        let config = Config {
+            // the shrunk failing input is printed; no regression file
+            failure_persistence: None,
+            ..Config::default()
+        };
         let n = u64::from(config.cases);
         let mut runner = TestRunner::new(config);
         if let Err(e) = runner.run(&strategy, &property) {

@@ -96,7 +96,7 @@ fn a_run_resumes_from_its_last_periodic_checkpoint() {
     let (whole, parts) = (dir.path().join("whole"), dir.path().join("parts"));
     go("bar-1d.json", &[], &whole, RunOptions::default(), None).expect("runs");
     let every = RunOptions {
-        checkpoint_every: Some(40),
+        checkpoint_every: Some(tsph_io::resume::CheckpointEvery::Steps(40)),
         ..RunOptions::default()
     };
     // the checkpoint of step 80 (of 123); then a run interrupted at 110,
@@ -190,4 +190,76 @@ fn a_damaged_or_foreign_checkpoint_is_refused() {
     }
     std::fs::write(&path, &good).expect("write");
     go("bar-1d.json", &[], &out, resume, None).expect("the good one resumes");
+}
+
+/// A run keeps its last two checkpoints; when the last is lost (a kill
+/// between moving it aside and writing the new one) or damaged, `--resume`
+/// continues from the one before, to the same bytes. Checkpoints by wall
+/// time (here every nanosecond: one at every step) resume the same way.
+#[test]
+fn a_lost_or_damaged_checkpoint_falls_back_to_the_one_before() {
+    use tsph_io::resume::CheckpointEvery;
+    let dir = tempfile::tempdir().expect("tmp");
+    let whole = dir.path().join("whole");
+    go("bar-1d.json", &[], &whole, RunOptions::default(), None).expect("runs");
+    let resume = RunOptions {
+        resume: true,
+        ..RunOptions::default()
+    };
+    let every = RunOptions {
+        checkpoint_every: Some(CheckpointEvery::Steps(40)),
+        ..RunOptions::default()
+    };
+    for damage in ["lost", "damaged"] {
+        let parts = dir.path().join(damage);
+        // checkpoints at 40 and 80, then the interruption's at 110
+        let cut = go("bar-1d.json", &[], &parts, every.clone(), Some(110));
+        assert!(matches!(cut, Err(RunError::Interrupted { .. })), "{cut:?}");
+        let (last, before) = (
+            parts.join("checkpoint.json"),
+            parts.join("checkpoint.previous.json"),
+        );
+        let steps = |p: &Path| {
+            let t = std::fs::read_to_string(p).expect("checkpoint");
+            let v: serde_json::Value = serde_json::from_str(&t).expect("json");
+            v["checkpoint"]["solver"]["steps"].as_u64().expect("steps")
+        };
+        assert_eq!((steps(&last), steps(&before)), (110, 80));
+        if damage == "lost" {
+            std::fs::remove_file(&last).expect("remove");
+        } else {
+            let t = std::fs::read_to_string(&last).expect("checkpoint");
+            std::fs::write(&last, t.replacen("\"steps\":110", "\"steps\":111", 1)).expect("write");
+        }
+        let s = go("bar-1d.json", &[], &parts, resume.clone(), None).expect("resumes");
+        assert_eq!(s.status, "completed", "{damage}");
+        same_outputs(&whole, &parts);
+    }
+    let timed = dir.path().join("timed");
+    let by_time = RunOptions {
+        checkpoint_every: Some(CheckpointEvery::Seconds(1e-9)),
+        ..RunOptions::default()
+    };
+    let cut = go("bar-1d.json", &[], &timed, by_time.clone(), Some(60));
+    assert!(matches!(cut, Err(RunError::Interrupted { .. })), "{cut:?}");
+    std::fs::remove_file(timed.join("checkpoint.json")).expect("remove");
+    go("bar-1d.json", &[], &timed, resume, None).expect("resumes");
+    same_outputs(&whole, &timed);
+}
+
+#[test]
+fn checkpoint_intervals_are_steps_or_wall_time() {
+    use tsph_io::resume::CheckpointEvery;
+    let parse = |s: &str| s.parse::<CheckpointEvery>();
+    assert_eq!(parse("500"), Ok(CheckpointEvery::Steps(500)));
+    assert_eq!(parse("90s"), Ok(CheckpointEvery::Seconds(90.0)));
+    assert_eq!(parse("15min"), Ok(CheckpointEvery::Seconds(900.0)));
+    assert_eq!(parse("1.5h"), Ok(CheckpointEvery::Seconds(5400.0)));
+    for bad in ["0", "-3", "0s", "-1min", "abc", "10 days", "1e400s", ""] {
+        let e = parse(bad).expect_err(bad);
+        assert!(
+            e.contains("a number of steps") && e.contains("wall time"),
+            "{e}"
+        );
+    }
 }
