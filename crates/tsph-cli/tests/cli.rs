@@ -696,8 +696,9 @@ fn garbage_is_never_reported_as_completed_and_nothing_non_finite_is_written() {
     assert!(stderr(&r).contains("energy account"), "{}", stderr(&r));
     let summary = std::fs::read_to_string(out.join("summary.json")).expect("summary");
     assert!(summary.contains("\"status\": \"suspect\""), "{summary}");
-    // the same run within the limit it is given is completed
-    let out2 = dir.path().join("allowed");
+    // its external work (−969 J) is below minus the energy it held at
+    // t = 0 (10 J): suspect at any residual limit
+    let out2 = dir.path().join("negative-work");
     let o2 = out2.to_str().expect("utf8");
     let r = run(&[
         "run",
@@ -710,7 +711,26 @@ fn garbage_is_never_reported_as_completed_and_nothing_non_finite_is_written() {
         "--set",
         "discretisation.energy_residual_limit=1",
     ]);
-    assert!(r.status.success(), "{}", stderr(&r));
+    assert_eq!(r.status.code(), Some(4), "{}", stderr(&r));
+    assert!(
+        stderr(&r).contains("took out energy the body never held"),
+        "{}",
+        stderr(&r)
+    );
+    // the limit is the criterion: the shipped bar (residual 1e-3 or so) is
+    // suspect under a limit of 1e-9 and completed under the default
+    let out4 = dir.path().join("tight");
+    let r = run(&[
+        "run",
+        s,
+        "--out",
+        out4.to_str().expect("utf8"),
+        "-q",
+        "--set",
+        "discretisation.energy_residual_limit=1e-9",
+    ]);
+    assert_eq!(r.status.code(), Some(4), "{}", stderr(&r));
+    assert!(stderr(&r).contains("misses"), "{}", stderr(&r));
     let out3 = dir.path().join("nonfinite");
     let o3 = out3.to_str().expect("utf8");
     let drive = "boundaries.0.conditions.0.velocity.value.step.value";

@@ -681,7 +681,17 @@ fn conclude<T: Real, const D: usize>(
     } = ending;
     let energy = solver.energy();
     let limit = solver.settings().energy_residual_limit.to_f64();
-    let suspect = failure.is_none() && !interrupted && !(energy.relative_residual().abs() <= limit);
+    // what the body holds and has dissipated (K + U + D + damped +
+    // hourglass ≥ 0) is what it held at t = 0 plus the work done on it: a
+    // negative sum of the two is energy the scheme created, at any
+    // residual limit
+    let held =
+        energy.kinetic + energy.elastic + energy.dissipated + energy.damped + energy.hourglass;
+    let supplied = energy.initial + energy.external_work;
+    let took_out = supplied < -1e-6 * energy.external_work.abs().max(energy.initial).max(held);
+    let suspect = failure.is_none()
+        && !interrupted
+        && (took_out || !(energy.relative_residual().abs() <= limit));
     let status = if failure.is_some() {
         "unstable"
     } else if interrupted {
@@ -695,7 +705,12 @@ fn conclude<T: Real, const D: usize>(
     };
     let mut summary = summary(solver, scene, file, status, wall);
     summary.diagnosis = failure.as_ref().map(|e| e.to_string());
-    if suspect {
+    if suspect && took_out {
+        summary.diagnosis = Some(format!(
+            "the external work on the body ({:.4e} J) is more negative than the energy it held at t = 0 ({:.4e} J): the prescribed motions, tractions and loads took out energy the body never held, so the scheme created it: the energy account fails and the fields are not a result; check h/dx, the Courant number and the boundary closures (ARCHITECTURE.md, \"Energy account\")",
+            energy.external_work, energy.initial
+        ));
+    } else if suspect {
         summary.diagnosis = Some(format!(
             "the energy account misses {:.1} % of the energy that entered the body (residual {:.4e} J, external work {:.4e} J), more than discretisation.energy_residual_limit = {limit}: the scheme created or lost that energy, so the fields are not a result; check h/dx, the Courant number and the boundary closures (ARCHITECTURE.md, \"Energy account\")",
             100.0 * energy.relative_residual().abs(),
