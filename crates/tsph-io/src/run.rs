@@ -5,7 +5,7 @@ use crate::output::*;
 use crate::resume;
 use crate::scene::{Scene, SceneError};
 use serde::Serialize;
-use std::io::{BufWriter, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use tsph_core::tsph_kernels::Real;
@@ -756,8 +756,8 @@ struct Outputs<'a> {
     pvd: CollectionFile,
     probe_path: PathBuf,
     energy_path: PathBuf,
-    probe_csv: BufWriter<std::fs::File>,
-    energy_csv: BufWriter<std::fs::File>,
+    probe_csv: Pending,
+    energy_csv: Pending,
     values: Vec<f64>,
     /// History rows written.
     rows: u64,
@@ -776,9 +776,9 @@ impl<'a> Outputs<'a> {
         let probe_path = out.join("probes.csv");
         let energy_path = out.join("energy.csv");
         let mut probe_csv =
-            BufWriter::new(std::fs::File::create(&probe_path).map_err(out_err(&probe_path))?);
+            Pending::new(std::fs::File::create(&probe_path).map_err(out_err(&probe_path))?);
         let mut energy_csv =
-            BufWriter::new(std::fs::File::create(&energy_path).map_err(out_err(&energy_path))?);
+            Pending::new(std::fs::File::create(&energy_path).map_err(out_err(&energy_path))?);
         let header: Vec<&str> = probes.probes().iter().map(|p| p.name.as_str()).collect();
         writeln!(
             probe_csv,
@@ -871,13 +871,13 @@ impl<'a> Outputs<'a> {
         }
         let probe_path = out.join("probes.csv");
         let energy_path = out.join("energy.csv");
-        let append = |p: &Path| -> Result<BufWriter<std::fs::File>, RunError> {
+        let append = |p: &Path| -> Result<Pending, RunError> {
             resume::truncate_lines(p, rows + 1)?;
             let f = std::fs::OpenOptions::new()
                 .append(true)
                 .open(p)
                 .map_err(out_err(p))?;
-            Ok(BufWriter::new(f))
+            Ok(Pending::new(f))
         };
         let (probe_csv, energy_csv) = (append(&probe_path)?, append(&energy_path)?);
         let pvd = format!("{}.pvd", sanitize(&scene.name));
@@ -973,7 +973,13 @@ impl<'a> Outputs<'a> {
         ];
         self.energy_csv
             .write_all(csv_row(solver.time(), &row).as_bytes())
-            .map_err(out_err(&self.energy_path))
+            .map_err(out_err(&self.energy_path))?;
+        // both histories reach their files together, at frames or when
+        // this much is pending
+        if self.probe_csv.pending() + self.energy_csv.pending() > 1 << 20 {
+            self.flush()?;
+        }
+        Ok(())
     }
 
     /// A frame, written atomically, and the collection listing it.
@@ -999,6 +1005,43 @@ impl<'a> Outputs<'a> {
     fn flush(&mut self) -> Result<(), RunError> {
         self.probe_csv.flush().map_err(out_err(&self.probe_path))?;
         self.energy_csv.flush().map_err(out_err(&self.energy_path))
+    }
+}
+
+/// A history file and the rows not yet written to it. Unlike a
+/// `BufWriter`, which writes whenever its buffer fills, it writes only when
+/// flushed, in one `write_all` of whole rows: the two histories are
+/// flushed one after the other, so a kill leaves them on the same row
+/// (except in the microseconds between the two writes).
+struct Pending {
+    file: std::fs::File,
+    buf: Vec<u8>,
+}
+
+impl Pending {
+    fn new(file: std::fs::File) -> Self {
+        Self {
+            file,
+            buf: Vec::with_capacity(1 << 16),
+        }
+    }
+
+    /// Bytes waiting to be written.
+    fn pending(&self) -> usize {
+        self.buf.len()
+    }
+}
+
+impl Write for Pending {
+    fn write(&mut self, data: &[u8]) -> std::io::Result<usize> {
+        self.buf.extend_from_slice(data);
+        Ok(data.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.file.write_all(&self.buf)?;
+        self.buf.clear();
+        Ok(())
     }
 }
 
