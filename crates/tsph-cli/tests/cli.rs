@@ -24,6 +24,23 @@ fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
+/// Runs `sc` into `out` quietly with `--set` overrides and asserts that it
+/// succeeded.
+fn run_ok(sc: &Path, out: &Path, sets: &[&str]) {
+    let mut args = vec![
+        "run",
+        sc.to_str().expect("utf8"),
+        "--out",
+        out.to_str().expect("utf8"),
+        "-q",
+    ];
+    for s in sets {
+        args.extend(["--set", s]);
+    }
+    let o = run(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
 /// Asserts a clean failure: non-zero exit that is not a panic (101), and a
 /// message containing every one of `needles`.
 fn assert_fails(o: &Output, needles: &[&str]) {
@@ -324,20 +341,7 @@ fn lattice_frames_can_be_contoured_and_probed_along_a_line() {
     ];
     for (file, end, array, kind, counts) in cases {
         let out = dir.path().join(file);
-        let sc = scene(file);
-        assert!(
-            run(&[
-                "run",
-                sc.to_str().expect("utf8"),
-                "--out",
-                out.to_str().expect("utf8"),
-                "-q",
-                "--set",
-                end
-            ])
-            .status
-            .success()
-        );
+        run_ok(&scene(file), &out, &[end]);
         let o = Command::new(&python)
             .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/contour.py"))
             .arg(&out)
@@ -421,21 +425,7 @@ fn vtk_reader_sees_the_solver_state() {
     let sc = scene("bar-1d.json");
     let end = "time.end=0.006";
     let frames = "time.frames=10";
-    assert!(
-        run(&[
-            "run",
-            sc.to_str().expect("utf8"),
-            "--out",
-            out.to_str().expect("utf8"),
-            "-q",
-            "--set",
-            end,
-            "--set",
-            frames
-        ])
-        .status
-        .success()
-    );
+    run_ok(&sc, &out, &[end, frames]);
     let v = read_with_vtk(&python, &out);
 
     // the same scene in-process
@@ -496,21 +486,7 @@ fn vtk_reader_sees_the_solver_state() {
     let out2 = dir.path().join("band");
     let sc2 = root().join("scenes/shear-band.json");
     let end2 = "time.end=0.012";
-    assert!(
-        run(&[
-            "run",
-            sc2.to_str().expect("utf8"),
-            "--out",
-            out2.to_str().expect("utf8"),
-            "-q",
-            "--set",
-            end2,
-            "--set",
-            frames
-        ])
-        .status
-        .success()
-    );
+    run_ok(&sc2, &out2, &[end2, frames]);
     let v = read_with_vtk(&python, &out2);
     let scene2 = tsph_io::load(&sc2, &[end2.to_string()]).expect("scene");
     let built = tsph_io::build::<f64, 2>(&scene2, &sc2).expect("build");

@@ -21,9 +21,11 @@
 //!
 //! In CI each property runs a bounded number of cases (the proptest
 //! default of 256, or `PROPTEST_CASES`). For a long run, `TSPH_FUZZ_SECONDS`
-//! keeps each property going that long with fresh seeds, in release mode:
+//! keeps each test going that long with fresh seeds, in release mode and
+//! with the nextest profile that allows an hour a test (the default one
+//! ends a test after 10 minutes):
 //!
-//!     TSPH_FUZZ_SECONDS=600 cargo nextest run --release -p tsph-io --test fuzz
+//!     TSPH_FUZZ_SECONDS=600 cargo nextest run --profile fuzz --release -p tsph-io --test fuzz
 
 use cap::Cap;
 use peak_alloc::PeakAlloc;
@@ -156,13 +158,20 @@ fn steps<const D: usize>(scene: &tsph_io::Scene, file: &Path) -> Result<(), Stri
 /// Runs `property` over `strategy`: once with the configured number of
 /// cases, or, with `TSPH_FUZZ_SECONDS`, again and again with new seeds
 /// until that many seconds have passed. Returns the cases run.
-fn fuzz<S: Strategy>(strategy: S, property: impl Fn(S::Value) -> Result<(), TestCaseError>) -> u64
+fn fuzz<S: Strategy>(
+    strategy: S,
+    share: f64,
+    property: impl Fn(S::Value) -> Result<(), TestCaseError>,
+) -> u64
 where
     S::Value: std::fmt::Debug,
 {
+    // a test's budget is TSPH_FUZZ_SECONDS; `share` of it goes to this
+    // property (a test with two properties gives each half)
     let budget = std::env::var("TSPH_FUZZ_SECONDS")
         .ok()
-        .and_then(|s| s.parse::<u64>().ok());
+        .and_then(|s| s.parse::<f64>().ok())
+        .map(|s| (s * share).max(0.0) as u64);
     let started = Instant::now();
     let mut cases = 0u64;
     loop {
@@ -414,7 +423,7 @@ fn mutated_shipped_scenes_give_an_answer_or_an_error_never_a_panic() {
         .map(|(p, t)| (p.clone(), serde_json::from_str(t).expect("json")))
         .collect();
     let strategy = (0..docs.len(), prop::collection::vec(edit(), 1..=3));
-    fuzz(strategy, |(k, edits)| {
+    fuzz(strategy, 1.0, |(k, edits)| {
         let (file, doc) = &docs[k];
         let mut doc = doc.clone();
         for e in &edits {
@@ -431,7 +440,7 @@ fn damaged_scene_text_gives_an_error_never_a_panic() {
         0..scenes.len(),
         prop::collection::vec((any::<usize>(), 0..3u8, any::<char>()), 1..=4),
     );
-    fuzz(strategy, |(k, damage)| {
+    fuzz(strategy, 1.0, |(k, damage)| {
         let (file, text) = &scenes[k];
         let mut chars: Vec<char> = text.chars().collect();
         for (at, how, c) in damage {
@@ -481,6 +490,6 @@ fn json() -> impl Strategy<Value = Value> {
 #[test]
 fn random_json_and_random_text_give_an_error_never_a_panic() {
     let file = scene_path("random.json");
-    fuzz(json(), |v| check_case(&v.to_string(), &file));
-    fuzz(any::<String>(), |s| check_case(&s, &file));
+    fuzz(json(), 0.5, |v| check_case(&v.to_string(), &file));
+    fuzz(any::<String>(), 0.5, |s| check_case(&s, &file));
 }

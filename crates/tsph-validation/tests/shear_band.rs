@@ -96,11 +96,15 @@ fn softening_run(counts: [usize; 2], extra: &[&str]) -> (f64, f64) {
 }
 
 /// The energy account closes (external work = kinetic + elastic +
-/// dissipated + a numerical residual that is positive, below 5 % of the
-/// work, and falls under refinement) and the band localises more on the
-/// finer lattice. The independent reference is the conservation law: a
-/// scheme that creates energy fails it, as the published interpolated
-/// source does on the same set (checked last).
+/// dissipated + hourglass + a numerical residual that is positive and
+/// below 2.5 % of the work) and the band localises more on the finer
+/// lattice. Measured with the shipped scene (hourglass control α = 0.1):
+/// residual +1.72 / +1.79 %, p99/median 52.0 / 60.3 at 21 × 41 / 41 × 81;
+/// the residual's fall under refinement shows at 61 × 121 (+1.09 %, the
+/// release study `the_shear_band_at_61_by_121_closes_its_energy_and_sharpens`),
+/// not between these two levels. The independent reference is the
+/// conservation law: a scheme that creates energy fails it, as the
+/// published interpolated source does on the same set (checked last).
 #[test]
 fn softening_shear_band_energy_closes_and_the_band_sharpens_under_refinement() {
     let (r1, l1) = softening_run([21, 41], &[]);
@@ -110,8 +114,9 @@ fn softening_shear_band_energy_closes_and_the_band_sharpens_under_refinement() {
         100.0 * r1,
         100.0 * r2
     );
-    assert!(r1 > 0.0 && r1 < 0.05, "21 x 41 residual {r1}");
-    assert!(r2 > 0.0 && r2 < r1, "41 x 81 residual {r2} (21 x 41: {r1})");
+    // bounds: the larger measured residual (1.79 %) + 40 %
+    assert!(r1 > 0.0 && r1 < 0.025, "21 x 41 residual {r1}");
+    assert!(r2 > 0.0 && r2 < 0.025, "41 x 81 residual {r2}");
     assert!(l2 > l1, "p99/median {l2} at 41 x 81 against {l1}");
     let (published, _) = softening_run([21, 41], &["discretisation.source_update=implicit"]);
     eprintln!(
@@ -129,8 +134,8 @@ fn softening_shear_band_energy_closes_and_the_band_sharpens_under_refinement() {
 ///
 /// | hourglass α | odd/even away from the corner | largest neighbour jump |
 /// | --- | --- | --- |
-/// | 0 (the shipped scene) | 7.88 / 2.72 mm | 92.3 / 118.3 mm |
-/// | 0.1 (midpoint update) | 0.120 / 0.126 mm | 5.80 / 5.23 mm |
+/// | 0 (trapezoid update) | 7.88 / 2.72 mm | 92.3 / 118.3 mm |
+/// | 0.1 (midpoint update: the shipped scene) | 0.120 / 0.126 mm | 5.80 / 5.23 mm |
 ///
 /// Without the control the free face next to the corner alternates
 /// (+60.2, −31.6, +25.2 mm at y = 0.025, 0.05, 0.075 m at 21 × 41); with
@@ -143,12 +148,13 @@ fn softening_shear_band_energy_closes_and_the_band_sharpens_under_refinement() {
 fn the_hourglass_control_removes_the_zero_energy_mode_of_the_band() {
     let travel = 8e-3;
     let corner = [0.5, 0.0];
-    let control = [
-        "discretisation.hourglass=0.1",
-        "discretisation.displacement_update=midpoint",
+    // the shipped scene carries the control; without it:
+    let uncontrolled = [
+        "discretisation.hourglass=0",
+        "discretisation.displacement_update=trapezoid",
     ];
     let run = |counts: [usize; 2], hourglass: bool| {
-        let solver = run_to_end(counts, if hourglass { &control } else { &[] });
+        let solver = run_to_end(counts, if hourglass { &[] } else { &uncontrolled });
         (
             shear_band::modes(&solver, corner, 0.1),
             shear_band::modes(&solver, corner, 0.0),

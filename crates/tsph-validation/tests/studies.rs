@@ -71,11 +71,13 @@ fn the_cantilever_study_catches_a_modulus_5_percent_off() {
     }
 }
 
-/// The shear band at 61 × 121 (the README's finest level): the energy
-/// account closes with a positive residual below the 41 × 81 one (measured
-/// +1.99 % at 41 × 81 in the debug suite, +1.10 % here) and the band is
-/// sharper (p99/median of ε̄vp 72 against 65). Bounds: the residual in
-/// (0, 1.3 %], p99/median above 65.
+/// The shear band at 61 × 121 (the README's finest level, the shipped
+/// scene with its hourglass control): the energy account closes with a
+/// positive residual below the coarser levels' (measured +1.72 / +1.79 %
+/// at 21 × 41 / 41 × 81 in the debug suite, +1.09 % here) and the band is
+/// sharper (p99/median of ε̄vp 66.3 against 60.3 at 41 × 81). Bounds: the
+/// residual in (0, 1.3 %] (below both coarser levels), p99/median above
+/// the 41 × 81 value, 60.3.
 #[test]
 #[ignore = "release-mode study: .ci/run runs it in its own step"]
 fn the_shear_band_at_61_by_121_closes_its_energy_and_sharpens() {
@@ -90,12 +92,12 @@ fn the_shear_band_at_61_by_121_closes_its_energy_and_sharpens() {
         l.p99 / l.median
     );
     assert!(residual > 0.0 && residual <= 0.013, "{residual}");
-    assert!(l.p99 / l.median > 65.0, "{}", l.p99 / l.median);
+    assert!(l.p99 / l.median > 60.3, "{}", l.p99 / l.median);
 }
 
 /// The shear band's corner under refinement and the yield floor, with the
-/// hourglass control that removes the lattice mode (α = 0.1, midpoint;
-/// `tests/shear_band.rs`). Measured max ε̄vp at 21 × 41 → 41 × 81:
+/// shipped scene's hourglass control that removes the lattice mode
+/// (α = 0.1, midpoint; `tests/shear_band.rs`). Measured max ε̄vp at 21 × 41 → 41 × 81:
 ///
 /// | floor r | at the corner | away from it (0.1 m) | p99/median away | residual |
 /// | --- | --- | --- | --- | --- |
@@ -119,8 +121,6 @@ fn the_shear_band_corner_is_singular_at_every_yield_floor() {
         let o = [
             format!("geometry.lattice.real_counts={counts}"),
             format!("material.viscoplastic.yield_floor_ratio={floor}"),
-            "discretisation.hourglass=0.1".to_string(),
-            "discretisation.displacement_update=midpoint".to_string(),
         ];
         let s = run_to_end(&o).expect("runs and stays stable");
         (
