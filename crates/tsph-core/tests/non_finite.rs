@@ -2,32 +2,17 @@
 //! non-finite is undone, and a setup whose prescribed values are not
 //! finite at t = 0 is refused.
 
-use tsph_core::tsph_kernels::nalgebra::SVector;
-use tsph_core::tsph_materials::{IsotropicElastic, Material, StressState};
 use tsph_core::*;
+
+mod common;
 
 /// A 1D bar of 20 particles whose end x = 0 is driven at `v` m/s.
 fn bar(v: f64) -> Setup<f64, 1> {
-    Setup {
-        particles: Particles::lattice(SVector::from([0.0]), SVector::from([1.0]), [20])
-            .expect("lattice"),
-        material: Material {
-            density: 2000.0,
-            elastic: IsotropicElastic::new(8e7, 0.0).expect("elastic"),
-            viscoplastic: None,
-        },
-        stress_state: StressState::UniaxialStress,
-        boundaries: vec![BoundaryGroup {
-            name: "driven".into(),
-            selection: Selection::Side("x_min".into()),
-            conditions: vec![Condition::Velocity {
-                component: 0,
-                function: TimeFunction::Constant(v),
-            }],
-        }],
-        loads: Vec::new(),
-        settings: Settings::default(),
-    }
+    let drive = Condition::Velocity {
+        component: 0,
+        function: TimeFunction::Constant(v),
+    };
+    common::bar(vec![("x_min", drive)], Settings::default(), 20)
 }
 
 #[test]

@@ -8,35 +8,17 @@ use tsph_core::tsph_kernels::nalgebra::SVector;
 use tsph_core::tsph_materials::{IsotropicElastic, Material, StressState};
 use tsph_core::*;
 
+mod common;
+
+/// The elastic bar of `n` particles with ends `a` (x = 0) and `b` (x = L),
+/// h/Δx = `h` and Courant number `c`.
 fn bar(a: Condition, b: Condition, h: f64, c: f64, n: usize) -> Setup<f64, 1> {
-    Setup {
-        particles: Particles::lattice(SVector::from([0.0]), SVector::from([1.0]), [n])
-            .expect("lattice"),
-        material: Material {
-            density: 2000.0,
-            elastic: IsotropicElastic::new(8e7, 0.0).expect("elastic"),
-            viscoplastic: None,
-        },
-        stress_state: StressState::UniaxialStress,
-        boundaries: vec![
-            BoundaryGroup {
-                name: "a".into(),
-                selection: Selection::Side("x_min".into()),
-                conditions: vec![a],
-            },
-            BoundaryGroup {
-                name: "b".into(),
-                selection: Selection::Side("x_max".into()),
-                conditions: vec![b],
-            },
-        ],
-        loads: vec![],
-        settings: Settings {
-            smoothing_ratio: h,
-            courant: c,
-            ..Default::default()
-        },
-    }
+    let settings = Settings {
+        smoothing_ratio: h,
+        courant: c,
+        ..Default::default()
+    };
+    common::bar(vec![("x_min", a), ("x_max", b)], settings, n)
 }
 
 /// No eigenvalue above 1 + 1e-7. Where the body has zero-frequency modes
