@@ -663,9 +663,10 @@ fn available_memory() -> Option<f64> {
 }
 
 /// The memory a scene's run is estimated to need (bytes), from its
-/// lattice's particle count and the neighbours its support holds
-/// ([`bytes_per_particle`]): the figure run and check refuse a lattice
-/// by. `None` for a point set (its size is the file's).
+/// lattice's particle count and the lattice nodes its support `κ h` holds
+/// (`1000 + 48 (D + 2) × nodes` bytes per real particle): the figure run
+/// and check refuse a lattice by. `None` for a point set (its size is the
+/// file's).
 pub fn memory_estimate(scene: &Scene) -> Option<f64> {
     match &scene.geometry {
         Geometry::Lattice(l) => {
