@@ -19,6 +19,7 @@ pub mod output;
 pub mod resume;
 pub mod run;
 pub mod scene;
+pub mod vtu;
 
 pub use build::{Built, build, parse_quantity};
 pub use run::{

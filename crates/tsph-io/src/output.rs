@@ -237,12 +237,10 @@ pub fn frame_model<T: Real, const D: usize>(
     }
 }
 
-/// Serialises a VTK model as a zlib-compressed XML `.vtu`.
-pub fn vtu_bytes(vtk: Vtk) -> Result<Vec<u8>, vtkio::Error> {
-    let file = vtk.try_into_xml_format(vtkio::xml::Compressor::ZLib, 6)?;
-    let mut out = Vec::new();
-    file.write(&mut out)?;
-    Ok(out)
+/// Serialises a frame model ([`frame_model`]) as a zlib-compressed VTK
+/// XML `.vtu` (`crate::vtu`: the writer, and why it is not vtkio's).
+pub fn vtu_bytes(vtk: Vtk) -> Result<Vec<u8>, crate::vtu::VtuError> {
+    crate::vtu::write(&vtk)
 }
 
 /// A `.pvd` collection: the frames written so far with their times.

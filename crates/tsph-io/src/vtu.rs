@@ -1,0 +1,212 @@
+//! The VTK XML `.vtu` writer of the frames.
+//!
+//! Written by hand over vtkio's model ([`crate::output::frame_model`]
+//! builds it): vtkio's writer starts a new zlib encoder for every 32 KiB
+//! block, and setting one up zeroes a few hundred KiB, so that zeroing,
+//! not the compression, was 30 % of a run that writes frames (perf, a
+//! 150 × 150 shear band with 30 frames). Here one `flate2::Compress` per
+//! thread is reset between blocks (its output is that of a fresh
+//! encoder), and the blocks are compressed in parallel. The file is the
+//! same format vtkio wrote and VTK reads: inline `binary` data arrays,
+//! zlib-compressed in 32 KiB blocks behind a `UInt64` block header, the
+//! header and the blocks each base64-encoded
+//! (<https://docs.vtk.org/en/latest/design_documents/VTKFileFormats.html>).
+
+use base64::Engine;
+use base64::engine::general_purpose::STANDARD;
+use rayon::prelude::*;
+use vtkio::model::{Attribute, CellType, DataSet, ElementType, IOBuffer, VertexNumbers, Vtk};
+
+/// Bytes of data per compressed block (VTK's default).
+const BLOCK: usize = 32 * 1024;
+
+/// zlib level of the frames (vtkio's default, as before).
+const LEVEL: u32 = 6;
+
+/// Why a model cannot be written.
+#[derive(Debug, thiserror::Error)]
+pub enum VtuError {
+    /// The model is not one this writer knows (a single inline
+    /// unstructured-grid piece with `f64` points and point data).
+    #[error("not a frame this writer knows: {0}")]
+    Unsupported(&'static str),
+    /// zlib failed.
+    #[error("compression: {0}")]
+    Compress(String),
+}
+
+/// The bytes of `values` in little-endian order.
+fn le_bytes<T: Copy>(values: &[T], to: impl Fn(T) -> Vec<u8>) -> Vec<u8> {
+    values.iter().flat_map(|&v| to(v)).collect()
+}
+
+/// `data` as VTK's compressed binary: the base64 of the header
+/// `[blocks, block size, last partial size, compressed size of each]`
+/// (`UInt64`) followed by the base64 of the compressed blocks.
+fn compressed(data: &[u8]) -> Result<String, VtuError> {
+    let blocks: Vec<&[u8]> = data.chunks(BLOCK).collect();
+    let packed: Vec<Vec<u8>> = blocks
+        .par_iter()
+        .map_init(
+            || flate2::Compress::new(flate2::Compression::new(LEVEL), true),
+            |z, block| {
+                z.reset();
+                // zlib's bound on the compressed size of a block
+                let mut out = Vec::with_capacity(block.len() + block.len() / 1000 + 64);
+                match z.compress_vec(block, &mut out, flate2::FlushCompress::Finish) {
+                    Ok(flate2::Status::StreamEnd) => Ok(out),
+                    Ok(s) => Err(VtuError::Compress(format!("block not finished: {s:?}"))),
+                    Err(e) => Err(VtuError::Compress(e.to_string())),
+                }
+            },
+        )
+        .collect::<Result<_, _>>()?;
+    let mut header: Vec<u64> = vec![
+        blocks.len() as u64,
+        BLOCK as u64,
+        (data.len() % BLOCK) as u64,
+    ];
+    header.extend(packed.iter().map(|b| b.len() as u64));
+    let mut s = STANDARD.encode(le_bytes(&header, |v| v.to_le_bytes().to_vec()));
+    STANDARD.encode_string(packed.concat(), &mut s);
+    Ok(s)
+}
+
+/// One `<DataArray>` element.
+fn array(
+    out: &mut String,
+    indent: &str,
+    kind: &str,
+    name: &str,
+    components: usize,
+    bytes: &[u8],
+) -> Result<(), VtuError> {
+    let comps = if components > 1 {
+        format!(" NumberOfComponents=\"{components}\"")
+    } else {
+        String::new()
+    };
+    out.push_str(&format!(
+        "{indent}<DataArray type=\"{kind}\" Name=\"{name}\"{comps} format=\"binary\">"
+    ));
+    out.push_str(&compressed(bytes)?);
+    out.push_str("</DataArray>\n");
+    Ok(())
+}
+
+fn f64_bytes(buf: &IOBuffer) -> Result<Vec<u8>, VtuError> {
+    match buf {
+        IOBuffer::F64(v) => Ok(le_bytes(v, |x| x.to_le_bytes().to_vec())),
+        _ => Err(VtuError::Unsupported("a data array that is not f64")),
+    }
+}
+
+/// The VTK cell type numbers.
+fn cell_code(t: CellType) -> u8 {
+    t as u8
+}
+
+/// Serialises a frame model (as [`crate::output::frame_model`] builds it)
+/// as a zlib-compressed VTK XML `.vtu`.
+pub fn write(vtk: &Vtk) -> Result<Vec<u8>, VtuError> {
+    let DataSet::UnstructuredGrid { pieces, .. } = &vtk.data else {
+        return Err(VtuError::Unsupported("not an unstructured grid"));
+    };
+    let [vtkio::model::Piece::Inline(piece)] = pieces.as_slice() else {
+        return Err(VtuError::Unsupported("not one inline piece"));
+    };
+    let n = piece.points.len() / 3;
+    let VertexNumbers::XML {
+        connectivity,
+        offsets,
+    } = &piece.cells.cell_verts
+    else {
+        return Err(VtuError::Unsupported("legacy cell numbering"));
+    };
+    let m = piece.cells.types.len();
+    let mut s = String::from(
+        "<?xml version=\"1.0\"?>\n<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\" compressor=\"vtkZLibDataCompressor\">\n  <UnstructuredGrid>\n",
+    );
+    s.push_str(&format!(
+        "    <Piece NumberOfPoints=\"{n}\" NumberOfCells=\"{m}\">\n      <PointData>\n"
+    ));
+    for a in &piece.data.point {
+        let Attribute::DataArray(d) = a else {
+            return Err(VtuError::Unsupported("a field attribute"));
+        };
+        let components = match &d.elem {
+            ElementType::Scalars { num_comp, .. } => *num_comp as usize,
+            ElementType::Vectors => 3,
+            ElementType::Tensors => 9,
+            ElementType::Generic(c) => *c as usize,
+            _ => return Err(VtuError::Unsupported("an attribute kind")),
+        };
+        array(
+            &mut s,
+            "        ",
+            "Float64",
+            &d.name,
+            components,
+            &f64_bytes(&d.data)?,
+        )?;
+    }
+    s.push_str("      </PointData>\n      <Points>\n");
+    array(
+        &mut s,
+        "        ",
+        "Float64",
+        "Points",
+        3,
+        &f64_bytes(&piece.points)?,
+    )?;
+    s.push_str("      </Points>\n      <Cells>\n");
+    let u64s = |v: &[u64]| le_bytes(v, |x| x.to_le_bytes().to_vec());
+    array(
+        &mut s,
+        "        ",
+        "UInt64",
+        "connectivity",
+        1,
+        &u64s(connectivity),
+    )?;
+    array(&mut s, "        ", "UInt64", "offsets", 1, &u64s(offsets))?;
+    let types: Vec<u8> = piece.cells.types.iter().map(|&t| cell_code(t)).collect();
+    array(&mut s, "        ", "UInt8", "types", 1, &types)?;
+    s.push_str("      </Cells>\n    </Piece>\n  </UnstructuredGrid>\n</VTKFile>\n");
+    Ok(s.into_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Read;
+
+    /// Decodes one compressed binary array back to its bytes.
+    fn decode(text: &str, header_blocks: usize) -> Vec<u8> {
+        // the header is 3 + blocks u64, base64 on its own
+        let header_len = 8 * (3 + header_blocks);
+        let header_b64 = header_len.div_ceil(3) * 4;
+        let header = STANDARD.decode(&text[..header_b64]).expect("header");
+        let size = |k: usize| u64::from_le_bytes(header[8 * k..8 * k + 8].try_into().unwrap());
+        let blocks = STANDARD.decode(&text[header_b64..]).expect("blocks");
+        let mut out = Vec::new();
+        let mut at = 0;
+        for b in 0..size(0) as usize {
+            let len = size(3 + b) as usize;
+            flate2::read::ZlibDecoder::new(&blocks[at..at + len])
+                .read_to_end(&mut out)
+                .expect("zlib");
+            at += len;
+        }
+        out
+    }
+
+    #[test]
+    fn arrays_of_several_blocks_decode_to_their_bytes() {
+        let data: Vec<u8> = (0..3 * BLOCK + 123).map(|i| (i * 7 % 251) as u8).collect();
+        let text = compressed(&data).expect("compress");
+        assert_eq!(decode(&text, 4), data);
+        let exact: Vec<u8> = vec![5; 2 * BLOCK];
+        assert_eq!(decode(&compressed(&exact).expect("compress"), 2), exact);
+    }
+}
