@@ -5,8 +5,8 @@
 //! block, and setting one up zeroes a few hundred KiB, so that zeroing,
 //! not the compression, was 30 % of a run that writes frames (perf, a
 //! 150 × 150 shear band with 30 frames). Here one `flate2::Compress` per
-//! thread is reset between blocks (its output is that of a fresh
-//! encoder), and the blocks are compressed in parallel. The file is the
+//! thread lives for the run and is reset between blocks (its output is that of a fresh
+//! encoder), and the blocks of a large array are compressed in parallel. The file is the
 //! same format vtkio wrote and VTK reads: inline `binary` data arrays,
 //! zlib-compressed in 32 KiB blocks behind a `UInt64` block header, the
 //! header and the blocks each base64-encoded
@@ -45,22 +45,18 @@ fn le_bytes<T: Copy>(values: &[T], to: impl Fn(T) -> Vec<u8>) -> Vec<u8> {
 /// (`UInt64`) followed by the base64 of the compressed blocks.
 fn compressed(data: &[u8]) -> Result<String, VtuError> {
     let blocks: Vec<&[u8]> = data.chunks(BLOCK).collect();
-    let packed: Vec<Vec<u8>> = blocks
-        .par_iter()
-        .map_init(
-            || flate2::Compress::new(flate2::Compression::new(LEVEL), true),
-            |z, block| {
-                z.reset();
-                // zlib's bound on the compressed size of a block
-                let mut out = Vec::with_capacity(block.len() + block.len() / 1000 + 64);
-                match z.compress_vec(block, &mut out, flate2::FlushCompress::Finish) {
-                    Ok(flate2::Status::StreamEnd) => Ok(out),
-                    Ok(s) => Err(VtuError::Compress(format!("block not finished: {s:?}"))),
-                    Err(e) => Err(VtuError::Compress(e.to_string())),
-                }
-            },
-        )
-        .collect::<Result<_, _>>()?;
+    // a small array on this thread; a large one's blocks in parallel
+    let packed: Vec<Vec<u8>> = if blocks.len() < 4 {
+        blocks
+            .iter()
+            .map(|b| deflate(b))
+            .collect::<Result<_, _>>()?
+    } else {
+        blocks
+            .par_iter()
+            .map(|b| deflate(b))
+            .collect::<Result<_, _>>()?
+    };
     let mut header: Vec<u64> = vec![
         blocks.len() as u64,
         BLOCK as u64,
@@ -70,6 +66,28 @@ fn compressed(data: &[u8]) -> Result<String, VtuError> {
     let mut s = STANDARD.encode(le_bytes(&header, |v| v.to_le_bytes().to_vec()));
     STANDARD.encode_string(packed.concat(), &mut s);
     Ok(s)
+}
+
+thread_local! {
+    /// This thread's zlib stream, reset for every block: setting one up
+    /// zeroes a few hundred KiB, which is what made vtkio's writer slow.
+    static ZLIB: std::cell::RefCell<flate2::Compress> =
+        std::cell::RefCell::new(flate2::Compress::new(flate2::Compression::new(LEVEL), true));
+}
+
+/// One block as a complete zlib stream (what a fresh encoder writes).
+fn deflate(block: &[u8]) -> Result<Vec<u8>, VtuError> {
+    ZLIB.with(|z| {
+        let mut z = z.borrow_mut();
+        z.reset();
+        // zlib's bound on the compressed size of a block
+        let mut out = Vec::with_capacity(block.len() + block.len() / 1000 + 64);
+        match z.compress_vec(block, &mut out, flate2::FlushCompress::Finish) {
+            Ok(flate2::Status::StreamEnd) => Ok(out),
+            Ok(s) => Err(VtuError::Compress(format!("block not finished: {s:?}"))),
+            Err(e) => Err(VtuError::Compress(e.to_string())),
+        }
+    })
 }
 
 /// One `<DataArray>` element.
