@@ -35,9 +35,14 @@ pub enum VtuError {
     Compress(String),
 }
 
-/// The bytes of `values` in little-endian order.
-fn le_bytes<T: Copy>(values: &[T], to: impl Fn(T) -> Vec<u8>) -> Vec<u8> {
-    values.iter().flat_map(|&v| to(v)).collect()
+/// The bytes of `values` in little-endian order (8 bytes each), written
+/// into one buffer.
+fn le_bytes<T: Copy>(values: &[T], to: impl Fn(T) -> [u8; 8]) -> Vec<u8> {
+    let mut out = Vec::with_capacity(8 * values.len());
+    for &v in values {
+        out.extend_from_slice(&to(v));
+    }
+    out
 }
 
 /// `data` as VTK's compressed binary: the base64 of the header
@@ -63,7 +68,7 @@ fn compressed(data: &[u8]) -> Result<String, VtuError> {
         (data.len() % BLOCK) as u64,
     ];
     header.extend(packed.iter().map(|b| b.len() as u64));
-    let mut s = STANDARD.encode(le_bytes(&header, |v| v.to_le_bytes().to_vec()));
+    let mut s = STANDARD.encode(le_bytes(&header, u64::to_le_bytes));
     STANDARD.encode_string(packed.concat(), &mut s);
     Ok(s)
 }
@@ -114,7 +119,7 @@ fn array(
 
 fn f64_bytes(buf: &IOBuffer) -> Result<Vec<u8>, VtuError> {
     match buf {
-        IOBuffer::F64(v) => Ok(le_bytes(v, |x| x.to_le_bytes().to_vec())),
+        IOBuffer::F64(v) => Ok(le_bytes(v, f64::to_le_bytes)),
         _ => Err(VtuError::Unsupported("a data array that is not f64")),
     }
 }
@@ -178,7 +183,7 @@ pub fn write(vtk: &Vtk) -> Result<Vec<u8>, VtuError> {
         &f64_bytes(&piece.points)?,
     )?;
     s.push_str("      </Points>\n      <Cells>\n");
-    let u64s = |v: &[u64]| le_bytes(v, |x| x.to_le_bytes().to_vec());
+    let u64s = |v: &[u64]| le_bytes(v, u64::to_le_bytes);
     array(
         &mut s,
         "        ",
