@@ -1017,7 +1017,11 @@ fn killed_runs_resume(name: &str, set: &str, moments: usize, frames_apart: usize
         }
         let _ = child.kill();
         let _ = child.wait();
-        let again = if out.join("checkpoint.json").exists() {
+        // a kill between the two renames of a checkpoint leaves only the
+        // previous one, which the resume falls back to
+        let again = if out.join("checkpoint.json").exists()
+            || out.join("checkpoint.previous.json").exists()
+        {
             resumed += 1;
             "--resume"
         } else {

@@ -14,14 +14,22 @@ use vtkio::model::*;
 /// to the disk before the rename so that a power loss cannot leave an
 /// empty file under the name.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    replace(path, bytes, true)
+    replace(path, bytes, true, None)
+}
+
+/// [`write_atomic`], keeping the file `path` held before as `previous`.
+/// The new text is complete and on the disk before the old one is moved
+/// aside, so a kill leaves `path` missing only for the microseconds between
+/// the two renames (and then `previous` holds the last complete text).
+pub fn write_atomic_keeping(path: &Path, bytes: &[u8], previous: &Path) -> std::io::Result<()> {
+    replace(path, bytes, true, Some(previous))
 }
 
 /// Writes `bytes` to `path` by temporary file and rename, with or without
 /// forcing the data to the disk first. Without, the rename still protects
 /// against a killed process (the old or the new file, never a cut one);
 /// only a power loss can lose the new text.
-fn replace(path: &Path, bytes: &[u8], sync: bool) -> std::io::Result<()> {
+fn replace(path: &Path, bytes: &[u8], sync: bool, keep: Option<&Path>) -> std::io::Result<()> {
     let tmp = path.with_extension(format!(
         "{}.tmp",
         path.extension().and_then(|e| e.to_str()).unwrap_or("")
@@ -32,6 +40,11 @@ fn replace(path: &Path, bytes: &[u8], sync: bool) -> std::io::Result<()> {
         if sync {
             f.sync_data()?;
         }
+    }
+    if let Some(previous) = keep
+        && path.is_file()
+    {
+        std::fs::rename(path, previous)?;
     }
     std::fs::rename(&tmp, path)
 }
@@ -412,7 +425,7 @@ pub fn read_manifest(dir: &Path) -> Option<Manifest> {
 pub fn write_manifest(dir: &Path, m: &Manifest) -> std::io::Result<()> {
     let v = serde_json::json!({ "written_by": "tsph", "files": m.files, "frames": m.frames });
     let text = serde_json::to_string_pretty(&v).map_err(std::io::Error::other)?;
-    replace(&dir.join(MANIFEST), text.as_bytes(), false)
+    replace(&dir.join(MANIFEST), text.as_bytes(), false, None)
 }
 
 /// True when `name` is accounted for by `manifest`: listed, one of its

@@ -135,18 +135,16 @@ pub(crate) fn write<T: Real + Serialize, const D: usize>(
         "{{\"format\":{FORMAT},\"crc32\":{},\"checkpoint\":{body}}}",
         crc32fast::hash(body.as_bytes())
     );
-    // the last checkpoint is kept until the new one is complete
-    if path.is_file() {
-        let previous = out.join(PREVIOUS);
-        std::fs::rename(&path, &previous).map_err(|e| err(&previous, e.to_string()))?;
-    }
-    crate::output::write_atomic(&path, text.as_bytes()).map_err(|e| err(&path, e.to_string()))
+    // the last checkpoint is kept, and moved aside only once the new one
+    // is complete on the disk
+    crate::output::write_atomic_keeping(&path, text.as_bytes(), &out.join(PREVIOUS))
+        .map_err(|e| err(&path, e.to_string()))
 }
 
 /// The text of the checkpoint in `out`, its envelope checked: the last
 /// one, or the one before it when the last is missing or damaged (a kill
-/// between moving the last one aside and writing the new one, or a disk
-/// that lost it). The error is the last one's when neither reads.
+/// between moving the last one aside and renaming the new one into place,
+/// or a disk that lost it). The error is the last one's when neither reads.
 fn body(out: &Path) -> Result<String, RunError> {
     match body_of(&out.join(CHECKPOINT)) {
         Ok(b) => Ok(b),
