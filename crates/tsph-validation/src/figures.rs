@@ -146,12 +146,18 @@ pub fn viridis(s: f64) -> RGBColor {
 }
 
 /// One panel of a particle figure: points `(x, y, value)` drawn as dots
-/// coloured by `value` on `[0, vmax]`.
+/// coloured by `value` on `[0, vmax]` (values above are drawn at `vmax`'s
+/// colour), over grey polylines (a lattice's lines, so that a slip shows
+/// as a kink) and under a red segment (a fitted axis).
 pub struct Panel<'a> {
     /// Panel title.
     pub title: &'a str,
     /// `(x, y, value)`.
     pub points: &'a [(f64, f64, f64)],
+    /// Polylines `(x, y)` drawn in grey under the points (may be empty).
+    pub lines: &'a [Vec<(f64, f64)>],
+    /// A segment drawn in red over the points.
+    pub axis: Option<[(f64, f64); 2]>,
 }
 
 fn draw_panels<DB: DrawingBackend>(
@@ -194,13 +200,30 @@ where
             .disable_mesh()
             .draw()
             .map_err(e)?;
+        let grey = RGBColor(175, 175, 175);
+        chart
+            .draw_series(
+                p.lines
+                    .iter()
+                    .map(|l| PathElement::new(l.clone(), grey.stroke_width(1))),
+            )
+            .map_err(e)?;
+        let radius = if p.lines.is_empty() { 3 } else { 2 };
         chart
             .draw_series(
                 p.points
                     .iter()
-                    .map(|&(x, y, v)| Circle::new((x, y), 3, viridis(v / vmax).filled())),
+                    .map(|&(x, y, v)| Circle::new((x, y), radius, viridis(v / vmax).filled())),
             )
             .map_err(e)?;
+        if let Some([a, b]) = p.axis {
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    vec![a, b],
+                    RGBColor(220, 30, 30).stroke_width(2),
+                )))
+                .map_err(e)?;
+        }
     }
     // colour bar
     let mut cb = ChartBuilder::on(&bar)

@@ -30,7 +30,10 @@ fn cantilever(levels: &[usize], overrides: &[&str]) -> Vec<StudyRow> {
 /// tensor-product kernel +0.0965 / +0.0127 (order 2.93). Bounds: the
 /// measured errors plus 15 %, the order at least 2.3.
 fn converges(kernel: &str, bounds: [f64; 2]) {
-    let rows = cantilever(&[3, 5], &[kernel]);
+    converges_rows(kernel, &cantilever(&[3, 5], &[kernel]), bounds);
+}
+
+fn converges_rows(kernel: &str, rows: &[StudyRow], bounds: [f64; 2]) {
     let e: Vec<f64> = rows.iter().map(|r| r.relative_error).collect();
     for (r, bound) in rows.iter().zip(bounds) {
         assert_eq!(r.status, "at_rest", "{kernel}: {} x {}", r.rows, r.columns);
@@ -42,16 +45,58 @@ fn converges(kernel: &str, bounds: [f64; 2]) {
     assert!(order >= 2.3, "{kernel}: observed order {order}");
 }
 
+/// The cantilever's stress field at rest (`StressField`), what converges:
+/// the moment at the clamp, +15.1 % / +3.0 % at 3 × 21 / 5 × 41 (order
+/// 2.3), the energy account's residual, −34.6 % / −7.2 %, and the median
+/// shear-force error, 214 % / 31 % (measured). Bounds: the measured values
+/// plus 15 %, the moment's order at least 2. What does not (yet): the
+/// worst section's shear force and the odd/even part of σxy (README, "What
+/// the stress field of a thin body tells you").
+fn stress_converges(rows: &[StudyRow]) {
+    let m: Vec<f64> = rows.iter().map(|r| r.stress.clamp_moment_error).collect();
+    let e: Vec<f64> = rows.iter().map(|r| r.energy_residual).collect();
+    let v: Vec<f64> = rows.iter().map(|r| r.stress.shear_error_median).collect();
+    eprintln!("clamp moment {m:?}, energy residual {e:?}, median shear {v:?}");
+    for (k, [bm, be, bv]) in [[0.174, 0.398, 2.47], [0.035, 0.083, 0.36]]
+        .iter()
+        .enumerate()
+    {
+        assert!(m[k] > 0.0 && m[k] <= *bm, "clamp moment {m:?}");
+        assert!(e[k].abs() <= *be, "energy residual {e:?}");
+        assert!(v[k] <= *bv, "median shear {v:?}");
+    }
+    let order = (m[0] / m[1]).log2();
+    assert!(order >= 2.0, "clamp moment order {order}");
+}
+
 #[test]
 #[ignore = "release-mode study: .ci/run runs it in its own step"]
 fn the_cantilever_converges_monotonically_at_second_order() {
-    converges("discretisation.kernel=radial", [0.143, 0.0217]);
+    let rows = cantilever(&[3, 5], &["discretisation.kernel=radial"]);
+    converges_rows("discretisation.kernel=radial", &rows, [0.143, 0.0217]);
+    stress_converges(&rows);
 }
 
 #[test]
 #[ignore = "release-mode study: .ci/run runs it in its own step"]
 fn the_cantilever_converges_monotonically_with_the_tensor_product_kernel() {
     converges("discretisation.kernel=tensor_product", [0.111, 0.0146]);
+}
+
+/// A tip load 5 % high is the statics the moment check reads: the 5 × 41
+/// clamp moment against the paper's load is then +8.2 % (measured), above
+/// the study's bound of 3.5 %. (A modulus off does not move a statically
+/// determinate beam's stresses; the tip deflection catches it, below.)
+#[test]
+#[ignore = "release-mode study: .ci/run runs it in its own step"]
+fn the_cantilever_stress_check_catches_a_load_5_percent_off() {
+    let rows = cantilever(
+        &[5],
+        &["boundaries.3.conditions.0.traction.value.constant=-42000"],
+    );
+    let m = rows[0].stress.clamp_moment_error;
+    eprintln!("clamp moment error with the load 5 % high: {m:+.4}");
+    assert!(m > 0.035, "clamp moment error with the load 5 % high: {m}");
 }
 
 /// A modulus 5 % off either way moves the 5 × 41 tip by −3.0 % / +7.3 %

@@ -358,6 +358,31 @@ fn cantilever(
             r.wall_time_s
         )?;
     }
+    writeln!(
+        report,
+        "\nThe stress field at the end, read section by section from the real particles (`tsph_validation::cantilever::StressField`): the moment `M = −∫σxx y dy` (σxx fitted with a line in y) against −F0 (L − x), the shear force `V = ∫σxy dy` (σxy fitted with a parabola) against −F0, the odd/even part of σxy along the lattice rows against the exact peak shear 3F0/2b = 60 kPa, σyy against the peak bending stress 12 MPa, and the energy account (at rest, the body should hold half the work of the load).\n"
+    )?;
+    writeln!(
+        report,
+        "| rows × columns | M at the clamp | max M error | V error, max (median) | σxy odd/even | σxx odd/even | max σyy | energy residual |\n| --- | --- | --- | --- | --- | --- | --- | --- |"
+    )?;
+    for r in &table {
+        let f = &r.stress;
+        writeln!(
+            report,
+            "| {} × {} | {:+.1} % | {:.1} % | {:.0} % ({:.0} %) | {:.0} % | {:.2} % | {:.2} % | {:+.1} % |",
+            r.rows,
+            r.columns,
+            100.0 * f.clamp_moment_error,
+            100.0 * f.moment_error,
+            100.0 * f.shear_error,
+            100.0 * f.shear_error_median,
+            100.0 * f.shear_odd_even,
+            100.0 * f.bending_odd_even,
+            100.0 * f.transverse_stress,
+            100.0 * r.energy_residual
+        )?;
+    }
     // observed order between successive levels, in the row spacing (the
     // column spacing too when the refinement is uniform)
     for w in table.windows(2) {
@@ -434,7 +459,14 @@ fn shear_band(out: &Path, quick: bool, report: &mut String) -> anyhow::Result<()
     let st = solver.state();
     let x = &solver.particles().real.positions;
     let eq = &st.eq_vp_strain;
-    let vmax = eq.iter().copied().fold(0.0, f64::max);
+    let loc = tsph_io::run::localisation(&solver);
+    // the colour scale stops at the 99th percentile: the singular corner of
+    // the base and the free face (max ε̄vp about 2.6 × p99, doubling under
+    // refinement) would otherwise leave the band itself dark
+    let vmax = loc
+        .as_ref()
+        .map(|l| l.p99)
+        .unwrap_or_else(|| eq.iter().copied().fold(0.0, f64::max));
     let scale = 10.0;
     let reference: Vec<(f64, f64, f64)> = (0..x.len()).map(|i| (x[i][0], x[i][1], eq[i])).collect();
     let deformed: Vec<(f64, f64, f64)> = (0..x.len())
@@ -446,6 +478,54 @@ fn shear_band(out: &Path, quick: bool, report: &mut String) -> anyhow::Result<()
             )
         })
         .collect();
+    // the lattice's lines through the particles, reference and deformed:
+    // the slip shows as a kink in the deformed lines
+    let lattice_lines = |moved: bool| -> Vec<Vec<(f64, f64)>> {
+        let key = |v: f64| (v * 1e9).round() as i64;
+        let at = |i: usize| {
+            let u = if moved { scale } else { 0.0 };
+            (
+                x[i][0] + u * st.displacement[i][0],
+                x[i][1] + u * st.displacement[i][1],
+            )
+        };
+        let mut lines = Vec::new();
+        for axis in 0..2 {
+            let mut by: std::collections::BTreeMap<i64, Vec<usize>> = Default::default();
+            for i in 0..x.len() {
+                by.entry(key(x[i][1 - axis])).or_default().push(i);
+            }
+            for (_, mut ids) in by {
+                ids.sort_by(|&a, &b| x[a][axis].total_cmp(&x[b][axis]));
+                lines.push(ids.into_iter().map(at).collect());
+            }
+        }
+        lines
+    };
+    let (ref_lines, def_lines) = (lattice_lines(false), lattice_lines(true));
+    // the band's fitted axis through its centroid, clipped to the body's
+    // box (the parameter range along the axis that stays inside it)
+    let axis = loc.as_ref().and_then(|l| {
+        let th = l.band_inclination_deg?.to_radians();
+        let (c, d) = (
+            [l.band_centroid[0], l.band_centroid[1]],
+            [th.cos(), th.sin()],
+        );
+        let (mut t0, mut t1) = (f64::NEG_INFINITY, f64::INFINITY);
+        for k in 0..2 {
+            let lo = x.iter().map(|p| p[k]).fold(f64::INFINITY, f64::min);
+            let hi = x.iter().map(|p| p[k]).fold(f64::NEG_INFINITY, f64::max);
+            if d[k].abs() > 1e-12 {
+                let (a, b) = ((lo - c[k]) / d[k], (hi - c[k]) / d[k]);
+                t0 = t0.max(a.min(b));
+                t1 = t1.min(a.max(b));
+            }
+        }
+        (t0 < t1).then(|| {
+            let at = |t: f64| (c[0] + t * d[0], c[1] + t * d[1]);
+            [at(t0), at(t1)]
+        })
+    });
     tsph_validation::figures::particle_plot(
         &out.join("fig5-shear-band"),
         &format!(
@@ -455,16 +535,20 @@ fn shear_band(out: &Path, quick: bool, report: &mut String) -> anyhow::Result<()
         ),
         &[
             tsph_validation::figures::Panel {
-                title: "(a) reference configuration",
+                title: "(a) reference configuration, the band's fitted axis",
                 points: &reference,
+                lines: &ref_lines,
+                axis,
             },
             tsph_validation::figures::Panel {
                 title: "(b) deformed configuration, displacements ×10",
                 points: &deformed,
+                lines: &def_lines,
+                axis: None,
             },
         ],
         vmax,
-        "ε̄vp",
+        "ε̄vp (to p99)",
     )?;
     let e = solver.energy();
     writeln!(
@@ -477,7 +561,7 @@ fn shear_band(out: &Path, quick: bool, report: &mut String) -> anyhow::Result<()
         solver.time() * 1e3,
         solver.steps()
     )?;
-    if let Some(l) = tsph_io::run::localisation(&solver) {
+    if let Some(l) = loc {
         writeln!(
             report,
             "| ε̄vp median | p99 | max | max at (m) | p99/median | band centroid (m) | band inclination (°) |\n| --- | --- | --- | --- | --- | --- | --- |\n| {:.3e} | {:.3e} | {:.3e} | ({:.3}, {:.3}) | {:.1} | ({:.3}, {:.3}) | {:.1} |\n",
@@ -494,7 +578,7 @@ fn shear_band(out: &Path, quick: bool, report: &mut String) -> anyhow::Result<()
     }
     writeln!(
         report,
-        "Energy account (J per m of thickness): external work {:.2}, kinetic {:.2}, elastic {:.2}, dissipated {:.2}, residual {:+.3} ({:+.2} % of the energy supplied). A negative residual is energy the scheme created; with the paper's softening this is not yet a validated result (ARCHITECTURE.md, Stability).\n",
+        "Energy account (J per m of thickness): external work {:.2}, kinetic {:.2}, elastic {:.2}, dissipated {:.2}, residual {:+.3} ({:+.2} % of the energy supplied). A negative residual is energy the scheme created (ARCHITECTURE.md, \"Energy account\"). The colour scale stops at the 99th percentile of ε̄vp: the maximum sits at the singular corner of the base and the free face and doubles under refinement (README, the shear band).\n",
         e.external_work,
         e.kinetic,
         e.elastic,
