@@ -275,6 +275,33 @@ fn earlier_results_are_not_destroyed() {
 }
 
 #[test]
+fn a_courant_number_above_the_1d_limit_is_refused_before_anything_runs() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("o");
+    let sc = scene("bar-1d-elastic.json");
+    let o = run(&[
+        "run",
+        sc.to_str().expect("utf8"),
+        "--out",
+        out.to_str().expect("utf8"),
+        "-q",
+        "--set",
+        "discretisation.courant=1.2",
+    ]);
+    assert_fails(
+        &o,
+        &[
+            "bar-1d-elastic.json",
+            "field `discretisation.courant`",
+            "stability limit 1.0535",
+            "at most 1.053",
+            "allow_unstable_courant",
+        ],
+    );
+    assert!(!out.join("summary.json").exists(), "nothing ran");
+}
+
+#[test]
 fn an_unstable_run_stops_with_a_diagnosis() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path().join("o");
@@ -287,6 +314,8 @@ fn an_unstable_run_stops_with_a_diagnosis() {
         "-q",
         "--set",
         "discretisation.courant=3",
+        "--set",
+        "discretisation.allow_unstable_courant=true",
     ]);
     assert_fails(&o, &["unstable", "step", "Courant"]);
     assert_eq!(o.status.code(), Some(3));

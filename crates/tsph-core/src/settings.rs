@@ -75,6 +75,12 @@ pub struct Settings<T> {
     /// 0.01 m across). Default none.
     #[cfg_attr(feature = "serde", serde(skip_serializing_if = "Option::is_none"))]
     pub smoothing_length: Option<T>,
+    /// Run a 1D scene whose Courant number is above the von Neumann limit of
+    /// its operators (default false: such a scene is refused with the limit
+    /// and the fix; [`crate::stability::von_neumann_courant_limit_1d`]).
+    /// For studies of the instability itself.
+    #[cfg_attr(feature = "serde", serde(skip_serializing_if = "std::ops::Not::not"))]
+    pub allow_unstable_courant: bool,
 }
 
 /// How the viscoplastic source `S = −D:ε̇vp` (eq. 3) is evaluated.
@@ -213,6 +219,7 @@ impl<T: Real> Default for Settings<T> {
             displacement_update: DisplacementUpdate::Trapezoid,
             hourglass: T::zero(),
             smoothing_length: None,
+            allow_unstable_courant: false,
         }
     }
 }
@@ -351,6 +358,7 @@ impl<T: Real> Settings<T> {
             mass_damping: c(self.mass_damping),
             hourglass: c(self.hourglass),
             smoothing_length: self.smoothing_length.map(c),
+            allow_unstable_courant: self.allow_unstable_courant,
         }
     }
 }

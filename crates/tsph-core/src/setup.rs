@@ -71,6 +71,32 @@ pub enum SetupError {
     /// finite positive number, or the Courant number is out of range.
     #[error("{0}")]
     TimeStep(String),
+    /// A 1D scene's Courant number is above the von Neumann limit of its
+    /// operators ([`crate::stability::von_neumann_courant_limit_1d`]).
+    #[error(
+        "courant = {}: above the stability limit {limit:.4} of the 1D scheme at h/dx = {}, support factor {}, correction {} (von Neumann analysis of the periodic interior; the limits of the bar's closures measured within 0.3 % of it, ARCHITECTURE.md \"Stability\"): take a Courant number at most {:.3}, or set discretisation.allow_unstable_courant = true (`--set discretisation.allow_unstable_courant=true`) to run it anyway",
+        show(*courant),
+        show(*ratio),
+        show(*support),
+        match correction {
+            tsph_kernels::Correction::Complete => "complete",
+            tsph_kernels::Correction::GradientMatrixOnly => "gradient_matrix_only",
+            tsph_kernels::Correction::None => "none",
+        },
+        (limit * 1e3).floor() / 1e3
+    )]
+    CourantLimit {
+        /// The Courant number `c Δt / Δx` of the scene.
+        courant: f64,
+        /// The limit.
+        limit: f64,
+        /// `h/Δx`.
+        ratio: f64,
+        /// `κ`.
+        support: f64,
+        /// The correction.
+        correction: tsph_kernels::Correction,
+    },
     /// The state at t = 0, with the conditions imposed, is not finite.
     #[error("{0}")]
     InitialState(String),

@@ -86,6 +86,9 @@ impl<T: Real, const D: usize> Solver<T, D> {
             settings.support_factor * os.smoothing_length * os.stretch[d]
         });
         check_support(&settings, os.smoothing_length, &reach)?;
+        if D == 1 && !settings.allow_unstable_courant {
+            check_courant_limit(&time_step, &os, particles.spacing)?;
+        }
         let mut plan = BoundaryPlan::compile(&boundaries, &particles, &settings, &reach)?;
         let loads = LoadPlan::compile(&loads, &particles).map_err(SetupError::Load)?;
         let (r2v, v2r) = build_operators(&particles, &plan, &os)?;
@@ -467,4 +470,39 @@ impl<T: Real, const D: usize> Solver<T, D> {
             None => Ok(()),
         }
     }
+}
+
+/// Refuses a 1D Courant number above the von Neumann limit of the
+/// operators (the kernel, `h/Δx`, `κ` and correction the run uses): such a
+/// run grows without bound, often after its end time looked fine (the bar
+/// at C = 1.2 reported `completed` at 10 ms and blew up at 33.7 ms).
+fn check_courant_limit<T: Real>(
+    time_step: &TimeStep<T>,
+    os: &OperatorSettings<T>,
+    spacing: T,
+) -> Result<(), SetupError> {
+    let ratio = (os.smoothing_length / spacing).to_f64();
+    let unit = OperatorSettings {
+        smoothing_length: ratio,
+        support_factor: os.support_factor.to_f64(),
+        correction: os.correction,
+        stretch: [1.0; 3],
+        kernel: os.kernel,
+    };
+    // an operator that cannot be built here fails the real build next,
+    // with its own message
+    let Ok((limit, _)) = crate::stability::von_neumann_courant_limit_1d(&unit, 1000) else {
+        return Ok(());
+    };
+    let courant = time_step.courant();
+    if limit.is_finite() && courant > limit * (1.0 + 1e-9) {
+        return Err(SetupError::CourantLimit {
+            courant,
+            limit,
+            ratio,
+            support: unit.support_factor,
+            correction: unit.correction,
+        });
+    }
+    Ok(())
 }

@@ -171,3 +171,73 @@ pub fn amplification<T: Real, const D: usize>(
     let tail = &logs[iterations / 2..];
     Ok((tail.iter().sum::<f64>() / tail.len() as f64).exp())
 }
+
+/// The von Neumann analysis of the 1D elastic two-step scheme on a
+/// uniform periodic lattice, built from the project's own operators: the
+/// interior row of the real → virtual operator (corrected as `settings`
+/// says, `h = settings.smoothing_length` in units of `Δx = 1`) gives the
+/// symbols of the interpolation `a(θ) = Σ_J w_J cos(θ s_J)` and of the
+/// gradient `i γ(θ) = Σ_J g_J e^{iθ s_J}` (`s_J` the source offsets, half
+/// integers; the virtual → real rows are the same by symmetry). In the
+/// variables `(v, σ/ρc)` one step of a Fourier mode of phase `θ` per `Δx`
+/// is
+///
+/// ```text
+/// M(θ) = [[1 − C²γ²/2, i C γ a], [i C γ a, 1 − C²γ²/2]],
+/// |λ|² = (1 − C²γ²/2)² + C²γ²a²,
+/// ```
+///
+/// so `|λ| ≤ 1` for every mode exactly when `C ≤ 2 √(1 − a²) / |γ|` at
+/// every `θ`: the returned limit is the least of that over `samples`
+/// phases in `(0, π]`, with the phase where it is reached (the
+/// long waves, θ → 0, for every smoothing ratio measured: see
+/// ARCHITECTURE.md, "Stability"). Below the limit every mode but the
+/// uniform one is damped (`|λ| < 1` where `a < 1`). A support `κh` of more
+/// than 1000 spacings (or not a positive number) is not analysed: the
+/// error is [`tsph_kernels::OperatorError::NoNeighbours`].
+pub fn von_neumann_courant_limit_1d(
+    settings: &tsph_kernels::OperatorSettings<f64>,
+    samples: usize,
+) -> Result<(f64, f64), tsph_kernels::OperatorError> {
+    use tsph_kernels::nalgebra::SVector;
+    // a lattice long enough that its middle row does not see the ends; a
+    // support wider than MAX_REACH spacings is not analysed
+    const MAX_REACH: f64 = 1000.0;
+    let span = settings.support_factor * settings.smoothing_length;
+    if !(span > 0.0 && span <= MAX_REACH) {
+        return Err(tsph_kernels::OperatorError::NoNeighbours {
+            target: 0,
+            position: vec![0.5],
+            radius: span,
+        });
+    }
+    let reach = span.ceil() as usize + 2;
+    let n = 2 * reach + 2;
+    let real: Vec<SVector<f64, 1>> = (0..n).map(|i| SVector::from([i as f64])).collect();
+    let virt: Vec<SVector<f64, 1>> = (0..n - 1)
+        .map(|i| SVector::from([i as f64 + 0.5]))
+        .collect();
+    let op = tsph_kernels::Operator::build(&real, &vec![1.0; n], &virt, settings)?;
+    let mid = reach;
+    let row = op.row(mid);
+    let x0 = virt[mid][0];
+    let mut best = (f64::INFINITY, std::f64::consts::PI);
+    for k in 1..=samples.max(1) {
+        let th = std::f64::consts::PI * k as f64 / samples.max(1) as f64;
+        let (mut a, mut g) = (0.0, 0.0);
+        for (j, &src) in row.sources.iter().enumerate() {
+            let s = real[src as usize][0] - x0;
+            a += row.weights[j] * (th * s).cos();
+            // Σ g e^{iθs} = Σ g cos + i Σ g sin: the cosine part vanishes
+            // for the odd gradient weights of a symmetric row
+            g += row.gradients[j][0] * (th * s).sin();
+        }
+        if g.abs() > 1e-14 {
+            let c = 2.0 * (1.0 - a * a).max(0.0).sqrt() / g.abs();
+            if c < best.0 {
+                best = (c, th);
+            }
+        }
+    }
+    Ok(best)
+}

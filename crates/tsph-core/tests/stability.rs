@@ -13,9 +13,11 @@ mod common;
 /// The elastic bar of `n` particles with ends `a` (x = 0) and `b` (x = L),
 /// h/Δx = `h` and Courant number `c`.
 fn bar(a: Condition, b: Condition, h: f64, c: f64, n: usize) -> Setup<f64, 1> {
+    // the studies of the limit step above it on purpose
     let settings = Settings {
         smoothing_ratio: h,
         courant: c,
+        allow_unstable_courant: true,
         ..Default::default()
     };
     common::bar(vec![("x_min", a), ("x_max", b)], settings, n)
@@ -261,6 +263,65 @@ fn a_courant_number_beyond_the_limit_is_detected() {
     )
     .expect("setup");
     assert!(est > 1.01, "{est}");
+}
+
+/// The von Neumann limit of the periodic interior
+/// (`stability::von_neumann_courant_limit_1d`, from the project's own
+/// operators) is the limit of the finite bars: 1 % below it the step
+/// matrix of a 40-particle bar has no growing mode, 1 % above it one grows,
+/// between symmetry planes (whose images make the bar periodic over 2L),
+/// between fixed ends and with a free end. Measured (the example
+/// `courant_limits`): limits 1.0534 / 1.3922 / 1.8499 at h/Δx = 0.9 / 1.2 /
+/// 1.6, the bars' within +0.05 … +0.15 %, every one reached as the phase
+/// θ → 0 (the long waves: `C_max = 2 √(Σ_J w_J s_J²)`, the interpolation's
+/// second moment). And a scene above the limit is refused unless it says
+/// `allow_unstable_courant`.
+#[test]
+fn the_von_neumann_courant_limit_is_the_limit_of_the_bars_and_is_enforced() {
+    use tsph_core::stability::von_neumann_courant_limit_1d;
+    use tsph_core::tsph_kernels::OperatorSettings;
+    let sym = || Condition::Symmetry {
+        normal: None,
+        velocity: None,
+    };
+    let free = || Condition::TractionFree { normal: None };
+    for (h, expect) in [(0.9, 1.0534), (1.2, 1.3922), (1.6, 1.8499)] {
+        let (c, theta) =
+            von_neumann_courant_limit_1d(&OperatorSettings::isotropic(h), 1000).expect("operator");
+        assert!((c - expect).abs() < 1e-3, "h/dx {h}: {c}");
+        assert!(
+            theta < 0.01,
+            "h/dx {h}: the limit is the long waves', θ = {theta}"
+        );
+        for (name, a, b) in [
+            ("symmetry-symmetry", sym(), sym()),
+            ("fixed-fixed", Condition::Fixed, Condition::Fixed),
+            ("free-fixed", free(), Condition::Fixed),
+        ] {
+            let rho =
+                |cc: f64| spectral_radius(bar(a.clone(), b.clone(), h, cc, 40)).expect("setup");
+            let (below, above) = (rho(0.99 * c), rho(1.01 * c));
+            assert!(
+                below <= 1.0 + 1e-9,
+                "{name}, h/dx {h}: {below} at 0.99 C_max"
+            );
+            assert!(
+                above > 1.0 + 1e-6,
+                "{name}, h/dx {h}: {above} at 1.01 C_max"
+            );
+        }
+    }
+    let mut refused = bar(Condition::Fixed, Condition::Fixed, 0.9, 1.06, 40);
+    refused.settings.allow_unstable_courant = false;
+    let Err(e) = Solver::new(refused.clone()) else {
+        panic!("C = 1.06 at h/dx = 0.9 is refused");
+    };
+    assert!(
+        matches!(e, SetupError::CourantLimit { .. }) && e.to_string().contains("1.053"),
+        "{e}"
+    );
+    refused.settings.courant = 1.05;
+    assert!(Solver::new(refused).is_ok());
 }
 
 /// The cantilever's boundary set (the clamp as the symmetry plane of a

@@ -102,6 +102,25 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[k]
 }
 
+/// Whether the energy account shows energy the scheme created outright:
+/// what the body holds and has dissipated (K + U + D + damped + hourglass
+/// ≥ 0) is what it held at t = 0 plus the work done on it, so a negative
+/// sum of the two (below round-off) cannot be physics, at any residual
+/// limit.
+pub fn energy_created(energy: &tsph_core::EnergyAccount) -> bool {
+    let held =
+        energy.kinetic + energy.elastic + energy.dissipated + energy.damped + energy.hourglass;
+    let supplied = energy.initial + energy.external_work;
+    supplied < -1e-6 * energy.external_work.abs().max(energy.initial).max(held)
+}
+
+/// Whether a run that ended is `suspect`: energy created outright
+/// ([`energy_created`]) or a relative residual beyond `limit` (the scene's
+/// `discretisation.energy_residual_limit`; NaN is beyond any limit).
+pub fn energy_suspect(energy: &tsph_core::EnergyAccount, limit: f64) -> bool {
+    energy_created(energy) || !(energy.relative_residual().abs() <= limit)
+}
+
 /// The localisation statistics of a state (`None` when nothing yielded).
 pub fn localisation<T: Real, const D: usize>(solver: &Solver<T, D>) -> Option<Localisation> {
     solver.material().viscoplastic?;
@@ -500,6 +519,7 @@ fn setup_message(e: &SetupError, groups: &[String]) -> String {
         SetupError::Operator { .. } => "fields `geometry` and `discretisation`".into(),
         SetupError::StressState { .. } => "field `stress_state`".into(),
         SetupError::TimeStep(_) => "fields `material` and `discretisation`".into(),
+        SetupError::CourantLimit { .. } => "field `discretisation.courant`".into(),
         SetupError::InitialState(_) => "field `boundaries`".into(),
     }
 }
@@ -681,17 +701,8 @@ fn conclude<T: Real, const D: usize>(
     } = ending;
     let energy = solver.energy();
     let limit = solver.settings().energy_residual_limit.to_f64();
-    // what the body holds and has dissipated (K + U + D + damped +
-    // hourglass ≥ 0) is what it held at t = 0 plus the work done on it: a
-    // negative sum of the two is energy the scheme created, at any
-    // residual limit
-    let held =
-        energy.kinetic + energy.elastic + energy.dissipated + energy.damped + energy.hourglass;
-    let supplied = energy.initial + energy.external_work;
-    let took_out = supplied < -1e-6 * energy.external_work.abs().max(energy.initial).max(held);
-    let suspect = failure.is_none()
-        && !interrupted
-        && (took_out || !(energy.relative_residual().abs() <= limit));
+    let took_out = energy_created(&energy);
+    let suspect = failure.is_none() && !interrupted && energy_suspect(&energy, limit);
     let status = if failure.is_some() {
         "unstable"
     } else if interrupted {
