@@ -286,3 +286,111 @@ pub fn particle_plot(
     )?;
     Ok(())
 }
+
+fn draw_pareto<DB: DrawingBackend>(
+    root: DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    series: &[(String, Vec<(f64, f64)>)],
+    front: &[(f64, f64)],
+) -> anyhow::Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow::anyhow!("{e}");
+    root.fill(&WHITE).map_err(e)?;
+    let all = series.iter().flat_map(|s| s.1.iter());
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for p in all {
+        x0 = x0.min(p.0);
+        x1 = x1.max(p.0);
+        y0 = y0.min(p.1);
+        y1 = y1.max(p.1);
+    }
+    anyhow::ensure!(
+        x1 >= x0 && y1 >= y0 && x0 > 0.0 && y0 > 0.0,
+        "nothing to plot"
+    );
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 20))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .build_cartesian_2d(
+            ((x0 / 1.5)..(x1 * 1.5)).log_scale(),
+            ((y0 / 1.5)..(y1 * 1.5)).log_scale(),
+        )
+        .map_err(e)?;
+    // three significant digits: a log axis' ticks print as 0.30000000000000004
+    let sig = |v: &f64| format!("{}", format!("{v:.2e}").parse::<f64>().unwrap_or(*v));
+    chart
+        .configure_mesh()
+        .x_desc("wall time (s)")
+        .y_desc("error")
+        .x_label_formatter(&sig)
+        .y_label_formatter(&sig)
+        .light_line_style(RGBColor(238, 238, 238))
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(e)?;
+    const COLOURS: [RGBColor; 6] = [
+        RGBColor(20, 60, 200),
+        RGBColor(200, 30, 30),
+        RGBColor(30, 140, 30),
+        RGBColor(150, 60, 170),
+        RGBColor(230, 130, 0),
+        RGBColor(0, 150, 160),
+    ];
+    chart
+        .draw_series(LineSeries::new(
+            front.iter().copied(),
+            RGBColor(90, 90, 90).stroke_width(2),
+        ))
+        .map_err(e)?
+        .label("Pareto front")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], RGBColor(90, 90, 90)));
+    for (k, (name, pts)) in series.iter().enumerate() {
+        let c = COLOURS[k % COLOURS.len()];
+        chart
+            .draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))
+            .map_err(e)?
+            .label(name.as_str())
+            .legend(move |(x, y)| Circle::new((x + 9, y), 4, c.filled()));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(e)?;
+    root.present().map_err(e)?;
+    Ok(())
+}
+
+/// Writes `stem.png` and `stem.svg` (900 × 600): the error of every case
+/// against its wall time on log–log axes, one colour per method, and the
+/// Pareto front (`front`, sorted by wall time) as a grey line.
+pub fn pareto_plot(
+    stem: &Path,
+    title: &str,
+    series: &[(String, Vec<(f64, f64)>)],
+    front: &[(f64, f64)],
+) -> anyhow::Result<()> {
+    register_font();
+    let png = stem.with_extension("png");
+    draw_pareto(
+        BitMapBackend::new(&png, (900, 600)).into_drawing_area(),
+        title,
+        series,
+        front,
+    )?;
+    let svg = stem.with_extension("svg");
+    draw_pareto(
+        SVGBackend::new(&svg, (900, 600)).into_drawing_area(),
+        title,
+        series,
+        front,
+    )?;
+    Ok(())
+}

@@ -14,6 +14,7 @@ pub mod characteristics;
 pub mod column;
 pub mod figures;
 pub mod shear_band;
+pub mod study;
 
 /// The workspace root (for locating `scenes/`).
 pub fn workspace_root() -> std::path::PathBuf {

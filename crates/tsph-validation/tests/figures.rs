@@ -72,7 +72,7 @@ fn validate_all_quick_writes_every_figure_and_table() {
     }
     let csv = std::fs::read_to_string(dir.path().join("cantilever.csv")).expect("csv");
     assert!(csv.starts_with(
-        "real_particles,virtual_particles,rows,columns,tip_deflection,relative_error,status,time,wall_time_s\n63,40,3,21,"
+        "real_particles,virtual_particles,rows,columns,tip_deflection,relative_error,clamp_moment_error,moment_error,shear_error,shear_error_median,shear_odd_even,bending_odd_even,transverse_stress,energy_residual,status,time,wall_time_s\n63,40,3,21,"
     ));
     let json: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(dir.path().join("cantilever.json")).expect("json"),

@@ -194,3 +194,50 @@ fn the_shear_band_corner_is_singular_at_every_yield_floor() {
         "{growth_away:?}"
     );
 }
+
+/// Every shipped study (`studies/*.json`) at its `--quick` set, in release
+/// mode, as `scripts/studies --quick` runs them: it reads, every case is a
+/// row with a status, at least one is measured, and it writes its five
+/// files. The cantilever's quick rows (3 × 21, both kernels) are the
+/// convergence study's first level: +0.1244 and +0.0965 (above).
+#[test]
+#[ignore = "release-mode study: .ci/run runs it in its own step"]
+fn every_shipped_study_runs_at_its_quick_set() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut files: Vec<_> = std::fs::read_dir(tsph_validation::workspace_root().join("studies"))
+        .expect("studies/")
+        .map(|e| e.expect("entry").path())
+        .filter(|p| p.extension().is_some_and(|e| e == "json"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 5, "{files:?}");
+    for f in &files {
+        let name = f.file_stem().expect("stem").to_string_lossy().into_owned();
+        let out = dir.path().join(&name);
+        let options = tsph_validation::study::RunOptions {
+            quick: true,
+            force: false,
+            quiet: true,
+        };
+        let r = tsph_validation::study::run(f, &out, options).expect("runs");
+        eprintln!("{name}: {} rows", r.rows.len());
+        assert!(r.rows.iter().any(|row| row.error.is_some()), "{name}");
+        for file in [
+            "study.json",
+            "study.csv",
+            "report.md",
+            "pareto.png",
+            "pareto.svg",
+        ] {
+            assert!(out.join(file).is_file(), "{name}: {file}");
+        }
+        if name == "cantilever" {
+            let e: Vec<f64> = r.rows.iter().filter_map(|row| row.error).collect();
+            assert_eq!(e.len(), 2);
+            assert!(
+                (e[0] - 0.1244).abs() < 5e-4 && (e[1] - 0.0965).abs() < 5e-4,
+                "{e:?}"
+            );
+        }
+    }
+}

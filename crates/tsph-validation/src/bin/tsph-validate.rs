@@ -38,11 +38,47 @@ fn main() {
     }
 }
 
-const USAGE: &str = "usage: tsph-validate bar|baselines|cantilever|shear-band|all --out DIR [--levels N,N,...] [--quick] [--set PATH=VALUE]... (cantilever levels: R or RxC, e.g. 3,5,9 or 9x21,17x21; --set: the cantilever scene)";
+const USAGE: &str = "usage: tsph-validate bar|baselines|cantilever|shear-band|all --out DIR [--levels N,N,...] [--quick] [--set PATH=VALUE]... (cantilever levels: R or RxC, e.g. 3,5,9 or 9x21,17x21; --set: the cantilever scene), or tsph-validate study STUDY.json --out DIR [--quick] [--force] [-q]";
+
+/// `tsph-validate study STUDY.json --out DIR [--quick] [--force] [-q]`:
+/// runs a study file (`tsph_validation::study`); `--quick` takes the first
+/// two values of each axis, `--force` runs again the cases `DIR/study.json`
+/// already holds, `-q` hides the progress bar.
+fn study_command(args: &[String]) -> anyhow::Result<()> {
+    let mut file = None;
+    let mut out = None;
+    let mut options = tsph_validation::study::RunOptions::default();
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--out" => out = it.next().map(PathBuf::from),
+            "--quick" => options.quick = true,
+            "--force" => options.force = true,
+            "-q" | "--quiet" => options.quiet = true,
+            f if !f.starts_with('-') && file.is_none() => file = Some(PathBuf::from(f)),
+            other => anyhow::bail!("study: unexpected argument `{other}` ({USAGE})"),
+        }
+    }
+    let (Some(file), Some(out)) = (file, out) else {
+        anyhow::bail!("{USAGE}");
+    };
+    let r = tsph_validation::study::run(&file, &out, options)?;
+    let measured = r.rows.iter().filter(|r| r.error.is_some()).count();
+    println!(
+        "wrote {} ({} rows, {measured} measured, {} on the Pareto front)",
+        out.display(),
+        r.rows.len(),
+        r.rows.iter().filter(|r| r.pareto).count()
+    );
+    Ok(())
+}
 
 fn run() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let cmd = args.first().map(String::as_str).unwrap_or("");
+    if cmd == "study" {
+        return study_command(&args[1..]);
+    }
     let value = |flag: &str| -> Option<&String> {
         args.iter()
             .position(|a| a == flag)
