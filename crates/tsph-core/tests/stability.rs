@@ -270,8 +270,8 @@ fn a_courant_number_beyond_the_limit_is_detected() {
 /// operators) is the limit of the finite bars: 1 % below it the step
 /// matrix of a 40-particle bar has no growing mode, 1 % above it one grows,
 /// between symmetry planes (whose images make the bar periodic over 2L),
-/// between fixed ends and with a free end. Measured (the example
-/// `courant_limits`): limits 1.0534 / 1.3922 / 1.8499 at h/Δx = 0.9 / 1.2 /
+/// between fixed ends and with a free end. Measured (`tsph-validate
+/// courant-limits`): limits 1.0534 / 1.3922 / 1.8499 at h/Δx = 0.9 / 1.2 /
 /// 1.6, the bars' within +0.05 … +0.15 %, every one reached as the phase
 /// θ → 0 (the long waves: `C_max = 2 √(Σ_J w_J s_J²)`, the interpolation's
 /// second moment). And a scene above the limit is refused unless it says

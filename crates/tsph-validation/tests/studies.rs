@@ -241,3 +241,57 @@ fn every_shipped_study_runs_at_its_quick_set() {
         }
     }
 }
+
+/// `tsph-validate courant-limits --quick`: at h/Δx = 0.9, 1.2, 1.6 the
+/// bars' measured limits (step-matrix bisection, four closures) lie within
+/// 0.5 % of the von Neumann prediction (measured +0.04 … +0.15 %), the
+/// long runs' within 3 % above it (measured +1.1 … +1.7 %), and the files
+/// are written.
+#[test]
+#[ignore = "release-mode study: .ci/run runs it in its own step"]
+fn the_measured_courant_limits_follow_von_neumann() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_tsph-validate"))
+        .args(["courant-limits", "--quick", "--out"])
+        .arg(dir.path())
+        .output()
+        .expect("runs");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for f in [
+        "fig-courant-limits.png",
+        "fig-courant-limits.svg",
+        "report.md",
+    ] {
+        assert!(dir.path().join(f).is_file(), "{f}");
+    }
+    let csv = std::fs::read_to_string(dir.path().join("courant-limits.csv")).expect("csv");
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next(),
+        Some(
+            "h_over_dx,von_neumann,symmetry_symmetry,fixed_fixed,free_fixed,free_free,fixed_fixed_long_run"
+        )
+    );
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|x| x.parse().expect("number")).collect())
+        .collect();
+    assert_eq!(rows.len(), 3);
+    for r in &rows {
+        let vn = r[1];
+        for (k, m) in r[2..6].iter().enumerate() {
+            let d = m / vn - 1.0;
+            assert!(
+                (0.0..0.005).contains(&d),
+                "h/dx {}: closure {k}: {m} vs {vn}",
+                r[0]
+            );
+        }
+        let d = r[6] / vn - 1.0;
+        assert!(
+            (0.0..0.03).contains(&d),
+            "h/dx {}: long run {} vs {vn}",
+            r[0],
+            r[6]
+        );
+    }
+}

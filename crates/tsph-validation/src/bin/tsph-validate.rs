@@ -17,7 +17,11 @@
 //! * `shear-band`: Fig. 5, the equivalent viscoplastic strain on the
 //!   reference and on the deformed configuration, with the band statistics
 //!   and the energy account;
-//! * `all`: the four above into one report; `--quick` takes coarse levels
+//! * `courant-limits`: the largest stable Courant number of the 1D
+//!   elastic scheme against h/Δx, the von Neumann prediction beside the
+//!   bars' measured limits (`courant-limits.csv`, `fig-courant-limits`);
+//!   `--quick` takes three ratios;
+//! * `all`: the four figures above into one report; `--quick` takes coarse levels
 //!   (bar 50,100; baselines 50; cantilever 3 rows to 0.2 s, not at rest;
 //!   shear band to 12 ms), as the CI test does.
 //!
@@ -38,7 +42,7 @@ fn main() {
     }
 }
 
-const USAGE: &str = "usage: tsph-validate bar|baselines|cantilever|shear-band|all --out DIR [--levels N,N,...] [--quick] [--set PATH=VALUE]... (cantilever levels: R or RxC, e.g. 3,5,9 or 9x21,17x21; --set: the cantilever scene), or tsph-validate study STUDY.json --out DIR [--quick] [--force] [-q]";
+const USAGE: &str = "usage: tsph-validate bar|baselines|cantilever|shear-band|courant-limits|all --out DIR [--levels N,N,...] [--quick] [--set PATH=VALUE]... (cantilever levels: R or RxC, e.g. 3,5,9 or 9x21,17x21; --set: the cantilever scene), or tsph-validate study STUDY.json --out DIR [--quick] [--force] [-q]";
 
 /// `tsph-validate study STUDY.json --out DIR [--quick] [--force] [-q]`:
 /// runs a study file (`tsph_validation::study`); `--quick` takes the first
@@ -126,6 +130,7 @@ fn run() -> anyhow::Result<()> {
             &mut report,
         )?,
         "shear-band" => shear_band(&out, quick, &mut report)?,
+        "courant-limits" => courant_limits(&out, quick, &mut report)?,
         "all" if quick => {
             bar(&out, &[50, 100], &mut report)?;
             baselines(&out, &[50], &mut report)?;
@@ -621,6 +626,186 @@ fn shear_band(out: &Path, quick: bool, report: &mut String) -> anyhow::Result<()
         e.dissipated,
         e.residual(),
         100.0 * e.relative_residual()
+    )?;
+    Ok(())
+}
+
+/// The 40-particle elastic bar with ends `a`, `b`, h/Δx `h`, Courant `c`
+/// (allowed above the limit: this is the study of it).
+fn limit_bar(
+    a: tsph_core::Condition,
+    b: tsph_core::Condition,
+    h: f64,
+    c: f64,
+) -> tsph_core::Setup<f64, 1> {
+    use tsph_core::tsph_kernels::nalgebra::SVector;
+    use tsph_core::tsph_materials::{IsotropicElastic, Material, StressState};
+    let g = |s: &str, c: tsph_core::Condition| tsph_core::BoundaryGroup {
+        name: s.into(),
+        selection: tsph_core::Selection::Side(s.into()),
+        conditions: vec![c],
+    };
+    tsph_core::Setup {
+        particles: tsph_core::Particles::lattice(SVector::from([0.0]), SVector::from([1.0]), [40])
+            .expect("a valid lattice"),
+        material: Material {
+            density: 2000.0,
+            elastic: IsotropicElastic::new(8e7, 0.0).expect("valid moduli"),
+            viscoplastic: None,
+        },
+        stress_state: StressState::UniaxialStress,
+        boundaries: vec![g("x_min", a), g("x_max", b)],
+        loads: vec![],
+        settings: tsph_core::Settings {
+            smoothing_ratio: h,
+            courant: c,
+            allow_unstable_courant: true,
+            ..Default::default()
+        },
+    }
+}
+
+/// The largest C in `[lo, hi]` with `stable(C)`, by bisection to 1e-4; 0
+/// when `lo` is not stable. (Not from C → 0: with eigenvalues clustered at
+/// 1 the Schur iteration of a tiny C's step matrix may not converge.)
+fn bisect(mut stable: impl FnMut(f64) -> bool, lo: f64, hi: f64) -> f64 {
+    let (mut lo, mut hi) = (lo, hi);
+    if !stable(lo) {
+        return 0.0;
+    }
+    while hi - lo > 1e-4 {
+        let m = 0.5 * (lo + hi);
+        if stable(m) { lo = m } else { hi = m }
+    }
+    lo
+}
+
+fn courant_limits(out: &Path, quick: bool, report: &mut String) -> anyhow::Result<()> {
+    use tsph_core::Condition;
+    use tsph_core::stability::{amplification, spectral_radius, von_neumann_courant_limit_1d};
+    let ratios: Vec<f64> = if quick {
+        vec![0.9, 1.2, 1.6]
+    } else {
+        (0..=14).map(|k| 0.6 + 0.1 * k as f64).collect()
+    };
+    type Ends = fn() -> (Condition, Condition);
+    let closures: [(&str, Ends); 4] = [
+        ("symmetry/symmetry", || {
+            let s = Condition::Symmetry {
+                normal: None,
+                velocity: None,
+            };
+            (s.clone(), s)
+        }),
+        ("fixed/fixed", || (Condition::Fixed, Condition::Fixed)),
+        ("free/fixed", || {
+            (Condition::TractionFree { normal: None }, Condition::Fixed)
+        }),
+        ("free/free", || {
+            let f = Condition::TractionFree { normal: None };
+            (f.clone(), f)
+        }),
+    ];
+    let mut csv = String::from("h_over_dx,von_neumann");
+    for (n, _) in &closures {
+        csv += &format!(",{}", n.replace('/', "_"));
+    }
+    csv += ",fixed_fixed_long_run\n";
+    let mut rows = Vec::new();
+    for &h in &ratios {
+        let (vn, _) = von_neumann_courant_limit_1d(
+            &tsph_core::tsph_kernels::OperatorSettings::isotropic(h),
+            4000,
+        )?;
+        let hi = (1.5 * vn).min(tsph_core::MAX_COURANT);
+        let stable = |a: &Condition, b: &Condition, c: f64| {
+            let s = limit_bar(a.clone(), b.clone(), h, c);
+            match spectral_radius(s.clone()) {
+                Ok(r) if r.is_finite() => r <= 1.0 + 1e-9,
+                // the eigenvalues did not converge: the power iteration
+                _ => amplification(s, 4000, 3).is_ok_and(|r| r <= 1.0 + 1e-5),
+            }
+        };
+        let measured: Vec<f64> = closures
+            .iter()
+            .map(|(_, ends)| {
+                let (a, b) = ends();
+                bisect(|c| stable(&a, &b, c), 0.5 * vn, hi)
+            })
+            .collect();
+        let long = bisect(
+            |c| {
+                amplification(
+                    limit_bar(Condition::Fixed, Condition::Fixed, h, c),
+                    10_000,
+                    7,
+                )
+                .is_ok_and(|r| r <= 1.0 + 1e-5)
+            },
+            0.5 * vn,
+            hi,
+        );
+        csv += &format!("{h:.2},{vn:.5}");
+        for m in &measured {
+            csv += &format!(",{m:.5}");
+        }
+        csv += &format!(",{long:.5}\n");
+        rows.push((h, vn, measured, long));
+    }
+    tsph_io::output::write_atomic(&out.join("courant-limits.csv"), csv.as_bytes())?;
+    writeln!(
+        report,
+        "## The 1D Courant limit against h/Δx\n\n![Courant limits](fig-courant-limits.png)\n\nThe von Neumann limit of the periodic interior (`tsph_core::stability::von_neumann_courant_limit_1d`, from the project's operators: C ≤ 2√(1 − a²)/|γ| over the phases, reached by the long waves) and the limits of a 40-particle elastic bar found by bisection on the spectral radius of its step matrix (≤ 1 + 1e-9), for each closure of its ends, and on 10⁴ steps from a random state (growth of K + E by more than 1e-5 per step). The long runs find a higher limit: just above it the long waves grow by less than 1e-5 per step.\n"
+    )?;
+    let mut head = "| h/Δx | von Neumann |".to_string();
+    let mut rule = "| --- | --- |".to_string();
+    for (n, _) in &closures {
+        head += &format!(" {n} |");
+        rule += " --- |";
+    }
+    writeln!(report, "{head} fixed/fixed, 10⁴ steps |\n{rule} --- |")?;
+    for (h, vn, m, long) in &rows {
+        let cells: String = m
+            .iter()
+            .map(|x| format!(" {x:.4} ({:+.2} %) |", 100.0 * (x / vn - 1.0)))
+            .collect();
+        writeln!(
+            report,
+            "| {h:.1} | {vn:.4} |{cells} {long:.4} ({:+.2} %) |",
+            100.0 * (long / vn - 1.0)
+        )?;
+    }
+    let vn: Vec<(f64, f64)> = rows.iter().map(|r| (r.0, r.1)).collect();
+    let fixed: Vec<(f64, f64)> = rows.iter().map(|r| (r.0, r.2[1])).collect();
+    let free: Vec<(f64, f64)> = rows.iter().map(|r| (r.0, r.2[2])).collect();
+    let long: Vec<(f64, f64)> = rows.iter().map(|r| (r.0, r.3)).collect();
+    line_plot(
+        &out.join("fig-courant-limits"),
+        "1D elastic scheme: the largest stable Courant number",
+        "h/Δx",
+        "C_max",
+        &[
+            Curve {
+                name: "von Neumann (periodic interior)",
+                points: &vn,
+                color: red(),
+            },
+            Curve {
+                name: "bar, fixed/fixed (step matrix)",
+                points: &fixed,
+                color: blue(),
+            },
+            Curve {
+                name: "bar, free/fixed (step matrix)",
+                points: &free,
+                color: plotters::style::RGBColor(30, 140, 30),
+            },
+            Curve {
+                name: "bar, fixed/fixed (10⁴ steps)",
+                points: &long,
+                color: plotters::style::RGBColor(150, 60, 170),
+            },
+        ],
     )?;
     Ok(())
 }
