@@ -274,20 +274,28 @@ fn earlier_results_are_not_destroyed() {
     );
 }
 
-#[test]
-fn a_courant_number_above_the_1d_limit_is_refused_before_anything_runs() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let out = dir.path().join("o");
+/// `tsph run` of the elastic bar into `out`, quiet, with `--set` for each
+/// of `sets`.
+fn run_elastic_bar(out: &Path, sets: &[&str]) -> Output {
     let sc = scene("bar-1d-elastic.json");
-    let o = run(&[
+    let mut args = vec![
         "run",
         sc.to_str().expect("utf8"),
         "--out",
         out.to_str().expect("utf8"),
         "-q",
-        "--set",
-        "discretisation.courant=1.2",
-    ]);
+    ];
+    for s in sets {
+        args.extend(["--set", s]);
+    }
+    run(&args)
+}
+
+#[test]
+fn a_courant_number_above_the_1d_limit_is_refused_before_anything_runs() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("o");
+    let o = run_elastic_bar(&out, &["discretisation.courant=1.2"]);
     assert_fails(
         &o,
         &[
@@ -305,18 +313,13 @@ fn a_courant_number_above_the_1d_limit_is_refused_before_anything_runs() {
 fn an_unstable_run_stops_with_a_diagnosis() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path().join("o");
-    let sc = scene("bar-1d-elastic.json");
-    let o = run(&[
-        "run",
-        sc.to_str().expect("utf8"),
-        "--out",
-        out.to_str().expect("utf8"),
-        "-q",
-        "--set",
-        "discretisation.courant=3",
-        "--set",
-        "discretisation.allow_unstable_courant=true",
-    ]);
+    let o = run_elastic_bar(
+        &out,
+        &[
+            "discretisation.courant=3",
+            "discretisation.allow_unstable_courant=true",
+        ],
+    );
     assert_fails(&o, &["unstable", "step", "Courant"]);
     assert_eq!(o.status.code(), Some(3));
     let summary: serde_json::Value =
