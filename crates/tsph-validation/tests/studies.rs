@@ -83,20 +83,21 @@ fn the_cantilever_converges_monotonically_with_the_tensor_product_kernel() {
     converges("discretisation.kernel=tensor_product", [0.111, 0.0146]);
 }
 
-/// A tip load 5 % high is the statics the moment check reads: the 5 × 41
-/// clamp moment against the paper's load is then +8.2 % (measured), above
-/// the study's bound of 3.5 %. (A modulus off does not move a statically
-/// determinate beam's stresses; the tip deflection catches it, below.)
+/// A tip load 5 % high is the statics the moment check reads: at the
+/// paper's 3 × 21 the clamp moment against the paper's load is then
+/// +20.9 % (measured; +15.1 % with the right load), above the study's
+/// bound of 17.4 %. (A modulus off does not move a statically determinate
+/// beam's stresses; the tip deflection catches it, below.)
 #[test]
 #[ignore = "release-mode study: .ci/run runs it in its own step"]
 fn the_cantilever_stress_check_catches_a_load_5_percent_off() {
     let rows = cantilever(
-        &[5],
+        &[3],
         &["boundaries.3.conditions.0.traction.value.constant=-42000"],
     );
     let m = rows[0].stress.clamp_moment_error;
     eprintln!("clamp moment error with the load 5 % high: {m:+.4}");
-    assert!(m > 0.035, "clamp moment error with the load 5 % high: {m}");
+    assert!(m > 0.174, "clamp moment error with the load 5 % high: {m}");
 }
 
 /// A modulus 5 % off either way moves the 5 × 41 tip by −3.0 % / +7.3 %
