@@ -379,6 +379,39 @@ pub struct Row {
     pub scene: serde_json::Value,
 }
 
+impl Row {
+    /// A row of `method` run `steps` steps on `real_particles` in `wall`
+    /// seconds, its throughput derived; not measured, not on the front,
+    /// every optional field empty.
+    fn new(
+        method: String,
+        values: Vec<serde_json::Value>,
+        status: String,
+        steps: u64,
+        real_particles: usize,
+        wall: f64,
+    ) -> Self {
+        let ps = steps as f64 * real_particles as f64;
+        Self {
+            method,
+            values,
+            error: None,
+            energy_residual: None,
+            status,
+            steps,
+            real_particles,
+            particle_steps: ps,
+            wall_time_s: wall,
+            particle_steps_per_s: if wall > 0.0 { ps / wall } else { 0.0 },
+            band_inclination_deg: None,
+            band_p99_over_median: None,
+            peak_resident_mb: None,
+            pareto: false,
+            scene: serde_json::Value::Null,
+        }
+    }
+}
+
 /// What a study wrote.
 #[derive(Debug, Serialize, Deserialize)]
 pub struct Results {
@@ -606,20 +639,17 @@ fn run_in<const D: usize>(
     o
 }
 
-/// Linear interpolation of a history at `t` (clamped at its ends).
-fn at(h: &[(f64, f64)], t: f64) -> f64 {
-    match h.partition_point(|p| p.0 < t) {
-        0 => h.first().map_or(f64::NAN, |p| p.1),
-        k if k >= h.len() => h.last().map_or(f64::NAN, |p| p.1),
-        k => {
-            let (a, b) = (h[k - 1], h[k]);
-            a.1 + (b.1 - a.1) * (t - a.0) / (b.0 - a.0)
-        }
+/// [`crate::characteristics::interpolate`] held at the history's ends: a
+/// coarser case's last step may pass the finest case's.
+fn at(h: &crate::bar::History, t: f64) -> f64 {
+    match (h.first(), h.last()) {
+        (Some(a), Some(b)) => crate::characteristics::interpolate(h, t.clamp(a.0, b.0)),
+        _ => f64::NAN,
     }
 }
 
 /// The `finest` error of `h` (per probe) against `r`.
-fn against_finest(h: &[Vec<(f64, f64)>], r: &[Vec<(f64, f64)>]) -> f64 {
+fn against_finest(h: &[crate::bar::History], r: &[crate::bar::History]) -> f64 {
     h.iter()
         .zip(r)
         .map(|(h, r)| {
@@ -745,23 +775,20 @@ pub fn run(file: &Path, out: &Path, options: RunOptions) -> anyhow::Result<Resul
                 study.probes.as_deref(),
             )
         });
-        let ps = o.steps as f64 * o.real_particles as f64;
         rows.push(Row {
-            method: "tsph".into(),
-            values: c.values.clone(),
-            error: None,
             energy_residual: o.energy_residual.and_then(finite),
-            status: o.status,
-            steps: o.steps,
-            real_particles: o.real_particles,
-            particle_steps: ps,
-            wall_time_s: wall,
-            particle_steps_per_s: if wall > 0.0 { ps / wall } else { 0.0 },
             band_inclination_deg: o.band.map(|b| b.0),
             band_p99_over_median: o.band.map(|b| b.1).and_then(finite),
             peak_resident_mb: if peak { peak_mb() } else { None },
-            pareto: false,
             scene,
+            ..Row::new(
+                "tsph".into(),
+                c.values.clone(),
+                o.status,
+                o.steps,
+                o.real_particles,
+                wall,
+            )
         });
         data.push(o.data);
         bar.inc(1);
@@ -808,42 +835,28 @@ pub fn run(file: &Path, out: &Path, options: RunOptions) -> anyhow::Result<Resul
                     .unwrap_or(0.0);
                 let (run, wall) = timed(|| p.run(m, end));
                 let steps = run.stress.len() as u64;
-                let ps = steps as f64 * p.nodes as f64;
                 Row {
-                    method: m.label().into(),
-                    values: c.values.clone(),
                     error: finite(run.error()),
-                    energy_residual: None,
-                    status: "completed".into(),
-                    steps,
-                    real_particles: p.nodes,
-                    particle_steps: ps,
-                    wall_time_s: wall,
-                    particle_steps_per_s: if wall > 0.0 { ps / wall } else { 0.0 },
-                    band_inclination_deg: None,
-                    band_p99_over_median: None,
                     peak_resident_mb: if peak { peak_mb() } else { None },
-                    pareto: false,
-                    scene: serde_json::Value::Null,
+                    ..Row::new(
+                        m.label().into(),
+                        c.values.clone(),
+                        "completed".into(),
+                        steps,
+                        p.nodes,
+                        wall,
+                    )
                 }
             }
-            Err(e) => Row {
-                method: m.label().into(),
-                values: c.values.clone(),
-                error: None,
-                energy_residual: None,
-                status: format!("error: {e}"),
-                steps: 0,
-                real_particles: 0,
-                particle_steps: 0.0,
-                wall_time_s: t.elapsed().as_secs_f64(),
-                particle_steps_per_s: 0.0,
-                band_inclination_deg: None,
-                band_p99_over_median: None,
-                peak_resident_mb: None,
-                pareto: false,
-                scene: serde_json::Value::Null,
-            },
+            // no steps: the throughput is 0 whatever the wall time
+            Err(e) => Row::new(
+                m.label().into(),
+                c.values.clone(),
+                format!("error: {e}"),
+                0,
+                0,
+                t.elapsed().as_secs_f64(),
+            ),
         };
         rows.push(row);
         bar.inc(1);
@@ -1145,21 +1158,8 @@ mod tests {
 
     fn row(method: &str, t: f64, e: Option<f64>) -> Row {
         Row {
-            method: method.into(),
-            values: vec![],
             error: e,
-            energy_residual: None,
-            status: "completed".into(),
-            steps: 1,
-            real_particles: 1,
-            particle_steps: 1.0,
-            wall_time_s: t,
-            particle_steps_per_s: 1.0,
-            band_inclination_deg: None,
-            band_p99_over_median: None,
-            peak_resident_mb: None,
-            pareto: false,
-            scene: serde_json::Value::Null,
+            ..Row::new(method.into(), vec![], "completed".into(), 1, 1, t)
         }
     }
 
