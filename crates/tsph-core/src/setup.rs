@@ -71,10 +71,10 @@ pub enum SetupError {
     /// finite positive number, or the Courant number is out of range.
     #[error("{0}")]
     TimeStep(String),
-    /// A 1D scene's Courant number is above the von Neumann limit of its
-    /// operators ([`crate::stability::von_neumann_courant_limit_1d`]).
+    /// A scene's Courant number is above the von Neumann limit of its
+    /// operators ([`crate::stability::von_neumann_courant_limit`]).
     #[error(
-        "courant = {}: above the stability limit {limit:.4} of the 1D scheme at h/dx = {}, support factor {}, correction {} (von Neumann analysis of the periodic interior; the limits of the bar's closures measured within 0.3 % of it, ARCHITECTURE.md \"Stability\"): take a Courant number at most {:.3}, or set discretisation.allow_unstable_courant = true (`--set discretisation.allow_unstable_courant=true`) to run it anyway",
+        "courant = {}: above the stability limit {limit:.4} of the {dimension}D scheme at h/dx = {}, support factor {}, correction {}, kernel {} (von Neumann analysis of the periodic interior; the limits of the closures measured within 0.5 % of it, ARCHITECTURE.md \"Stability\"): take a Courant number at most {:.3}, or set discretisation.allow_unstable_courant = true (`--set discretisation.allow_unstable_courant=true`) to run it anyway",
         show(*courant),
         show(*ratio),
         show(*support),
@@ -83,9 +83,17 @@ pub enum SetupError {
             tsph_kernels::Correction::GradientMatrixOnly => "gradient_matrix_only",
             tsph_kernels::Correction::None => "none",
         },
+        match kernel {
+            tsph_kernels::KernelShape::Radial => "radial",
+            tsph_kernels::KernelShape::TensorProduct => "tensor_product",
+        },
         (limit * 1e3).floor() / 1e3
     )]
     CourantLimit {
+        /// The spatial dimension.
+        dimension: usize,
+        /// The kernel's shape.
+        kernel: tsph_kernels::KernelShape,
         /// The Courant number `c Δt / Δx` of the scene.
         courant: f64,
         /// The limit.

@@ -86,8 +86,8 @@ impl<T: Real, const D: usize> Solver<T, D> {
             settings.support_factor * os.smoothing_length * os.stretch[d]
         });
         check_support(&settings, os.smoothing_length, &reach)?;
-        if D == 1 && !settings.allow_unstable_courant {
-            check_courant_limit(&time_step, &os, particles.spacing)?;
+        if !settings.allow_unstable_courant {
+            check_courant_limit::<T, D>(&time_step, &os, particles.spacing)?;
         }
         let mut plan = BoundaryPlan::compile(&boundaries, &particles, &settings, &reach)?;
         let loads = LoadPlan::compile(&loads, &particles).map_err(SetupError::Load)?;
@@ -472,11 +472,14 @@ impl<T: Real, const D: usize> Solver<T, D> {
     }
 }
 
-/// Refuses a 1D Courant number above the von Neumann limit of the
-/// operators (the kernel, `h/Δx`, `κ` and correction the run uses): such a
+/// Refuses a Courant number above the von Neumann limit of the operators
+/// (the kernel, `h/Δx`, `κ`, stretch and correction the run uses): such a
 /// run grows without bound, often after its end time looked fine (the bar
-/// at C = 1.2 reported `completed` at 10 ms and blew up at 33.7 ms).
-fn check_courant_limit<T: Real>(
+/// at C = 1.2 reported `completed` at 10 ms and blew up at 33.7 ms). The
+/// analysis takes 1000 wavenumbers in 1D, 48² in 2D and 12³ in 3D (each
+/// with a ring of long waves, where the limit is reached): about 1 ms in
+/// release.
+fn check_courant_limit<T: Real, const D: usize>(
     time_step: &TimeStep<T>,
     os: &OperatorSettings<T>,
     spacing: T,
@@ -486,17 +489,21 @@ fn check_courant_limit<T: Real>(
         smoothing_length: ratio,
         support_factor: os.support_factor.to_f64(),
         correction: os.correction,
-        stretch: [1.0; 3],
+        stretch: os.stretch.map(|s| s.to_f64()),
         kernel: os.kernel,
     };
+    let samples = [1000, 48, 12][D - 1];
     // an operator that cannot be built here fails the real build next,
     // with its own message
-    let Ok((limit, _)) = crate::stability::von_neumann_courant_limit_1d(&unit, 1000) else {
+    let Ok(vn) = crate::stability::von_neumann_courant_limit::<D>(&unit, samples) else {
         return Ok(());
     };
+    let limit = vn.courant;
     let courant = time_step.courant();
     if limit.is_finite() && courant > limit * (1.0 + 1e-9) {
         return Err(SetupError::CourantLimit {
+            dimension: D,
+            kernel: unit.kernel,
             courant,
             limit,
             ratio,

@@ -241,3 +241,181 @@ pub fn von_neumann_courant_limit_1d(
     }
     Ok(best)
 }
+
+/// The result of [`von_neumann_courant_limit`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct CourantLimit {
+    /// The largest stable Courant number `c Δt / Δx` (`c` the fastest
+    /// elastic wave speed of the stress state, `Δx` the smallest spacing).
+    pub courant: f64,
+    /// The wavenumber (radians per smallest spacing, one entry per axis)
+    /// of the mode that reaches it.
+    pub wavenumber: Vec<f64>,
+    /// The largest departure of the two rows' symbols from those of a
+    /// centro-symmetric row (`|Im a|`, `|Re G|`) and from each other
+    /// (`|G_rv − G_vr|`), over the modes: the closed form holds when it is
+    /// at round-off (it is, on every uniform lattice: see the tests).
+    pub asymmetry: f64,
+}
+
+/// The von Neumann analysis of the elastic two-step scheme in `D`
+/// dimensions on a uniform periodic lattice (spacings `Δx · stretch_d`,
+/// `Δx = 1`), built from the project's own operators: the middle rows of the
+/// real → virtual and virtual → real operators of a lattice long enough
+/// that they do not see its ends give the symbols of the interpolation
+/// `a(k) = Σ_J w_J e^{i k·s_J}` and of the gradient
+/// `G(k) = Σ_J g_J e^{i k·s_J} = i g(k)` (`s_J` the source offsets; on a
+/// centro-symmetric row `a` and `g` are real, and both rows have the same
+/// symbols). A mode `(v, σ) e^{i k·x}` then steps as
+/// `M = I + Δt L (a I + Δt/2 L)` with `L = i A(g)`, `A(g)` the acoustic
+/// operator of the stress state in the direction `g`, whose eigenvalues
+/// are `±c_m |g|` for each wave speed `c_m ≤ c`. Each eigenvalue of `M` is
+/// that of the 1D scheme with `γ = c_m |g| / c`,
+///
+/// ```text
+/// |λ|² = (1 − C_m²|g|²/2)² + C_m²|g|² a²,   C_m = C c_m / c,
+/// ```
+///
+/// so every mode is stable exactly when `C ≤ 2 √(1 − a²) / |g|` at every
+/// `k` (the fastest wave binds; the material only enters through `c`).
+/// Returned: the least of that over a grid of `samples` wavenumbers per
+/// axis in `[0, π]ᴰ` (the symbols are even in each component on a
+/// lattice symmetric about each axis) and over a ring of long waves
+/// (`|k| = π/1000`, `samples` directions), where the limit of the 1D
+/// scheme is reached (ARCHITECTURE.md, "Stability"). In 1D with
+/// `samples = 1000` this is [`von_neumann_courant_limit_1d`]. A support of
+/// more than 1000 spacings is not analysed (see there).
+pub fn von_neumann_courant_limit<const D: usize>(
+    settings: &tsph_kernels::OperatorSettings<f64>,
+    samples: usize,
+) -> Result<CourantLimit, tsph_kernels::OperatorError> {
+    use std::f64::consts::PI;
+    use tsph_kernels::nalgebra::SVector;
+    const MAX_REACH: f64 = 1000.0;
+    let samples = samples.max(1);
+    let stretch: [f64; D] = std::array::from_fn(|d| settings.stretch[d]);
+    let span = settings.support_factor * settings.smoothing_length;
+    let widest = stretch.iter().fold(1.0f64, |m, &s| m.max(s));
+    if !(span > 0.0 && span * widest <= MAX_REACH) {
+        return Err(tsph_kernels::OperatorError::NoNeighbours {
+            target: 0,
+            position: vec![0.5; D],
+            radius: span,
+        });
+    }
+    // per axis: enough lattice points that the middle rows see no end
+    // (the kernel is stretched like the lattice: `span` spacings per axis)
+    let reach: [usize; D] = [span.ceil() as usize + 2; D];
+    let n: [usize; D] = std::array::from_fn(|d| 2 * reach[d] + 2);
+    let lattice = |shift: f64, count: [usize; D]| -> Vec<SVector<f64, D>> {
+        let total: usize = count.iter().product();
+        (0..total)
+            .map(|mut flat| {
+                SVector::<f64, D>::from_fn(|d, _| {
+                    let i = flat % count[d];
+                    flat /= count[d];
+                    (i as f64 + shift) * stretch[d]
+                })
+            })
+            .collect()
+    };
+    let real = lattice(0.0, n);
+    let virt = lattice(0.5, n.map(|c| c - 1));
+    let middle = |count: [usize; D]| {
+        let mut flat = 0;
+        for d in (0..D).rev() {
+            flat = flat * count[d] + reach[d];
+        }
+        flat
+    };
+    let (vm, rm) = (middle(n.map(|c| c - 1)), middle(n));
+    // (offset, weight, gradient) of each source of the middle target's row
+    // (only that target is built: those near the lattice's ends may see too
+    // few sources for the correction)
+    type Entry<const D: usize> = (SVector<f64, D>, f64, SVector<f64, D>);
+    let row_of = |target: SVector<f64, D>,
+                  src: &[SVector<f64, D>]|
+     -> Result<Vec<Entry<D>>, tsph_kernels::OperatorError> {
+        let op = tsph_kernels::Operator::build(src, &vec![1.0; src.len()], &[target], settings)?;
+        let row = op.row(0);
+        Ok(row
+            .sources
+            .iter()
+            .enumerate()
+            .map(|(j, &s)| (src[s as usize] - target, row.weights[j], row.gradients[j]))
+            .collect())
+    };
+    let rv = row_of(virt[vm], &real)?;
+    let vr = row_of(real[rm], &virt)?;
+    // (Re a, Im a, g = Im G, Re G) of a row at wavenumber k
+    let symbol = |row: &[Entry<D>], k: &SVector<f64, D>| {
+        let (mut ar, mut ai) = (0.0, 0.0);
+        let (mut gi, mut gr) = (SVector::<f64, D>::zeros(), SVector::<f64, D>::zeros());
+        for (s, w, g) in row {
+            let (sn, cs) = k.dot(s).sin_cos();
+            ar += w * cs;
+            ai += w * sn;
+            gr += g * cs;
+            gi += g * sn;
+        }
+        (ar, ai, gi, gr)
+    };
+    let mut best = CourantLimit {
+        courant: f64::INFINITY,
+        wavenumber: vec![PI; D],
+        asymmetry: 0.0,
+    };
+    let mut visit = |k: SVector<f64, D>| {
+        let (a, ai, g, gr) = symbol(&rv, &k);
+        let (_, _, g2, gr2) = symbol(&vr, &k);
+        let asym = ai.abs().max(gr.amax()).max(gr2.amax()).max((g - g2).amax());
+        best.asymmetry = best.asymmetry.max(asym);
+        let gn = g.norm();
+        if gn > 1e-14 {
+            let c = 2.0 * (1.0 - a * a).max(0.0).sqrt() / gn;
+            if c < best.courant {
+                best.courant = c;
+                best.wavenumber = k.iter().copied().collect();
+            }
+        }
+    };
+    // the grid over [0, π]ᴰ (per smallest spacing: π / stretch_d is the
+    // Nyquist wavenumber of axis d), without k = 0
+    let points = (samples + 1).pow(D as u32);
+    for flat in 1..points {
+        let mut f = flat;
+        let k = SVector::<f64, D>::from_fn(|d, _| {
+            let i = f % (samples + 1);
+            f /= samples + 1;
+            PI * i as f64 / (samples as f64 * stretch[d])
+        });
+        visit(k);
+    }
+    // the long waves: |k| = π/1000 in `samples` directions of the first
+    // quadrant / octant (spherical angles on a grid)
+    let long = PI / 1000.0;
+    let dirs = if D == 1 { 1 } else { samples };
+    for flat in 0..dirs.pow(D as u32 - 1) {
+        let mut f = flat;
+        let angles: Vec<f64> = (0..D - 1)
+            .map(|_| {
+                let i = f % dirs;
+                f /= dirs;
+                0.5 * PI * i as f64 / (dirs.max(2) - 1) as f64
+            })
+            .collect();
+        // hyperspherical coordinates: x_0 = cos φ_0, x_1 = sin φ_0 cos φ_1, ...
+        let mut dir = SVector::<f64, D>::zeros();
+        let mut rest = 1.0;
+        for d in 0..D {
+            if d + 1 < D {
+                dir[d] = rest * angles[d].cos();
+                rest *= angles[d].sin();
+            } else {
+                dir[d] = rest;
+            }
+        }
+        visit(dir * long);
+    }
+    Ok(best)
+}

@@ -578,3 +578,83 @@ fn the_shear_band_set_has_no_growing_mode_near_incompressibility() {
         "the directly imposed top was expected to grow: {rho}"
     );
 }
+
+/// The von Neumann analysis in any dimension
+/// (`stability::von_neumann_courant_limit`): in 1D it is the closed form of
+/// `von_neumann_courant_limit_1d` to the last bit; in 2D and 3D the rows are
+/// centro-symmetric and the two steps' symbols equal (the closed form
+/// holds), the limit is reached by the long waves, and it is lower with the
+/// paper's radial kernel than in 1D (1.0318 / 1.3532 / 1.7981 at h/Δx =
+/// 0.9 / 1.2 / 1.6 in 2D, 1.0137 / 1.3147 / 1.7502 in 3D) while the
+/// tensor-product kernel keeps the 1D limit (its second moment along an
+/// axis is the 1D one). A 40 × 3 plane-strain strip between symmetry planes
+/// (whose images make it a periodic lattice) has no growing mode 1 % below
+/// the 2D limit and one 1 % above it; a 2D scene above it is refused.
+#[test]
+fn the_von_neumann_limit_in_2d_and_3d_is_the_limit_of_a_strip_and_is_enforced() {
+    use tsph_core::stability::{von_neumann_courant_limit, von_neumann_courant_limit_1d};
+    use tsph_core::tsph_kernels::{KernelShape, OperatorSettings};
+    let sym = || Condition::Symmetry {
+        normal: None,
+        velocity: None,
+    };
+    for (h, two, three) in [
+        (0.9, 1.0318, 1.0137),
+        (1.2, 1.3532, 1.3147),
+        (1.6, 1.7981, 1.7502),
+    ] {
+        let os = OperatorSettings::isotropic(h);
+        let (one, _) = von_neumann_courant_limit_1d(&os, 1000).expect("1D");
+        let g1 = von_neumann_courant_limit::<1>(&os, 1000).expect("1D");
+        assert_eq!(g1.courant, one, "h/dx {h}");
+        let g2 = von_neumann_courant_limit::<2>(&os, 48).expect("2D");
+        let g3 = von_neumann_courant_limit::<3>(&os, 12).expect("3D");
+        let mut tp = os;
+        tp.kernel = KernelShape::TensorProduct;
+        let t2 = von_neumann_courant_limit::<2>(&tp, 48).expect("2D");
+        for (what, g, expect) in [
+            ("2D", &g2, two),
+            ("3D", &g3, three),
+            ("2D tensor", &t2, one),
+        ] {
+            assert!(
+                (g.courant - expect).abs() < 1e-3,
+                "{what}, h/dx {h}: {}",
+                g.courant
+            );
+            assert!(g.asymmetry < 1e-13, "{what}: {}", g.asymmetry);
+            let k = g.wavenumber.iter().map(|x| x * x).sum::<f64>().sqrt();
+            assert!(k < 0.01, "{what}, h/dx {h}: reached at k = {k}");
+        }
+        let strip = |c: f64| {
+            let mut s = block(
+                [39.0, 2.0],
+                [40, 3],
+                ["x_min", "x_max", "y_min", "y_max"]
+                    .map(|n| side(n, sym()))
+                    .to_vec(),
+                h,
+                c,
+                BoundaryTreatment::Mirror,
+            );
+            s.settings.allow_unstable_courant = true;
+            s
+        };
+        let below = spectral_radius(strip(0.99 * g2.courant)).expect("setup");
+        let above = spectral_radius(strip(1.01 * g2.courant)).expect("setup");
+        assert!(below <= 1.0 + 1e-9, "h/dx {h}: {below} at 0.99 C_max");
+        assert!(above > 1.0 + 1e-6, "h/dx {h}: {above} at 1.01 C_max");
+        let mut refused = strip(1.01 * g2.courant);
+        refused.settings.allow_unstable_courant = false;
+        let Err(e) = Solver::new(refused.clone()) else {
+            panic!("h/dx {h}: 1.01 C_max is refused");
+        };
+        assert!(
+            matches!(e, SetupError::CourantLimit { dimension: 2, .. })
+                && e.to_string().contains(&format!("{:.4}", g2.courant)),
+            "{e}"
+        );
+        refused.settings.courant = 0.99 * g2.courant;
+        assert!(Solver::new(refused).is_ok());
+    }
+}

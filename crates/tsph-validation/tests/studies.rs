@@ -246,8 +246,8 @@ fn every_shipped_study_runs_at_its_quick_set() {
 /// `tsph-validate courant-limits --quick`: at h/Δx = 0.9, 1.2, 1.6 the
 /// bars' measured limits (step-matrix bisection, four closures) lie within
 /// 0.5 % of the von Neumann prediction (measured +0.04 … +0.15 %), the
-/// long runs' within 3 % above it (measured +1.1 … +1.7 %), and the files
-/// are written.
+/// long runs' within 3 % above it (measured +1.1 … +1.7 %), the 2D
+/// strip's as the comment below says, and the files are written.
 #[test]
 #[ignore = "release-mode study: .ci/run runs it in its own step"]
 fn the_measured_courant_limits_follow_von_neumann() {
@@ -294,5 +294,43 @@ fn the_measured_courant_limits_follow_von_neumann() {
             r[0],
             r[6]
         );
+    }
+    // 2D: the strip between symmetry planes within +0.5 % of the radial
+    // kernel's von Neumann limit (measured +0.03 / +0.08 / +0.31 % at h/dx
+    // 0.9 / 1.2 / 1.6); fixed and free/fixed ends too at 0.9 and 1.2
+    // (+0.03 … +0.08 %), while at 1.6 they have a slowly growing mode at
+    // every C (|λ| − 1 ≈ 3e-7 at C = 0.9, written as 0); the tensor-product
+    // kernel's limit is the 1D one
+    let csv = std::fs::read_to_string(dir.path().join("courant-limits-2d.csv")).expect("csv");
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next(),
+        Some(
+            "h_over_dx,von_neumann_radial,von_neumann_tensor_product,strip_symmetry_symmetry,strip_fixed_fixed,strip_free_fixed"
+        )
+    );
+    let rows2: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|x| x.parse().expect("number")).collect())
+        .collect();
+    assert_eq!(rows2.len(), 3);
+    for (r, one) in rows2.iter().zip(&rows) {
+        let vn = r[1];
+        assert!((r[2] / one[1] - 1.0).abs() < 1e-4, "{r:?}");
+        assert!(vn < 0.99 * r[2], "{r:?}");
+        for (k, m) in r[3..6].iter().enumerate() {
+            let d = m / vn - 1.0;
+            if r[0] > 1.5 && k > 0 {
+                assert_eq!(*m, 0.0, "h/dx {}: closure {k}", r[0]);
+            } else {
+                assert!(
+                    (0.0..0.005).contains(&d),
+                    "h/dx {}: closure {k}: {m} vs {vn}",
+                    r[0]
+                );
+            }
+        }
+    }
+    for f in ["fig-courant-limits-2d.png", "fig-courant-limits-2d.svg"] {
+        assert!(dir.path().join(f).is_file(), "{f}");
     }
 }

@@ -665,6 +665,55 @@ fn limit_bar(
     }
 }
 
+/// The 40 × 3 plane-strain elastic strip (spacing 1 m, ν = 0.3) with x
+/// ends `a`, `b` and symmetry planes along y, h/Δx `h`, Courant `c`
+/// (allowed above the limit: this is the study of it).
+fn limit_strip(
+    a: tsph_core::Condition,
+    b: tsph_core::Condition,
+    h: f64,
+    c: f64,
+) -> tsph_core::Setup<f64, 2> {
+    use tsph_core::tsph_kernels::nalgebra::SVector;
+    use tsph_core::tsph_materials::{IsotropicElastic, Material, StressState};
+    let g = |s: &str, c: tsph_core::Condition| tsph_core::BoundaryGroup {
+        name: s.into(),
+        selection: tsph_core::Selection::Side(s.into()),
+        conditions: vec![c],
+    };
+    let sym = || tsph_core::Condition::Symmetry {
+        normal: None,
+        velocity: None,
+    };
+    tsph_core::Setup {
+        particles: tsph_core::Particles::lattice(
+            SVector::from([0.0, 0.0]),
+            SVector::from([39.0, 2.0]),
+            [40, 3],
+        )
+        .expect("a valid lattice"),
+        material: Material {
+            density: 2000.0,
+            elastic: IsotropicElastic::new(8e7, 0.3).expect("valid moduli"),
+            viscoplastic: None,
+        },
+        stress_state: StressState::PlaneStrain,
+        boundaries: vec![
+            g("x_min", a),
+            g("x_max", b),
+            g("y_min", sym()),
+            g("y_max", sym()),
+        ],
+        loads: vec![],
+        settings: tsph_core::Settings {
+            smoothing_ratio: h,
+            courant: c,
+            allow_unstable_courant: true,
+            ..Default::default()
+        },
+    }
+}
+
 /// The largest C in `[lo, hi]` with `stable(C)`, by bisection to 1e-4; 0
 /// when `lo` is not stable. (Not from C → 0: with eigenvalues clustered at
 /// 1 the Schur iteration of a tiny C's step matrix may not converge.)
@@ -680,6 +729,149 @@ fn bisect(mut stable: impl FnMut(f64) -> bool, lo: f64, hi: f64) -> f64 {
     lo
 }
 
+/// A closure of a bar's or strip's x ends: its name and conditions.
+type Ends = (
+    &'static str,
+    fn() -> (tsph_core::Condition, tsph_core::Condition),
+);
+
+/// The 2D part of `courant-limits`: the von Neumann limits of the radial
+/// and tensor-product kernels against h/Δx, and the limits of the 40 × 3
+/// strip's step matrix for the first three closures of its x ends.
+fn courant_limits_2d(
+    out: &Path,
+    ratios: &[f64],
+    closures: &[Ends],
+    report: &mut String,
+) -> anyhow::Result<()> {
+    use tsph_core::stability::{spectral_radius, von_neumann_courant_limit};
+    use tsph_core::tsph_kernels::{KernelShape, OperatorSettings};
+    let closures = &closures[..3];
+    let mut csv = String::from("h_over_dx,von_neumann_radial,von_neumann_tensor_product");
+    for (n, _) in closures {
+        csv += &format!(",strip_{}", n.replace('/', "_"));
+    }
+    csv += "\n";
+    let mut rows = Vec::new();
+    for &h in ratios {
+        let os = OperatorSettings::isotropic(h);
+        let vn = von_neumann_courant_limit::<2>(&os, 64)?.courant;
+        let tp = von_neumann_courant_limit::<2>(
+            &OperatorSettings {
+                kernel: KernelShape::TensorProduct,
+                ..os
+            },
+            64,
+        )?
+        .courant;
+        let hi = (1.5 * vn).min(tsph_core::MAX_COURANT);
+        let measured: Vec<f64> = closures
+            .iter()
+            .map(|(_, ends)| {
+                let (a, b) = ends();
+                bisect(
+                    |c| {
+                        spectral_radius(limit_strip(a.clone(), b.clone(), h, c))
+                            .is_ok_and(|r| r <= 1.0 + 1e-9)
+                    },
+                    0.5 * vn,
+                    hi,
+                )
+            })
+            .collect();
+        csv += &format!("{h:.2},{vn:.5},{tp:.5}");
+        for m in &measured {
+            csv += &format!(",{m:.5}");
+        }
+        csv += "\n";
+        rows.push((h, vn, tp, measured));
+    }
+    tsph_io::output::write_atomic(&out.join("courant-limits-2d.csv"), csv.as_bytes())?;
+    writeln!(
+        report,
+        "\n## The 2D Courant limit against h/Δx\n\n![2D Courant limits](fig-courant-limits-2d.png)\n\nThe von Neumann limit of the periodic interior in 2D (`tsph_core::stability::von_neumann_courant_limit`: the same closed form with |g(k)| over a 64² grid of wavenumbers and a ring of long waves, reached by the long waves; C per the fastest wave speed, here the P wave of plane strain) for the paper's radial kernel and the tensor-product kernel, and the limits of a 40 × 3 plane-strain strip (ν = 0.3, symmetry planes along y) found by bisection on the spectral radius of its step matrix (≤ 1 + 1e-9), for three closures of its x ends. The tensor-product kernel keeps the 1D limit; the radial kernel's is 2–3 % lower.\n"
+    )?;
+    let mut head = "| h/Δx | von Neumann, radial | tensor product |".to_string();
+    let mut rule = "| --- | --- | --- |".to_string();
+    for (n, _) in closures {
+        head += &format!(" strip, {n} |");
+        rule += " --- |";
+    }
+    writeln!(report, "{head}\n{rule}")?;
+    let mut notes = String::new();
+    for (h, vn, tp, m) in &rows {
+        let mut cells = String::new();
+        for (x, (name, ends)) in m.iter().zip(closures) {
+            if *x > 0.0 {
+                cells += &format!(" {x:.4} ({:+.2} %) |", 100.0 * (x / vn - 1.0));
+            } else {
+                // unstable already at the lowest C tried: say by how much
+                let (a, b) = ends();
+                let r = spectral_radius(limit_strip(a, b, *h, 0.5 * vn)).unwrap_or(f64::NAN);
+                cells += " none¹ |";
+                notes += &format!(
+                    "- h/Δx {h:.1}, {name}: |λ| − 1 = {:.1e} at C = {:.3}\n",
+                    r - 1.0,
+                    0.5 * vn
+                );
+            }
+        }
+        writeln!(report, "| {h:.1} | {vn:.4} | {tp:.4} |{cells}")?;
+    }
+    if !notes.is_empty() {
+        writeln!(
+            report,
+            "\n¹ A growing mode at every C from half the von Neumann limit up (`0` in the CSV): a mode of the closure, not of the Courant number. The wide kernel's fixed ends in 2D grow slowly (|λ| − 1 of order 1e-8 to 1e-7 per step, 10⁷ steps to grow by e; the 1D bar's fixed ends have no such mode):\n\n{notes}"
+        )?;
+    }
+    let curve = |k: usize| -> Vec<(f64, f64)> {
+        rows.iter()
+            .map(|r| {
+                (
+                    r.0,
+                    if k == 0 {
+                        r.1
+                    } else if k == 1 {
+                        r.2
+                    } else {
+                        r.3[k - 2]
+                    },
+                )
+            })
+            .collect()
+    };
+    let (c0, c1, c2, c3) = (curve(0), curve(1), curve(2), curve(4));
+    line_plot(
+        &out.join("fig-courant-limits-2d"),
+        "2D elastic scheme (plane strain): the largest stable Courant number",
+        "h/Δx",
+        "C_max",
+        &[
+            Curve {
+                name: "von Neumann, radial kernel (periodic interior)",
+                points: &c0,
+                color: red(),
+            },
+            Curve {
+                name: "von Neumann, tensor-product kernel",
+                points: &c1,
+                color: plotters::style::RGBColor(150, 60, 170),
+            },
+            Curve {
+                name: "strip, symmetry/symmetry (step matrix)",
+                points: &c2,
+                color: blue(),
+            },
+            Curve {
+                name: "strip, free/fixed (step matrix)",
+                points: &c3,
+                color: plotters::style::RGBColor(30, 140, 30),
+            },
+        ],
+    )?;
+    Ok(())
+}
+
 fn courant_limits(out: &Path, quick: bool, report: &mut String) -> anyhow::Result<()> {
     use tsph_core::Condition;
     use tsph_core::stability::{amplification, spectral_radius, von_neumann_courant_limit_1d};
@@ -688,8 +880,7 @@ fn courant_limits(out: &Path, quick: bool, report: &mut String) -> anyhow::Resul
     } else {
         (0..=14).map(|k| 0.6 + 0.1 * k as f64).collect()
     };
-    type Ends = fn() -> (Condition, Condition);
-    let closures: [(&str, Ends); 4] = [
+    let closures: [Ends; 4] = [
         ("symmetry/symmetry", || {
             let s = Condition::Symmetry {
                 normal: None,
@@ -775,6 +966,7 @@ fn courant_limits(out: &Path, quick: bool, report: &mut String) -> anyhow::Resul
             100.0 * (long / vn - 1.0)
         )?;
     }
+    courant_limits_2d(out, &ratios, &closures, report)?;
     let vn: Vec<(f64, f64)> = rows.iter().map(|r| (r.0, r.1)).collect();
     let fixed: Vec<(f64, f64)> = rows.iter().map(|r| (r.0, r.2[1])).collect();
     let free: Vec<(f64, f64)> = rows.iter().map(|r| (r.0, r.2[2])).collect();
