@@ -76,13 +76,21 @@ pub enum Command {
         running: Running,
     },
     /// Check a scene without running it: parse, validate, build the
-    /// operators, and print the particle counts and the time step.
+    /// operators, and print the particle counts, the time step and the von
+    /// Neumann Courant limit of its operators.
     Check {
         /// The scene file.
         scene: PathBuf,
         /// Overrides, as for `run`.
         #[arg(long = "set", value_name = "PATH=VALUE")]
         overrides: Vec<String>,
+        /// Also report the spectral radius of the scene's own linear
+        /// elastic step (its step matrix, every closure included) when it
+        /// has at most 1200 unknowns; otherwise of a lattice of the same box
+        /// and closures reduced to at most 1200 unknowns (same h/Δx and C),
+        /// and power-iteration estimates on the full set.
+        #[arg(long)]
+        stability: bool,
     },
 }
 
@@ -144,12 +152,16 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             let (sc, scene) = tsph_io::resume::scene_of(&dir)?;
             execute(&sc, &scene, &dir, false, true, &running)
         }
-        Command::Check { scene, overrides } => {
+        Command::Check {
+            scene,
+            overrides,
+            stability,
+        } => {
             let sc = tsph_io::load(&scene, &overrides)?;
             let report = match sc.dimension {
-                1 => check::<1>(&sc, &scene)?,
-                2 => check::<2>(&sc, &scene)?,
-                3 => check::<3>(&sc, &scene)?,
+                1 => check::<1>(&sc, &scene, stability)?,
+                2 => check::<2>(&sc, &scene, stability)?,
+                3 => check::<3>(&sc, &scene, stability)?,
                 d => anyhow::bail!(
                     "{}: field `dimension`: {d} is not allowed: must be 1, 2 or 3",
                     scene.display()
@@ -221,14 +233,124 @@ fn execute(
     Ok(())
 }
 
+/// The most unknowns whose step matrix `tsph check --stability` builds and
+/// decomposes (about 5 s in release on the 2-core development machine; the
+/// cost grows as the cube).
+const STABILITY_UNKNOWNS: usize = 1200;
+
+/// `tsph check --stability`: the spectral radius of the scene's own linear
+/// elastic step, or of a reduced lattice of it, and a power-iteration
+/// estimate on the full set when that is too large.
+fn stability<const D: usize>(
+    sc: &tsph_io::Scene,
+    file: &std::path::Path,
+    solver: &tsph_core::Solver<f64, D>,
+) -> anyhow::Result<serde_json::Value> {
+    use tsph_core::stability::{amplification, spectral_radius};
+    let n = tsph_core::stability::step_matrix_unknowns(solver);
+    let radius = |s: &tsph_io::Scene| -> anyhow::Result<(f64, usize)> {
+        let built = tsph_io::build::<f64, D>(s, file)?;
+        let probe = tsph_io::run::prepare_solver(built.setup.clone(), file)?;
+        let m = tsph_core::stability::step_matrix_unknowns(&probe);
+        Ok((spectral_radius(built.setup)?, m))
+    };
+    let verdict = |r: f64| {
+        if !r.is_finite() {
+            "not measured (the eigenvalues did not converge)"
+        } else if r <= 1.0 + 1e-7 {
+            "no growing mode (|λ| ≤ 1 + 1e-7)"
+        } else {
+            "a growing mode"
+        }
+    };
+    if n <= STABILITY_UNKNOWNS {
+        let (r, _) = radius(sc)?;
+        return Ok(serde_json::json!({
+            "set": "the scene's own",
+            "unknowns": n,
+            "spectral_radius": r,
+            "verdict": verdict(r),
+        }));
+    }
+    // the full set by power iteration (seeded): the estimate of a neutral
+    // mode is biased up by O(1/steps), so a growing mode is one whose
+    // excess does not fall by half from 1000 to 2000 steps
+    let built = tsph_io::build::<f64, D>(sc, file)?;
+    let e1 = amplification(built.setup.clone(), 1000, 1)?;
+    let e2 = amplification(built.setup, 2000, 1)?;
+    let mut out = serde_json::json!({
+        "set": "the scene's own",
+        "unknowns": n,
+        "power_iteration": {
+            "steps_1000": e1,
+            "steps_2000": e2,
+            "verdict": if !e2.is_finite() {
+                "a growing mode (the step is not finite)"
+            } else if e2 <= 1.0 + 1e-6 || e2 - 1.0 <= 0.75 * (e1 - 1.0) {
+                "no growing mode seen (an excess over 1 that halves with twice the steps is the estimate's bias)"
+            } else {
+                "inconclusive: a growing mode, or a neutral mode slower than the window (whose estimate does not halve); see the reduced set"
+            },
+        },
+    });
+    // a lattice of the same box and closures with fewer particles: the same
+    // h/Δx and C unless the scene fixes h or Δt in metres or seconds
+    match &sc.geometry {
+        tsph_io::scene::Geometry::Lattice(l)
+            if sc.discretisation.smoothing_length.is_none()
+                && sc.discretisation.time_step.is_none() =>
+        {
+            // every axis's intervals scaled by the same factor (at least 2
+            // intervals), so the spacings keep their ratios to rounding
+            let per = n / solver.particles().real.len();
+            let mut f = 1.0;
+            let mut counts = l.real_counts.clone();
+            while counts.iter().product::<usize>() * per > STABILITY_UNKNOWNS && f > 1e-3 {
+                f *= 0.97;
+                counts = l
+                    .real_counts
+                    .iter()
+                    .map(|&c| (((c - 1) as f64 * f).round() as usize).max(2).min(c - 1) + 1)
+                    .collect();
+            }
+            let mut reduced = sc.clone();
+            if let tsph_io::scene::Geometry::Lattice(r) = &mut reduced.geometry {
+                r.real_counts = counts.clone();
+            }
+            let (r, m) = radius(&reduced)?;
+            out["reduced"] = serde_json::json!({
+                "real_counts": counts,
+                "unknowns": m,
+                "spectral_radius": r,
+                "verdict": verdict(r),
+            });
+        }
+        _ => {
+            out["reduced"] = serde_json::json!(
+                "not built: the geometry is a point set, or h or Δt is given in metres or seconds"
+            );
+        }
+    }
+    Ok(out)
+}
+
 fn check<const D: usize>(
     sc: &tsph_io::Scene,
     file: &std::path::Path,
+    with_stability: bool,
 ) -> anyhow::Result<serde_json::Value> {
     let built = tsph_io::build::<f64, D>(sc, file)?;
     let solver = tsph_io::run::prepare_solver(built.setup, file)?;
     let steps = tsph_io::build::step_count(&solver, built.end_time, built.max_steps, file)?;
-    Ok(serde_json::json!({
+    let os = solver.operator_settings();
+    let spacing = solver.particles().spacing;
+    let unit = tsph_core::tsph_kernels::OperatorSettings {
+        smoothing_length: os.smoothing_length / spacing,
+        ..os
+    };
+    let limit = tsph_core::stability::von_neumann_courant_limit::<D>(&unit, [1000, 48, 12][D - 1])
+        .map_or(f64::NAN, |l| l.courant);
+    let mut report = serde_json::json!({
         "scene": sc.name,
         "real_particles": solver.particles().real.len(),
         "virtual_particles": solver.particles().virt.len(),
@@ -237,8 +359,13 @@ fn check<const D: usize>(
         "smoothing_length": solver.smoothing_length(),
         "wave_speed": solver.wave_speed(),
         "courant": solver.time_step().courant(),
+        "courant_limit": limit,
         "pairs": solver.real_to_virtual().n_pairs() + solver.virtual_to_real().n_pairs(),
-    }))
+    });
+    if with_stability {
+        report["stability"] = stability(sc, file, &solver)?;
+    }
+    Ok(report)
 }
 
 /// Prints an error as one paragraph and returns the exit code: 3 for an

@@ -309,6 +309,54 @@ fn a_courant_number_above_the_1d_limit_is_refused_before_anything_runs() {
     assert!(!out.join("summary.json").exists(), "nothing ran");
 }
 
+/// `tsph check` reports the von Neumann limit of the scene's operators;
+/// with `--stability` the spectral radius of its own elastic step: none
+/// growing on the shipped bar and cantilever (their sets are small enough
+/// for the step matrix), a growing mode on the bar forced above its limit.
+#[test]
+fn check_reports_the_courant_limit_and_with_stability_the_spectral_radius() {
+    let check = |name: &str, sets: &[&str]| -> serde_json::Value {
+        let mut c = tsph();
+        c.arg("check").arg(scene(name)).arg("--stability");
+        for s in sets {
+            c.args(["--set", s]);
+        }
+        let o = c.output().expect("runs");
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice(&o.stdout).expect("json")
+    };
+    let bar = check("bar-1d-elastic.json", &[]);
+    assert!(
+        (bar["courant_limit"].as_f64().expect("limit") - 1.0535).abs() < 1e-4,
+        "{bar}"
+    );
+    assert_eq!(bar["stability"]["set"], "the scene's own");
+    let r = bar["stability"]["spectral_radius"]
+        .as_f64()
+        .expect("radius");
+    assert!(r <= 1.0 + 1e-7, "{bar}");
+    let cantilever = check("cantilever.json", &[]);
+    assert!((cantilever["courant_limit"].as_f64().expect("limit") - 1.1253).abs() < 1e-4);
+    let r = cantilever["stability"]["spectral_radius"]
+        .as_f64()
+        .expect("radius");
+    assert!(r <= 1.0 + 1e-7, "{cantilever}");
+    let forced = check(
+        "bar-1d-elastic.json",
+        &[
+            "discretisation.courant=1.2",
+            "discretisation.allow_unstable_courant=true",
+        ],
+    );
+    // measured ρ = 1.0228 (at C = 1.1, 4 % above the limit, the 50-particle
+    // bar's longest waves grow by only 1.3e-8 per step)
+    let r = forced["stability"]["spectral_radius"]
+        .as_f64()
+        .expect("radius");
+    assert!(r > 1.0 + 1e-6, "{forced}");
+    assert_eq!(forced["stability"]["verdict"], "a growing mode");
+}
+
 #[test]
 fn an_unstable_run_stops_with_a_diagnosis() {
     let dir = tempfile::tempdir().expect("tempdir");

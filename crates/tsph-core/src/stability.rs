@@ -80,6 +80,16 @@ pub fn step_matrix<T: Real, const D: usize>(
     Ok(a)
 }
 
+/// The size of [`step_matrix`] for the scene `solver` was built from: per
+/// real particle its `D` velocity components, the stress components the
+/// stress state carries and, when the hourglass control is on, its `D`
+/// displacement components.
+pub fn step_matrix_unknowns<T: Real, const D: usize>(solver: &Solver<T, D>) -> usize {
+    let keep = crate::probe::carried_components(solver.stress_state()).len();
+    let with_u = solver.settings().hourglass > T::zero();
+    solver.particles().real.len() * (D + keep + if with_u { D } else { 0 })
+}
+
 /// The eigenvalues of a step matrix by the real Schur decomposition, with
 /// an iteration cap (nalgebra's uncapped `complex_eigenvalues` can loop
 /// forever on clustered eigenvalues, and does not converge at machine

@@ -821,7 +821,7 @@ fn courant_limits_2d(
     if !notes.is_empty() {
         writeln!(
             report,
-            "\n¹ A growing mode at every C from half the von Neumann limit up (`0` in the CSV): a mode of the closure, not of the Courant number. The wide kernel's fixed ends in 2D grow slowly (|λ| − 1 of order 1e-8 to 1e-7 per step, 10⁷ steps to grow by e; the 1D bar's fixed ends have no such mode):\n\n{notes}"
+            "\n¹ A growing mode at every C from half the von Neumann limit up (`0` in the CSV): a mode of the closure, not of the Courant number. At wide kernels (h/Δx ≥ 1.6) the strip's fixed ends have slowly growing modes at some or every C (|λ| − 1 below, 1e-9 to 1e-6 per step, so 10⁶ to 10⁹ steps to grow by e; the 1D bar's fixed ends have none), and where such a mode appears only above some C the bisection stops below it (free/fixed at 1.8):\n\n{notes}"
         )?;
     }
     let curve = |k: usize| -> Vec<(f64, f64)> {
