@@ -47,8 +47,8 @@ pub use loads::{Load, LoadPlan};
 pub use probe::{Probe, Probes, Quantity, Sampling, carried_components};
 pub use scheme::{Instability, InstabilityKind};
 pub use settings::{
-    BoundaryTreatment, DisplacementUpdate, FreeFaceImage, Settings, SettingsError, SourceUpdate,
-    TimeStep, show,
+    BoundaryTreatment, DisplacementUpdate, FreeFaceImage, Precision, Settings, SettingsError,
+    SourceUpdate, TimeStep, show,
 };
 pub use setup::{MAX_COORDINATE, MAX_COURANT, Setup, SetupError};
 pub use solver::Solver;

@@ -75,12 +75,41 @@ pub struct Settings<T> {
     /// 0.01 m across). Default none.
     #[cfg_attr(feature = "serde", serde(skip_serializing_if = "Option::is_none"))]
     pub smoothing_length: Option<T>,
-    /// Run a 1D scene whose Courant number is above the von Neumann limit of
+    /// Run a scene whose Courant number is above the von Neumann limit of
     /// its operators (default false: such a scene is refused with the limit
-    /// and the fix; [`crate::stability::von_neumann_courant_limit_1d`]).
+    /// and the fix; [`crate::stability::von_neumann_courant_limit`]).
     /// For studies of the instability itself.
     #[cfg_attr(feature = "serde", serde(skip_serializing_if = "std::ops::Not::not"))]
     pub allow_unstable_courant: bool,
+    /// The float type of the run's state, operators and arithmetic
+    /// (default [`Precision::F64`]). The core is generic over it: the
+    /// driver (`tsph-io`) builds `Solver<f32, D>` or `Solver<f64, D>` from
+    /// this field; a `Settings<T>` does not check that `T` matches it.
+    #[cfg_attr(feature = "serde", serde(skip_serializing_if = "Precision::is_f64"))]
+    pub precision: Precision,
+}
+
+/// The float type a run computes in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(rename_all = "snake_case")
+)]
+pub enum Precision {
+    /// IEEE double precision (the default).
+    #[default]
+    F64,
+    /// IEEE single precision: half the bytes of the state and operators;
+    /// its accuracy cost is measured by the bar study (README, "Studies").
+    F32,
+}
+
+impl Precision {
+    /// True for the default, [`Precision::F64`].
+    pub fn is_f64(&self) -> bool {
+        *self == Precision::F64
+    }
 }
 
 /// How the viscoplastic source `S = −D:ε̇vp` (eq. 3) is evaluated.
@@ -220,6 +249,7 @@ impl<T: Real> Default for Settings<T> {
             hourglass: T::zero(),
             smoothing_length: None,
             allow_unstable_courant: false,
+            precision: Precision::F64,
         }
     }
 }
@@ -359,6 +389,7 @@ impl<T: Real> Settings<T> {
             hourglass: c(self.hourglass),
             smoothing_length: self.smoothing_length.map(c),
             allow_unstable_courant: self.allow_unstable_courant,
+            precision: self.precision,
         }
     }
 }

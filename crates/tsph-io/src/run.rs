@@ -462,7 +462,8 @@ impl Drop for OutputLock {
     }
 }
 
-/// Runs a parsed scene of any dimension into `out`.
+/// Runs a parsed scene of any dimension into `out`, in the float type of
+/// its `discretisation.precision`.
 pub fn run_scene(
     scene: &Scene,
     file: &Path,
@@ -470,11 +471,15 @@ pub fn run_scene(
     opts: &RunOptions,
     progress: &mut ProgressFn,
 ) -> Result<Summary, RunError> {
-    match scene.dimension {
-        1 => run::<f64, 1>(scene, file, out, opts, progress),
-        2 => run::<f64, 2>(scene, file, out, opts, progress),
-        3 => run::<f64, 3>(scene, file, out, opts, progress),
-        d => Err(SceneError::Invalid {
+    use tsph_core::Precision::{F32, F64};
+    match (scene.dimension, scene.discretisation.precision) {
+        (1, F64) => run::<f64, 1>(scene, file, out, opts, progress),
+        (2, F64) => run::<f64, 2>(scene, file, out, opts, progress),
+        (3, F64) => run::<f64, 3>(scene, file, out, opts, progress),
+        (1, F32) => run::<f32, 1>(scene, file, out, opts, progress),
+        (2, F32) => run::<f32, 2>(scene, file, out, opts, progress),
+        (3, F32) => run::<f32, 3>(scene, file, out, opts, progress),
+        (d, _) => Err(SceneError::Invalid {
             file: file.to_path_buf(),
             field: "dimension".into(),
             message: format!("{d} is not allowed: must be 1, 2 or 3"),

@@ -63,12 +63,21 @@ fn same_outputs(a: &Path, b: &Path) {
 #[test]
 fn an_interrupted_run_resumes_to_the_same_bytes() {
     let dir = tempfile::tempdir().expect("tmp");
-    for (name, overrides, stop) in [
+    for (k, (name, overrides, stop)) in [
         ("bar-1d.json", vec![], 77),
         ("shear-band.json", vec!["time.end=0.012".to_string()], 170),
-    ] {
-        let whole = dir.path().join(format!("{name}-whole"));
-        let parts = dir.path().join(format!("{name}-parts"));
+        // single precision: the checkpoint holds f32 values exactly
+        (
+            "bar-1d.json",
+            vec!["discretisation.precision=f32".to_string()],
+            77,
+        ),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let whole = dir.path().join(format!("{k}-{name}-whole"));
+        let parts = dir.path().join(format!("{k}-{name}-parts"));
         go(name, &overrides, &whole, RunOptions::default(), None).expect("runs");
         let cut = go(name, &overrides, &parts, RunOptions::default(), Some(stop));
         assert!(

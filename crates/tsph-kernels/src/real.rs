@@ -2,9 +2,10 @@
 
 /// The scalar type of a simulation.
 ///
-/// Every numerical crate of tsph is generic over `T: Real`; the command-line
-/// driver fixes `T = f64`, while `f32` builds so that the speed–accuracy trade
-/// of single precision can be measured. The trait adds nothing to nalgebra's
+/// Every numerical crate of tsph is generic over `T: Real`; the driver
+/// (`tsph-io`) takes `f64` or `f32` from the scene's
+/// `discretisation.precision`, and the bar-precision study measures what
+/// single precision costs and saves. The trait adds nothing to nalgebra's
 /// [`nalgebra::RealField`] except the thread-safety bounds that rayon needs.
 pub trait Real: nalgebra::RealField + Copy + Send + Sync + std::fmt::Debug + 'static {
     /// Converts an `f64` constant or parameter into `T` (rounding for `f32`).

@@ -498,15 +498,19 @@ fn run_case(
         Ok(s) => s,
         Err(e) => return fail(format!("error: {e}")),
     };
-    match sc.dimension {
-        1 => run_in::<1>(scene, &sc, reference, scored),
-        2 => run_in::<2>(scene, &sc, reference, scored),
-        3 => run_in::<3>(scene, &sc, reference, scored),
-        d => fail(format!("error: dimension {d}")),
+    use tsph_core::Precision::{F32, F64};
+    match (sc.dimension, sc.discretisation.precision) {
+        (1, F64) => run_in::<f64, 1>(scene, &sc, reference, scored),
+        (2, F64) => run_in::<f64, 2>(scene, &sc, reference, scored),
+        (3, F64) => run_in::<f64, 3>(scene, &sc, reference, scored),
+        (1, F32) => run_in::<f32, 1>(scene, &sc, reference, scored),
+        (2, F32) => run_in::<f32, 2>(scene, &sc, reference, scored),
+        (3, F32) => run_in::<f32, 3>(scene, &sc, reference, scored),
+        (d, _) => fail(format!("error: dimension {d}")),
     }
 }
 
-fn run_in<const D: usize>(
+fn run_in<T: tsph_core::tsph_kernels::Real, const D: usize>(
     scene: &Path,
     sc: &tsph_io::Scene,
     reference: Reference,
@@ -520,7 +524,7 @@ fn run_in<const D: usize>(
         band: None,
         data: CaseData::None,
     };
-    let built = match tsph_io::build::<f64, D>(sc, scene) {
+    let built = match tsph_io::build::<T, D>(sc, scene) {
         Ok(b) => b,
         Err(e) => {
             o.status = format!("error: {e}");
@@ -530,7 +534,7 @@ fn run_in<const D: usize>(
     o.real_particles = built.setup.particles.real.len();
     let (end, rest) = (built.end_time, built.stop_at_rest);
     let names: Vec<String> = built.probes.iter().map(|p| p.name.clone()).collect();
-    let spacing = built.setup.particles.spacing;
+    let spacing = built.setup.particles.spacing.to_f64();
     let mut solver = match Solver::new(built.setup) {
         Ok(s) => s,
         Err(e) => {
@@ -570,7 +574,7 @@ fn run_in<const D: usize>(
     o.steps = solver.steps();
     let account = solver.energy();
     o.energy_residual = Some(account.relative_residual());
-    let limit = solver.settings().energy_residual_limit;
+    let limit = solver.settings().energy_residual_limit.to_f64();
     if !o.status.starts_with("unstable") && tsph_io::run::energy_suspect(&account, limit) {
         // as `tsph run` says it: ended, but not a result
         o.status = format!(

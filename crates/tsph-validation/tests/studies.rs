@@ -232,6 +232,18 @@ fn every_shipped_study_runs_at_its_quick_set() {
         ] {
             assert!(out.join(file).is_file(), "{name}: {file}");
         }
+        if name == "bar-precision" {
+            // rows: 50 f64, 50 f32, 200 f64, 200 f32. Single precision
+            // changes the bar's e by 6e-6 (measured at 50 and 200
+            // particles, e = 10.9 % and 4.6 %): within 1e-4 (the rounding
+            // of a few hundred f32 steps, 6e-8 each, with a margin of 15)
+            let e: Vec<f64> = r.rows.iter().filter_map(|row| row.error).collect();
+            assert_eq!(e.len(), 4, "{name}");
+            assert_eq!(r.rows[1].values[1], "f32");
+            for k in [0, 2] {
+                assert!((e[k] - e[k + 1]).abs() < 1e-4, "{e:?}");
+            }
+        }
         if name == "cantilever" {
             let e: Vec<f64> = r.rows.iter().filter_map(|row| row.error).collect();
             assert_eq!(e.len(), 2);
