@@ -346,3 +346,86 @@ fn the_measured_courant_limits_follow_von_neumann() {
         assert!(dir.path().join(f).is_file(), "{f}");
     }
 }
+
+/// Stiff and soft sources at the extremes, every source update, on the
+/// paper's bar (50 particles) and a 6 × 11 shear band to 30 ms: γ = 1e-2 and
+/// 1e6 s⁻¹, N = 0 and 10, H = +E/10 and −E/2 (the bar; the band keeps its
+/// H = −E/10). Every run ends `completed`, or stops as `unstable` or
+/// `suspect` with its diagnosis and its summary written, and nothing
+/// non-finite is in its summary or histories. (Measured: the explicit
+/// source is unstable on the bar from γ = 1e4 on, stopped at step 14; the
+/// implicit one is suspect where stiff softening leaves its energy
+/// account; the local return mapping completes every bar case;
+/// `studies/sources-bar*.json` score them.)
+#[test]
+#[ignore = "release-mode study: .ci/run runs it in its own step"]
+fn every_source_ends_completed_or_diagnosed() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut cases: Vec<(&str, Vec<String>)> = Vec::new();
+    for update in ["explicit", "implicit", "local"] {
+        for gamma in ["0.01", "1e6"] {
+            for n in ["0", "10"] {
+                let base = vec![
+                    format!("discretisation.source_update={update}"),
+                    format!("material.viscoplastic.fluidity={gamma}"),
+                    format!("material.viscoplastic.exponent={n}"),
+                ];
+                for h in ["8e6", "-4e7"] {
+                    let mut o = base.clone();
+                    o.push(format!("material.viscoplastic.hardening_modulus={h}"));
+                    cases.push(("bar-1d.json", o));
+                }
+                let mut o = base;
+                o.push("geometry.lattice.real_counts=[6, 11]".into());
+                cases.push(("shear-band.json", o));
+            }
+        }
+    }
+    let mut statuses = std::collections::BTreeMap::<String, usize>::new();
+    for (k, (name, overrides)) in cases.iter().enumerate() {
+        let path = scene(name);
+        let sc = tsph_io::load(&path, overrides).expect("scene");
+        let out = dir.path().join(format!("{k}"));
+        let r = tsph_io::run_scene(
+            &sc,
+            &path,
+            &out,
+            &tsph_io::RunOptions::default(),
+            &mut |_, _| {},
+        );
+        let what = format!("{name} {overrides:?}");
+        match &r {
+            Ok(_) | Err(tsph_io::RunError::Unstable { .. } | tsph_io::RunError::Suspect { .. }) => {
+            }
+            Err(e) => panic!("{what}: {e}"),
+        }
+        let summary: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(out.join("summary.json")).expect("summary"),
+        )
+        .expect("json");
+        let status = summary["status"].as_str().expect("status").to_string();
+        assert!(
+            ["completed", "unstable", "suspect"].contains(&status.as_str()),
+            "{what}: {status}"
+        );
+        assert_eq!(status == "completed", r.is_ok(), "{what}");
+        if status != "completed" {
+            let diagnosis = summary.to_string();
+            assert!(
+                diagnosis.contains("step"),
+                "{what}: no diagnosis in {diagnosis}"
+            );
+        }
+        for f in ["summary.json", "probes.csv", "energy.csv"] {
+            let text = std::fs::read_to_string(out.join(f))
+                .expect(f)
+                .to_lowercase();
+            assert!(
+                !text.contains("nan") && !text.contains("inf"),
+                "{what}: non-finite in {f}"
+            );
+        }
+        *statuses.entry(format!("{name} {status}")).or_default() += 1;
+    }
+    eprintln!("{statuses:?}");
+}
