@@ -604,7 +604,62 @@ fn lattice<T: Real, const D: usize>(
         .map(|d| (lat.max[d] - lat.min[d]) / (counts[d] - 1) as f64)
         .collect();
     check_memory(ctx, &counts, &spacings, settings)?;
-    Particles::lattice(min, max, counts).map_err(|e| ctx.err("geometry.lattice", e.to_string()))
+    let mut particles = Particles::lattice(min, max, counts)
+        .map_err(|e| ctx.err("geometry.lattice", e.to_string()))?;
+    if let Some(j) = &lat.jitter {
+        if !(0.0..=0.3).contains(&j.amplitude) {
+            return Err(ctx.err(
+                "geometry.lattice.jitter.amplitude",
+                format!(
+                    "{} is not allowed: must lie in [0, 0.3] (a fraction of the spacing)",
+                    show(j.amplitude)
+                ),
+            ));
+        }
+        jitter(&mut particles, &spacings, j);
+    }
+    Ok(particles)
+}
+
+/// Moves every virtual particle and every real particle off the faces by
+/// `amplitude Δx_d u` per axis, `u` uniform in [−1, 1) from a SplitMix64
+/// stream of `seed` (Steele, Lea & Flood 2014), one draw per coordinate in
+/// particle order, real set first. Written by hand rather than taken from
+/// `rand`: the offsets must stay the same across crate versions and
+/// machines, which a 10-line generator with a published constant set
+/// guarantees, and nothing else here needs random numbers.
+fn jitter<T: Real, const D: usize>(
+    p: &mut Particles<T, D>,
+    spacings: &[f64],
+    spec: &crate::scene::JitterSpec,
+) {
+    let mut state = spec.seed;
+    let mut draw = move || {
+        state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        2.0 * ((z >> 11) as f64 / (1u64 << 53) as f64) - 1.0
+    };
+    let mut on_face = vec![false; p.real.len()];
+    for f in &p.faces {
+        for &i in &f.particles {
+            on_face[i] = true;
+        }
+    }
+    for (i, x) in p.real.positions.iter_mut().enumerate() {
+        if !on_face[i] {
+            for d in 0..D {
+                x[d] += T::of(spec.amplitude * spacings[d] * draw());
+            }
+        }
+    }
+    for x in &mut p.virt.positions {
+        for d in 0..D {
+            x[d] += T::of(spec.amplitude * spacings[d] * draw());
+        }
+    }
 }
 
 /// Lattice nodes within a particle's support `κ h` on a lattice of

@@ -99,6 +99,31 @@ pub struct LatticeSpec {
     pub max: Vec<f64>,
     /// Real particles per axis (ends included, ≥ 2).
     pub real_counts: Vec<usize>,
+    /// Irregular particles: every virtual particle and every real particle
+    /// off the box's faces moved by a seeded pseudo-random offset (default
+    /// none: the regular lattice). Volumes, faces, `Δx` and so `Δt` stay
+    /// those of the lattice.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub jitter: Option<JitterSpec>,
+}
+
+/// A seeded perturbation of a lattice.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct JitterSpec {
+    /// The largest offset along each axis as a fraction of that axis's
+    /// spacing, in [0, 0.3]: each coordinate moves by `amplitude Δx_d u`,
+    /// `u` uniform in [−1, 1) (so neighbours may come as close as
+    /// `(1 − 2 amplitude) Δx_d`).
+    pub amplitude: f64,
+    /// The seed of the offsets (default 1): the same seed gives the same
+    /// particles on every machine.
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+}
+
+fn default_seed() -> u64 {
+    1
 }
 
 /// Stress state names.

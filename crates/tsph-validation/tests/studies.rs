@@ -244,6 +244,13 @@ fn every_shipped_study_runs_at_its_quick_set() {
                 assert!((e[k] - e[k + 1]).abs() < 1e-4, "{e:?}");
             }
         }
+        if name == "jitter" {
+            // 50 particles, regular and jittered by 25 % (seed 1): e 10.98 %
+            // and 12.51 % (seeds 1-3: +0.7 to +1.7 points); within 3 points
+            let e: Vec<f64> = r.rows.iter().filter_map(|row| row.error).collect();
+            assert_eq!(e.len(), 2, "{name}");
+            assert!(e[1] > e[0] && e[1] - e[0] < 0.03, "{e:?}");
+        }
         if name == "cantilever" {
             let e: Vec<f64> = r.rows.iter().filter_map(|row| row.error).collect();
             assert_eq!(e.len(), 2);
