@@ -436,3 +436,94 @@ fn every_source_ends_completed_or_diagnosed() {
     }
     eprintln!("{statuses:?}");
 }
+
+/// The elastic bar over 10⁶ steps (81.6 s, 4.4 s of wall time in release):
+/// the driven end pushes at v0 = 1 m/s for t0 = 2.5 ms and is then held, so
+/// the bar keeps a uniform static compression v0 t0 / L whose energy is
+/// E (v0 t0 / L)² L / 2 = 250 J (unit section), and the wave energy on top
+/// of it has no physical sink. Measured: the scheme's own dissipation
+/// (|λ| < 1 for every non-uniform mode) takes the wave energy out, K falls
+/// to 1.9e-24 J and E ends at 252.354 J (+0.94 % of the static energy: the
+/// discrete pulse), K + E (sampled every 1000 steps) never exceeds its
+/// first value after the pulse (744.9 J) and rises from one sample to the
+/// next by at most 3.8e-4 (bound 1e-3: the discrete energy is not the
+/// scheme's invariant, it wobbles while the waves decay), and over the last
+/// 10⁵ steps it drifts by 5e-10 of itself (bound 1e-8). The run is
+/// `suspect` by its energy account (73 % of the work is the numerical
+/// dissipation, above the 50 % limit), which is what a run that loses its
+/// waves must be called. Bound on E: 2 % of the static energy (measured
+/// 0.94 %); a modulus 5 % off moves the static energy by 5 %.
+#[test]
+#[ignore = "release-mode study: .ci/run runs it in its own step"]
+fn a_million_elastic_steps_keep_the_static_energy_and_never_grow() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = scene("bar-1d-elastic.json");
+    let run = |modulus: f64| -> Vec<Vec<f64>> {
+        let sets: Vec<String> = [
+            "time.end=81.632653",
+            "time.frames=2",
+            "time.probe_every=1000",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .chain([format!("material.elastic.youngs_modulus={modulus}")])
+        .collect();
+        let sc = tsph_io::load(&path, &sets).expect("scene");
+        let out = dir.path().join(format!("{modulus}"));
+        let r = tsph_io::run_scene(
+            &sc,
+            &path,
+            &out,
+            &tsph_io::RunOptions::default(),
+            &mut |_, _| {},
+        );
+        assert!(matches!(r, Err(tsph_io::RunError::Suspect { .. })), "{r:?}");
+        let csv = std::fs::read_to_string(out.join("energy.csv")).expect("energy.csv");
+        csv.lines()
+            .skip(1)
+            .map(|l| l.split(',').map(|x| x.parse().expect("number")).collect())
+            .collect()
+    };
+    let static_energy = 8e7 * (1.0f64 * 0.0025 / 1.0).powi(2) / 2.0;
+    let rows = run(8e7);
+    assert!(rows.len() > 900, "{}", rows.len());
+    let last = rows.last().expect("rows");
+    assert!((last[0] - 81.632653).abs() < 1e-3, "{last:?}");
+    let (kinetic, elastic) = (last[2], last[3]);
+    assert!(kinetic < 1e-12, "{kinetic}");
+    let off = elastic / static_energy - 1.0;
+    assert!(
+        off.abs() < 0.02,
+        "static energy {elastic} J against {static_energy} J"
+    );
+    let after: Vec<f64> = rows
+        .iter()
+        .filter(|r| r[0] > 0.0025)
+        .map(|r| r[2] + r[3])
+        .collect();
+    for (k, w) in after.windows(2).enumerate() {
+        assert!(
+            w[1] <= after[0] * (1.0 + 1e-9),
+            "K + E above its first value after the pulse at row {k}: {}",
+            w[1]
+        );
+        assert!(
+            w[1] <= w[0] * (1.0 + 1e-3),
+            "K + E rose by more than 1e-3 in 1000 steps: {} -> {}",
+            w[0],
+            w[1]
+        );
+    }
+    let tail = &after[after.len() - 100..];
+    let drift = (tail[tail.len() - 1] - tail[0]).abs() / tail[0];
+    assert!(drift < 1e-8, "drift {drift}");
+    eprintln!(
+        "static energy {elastic} J ({:+.3} %), drift over the last 1e5 steps {drift:.2e}",
+        100.0 * off
+    );
+    // the same run with the modulus 5 % high, scored against the nominal
+    // static energy: 5 % off, outside the bound
+    let wrong = run(8.4e7);
+    let e = wrong.last().expect("rows")[3];
+    assert!((e / static_energy - 1.0).abs() > 0.02, "{e}");
+}
