@@ -65,6 +65,52 @@ pub struct Summary {
     /// for elastic runs).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub localisation: Option<Localisation>,
+    /// Memory per real particle (bytes).
+    pub bytes_per_real_particle: MemoryPerParticle,
+}
+
+/// Memory per real particle (bytes), what a scene costs to hold.
+#[derive(Clone, Debug, Serialize, serde::Deserialize, PartialEq)]
+pub struct MemoryPerParticle {
+    /// The real particles' state as stored: velocity (`D`), stress (six
+    /// components, whatever the stress state carries), displacement (`D`)
+    /// and `ε̄vp` (one, also for an elastic material), in the run's float
+    /// type.
+    pub state: f64,
+    /// Both operators' rows: per pair a `u32` source index, a weight and a
+    /// `D`-vector gradient in the run's float type, plus the row offsets.
+    pub operators: f64,
+    /// The process's peak resident memory (Linux `VmHWM`) over the real
+    /// particles: everything, the program's own few megabytes included, so
+    /// only large runs read as the per-particle cost; absent where it cannot
+    /// be read.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub peak_resident: Option<f64>,
+}
+
+/// The [`MemoryPerParticle`] of `solver`.
+fn memory_per_particle<T: Real, const D: usize>(solver: &Solver<T, D>) -> MemoryPerParticle {
+    let n = solver.particles().real.len().max(1) as f64;
+    let t = std::mem::size_of::<T>() as f64;
+    let st = solver.state();
+    let scalars = st.velocity.len() * D
+        + st.stress.len() * 6
+        + st.displacement.len() * D
+        + st.eq_vp_strain.len();
+    let ops = [solver.real_to_virtual(), solver.virtual_to_real()];
+    let pairs: usize = ops.iter().map(|o| o.n_pairs()).sum();
+    let rows: usize = ops.iter().map(|o| o.n_targets() + 1).sum();
+    let peak = std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+            line.split_whitespace().nth(1)?.parse::<f64>().ok()
+        });
+    MemoryPerParticle {
+        state: scalars as f64 * t / n,
+        operators: (pairs as f64 * (4.0 + t * (1 + D) as f64) + rows as f64 * 8.0) / n,
+        peak_resident: peak.map(|kb| kb * 1024.0 / n),
+    }
 }
 
 /// Where and how strongly the equivalent viscoplastic strain `ε̄vp` has
@@ -1102,6 +1148,7 @@ fn summary<T: Real, const D: usize>(
         },
         energy: solver.energy().into(),
         localisation: localisation(solver),
+        bytes_per_real_particle: memory_per_particle(solver),
     }
 }
 

@@ -262,6 +262,16 @@ fn every_shipped_study_runs_at_its_quick_set() {
     }
 }
 
+/// The rows of a CSV of numbers whose header is `header`.
+fn numeric_csv(path: &std::path::Path, header: &str) -> Vec<Vec<f64>> {
+    let csv = std::fs::read_to_string(path).expect("csv");
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some(header), "{}", path.display());
+    lines
+        .map(|l| l.split(',').map(|x| x.parse().expect("number")).collect())
+        .collect()
+}
+
 /// `tsph-validate courant-limits --quick`: at h/Δx = 0.9, 1.2, 1.6 the
 /// bars' measured limits (step-matrix bisection, four closures) lie within
 /// 0.5 % of the von Neumann prediction (measured +0.04 … +0.15 %), the
@@ -284,17 +294,10 @@ fn the_measured_courant_limits_follow_von_neumann() {
     ] {
         assert!(dir.path().join(f).is_file(), "{f}");
     }
-    let csv = std::fs::read_to_string(dir.path().join("courant-limits.csv")).expect("csv");
-    let mut lines = csv.lines();
-    assert_eq!(
-        lines.next(),
-        Some(
-            "h_over_dx,von_neumann,symmetry_symmetry,fixed_fixed,free_fixed,free_free,fixed_fixed_long_run"
-        )
+    let rows = numeric_csv(
+        &dir.path().join("courant-limits.csv"),
+        "h_over_dx,von_neumann,symmetry_symmetry,fixed_fixed,free_fixed,free_free,fixed_fixed_long_run",
     );
-    let rows: Vec<Vec<f64>> = lines
-        .map(|l| l.split(',').map(|x| x.parse().expect("number")).collect())
-        .collect();
     assert_eq!(rows.len(), 3);
     for r in &rows {
         let vn = r[1];
@@ -320,17 +323,10 @@ fn the_measured_courant_limits_follow_von_neumann() {
     // (+0.03 … +0.08 %), while at 1.6 they have a slowly growing mode at
     // every C (|λ| − 1 ≈ 3e-7 at C = 0.9, written as 0); the tensor-product
     // kernel's limit is the 1D one
-    let csv = std::fs::read_to_string(dir.path().join("courant-limits-2d.csv")).expect("csv");
-    let mut lines = csv.lines();
-    assert_eq!(
-        lines.next(),
-        Some(
-            "h_over_dx,von_neumann_radial,von_neumann_tensor_product,strip_symmetry_symmetry,strip_fixed_fixed,strip_free_fixed"
-        )
+    let rows2 = numeric_csv(
+        &dir.path().join("courant-limits-2d.csv"),
+        "h_over_dx,von_neumann_radial,von_neumann_tensor_product,strip_symmetry_symmetry,strip_fixed_fixed,strip_free_fixed",
     );
-    let rows2: Vec<Vec<f64>> = lines
-        .map(|l| l.split(',').map(|x| x.parse().expect("number")).collect())
-        .collect();
     assert_eq!(rows2.len(), 3);
     for (r, one) in rows2.iter().zip(&rows) {
         let vn = r[1];

@@ -630,31 +630,34 @@ fn shear_band(out: &Path, quick: bool, report: &mut String) -> anyhow::Result<()
     Ok(())
 }
 
-/// The 40-particle elastic bar with ends `a`, `b`, h/Δx `h`, Courant `c`
-/// (allowed above the limit: this is the study of it).
-fn limit_bar(
-    a: tsph_core::Condition,
-    b: tsph_core::Condition,
+/// An elastic block for the Courant-limit study: `particles`, density 2000
+/// kg/m³, E = 8e7 Pa, Poisson ratio `nu`, the side conditions `sides`,
+/// h/Δx `h`, Courant `c` (allowed above the limit: this is the study of it).
+fn limit_setup<const D: usize>(
+    particles: tsph_core::Particles<f64, D>,
+    stress_state: tsph_core::tsph_materials::StressState,
+    nu: f64,
+    sides: Vec<(&str, tsph_core::Condition)>,
     h: f64,
     c: f64,
-) -> tsph_core::Setup<f64, 1> {
-    use tsph_core::tsph_kernels::nalgebra::SVector;
-    use tsph_core::tsph_materials::{IsotropicElastic, Material, StressState};
-    let g = |s: &str, c: tsph_core::Condition| tsph_core::BoundaryGroup {
-        name: s.into(),
-        selection: tsph_core::Selection::Side(s.into()),
-        conditions: vec![c],
-    };
+) -> tsph_core::Setup<f64, D> {
+    use tsph_core::tsph_materials::{IsotropicElastic, Material};
     tsph_core::Setup {
-        particles: tsph_core::Particles::lattice(SVector::from([0.0]), SVector::from([1.0]), [40])
-            .expect("a valid lattice"),
+        particles,
         material: Material {
             density: 2000.0,
-            elastic: IsotropicElastic::new(8e7, 0.0).expect("valid moduli"),
+            elastic: IsotropicElastic::new(8e7, nu).expect("valid moduli"),
             viscoplastic: None,
         },
-        stress_state: StressState::UniaxialStress,
-        boundaries: vec![g("x_min", a), g("x_max", b)],
+        stress_state,
+        boundaries: sides
+            .into_iter()
+            .map(|(s, c)| tsph_core::BoundaryGroup {
+                name: s.into(),
+                selection: tsph_core::Selection::Side(s.into()),
+                conditions: vec![c],
+            })
+            .collect(),
         loads: vec![],
         settings: tsph_core::Settings {
             smoothing_ratio: h,
@@ -665,9 +668,29 @@ fn limit_bar(
     }
 }
 
+/// The 40-particle elastic bar with ends `a`, `b`, h/Δx `h`, Courant `c`.
+fn limit_bar(
+    a: tsph_core::Condition,
+    b: tsph_core::Condition,
+    h: f64,
+    c: f64,
+) -> tsph_core::Setup<f64, 1> {
+    use tsph_core::tsph_kernels::nalgebra::SVector;
+    let particles = tsph_core::Particles::lattice(SVector::from([0.0]), SVector::from([1.0]), [40])
+        .expect("a valid lattice");
+    let sides = vec![("x_min", a), ("x_max", b)];
+    limit_setup(
+        particles,
+        tsph_core::tsph_materials::StressState::UniaxialStress,
+        0.0,
+        sides,
+        h,
+        c,
+    )
+}
+
 /// The 40 × 3 plane-strain elastic strip (spacing 1 m, ν = 0.3) with x
-/// ends `a`, `b` and symmetry planes along y, h/Δx `h`, Courant `c`
-/// (allowed above the limit: this is the study of it).
+/// ends `a`, `b` and symmetry planes along y, h/Δx `h`, Courant `c`.
 fn limit_strip(
     a: tsph_core::Condition,
     b: tsph_core::Condition,
@@ -675,43 +698,30 @@ fn limit_strip(
     c: f64,
 ) -> tsph_core::Setup<f64, 2> {
     use tsph_core::tsph_kernels::nalgebra::SVector;
-    use tsph_core::tsph_materials::{IsotropicElastic, Material, StressState};
-    let g = |s: &str, c: tsph_core::Condition| tsph_core::BoundaryGroup {
-        name: s.into(),
-        selection: tsph_core::Selection::Side(s.into()),
-        conditions: vec![c],
-    };
     let sym = || tsph_core::Condition::Symmetry {
         normal: None,
         velocity: None,
     };
-    tsph_core::Setup {
-        particles: tsph_core::Particles::lattice(
-            SVector::from([0.0, 0.0]),
-            SVector::from([39.0, 2.0]),
-            [40, 3],
-        )
-        .expect("a valid lattice"),
-        material: Material {
-            density: 2000.0,
-            elastic: IsotropicElastic::new(8e7, 0.3).expect("valid moduli"),
-            viscoplastic: None,
-        },
-        stress_state: StressState::PlaneStrain,
-        boundaries: vec![
-            g("x_min", a),
-            g("x_max", b),
-            g("y_min", sym()),
-            g("y_max", sym()),
-        ],
-        loads: vec![],
-        settings: tsph_core::Settings {
-            smoothing_ratio: h,
-            courant: c,
-            allow_unstable_courant: true,
-            ..Default::default()
-        },
-    }
+    let particles = tsph_core::Particles::lattice(
+        SVector::from([0.0, 0.0]),
+        SVector::from([39.0, 2.0]),
+        [40, 3],
+    )
+    .expect("a valid lattice");
+    let sides = vec![
+        ("x_min", a),
+        ("x_max", b),
+        ("y_min", sym()),
+        ("y_max", sym()),
+    ];
+    limit_setup(
+        particles,
+        tsph_core::tsph_materials::StressState::PlaneStrain,
+        0.3,
+        sides,
+        h,
+        c,
+    )
 }
 
 /// The largest C in `[lo, hi]` with `stable(C)`, by bisection to 1e-4; 0
