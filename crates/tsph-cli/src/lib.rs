@@ -342,14 +342,11 @@ fn check<const D: usize>(
     let built = tsph_io::build::<f64, D>(sc, file)?;
     let solver = tsph_io::run::prepare_solver(built.setup, file)?;
     let steps = tsph_io::build::step_count(&solver, built.end_time, built.max_steps, file)?;
-    let os = solver.operator_settings();
-    let spacing = solver.particles().spacing;
-    let unit = tsph_core::tsph_kernels::OperatorSettings {
-        smoothing_length: os.smoothing_length / spacing,
-        ..os
-    };
-    let limit = tsph_core::stability::von_neumann_courant_limit::<D>(&unit, [1000, 48, 12][D - 1])
-        .map_or(f64::NAN, |l| l.courant);
+    let limit = tsph_core::stability::scene_courant_limit::<f64, D>(
+        &solver.operator_settings(),
+        solver.particles().spacing,
+    )
+    .map_or(f64::NAN, |l| l.courant);
     let mut report = serde_json::json!({
         "scene": sc.name,
         "real_particles": solver.particles().real.len(),

@@ -475,27 +475,16 @@ impl<T: Real, const D: usize> Solver<T, D> {
 /// Refuses a Courant number above the von Neumann limit of the operators
 /// (the kernel, `h/Δx`, `κ`, stretch and correction the run uses): such a
 /// run grows without bound, often after its end time looked fine (the bar
-/// at C = 1.2 reported `completed` at 10 ms and blew up at 33.7 ms). The
-/// analysis takes 1000 wavenumbers in 1D, 48² in 2D and 12³ in 3D (each
-/// with a ring of long waves, where the limit is reached): about 1 ms in
-/// release.
+/// at C = 1.2 reported `completed` at 10 ms and blew up at 33.7 ms)
+/// ([`crate::stability::scene_courant_limit`]).
 fn check_courant_limit<T: Real, const D: usize>(
     time_step: &TimeStep<T>,
     os: &OperatorSettings<T>,
     spacing: T,
 ) -> Result<(), SetupError> {
-    let ratio = (os.smoothing_length / spacing).to_f64();
-    let unit = OperatorSettings {
-        smoothing_length: ratio,
-        support_factor: os.support_factor.to_f64(),
-        correction: os.correction,
-        stretch: os.stretch.map(|s| s.to_f64()),
-        kernel: os.kernel,
-    };
-    let samples = [1000, 48, 12][D - 1];
     // an operator that cannot be built here fails the real build next,
     // with its own message
-    let Ok(vn) = crate::stability::von_neumann_courant_limit::<D>(&unit, samples) else {
+    let Ok(vn) = crate::stability::scene_courant_limit::<T, D>(os, spacing) else {
         return Ok(());
     };
     let limit = vn.courant;
@@ -503,12 +492,12 @@ fn check_courant_limit<T: Real, const D: usize>(
     if limit.is_finite() && courant > limit * (1.0 + 1e-9) {
         return Err(SetupError::CourantLimit {
             dimension: D,
-            kernel: unit.kernel,
+            kernel: os.kernel,
             courant,
             limit,
-            ratio,
-            support: unit.support_factor,
-            correction: unit.correction,
+            ratio: (os.smoothing_length / spacing).to_f64(),
+            support: os.support_factor.to_f64(),
+            correction: os.correction,
         });
     }
     Ok(())

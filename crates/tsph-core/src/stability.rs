@@ -252,6 +252,26 @@ pub fn von_neumann_courant_limit_1d(
     Ok(best)
 }
 
+/// The von Neumann limit of a scene's operators `os` on a lattice of
+/// smallest spacing `spacing` (m): [`von_neumann_courant_limit`] at
+/// `h/Δx`, with the scene's support factor, correction, stretch and
+/// kernel, on 1000 wavenumbers in 1D, 48² in 2D and 12³ in 3D (each with
+/// the ring of long waves, where the limit is reached: a few ms in debug).
+/// What `Solver::new` refuses a scene above and `tsph check` prints.
+pub fn scene_courant_limit<T: Real, const D: usize>(
+    os: &tsph_kernels::OperatorSettings<T>,
+    spacing: T,
+) -> Result<CourantLimit, tsph_kernels::OperatorError> {
+    let unit = tsph_kernels::OperatorSettings {
+        smoothing_length: (os.smoothing_length / spacing).to_f64(),
+        support_factor: os.support_factor.to_f64(),
+        correction: os.correction,
+        stretch: os.stretch.map(|s| s.to_f64()),
+        kernel: os.kernel,
+    };
+    von_neumann_courant_limit::<D>(&unit, [1000, 48, 12][D - 1])
+}
+
 /// The result of [`von_neumann_courant_limit`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct CourantLimit {

@@ -100,17 +100,22 @@ fn memory_per_particle<T: Real, const D: usize>(solver: &Solver<T, D>) -> Memory
     let ops = [solver.real_to_virtual(), solver.virtual_to_real()];
     let pairs: usize = ops.iter().map(|o| o.n_pairs()).sum();
     let rows: usize = ops.iter().map(|o| o.n_targets() + 1).sum();
-    let peak = std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
-            line.split_whitespace().nth(1)?.parse::<f64>().ok()
-        });
+    let peak = peak_resident_bytes();
     MemoryPerParticle {
         state: scalars as f64 * t / n,
         operators: (pairs as f64 * (4.0 + t * (1 + D) as f64) + rows as f64 * 8.0) / n,
-        peak_resident: peak.map(|kb| kb * 1024.0 / n),
+        peak_resident: peak.map(|b| b / n),
     }
+}
+
+/// The process's peak resident memory (bytes; Linux `VmHWM`, since the
+/// start or the last reset through `/proc/self/clear_refs`), `None` where
+/// it cannot be read.
+pub fn peak_resident_bytes() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024.0)
 }
 
 /// Where and how strongly the equivalent viscoplastic strain `ε̄vp` has

@@ -435,10 +435,7 @@ fn reset_peak() -> bool {
 
 /// The peak resident memory since the last reset (MB), from `VmHWM`.
 fn peak_mb() -> Option<f64> {
-    let s = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
-    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb / 1024.0)
+    tsph_io::run::peak_resident_bytes().map(|b| b / (1024.0 * 1024.0))
 }
 
 /// Runs `f` and returns its result and its wall time (s): the least of
