@@ -3,6 +3,9 @@
 //! The `tsph` command line, as a library so that it can be tested: `main`
 //! only parses the arguments and calls [`run`].
 
+mod bench;
+
+pub use bench::BenchArgs;
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::io::IsTerminal;
@@ -92,6 +95,12 @@ pub enum Command {
         #[arg(long)]
         stability: bool,
     },
+    /// Measure the time step's throughput (real-particle-steps per second,
+    /// median of repeated samples after a warm-up) at chosen sizes and
+    /// thread counts, with the setup time, the bytes a step moves and the
+    /// resident memory per real particle, against the bandwidth of a
+    /// STREAM-like triad measured in the same run.
+    Bench(BenchArgs),
 }
 
 fn threads(n: Option<usize>) -> anyhow::Result<()> {
@@ -170,6 +179,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             println!("{}", serde_json::to_string_pretty(&report)?);
             Ok(())
         }
+        Command::Bench(args) => bench::bench(&args),
     }
 }
 

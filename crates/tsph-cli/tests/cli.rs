@@ -1158,3 +1158,96 @@ fn a_run_killed_at_any_moment_resumes_to_the_same_bytes() {
         "the kills mostly came after a checkpoint: {band}"
     );
 }
+
+/// `tsph bench` at two small sizes on one and two threads: every size has
+/// its timings per thread count, its traffic (the stages add up to the
+/// total, at least the operators' bytes), memory and setup figures; the
+/// sizes are met to rounding; a user's scene is scaled the same way; bad
+/// options name the option and the range; an existing report is kept
+/// unless --force.
+#[test]
+fn bench_reports_throughput_traffic_and_memory_per_size() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let out = dir.path().join("bench.json");
+    let o = out.to_str().expect("utf8");
+    let args = [
+        "bench",
+        "--particles",
+        "400,1.6e3",
+        "--threads",
+        "1,2",
+        "--samples",
+        "3",
+        "--sample-time",
+        "0.01",
+        "--out",
+        o,
+    ];
+    let r = run(&args);
+    assert!(r.status.success(), "{}", stderr(&r));
+    assert!(stderr(&r).contains("M particle-steps/s"), "{}", stderr(&r));
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&out).expect("report")).expect("json");
+    assert_eq!(report["dimension"], 2);
+    let sizes = report["sizes"].as_array().expect("sizes");
+    assert_eq!(sizes.len(), 2);
+    for (s, n) in sizes.iter().zip([400.0, 1600.0]) {
+        let real = s["real_particles"].as_f64().expect("n");
+        assert!((real / n - 1.0).abs() < 0.1, "{s}");
+        let b = &s["bytes_per_step_per_real_particle"];
+        let total = b["total"].as_f64().expect("total");
+        let stages: f64 = b["by_stage"]
+            .as_object()
+            .expect("stages")
+            .values()
+            .map(|v| v.as_f64().expect("stage"))
+            .sum();
+        assert!((stages / total - 1.0).abs() < 1e-9, "{b}");
+        // at least the operators: a u32, a weight and a 2-vector per pair
+        let pairs = s["pairs_per_real_particle"].as_f64().expect("pairs");
+        assert!(total > pairs * 28.0, "{s}");
+        let threads = s["threads"].as_array().expect("threads");
+        assert_eq!(threads.len(), 2);
+        for t in threads {
+            let med = t["step_s"]["median"].as_f64().expect("median");
+            assert!(med > 0.0 && med >= t["step_s"]["min"].as_f64().expect("min"));
+            assert!(t["time_over_bound"].as_f64().expect("bound") > 0.0);
+        }
+        assert!(s["speedup"].as_f64().expect("speedup") > 0.0);
+        assert!(s["setup_s_per_real_particle"].as_f64().expect("setup") > 0.0);
+    }
+    // the report is kept without --force
+    let again = run(&args);
+    assert!(!again.status.success());
+    assert!(stderr(&again).contains("--force"), "{}", stderr(&again));
+    assert!(std::fs::read(&out).expect("kept").len() > 100);
+    // a user's scene, scaled, JSON on stdout
+    let bar = scene("bar-1d.json");
+    let r = run(&[
+        "bench",
+        "--scene",
+        bar.to_str().expect("utf8"),
+        "--particles",
+        "300",
+        "--threads",
+        "1",
+        "--samples",
+        "3",
+        "--sample-time",
+        "0.01",
+    ]);
+    assert!(r.status.success(), "{}", stderr(&r));
+    let report: serde_json::Value = serde_json::from_slice(&r.stdout).expect("json");
+    assert_eq!(report["sizes"][0]["real_particles"], 300);
+    assert_eq!(report["problem"], "bar-1d");
+    for (bad, says) in [
+        (["--particles", "1"], "--particles 1: must lie in 2..=1e9"),
+        (["--samples", "2"], "--samples 2: must lie in 3..=101"),
+        (["--threads", "0"], "--threads 0 is not allowed"),
+        (["--precision", "f16"], "--precision \"f16\" is not allowed"),
+    ] {
+        let r = run(&[&["bench"][..], &bad[..]].concat());
+        assert!(!r.status.success());
+        assert!(stderr(&r).contains(says), "{}", stderr(&r));
+    }
+}

@@ -271,6 +271,30 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         self.mid = mid;
     }
 
+    /// The bytes (read, written) of one [`Hourglass::accelerate`] and one
+    /// [`Hourglass::energy`]: each fits the coefficients (pairs, moment
+    /// inverses, the displacement; coefficients written) and sweeps the
+    /// pairs again; `accelerate` also writes the mid-step displacement from
+    /// `u` and `v` and updates the velocity in place, reading the volumes.
+    pub fn traffic(&self) -> (usize, usize) {
+        use std::mem::size_of_val;
+        let pairs = size_of_val(self.offsets.as_slice())
+            + size_of_val(self.neighbours.as_slice())
+            + size_of_val(self.weights.as_slice())
+            + size_of_val(self.phi.as_slice());
+        let field = size_of_val(self.mid.as_slice());
+        let coef = size_of_val(self.coef.as_slice());
+        let n = self.mid.len();
+        let fit_read = pairs + size_of_val(self.moment_inverse.as_slice()) + field;
+        let sweep_read = pairs + coef + field;
+        let accelerate = (
+            2 * field + fit_read + sweep_read + field + n * std::mem::size_of::<T>(),
+            field + coef + field,
+        );
+        let energy = (fit_read + sweep_read, coef);
+        (accelerate.0 + energy.0, accelerate.1 + energy.1)
+    }
+
     /// The stored energy `Φ(u)` (J per unit thickness in 2D).
     pub fn energy(&mut self, u: &[SVector<T, D>]) -> f64 {
         let q = Self::Q;

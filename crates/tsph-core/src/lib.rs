@@ -34,6 +34,7 @@ mod solver;
 pub mod stability;
 mod state;
 mod time_function;
+pub mod traffic;
 
 pub use boundary::mirror;
 pub use boundary::{
@@ -54,5 +55,6 @@ pub use setup::{MAX_COORDINATE, MAX_COURANT, Setup, SetupError};
 pub use solver::Solver;
 pub use state::State;
 pub use time_function::TimeFunction;
+pub use traffic::{StepTraffic, Stream};
 pub use tsph_kernels;
 pub use tsph_materials;

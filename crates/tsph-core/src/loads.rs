@@ -46,6 +46,13 @@ pub struct LoadPlan<T> {
 }
 
 impl<T: Real> LoadPlan<T> {
+    /// The number of real particles some load acts on (each once) and the
+    /// number of (load, particle) entries.
+    pub fn counts(&self) -> (usize, usize) {
+        let entries = self.loads.iter().map(|l| l.particles.len()).sum();
+        (self.loaded.len(), entries)
+    }
+
     /// Resolves `loads` against the particles, checking selections,
     /// components, totals and functions.
     pub fn compile<const D: usize>(

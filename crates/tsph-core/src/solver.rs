@@ -396,6 +396,163 @@ impl<T: Real, const D: usize> Solver<T, D> {
         self.check()
     }
 
+    /// The bytes one [`Solver::step`] moves, array by array, stage by stage
+    /// in the order of [`Solver::step`]'s stages (see [`crate::traffic`] for
+    /// what is counted). Each stage lists exactly the arrays its pass reads
+    /// and writes under this scene's options: the sources only for a
+    /// viscoplastic material, the n+½ sources only when they are
+    /// interpolated back, the damping, traction, midpoint and load arrays
+    /// only when those are on. Boundary-sized arrays (constraints, faces)
+    /// are counted too. Change it with the step.
+    pub fn step_traffic(&self) -> crate::StepTraffic {
+        use std::mem::size_of;
+        let mut t = crate::StepTraffic::default();
+        let c = &self.coefficients;
+        let (st, nx, ws) = (&self.state, &self.next, &self.workspace);
+        let vol = &self.particles.real.volumes;
+        let vp = c.material.viscoplastic.is_some();
+        let interpolated_sources = vp && !c.local_return();
+        let damped = c.decay < T::one();
+        let tractions = !self.plan.virt.traction.is_empty();
+        let (loaded, entries) = self.loads.counts();
+        let vec = size_of::<SVector<T, D>>();
+        // body force: the loaded particles' entries zeroed and summed
+        if !self.loads.is_empty() {
+            t.push("body force", "body", entries * 8, (loaded + entries) * vec);
+        }
+        // the sources at tⁿ (eq. 3) for the first step
+        const SRC: &str = "real sources";
+        if vp {
+            t.read_of(SRC, "state.stress", st.stress.as_slice());
+            t.read_of(SRC, "state.eq_vp_strain", st.eq_vp_strain.as_slice());
+            t.write_of(SRC, "real_source", ws.real_source.as_slice());
+            t.write_of(SRC, "real_eq_rate", ws.real_eq_rate.as_slice());
+        }
+        // the first step, real → virtual (eq. 22)
+        const FIRST: &str = "first step";
+        t.push(FIRST, "r2v operator", self.r2v.bytes(), 0);
+        t.push(FIRST, "real images", self.plan.real.ghosts.bytes_read(), 0);
+        t.read_of(FIRST, "state.velocity", st.velocity.as_slice());
+        t.read_of(FIRST, "state.stress", st.stress.as_slice());
+        if c.has_loads {
+            t.read_of(FIRST, "body", ws.body.as_slice());
+        }
+        if vp {
+            t.read_of(FIRST, "real_source", ws.real_source.as_slice());
+            t.read_of(FIRST, "state.eq_vp_strain", st.eq_vp_strain.as_slice());
+            t.read_of(FIRST, "real_eq_rate", ws.real_eq_rate.as_slice());
+        }
+        t.write_of(FIRST, "half.velocity", ws.half.velocity.as_slice());
+        t.write_of(FIRST, "half.stress", ws.half.stress.as_slice());
+        if interpolated_sources {
+            t.write_of(FIRST, "half.source", ws.half.source.as_slice());
+            t.write_of(FIRST, "half.eq_rate", ws.half.eq_rate.as_slice());
+        }
+        // the second step, virtual → real (eq. 24)
+        const SECOND: &str = "second step";
+        t.push(SECOND, "v2r operator", self.v2r.bytes(), 0);
+        t.push(
+            SECOND,
+            "virtual images",
+            self.plan.virt.ghosts.bytes_read(),
+            0,
+        );
+        t.read_of(SECOND, "half.velocity", ws.half.velocity.as_slice());
+        t.read_of(SECOND, "half.stress", ws.half.stress.as_slice());
+        if interpolated_sources {
+            t.read_of(SECOND, "half.source", ws.half.source.as_slice());
+            t.read_of(SECOND, "half.eq_rate", ws.half.eq_rate.as_slice());
+        }
+        t.read_of(SECOND, "state.velocity", st.velocity.as_slice());
+        t.read_of(SECOND, "state.stress", st.stress.as_slice());
+        t.read_of(SECOND, "state.eq_vp_strain", st.eq_vp_strain.as_slice());
+        if c.has_loads {
+            t.read_of(SECOND, "body", ws.body.as_slice());
+        }
+        if damped || vp {
+            t.read_of(SECOND, "volumes", vol.as_slice());
+        }
+        t.read_of(SECOND, "free_axes", self.plan.free_axes.as_slice());
+        t.write_of(SECOND, "next.velocity", nx.velocity.as_slice());
+        t.write_of(SECOND, "next.stress", nx.stress.as_slice());
+        t.write_of(SECOND, "next.eq_vp_strain", nx.eq_vp_strain.as_slice());
+        if vp {
+            t.write_of(SECOND, "dissipation", ws.dissipation.as_slice());
+        }
+        if damped {
+            t.write_of(SECOND, "damped", ws.damped.as_slice());
+        }
+        if tractions {
+            t.write_of(SECOND, "traction_force", ws.traction_force.as_slice());
+        }
+        if c.midpoint {
+            t.write_of(SECOND, "mid_velocity", ws.mid_velocity.as_slice());
+        }
+        // the hourglass control: its acceleration, and its energy in the
+        // account
+        if let Some(hg) = &self.hourglass {
+            let (r, w) = hg.traffic();
+            t.push("hourglass", "pairs, fits, displacement", r, w);
+        }
+        // the boundary conditions on the new state
+        let cs = &self.plan.constraints;
+        let imposed = cs.velocity.len() + cs.stress_zero.len() + cs.stress_value.len();
+        t.push(
+            "constraints",
+            "constraint lists",
+            std::mem::size_of_val(cs.velocity.as_slice())
+                + std::mem::size_of_val(cs.stress_zero.as_slice())
+                + std::mem::size_of_val(cs.stress_value.as_slice()),
+            imposed * size_of::<T>(),
+        );
+        // the displacement update
+        const DISP: &str = "displacement";
+        t.read_of(DISP, "state.velocity", st.velocity.as_slice());
+        t.read_of(DISP, "next.velocity", nx.velocity.as_slice());
+        t.read_of(DISP, "state.displacement", st.displacement.as_slice());
+        if c.midpoint {
+            t.read_of(DISP, "mid_velocity", ws.mid_velocity.as_slice());
+            t.read_of(DISP, "prescribed", self.plan.prescribed.as_slice());
+        }
+        t.write_of(DISP, "next.displacement", nx.displacement.as_slice());
+        t.write_of(DISP, "displacement_rate", ws.displacement_rate.as_slice());
+        // the energy account: the load and traction work on both velocity
+        // levels, kinetic and elastic energy, the per-particle losses, the
+        // faces' power (and, under the midpoint update, their work on the
+        // displacement increments)
+        const ACC: &str = "energy account";
+        if tractions {
+            t.read_of(ACC, "traction_force", ws.traction_force.as_slice());
+            t.read_of(ACC, "volumes", vol.as_slice());
+            t.read_of(ACC, "state.velocity", st.velocity.as_slice());
+            t.read_of(ACC, "next.velocity", nx.velocity.as_slice());
+        }
+        if !self.loads.is_empty() {
+            let passes = if c.midpoint { 2 } else { 1 };
+            t.push(ACC, "loaded particles", passes * loaded * (4 + 3 * vec), 0);
+        }
+        t.read_of(ACC, "volumes", vol.as_slice());
+        t.read_of(ACC, "new velocity", nx.velocity.as_slice());
+        t.read_of(ACC, "new stress", nx.stress.as_slice());
+        if vp {
+            t.read_of(ACC, "dissipation", ws.dissipation.as_slice());
+        }
+        if damped {
+            t.read_of(ACC, "damped", ws.damped.as_slice());
+        }
+        let on_faces: usize = self.particles.faces.iter().map(|f| f.particles.len()).sum();
+        let per_face_particle =
+            size_of::<usize>() + size_of::<T>() + size_of::<tsph_materials::Sym3<T>>() + vec;
+        let passes = if c.midpoint { 2 } else { 1 };
+        t.push(
+            ACC,
+            "face particles",
+            passes * on_faces * per_face_particle,
+            0,
+        );
+        t
+    }
+
     /// The prescribed tractions' and the loads' work in the last step on
     /// the real velocities `(vⁿ + vⁿ⁺¹)/2 Δt` (J), whose kinetic energy the
     /// account holds. Called before the state buffers are swapped.

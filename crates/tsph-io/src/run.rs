@@ -118,6 +118,22 @@ pub fn peak_resident_bytes() -> Option<f64> {
     Some(kb * 1024.0)
 }
 
+/// The process's resident memory now (bytes; Linux `VmRSS`), `None` where
+/// it cannot be read.
+pub fn resident_bytes() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmRSS:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024.0)
+}
+
+/// Resets the peak resident memory that [`peak_resident_bytes`] reads to
+/// the current resident memory (Linux: `5` into `/proc/self/clear_refs`);
+/// false where that is not possible.
+pub fn reset_peak_resident() -> bool {
+    std::fs::write("/proc/self/clear_refs", "5").is_ok()
+}
+
 /// Where and how strongly the equivalent viscoplastic strain `ε̄vp` has
 /// localised (real particles, final state).
 #[derive(Clone, Debug, Serialize, PartialEq)]

@@ -393,6 +393,15 @@ impl<T: Real, const D: usize> Operator<T, D> {
         self.sources.len()
     }
 
+    /// The bytes of the stored operator (row offsets, source indices,
+    /// weights and gradients): what applying it once reads.
+    pub fn bytes(&self) -> usize {
+        std::mem::size_of_val(self.offsets.as_slice())
+            + std::mem::size_of_val(self.sources.as_slice())
+            + std::mem::size_of_val(self.weights.as_slice())
+            + std::mem::size_of_val(self.gradients.as_slice())
+    }
+
     /// The row of target `i`.
     #[inline]
     pub fn row(&self, i: usize) -> Row<'_, T, D> {

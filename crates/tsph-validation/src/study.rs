@@ -427,12 +427,6 @@ pub struct Results {
     pub rows: Vec<Row>,
 }
 
-/// Resets the peak resident memory (Linux: `5` into
-/// `/proc/self/clear_refs`); false where that is not possible.
-fn reset_peak() -> bool {
-    std::fs::write("/proc/self/clear_refs", "5").is_ok()
-}
-
 /// The peak resident memory since the last reset (MB), from `VmHWM`.
 fn peak_mb() -> Option<f64> {
     tsph_io::run::peak_resident_bytes().map(|b| b / (1024.0 * 1024.0))
@@ -767,7 +761,7 @@ pub fn run(file: &Path, out: &Path, options: RunOptions) -> anyhow::Result<Resul
             bar.inc(1);
             continue;
         }
-        let peak = reset_peak();
+        let peak = tsph_io::run::reset_peak_resident();
         let (o, wall) = timed(|| {
             run_case(
                 &base,
@@ -827,7 +821,7 @@ pub fn run(file: &Path, out: &Path, options: RunOptions) -> anyhow::Result<Resul
     for (b, c) in &baseline_cases {
         let m = b.method();
         bar.set_message(format!("{} {}", m.label(), c.overrides.join(" ")));
-        let peak = reset_peak();
+        let peak = tsph_io::run::reset_peak_resident();
         let t = std::time::Instant::now();
         let row = match BarProblem::from_scene(&base, &c.overrides) {
             Ok(p) => {

@@ -174,6 +174,20 @@ impl<T: Real, const D: usize> Ghosts<T, D> {
         self.parent.is_empty()
     }
 
+    /// The bytes an operator pass over every image reads (parents, signs,
+    /// offsets and anchors; not the positions and volumes, which only the
+    /// operator build reads).
+    pub fn bytes_read(&self) -> usize {
+        use std::mem::size_of_val;
+        size_of_val(self.parent.as_slice())
+            + size_of_val(self.velocity_sign.as_slice())
+            + size_of_val(self.stress_sign.as_slice())
+            + size_of_val(self.velocity_offset.as_slice())
+            + size_of_val(self.stress_offset.as_slice())
+            + size_of_val(self.anchor_start.as_slice())
+            + size_of_val(self.anchors.as_slice())
+    }
+
     /// The anchor terms of image `k` (empty for plain parity images).
     #[inline(always)]
     pub fn anchors_of(&self, k: usize) -> &[Anchor<T, D>] {
