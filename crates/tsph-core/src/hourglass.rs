@@ -170,8 +170,16 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         Some(out)
     }
 
-    /// The fitted coefficients `C_I = M_I⁻¹ Σ_J w_IJ φ_IJ (u_J − u_I)ᵀ`.
+    /// The fitted coefficients `C_I = M_I⁻¹ Σ_J w_IJ φ_IJ (u_J − u_I)ᵀ`, into
+    /// the scratch.
     fn fit(&mut self, u: &[SVector<T, D>]) {
+        let mut coef = std::mem::take(&mut self.coef);
+        self.fit_into(u, &mut coef);
+        self.coef = coef;
+    }
+
+    /// The fitted coefficients of `u` into `coef` (`q × D` per particle).
+    fn fit_into(&self, u: &[SVector<T, D>], coef: &mut [T]) {
         let q = Self::Q;
         let (off, nb, w, phi, minv) = (
             &self.offsets,
@@ -180,8 +188,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             &self.phi,
             &self.moment_inverse,
         );
-        self.coef
-            .par_chunks_mut(q * D)
+        coef.par_chunks_mut(q * D)
             .enumerate()
             .with_min_len(256)
             .for_each(|(i, c)| {
@@ -212,8 +219,14 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     /// at `−ξ` (for `e_JI` from the pair stored under `I`).
     #[inline]
     fn residual(&self, i: usize, phi: &[T], sign: T, du: SVector<T, D>) -> SVector<T, D> {
+        Self::residual_of(&self.coef, i, phi, sign, du)
+    }
+
+    /// [`Self::residual`] with the coefficients `coef`.
+    #[inline]
+    fn residual_of(coef: &[T], i: usize, phi: &[T], sign: T, du: SVector<T, D>) -> SVector<T, D> {
         let q = Self::Q;
-        let c = &self.coef[i * q * D..(i + 1) * q * D];
+        let c = &coef[i * q * D..(i + 1) * q * D];
         let mut e = du;
         for a in 0..q {
             // linear terms change sign with ξ, quadratic ones do not
@@ -271,11 +284,12 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         self.mid = mid;
     }
 
-    /// The bytes (read, written) of one [`Hourglass::accelerate`] and one
-    /// [`Hourglass::energy`]: each fits the coefficients (pairs, moment
-    /// inverses, the displacement; coefficients written) and sweeps the
-    /// pairs again; `accelerate` also writes the mid-step displacement from
-    /// `u` and `v` and updates the velocity in place, reading the volumes.
+    /// The bytes (read, written) of one [`Hourglass::accelerate`]: it fits
+    /// the coefficients (pairs, moment inverses, the displacement;
+    /// coefficients written) and sweeps the pairs again; it also writes the
+    /// mid-step displacement from `u` and `v` and updates the velocity in
+    /// place, reading the volumes. ([`Hourglass::energy`] is not part of
+    /// the step.)
     pub fn traffic(&self) -> (usize, usize) {
         use std::mem::size_of_val;
         let pairs = size_of_val(self.offsets.as_slice())
@@ -287,24 +301,26 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         let n = self.mid.len();
         let fit_read = pairs + size_of_val(self.moment_inverse.as_slice()) + field;
         let sweep_read = pairs + coef + field;
-        let accelerate = (
+        (
             2 * field + fit_read + sweep_read + field + n * std::mem::size_of::<T>(),
             field + coef + field,
-        );
-        let energy = (fit_read + sweep_read, coef);
-        (accelerate.0 + energy.0, accelerate.1 + energy.1)
+        )
     }
 
-    /// The stored energy `Φ(u)` (J per unit thickness in 2D).
-    pub fn energy(&mut self, u: &[SVector<T, D>]) -> f64 {
+    /// The stored energy `Φ(u)` (J per unit thickness in 2D). Not part of
+    /// the step: the solver evaluates it when its energy account is read
+    /// (it allocates its own coefficients, `q × D` floats per particle).
+    pub fn energy(&self, u: &[SVector<T, D>]) -> f64 {
         let q = Self::Q;
-        self.fit(u);
-        let this = &*self;
+        let mut coef = vec![T::zero(); self.coef.len()];
+        self.fit_into(u, &mut coef);
+        let (this, coef) = (self, &coef);
         crate::numerics::det_sum(u.len(), |i| {
             let mut e = T::zero();
             for k in this.offsets[i]..this.offsets[i + 1] {
                 let j = this.neighbours[k] as usize;
-                let r = this.residual(i, &this.phi[k * q..(k + 1) * q], T::one(), u[j] - u[i]);
+                let phi = &this.phi[k * q..(k + 1) * q];
+                let r = Self::residual_of(coef, i, phi, T::one(), u[j] - u[i]);
                 e += this.weights[k] * r.norm_squared();
             }
             (T::of(0.5) * e).to_f64()

@@ -48,6 +48,11 @@ pub struct Solver<T, const D: usize> {
     /// derived once.
     coefficients: Coefficients<T>,
     ledger: EnergyLedger,
+    /// The hourglass control's stored energy at the current state, once
+    /// [`Solver::energy`] has asked for it: a state function that neither
+    /// the step nor its stability check needs, so a step costs no fit of
+    /// it (cleared whenever the state changes).
+    hourglass_energy: std::sync::OnceLock<f64>,
 }
 
 impl<T: Real, const D: usize> Solver<T, D> {
@@ -123,6 +128,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
             workspace,
             coefficients,
             ledger: EnergyLedger::default(),
+            hourglass_energy: std::sync::OnceLock::new(),
         };
         s.reset_energy();
         let a = s.ledger.account;
@@ -146,9 +152,10 @@ impl<T: Real, const D: usize> Solver<T, D> {
             .constraints
             .impose(&mut ws.function_values, &mut self.state, self.time);
         let (k, e) = kinetic_elastic(&self.material, &self.particles.real.volumes, &self.state);
+        self.hourglass_energy = std::sync::OnceLock::new();
         let hg = self
             .hourglass
-            .as_mut()
+            .as_ref()
             .map_or(0.0, |h| h.energy(&self.state.displacement));
         let power = self.face_power(&self.state);
         self.ledger = EnergyLedger::start(k, e, hg, power);
@@ -232,9 +239,16 @@ impl<T: Real, const D: usize> Solver<T, D> {
     pub fn wave_speed(&self) -> T {
         self.time_step.wave_speed
     }
-    /// The energy account at the current time.
+    /// The energy account at the current time. With the hourglass control
+    /// its stored energy is evaluated here, once per state, not in the step.
     pub fn energy(&self) -> EnergyAccount {
-        self.ledger.account
+        let mut a = self.ledger.account;
+        if let Some(h) = &self.hourglass {
+            a.hourglass = *self
+                .hourglass_energy
+                .get_or_init(|| h.energy(&self.state.displacement));
+        }
+        a
     }
     /// The real→virtual operator (first step).
     pub fn real_to_virtual(&self) -> &Operator<T, D> {
@@ -256,7 +270,12 @@ impl<T: Real, const D: usize> Solver<T, D> {
             time: self.time,
             steps: self.steps,
             state: self.state.clone(),
-            ledger: self.ledger,
+            // the account as read, its hourglass energy included
+            ledger: {
+                let mut l = self.ledger;
+                l.account = self.energy();
+                l
+            },
         }
     }
 
@@ -307,6 +326,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
         }
         (self.time, self.steps, self.ledger) = (c.time, c.steps, c.ledger);
         self.state = c.state;
+        self.hourglass_energy = std::sync::OnceLock::new();
         Ok(())
     }
 
@@ -325,6 +345,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// solver.
     pub fn step(&mut self) -> Result<(), Instability> {
         let (ledger, time, steps) = (self.ledger, self.time, self.steps);
+        self.hourglass_energy = std::sync::OnceLock::new();
         let result = self.advance();
         if let Err(e) = &result
             && matches!(e.kind, InstabilityKind::NonFinite { .. })
@@ -584,10 +605,8 @@ impl<T: Real, const D: usize> Solver<T, D> {
         let step = StepEnergy {
             kinetic,
             elastic,
-            hourglass: self
-                .hourglass
-                .as_mut()
-                .map(|h| h.energy(&self.state.displacement)),
+            // evaluated when the account is read (Solver::energy)
+            hourglass: None,
             dissipated: match self.material.viscoplastic {
                 Some(_) => total(&ws.dissipation),
                 None => 0.0,

@@ -681,9 +681,9 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
             failure = Some(e);
             break;
         }
-        let e = solver.energy();
+        // the account is read only where a rest test or a record needs it
         let at_rest = stop_at_rest.is_some_and(|(ratio, after)| {
-            solver.time() >= after && solver.motion_energy() <= ratio * e.rest_scale()
+            solver.time() >= after && solver.motion_energy() <= ratio * solver.energy().rest_scale()
         });
         let last = k == total || at_rest;
         if k.is_multiple_of(probe_every as u64) || last {
