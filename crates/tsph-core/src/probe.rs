@@ -130,8 +130,8 @@ impl<T: Real, const D: usize> Probes<T, D> {
                     };
                     let row = op.row(*k);
                     let mut acc = T::zero();
-                    for (j, w) in row.sources.iter().zip(row.weights) {
-                        acc += value(*j as usize) * *w;
+                    for k in 0..row.len() {
+                        acc += value(row.source(k)) * row.weights[k];
                     }
                     acc
                 }

@@ -235,8 +235,8 @@ pub fn von_neumann_courant_limit_1d(
     for k in 1..=samples.max(1) {
         let th = std::f64::consts::PI * k as f64 / samples.max(1) as f64;
         let (mut a, mut g) = (0.0, 0.0);
-        for (j, &src) in row.sources.iter().enumerate() {
-            let s = real[src as usize][0] - x0;
+        for j in 0..row.len() {
+            let s = real[row.source(j)][0] - x0;
             a += row.weights[j] * (th * s).cos();
             // Σ g e^{iθs} = Σ g cos + i Σ g sin: the cosine part vanishes
             // for the odd gradient weights of a symmetric row
@@ -368,11 +368,14 @@ pub fn von_neumann_courant_limit<const D: usize>(
      -> Result<Vec<Entry<D>>, tsph_kernels::OperatorError> {
         let op = tsph_kernels::Operator::build(src, &vec![1.0; src.len()], &[target], settings)?;
         let row = op.row(0);
-        Ok(row
-            .sources
-            .iter()
-            .enumerate()
-            .map(|(j, &s)| (src[s as usize] - target, row.weights[j], row.gradients[j]))
+        Ok((0..row.len())
+            .map(|j| {
+                (
+                    src[row.source(j)] - target,
+                    row.weights[j],
+                    row.gradients[j],
+                )
+            })
             .collect())
     };
     let rv = row_of(virt[vm], &real)?;

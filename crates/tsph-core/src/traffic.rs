@@ -165,9 +165,9 @@ mod tests {
 
     /// The count follows the scene: an elastic block streams no source,
     /// an interpolated source streams the n+½ sources and the local return
-    /// does not; the operators are counted at their stored size (`u32`
-    /// index, weight and gradient per pair, `usize` offsets); `f32` halves
-    /// every float array; the count grows with the particles.
+    /// does not; the operators are counted at their stored size (shared
+    /// row patterns once); `f32` halves every float array; per particle a
+    /// larger block moves no more, and at least its state.
     #[test]
     fn the_step_traffic_lists_what_the_scene_streams() {
         let elastic = block::<f64>(11, 21, None);
@@ -179,9 +179,12 @@ mod tests {
                 .all(|s| !s.array.starts_with("half.source"))
         );
         let op = elastic.real_to_virtual();
-        let expected = op.n_pairs() * (4 + 3 * 8) + (op.n_targets() + 1) * 8;
         let listed = t.streams.iter().find(|s| s.array == "r2v operator");
-        assert_eq!(listed.map(|s| s.read), Some(expected));
+        assert_eq!(listed.map(|s| s.read), Some(op.bytes()));
+        // per target a pattern index and a first source, and the patterns:
+        // fewer bytes than a u32, a weight and a gradient per pair
+        assert!(op.bytes() >= op.n_targets() * 8);
+        assert!(op.bytes() < op.n_pairs() * (4 + 3 * 8), "{}", op.bytes());
         // the state: v, σ at n read twice (both steps), written once each
         let nr = 11 * 21;
         let first = t.stage("first step");
@@ -207,12 +210,17 @@ mod tests {
         for a in ["state.stress", "half.velocity", "next.velocity"] {
             assert_eq!(2 * float(&single, a), float(&t, a), "{a}");
         }
+        // per real particle the larger block moves no more (its interior
+        // rows share patterns) and at least its state: v and σ read by both
+        // steps and written once
         let larger = block::<f64>(21, 41, None).step_traffic();
-        let ratio = larger.total() as f64 / t.total() as f64;
-        let particles = (21.0 * 41.0) / (11.0 * 21.0);
+        let (small, large) = (
+            t.total() as f64 / nr as f64,
+            larger.total() as f64 / (21.0 * 41.0),
+        );
         assert!(
-            (ratio / particles - 1.0).abs() < 0.15,
-            "{ratio} vs {particles}"
+            large <= small && large >= (2.0 + 6.0) * 8.0 * 3.0,
+            "{large} vs {small}"
         );
     }
 }

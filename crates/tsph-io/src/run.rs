@@ -77,8 +77,10 @@ pub struct MemoryPerParticle {
     /// and `ε̄vp` (one, also for an elastic material), in the run's float
     /// type.
     pub state: f64,
-    /// Both operators' rows: per pair a `u32` source index, a weight and a
-    /// `D`-vector gradient in the run's float type, plus the row offsets.
+    /// Both operators as stored (`Operator::bytes`): per target a pattern
+    /// index and a first source (`u32` each), and per distinct row pattern
+    /// its relative sources (`u32`), weights and `D`-vector gradients in the
+    /// run's float type (rows bitwise equal share one pattern).
     pub operators: f64,
     /// The process's peak resident memory (Linux `VmHWM`) over the real
     /// particles: everything, the program's own few megabytes included, so
@@ -98,12 +100,11 @@ fn memory_per_particle<T: Real, const D: usize>(solver: &Solver<T, D>) -> Memory
         + st.displacement.len() * D
         + st.eq_vp_strain.len();
     let ops = [solver.real_to_virtual(), solver.virtual_to_real()];
-    let pairs: usize = ops.iter().map(|o| o.n_pairs()).sum();
-    let rows: usize = ops.iter().map(|o| o.n_targets() + 1).sum();
+    let bytes: usize = ops.iter().map(|o| o.bytes()).sum();
     let peak = peak_resident_bytes();
     MemoryPerParticle {
         state: scalars as f64 * t / n,
-        operators: (pairs as f64 * (4.0 + t * (1 + D) as f64) + rows as f64 * 8.0) / n,
+        operators: bytes as f64 / n,
         peak_resident: peak.map(|b| b / n),
     }
 }

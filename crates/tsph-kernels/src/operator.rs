@@ -125,26 +125,131 @@ impl<T: Real> OperatorSettings<T> {
 }
 
 /// A sparse, precomputed, corrected SPH operator from `n_sources` source
-/// particles to `n_targets` target particles (compressed rows, one row per
-/// target, sources in increasing index order).
+/// particles to `n_targets` target particles: one row per target, its
+/// sources in increasing index order.
+///
+/// A row is stored as its first source and its *pattern*: the sources
+/// relative to the first, the weights and the gradients. Rows whose
+/// patterns are bitwise equal share one stored pattern. On a lattice every
+/// interior target sees the same neighbourhood, and rows computed from
+/// the same rounded separations come out bitwise equal: the shear band's
+/// 10⁶-particle operators keep about 4500 patterns per operator, so a
+/// step reads 8 B per target (a pattern index and a first source) instead
+/// of 28 B per pair (measured by `tsph bench`). The sharing is exact: a
+/// shared row is the row that was computed, so results do not change by
+/// a bit. A scattered set simply keeps one pattern per row.
 #[derive(Clone, Debug)]
 pub struct Operator<T, const D: usize> {
     n_sources: usize,
-    offsets: Vec<usize>,
-    sources: Vec<u32>,
+    /// The number of source–target pairs over all rows.
+    n_pairs: usize,
+    /// Per target: the index of its pattern.
+    pattern: Vec<u32>,
+    /// Per target: its first source.
+    first: Vec<u32>,
+    /// Pattern `p` is entries `starts[p]..starts[p + 1]` of the arrays
+    /// below.
+    starts: Vec<usize>,
+    /// Sources relative to the row's first.
+    relative: Vec<u32>,
     weights: Vec<T>,
     gradients: Vec<SVector<T, D>>,
 }
 
 /// One row of an [`Operator`]: the sources of one target and their weights.
+/// Source `k` is `first + relative[k]` ([`Row::source`]).
 #[derive(Clone, Copy, Debug)]
 pub struct Row<'a, T, const D: usize> {
-    /// Source indices, increasing.
-    pub sources: &'a [u32],
+    /// The row's first (smallest) source index.
+    pub first: u32,
+    /// Source indices relative to `first`, increasing (the first is 0).
+    pub relative: &'a [u32],
     /// Interpolation weights `w_IJ = W̃_IJ Ω_J` (dimensionless).
     pub weights: &'a [T],
     /// Gradient weights `g_IJ` (m⁻¹).
     pub gradients: &'a [SVector<T, D>],
+}
+
+impl<T, const D: usize> Row<'_, T, D> {
+    /// The index of source `k` of the row.
+    #[inline(always)]
+    pub fn source(&self, k: usize) -> usize {
+        (self.first + self.relative[k]) as usize
+    }
+
+    /// The number of sources.
+    #[inline(always)]
+    pub fn len(&self) -> usize {
+        self.relative.len()
+    }
+
+    /// True for a row without sources (an operator never has one).
+    #[inline(always)]
+    pub fn is_empty(&self) -> bool {
+        self.relative.is_empty()
+    }
+}
+
+/// Rows stored once per distinct pattern, in target order (see
+/// [`Operator`]). Hand-written: a hash of the pattern's bits picks the
+/// candidates, which are then compared bit for bit.
+struct Patterns<T, const D: usize> {
+    index: std::collections::HashMap<u64, Vec<u32>>,
+    starts: Vec<usize>,
+    relative: Vec<u32>,
+    weights: Vec<T>,
+    gradients: Vec<SVector<T, D>>,
+}
+
+impl<T: Real, const D: usize> Patterns<T, D> {
+    fn new() -> Self {
+        Self {
+            index: std::collections::HashMap::new(),
+            starts: vec![0],
+            relative: Vec::new(),
+            weights: Vec::new(),
+            gradients: Vec::new(),
+        }
+    }
+
+    /// The pattern of a row with `relative` sources, weights `w` and
+    /// gradients `g`: an existing one when bitwise equal, else a new one.
+    fn insert(&mut self, relative: &[u32], w: &[T], g: &[SVector<T, D>]) -> u32 {
+        use std::hash::{Hash, Hasher};
+        let bits = |x: T| x.to_f64().to_bits();
+        let mut h = std::collections::hash_map::DefaultHasher::new();
+        relative.hash(&mut h);
+        for k in 0..relative.len() {
+            bits(w[k]).hash(&mut h);
+            for d in 0..D {
+                bits(g[k][d]).hash(&mut h);
+            }
+        }
+        let key = h.finish();
+        let same = |p: u32| {
+            let (a, b) = (self.starts[p as usize], self.starts[p as usize + 1]);
+            b - a == relative.len()
+                && self.relative[a..b] == *relative
+                && (0..relative.len()).all(|k| {
+                    bits(self.weights[a + k]) == bits(w[k])
+                        && (0..D).all(|d| bits(self.gradients[a + k][d]) == bits(g[k][d]))
+                })
+        };
+        if let Some(&p) = self
+            .index
+            .get(&key)
+            .and_then(|c| c.iter().find(|&&p| same(p)))
+        {
+            return p;
+        }
+        let p = (self.starts.len() - 1) as u32;
+        self.relative.extend_from_slice(relative);
+        self.weights.extend_from_slice(w);
+        self.gradients.extend_from_slice(g);
+        self.starts.push(self.relative.len());
+        self.index.entry(key).or_default().push(p);
+        p
+    }
 }
 
 /// The relative pivot tolerance of [`invert`]: a pivot at most this many
@@ -357,30 +462,41 @@ impl<T: Real, const D: usize> Operator<T, D> {
                 Ok((nb, weights, grads))
             })
             .collect();
-        let mut offsets = Vec::with_capacity(target_positions.len() + 1);
-        offsets.push(0);
-        let mut sources = Vec::new();
-        let mut weights = Vec::new();
-        let mut gradients = Vec::new();
+        let n = target_positions.len();
+        let (mut pattern, mut first) = (Vec::with_capacity(n), Vec::with_capacity(n));
+        let mut patterns = Patterns::new();
+        let mut n_pairs = 0;
+        let mut relative = Vec::new();
         for r in rows {
             let (nb, w, g) = r?;
-            sources.extend_from_slice(&nb);
-            weights.extend_from_slice(&w);
-            gradients.extend_from_slice(&g);
-            offsets.push(sources.len());
+            let lo = nb.iter().copied().min().unwrap_or(0);
+            relative.clear();
+            relative.extend(nb.iter().map(|&j| j - lo));
+            pattern.push(patterns.insert(&relative, &w, &g));
+            first.push(lo);
+            n_pairs += nb.len();
         }
         Ok(Self {
             n_sources: source_positions.len(),
-            offsets,
-            sources,
-            weights,
-            gradients,
+            n_pairs,
+            pattern,
+            first,
+            starts: patterns.starts,
+            relative: patterns.relative,
+            weights: patterns.weights,
+            gradients: patterns.gradients,
         })
     }
 
     /// Number of target particles (rows).
     pub fn n_targets(&self) -> usize {
-        self.offsets.len() - 1
+        self.pattern.len()
+    }
+
+    /// Number of distinct row patterns stored (at most
+    /// [`Operator::n_targets`]; see [`Operator`]).
+    pub fn n_patterns(&self) -> usize {
+        self.starts.len() - 1
     }
 
     /// Number of source particles (columns).
@@ -388,26 +504,33 @@ impl<T: Real, const D: usize> Operator<T, D> {
         self.n_sources
     }
 
-    /// Total number of stored source–target pairs.
+    /// Total number of source–target pairs over all rows (shared
+    /// patterns counted once per row).
     pub fn n_pairs(&self) -> usize {
-        self.sources.len()
+        self.n_pairs
     }
 
-    /// The bytes of the stored operator (row offsets, source indices,
-    /// weights and gradients): what applying it once reads.
+    /// The bytes of the stored operator (per target a pattern index and a
+    /// first source; per pattern its start, relative sources, weights and
+    /// gradients): what applying it once reads.
     pub fn bytes(&self) -> usize {
-        std::mem::size_of_val(self.offsets.as_slice())
-            + std::mem::size_of_val(self.sources.as_slice())
-            + std::mem::size_of_val(self.weights.as_slice())
-            + std::mem::size_of_val(self.gradients.as_slice())
+        use std::mem::size_of_val;
+        size_of_val(self.pattern.as_slice())
+            + size_of_val(self.first.as_slice())
+            + size_of_val(self.starts.as_slice())
+            + size_of_val(self.relative.as_slice())
+            + size_of_val(self.weights.as_slice())
+            + size_of_val(self.gradients.as_slice())
     }
 
     /// The row of target `i`.
     #[inline]
     pub fn row(&self, i: usize) -> Row<'_, T, D> {
-        let (a, b) = (self.offsets[i], self.offsets[i + 1]);
+        let p = self.pattern[i] as usize;
+        let (a, b) = (self.starts[p], self.starts[p + 1]);
         Row {
-            sources: &self.sources[a..b],
+            first: self.first[i],
+            relative: &self.relative[a..b],
             weights: &self.weights[a..b],
             gradients: &self.gradients[a..b],
         }
@@ -425,8 +548,8 @@ impl<T: Real, const D: usize> Operator<T, D> {
         out.par_iter_mut().enumerate().for_each(|(i, o)| {
             let r = self.row(i);
             let mut s = zero;
-            for k in 0..r.sources.len() {
-                s = s + f[r.sources[k] as usize] * r.weights[k];
+            for k in 0..r.len() {
+                s = s + f[r.source(k)] * r.weights[k];
             }
             *o = s;
         });
@@ -440,8 +563,8 @@ impl<T: Real, const D: usize> Operator<T, D> {
         out.par_iter_mut().enumerate().for_each(|(i, o)| {
             let r = self.row(i);
             let mut s = SVector::<T, D>::zeros();
-            for k in 0..r.sources.len() {
-                s += r.gradients[k] * f[r.sources[k] as usize];
+            for k in 0..r.len() {
+                s += r.gradients[k] * f[r.source(k)];
             }
             *o = s;
         });
@@ -467,8 +590,8 @@ impl<T: Real, const D: usize> Operator<T, D> {
             let mut ws = T::zero();
             let mut gs = SVector::<T, D>::zeros();
             let mut m = SMatrix::<T, D, D>::zeros();
-            for k in 0..r.sources.len() {
-                let dx = source_positions[r.sources[k] as usize] - x;
+            for k in 0..r.len() {
+                let dx = source_positions[r.source(k)] - x;
                 ws += r.weights[k];
                 gs += r.gradients[k];
                 m += r.gradients[k] * dx.transpose();

@@ -306,3 +306,69 @@ fn isolated_target_is_an_error_not_a_panic() {
     .unwrap_err();
     assert!(err.to_string().contains("no source particle"), "{err}");
 }
+
+/// Rows stored once per distinct pattern are the rows that were computed:
+/// on a 2D lattice with a stretch (the cantilever's kind of set) every row
+/// of the shared operator equals, bit for bit, the one-target operator
+/// built for that target alone. The lattice keeps fewer patterns than
+/// rows (measured 391 for 800 rows: at 40 × 20 most rows lie near a face,
+/// whose rows differ; bound 60 %), a jittered set one per row (800; bound
+/// above 90 %).
+#[test]
+fn shared_row_patterns_are_the_computed_rows_bit_for_bit() {
+    let (nx, ny) = (41usize, 21usize);
+    let (dx, dy) = (1.0 / (nx - 1) as f64, 0.5 / (ny - 1) as f64);
+    let lattice = |jitter: f64| -> Vec<SVector<f64, 2>> {
+        let mut out = Vec::new();
+        for j in 0..ny {
+            for i in 0..nx {
+                // a deterministic wobble, zero on the faces
+                let inner = i > 0 && j > 0 && i + 1 < nx && j + 1 < ny;
+                let w = if inner {
+                    jitter * ((7 * i + 13 * j) % 11) as f64 / 11.0
+                } else {
+                    0.0
+                };
+                out.push(SVector::from([(i as f64 + w) * dx, (j as f64 - w) * dy]));
+            }
+        }
+        out
+    };
+    let centres: Vec<SVector<f64, 2>> = (0..ny - 1)
+        .flat_map(|j| {
+            (0..nx - 1).map(move |i| SVector::from([(i as f64 + 0.5) * dx, (j as f64 + 0.5) * dy]))
+        })
+        .collect();
+    let settings = OperatorSettings {
+        stretch: [1.0, dy / dx, 1.0],
+        ..OperatorSettings::isotropic(1.2 * dx)
+    };
+    for (jitter, most_patterns) in [(0.0, 0.6), (0.2, 1.0)] {
+        let src = lattice(jitter);
+        let vol = vec![dx * dy; src.len()];
+        let op = Operator::build(&src, &vol, &centres, &settings).expect("builds");
+        let bits = |x: f64| x.to_bits();
+        for (i, t) in centres.iter().enumerate() {
+            let alone = Operator::build(&src, &vol, &[*t], &settings).expect("builds");
+            let (a, b) = (op.row(i), alone.row(0));
+            assert_eq!(a.len(), b.len());
+            for k in 0..a.len() {
+                assert_eq!(a.source(k), b.source(k));
+                assert_eq!(bits(a.weights[k]), bits(b.weights[k]), "row {i}");
+                for d in 0..2 {
+                    assert_eq!(bits(a.gradients[k][d]), bits(b.gradients[k][d]), "row {i}");
+                }
+            }
+        }
+        let share = op.n_patterns() as f64 / op.n_targets() as f64;
+        eprintln!(
+            "jitter {jitter}: {} patterns for {} rows",
+            op.n_patterns(),
+            op.n_targets()
+        );
+        assert!(share <= most_patterns, "jitter {jitter}: {share}");
+        if jitter > 0.0 {
+            assert!(share > 0.9, "{share}");
+        }
+    }
+}

@@ -175,8 +175,8 @@ fn the_end_traction_delivers_the_requested_force() {
         let mut r = [0.0f64; 2];
         for (i, &vi) in vol.iter().enumerate() {
             let row = v2r.row(i);
-            for k in 0..row.sources.len() {
-                let j = row.sources[k] as usize;
+            for k in 0..row.len() {
+                let j = row.source(k);
                 if j >= nv {
                     // σ·g of the offset (Voigt xx, yy, zz, yz, xz, xy)
                     let (o, g) = (gv.stress_offset[j - nv], row.gradients[k]);

@@ -421,8 +421,8 @@ impl<T: Real, const D: usize> ImagePlan<T, D> {
         let mut resultant = vec![T::zero(); conditions.len()];
         for (i, &vol) in volumes.iter().enumerate() {
             let row = op.row(i);
-            for k in 0..row.sources.len() {
-                let j = row.sources[k] as usize;
+            for k in 0..row.len() {
+                let j = row.source(k);
                 if j < n || j - n >= by_image.len() {
                     continue;
                 }

@@ -57,8 +57,8 @@ pub fn first_step<T: Real, const D: usize>(
                 * c.half_dt;
             if c.has_loads {
                 // b is a vector: its images carry the velocity parity
-                for k in 0..row.sources.len() {
-                    let (p, g) = image(row.sources[k] as usize, nr, images);
+                for k in 0..row.len() {
+                    let (p, g) = image(row.source(k), nr, images);
                     div += g.map_or(real.body[p], |g| images.vector(g, real.body)) * row.weights[k];
                 }
             }
@@ -98,8 +98,8 @@ fn gather<T: Real, const D: usize>(
     let mut s = Sym3::<T>::zeros();
     let mut l = SMatrix::<T, D, D>::zeros();
     let mut div = SVector::<T, D>::zeros();
-    for k in 0..row.sources.len() {
-        let j = row.sources[k] as usize;
+    for k in 0..row.len() {
+        let j = row.source(k);
         let w = row.weights[k];
         let g = &row.gradients[k];
         let (vj, sj) = source(j, nr, &state.velocity, &state.stress, images);
@@ -122,9 +122,9 @@ fn interpolate_sources<T: Real, const D: usize>(
     let mut src = Sym3::<T>::zeros();
     let mut eq = T::zero();
     let mut eqr = T::zero();
-    for k in 0..row.sources.len() {
+    for k in 0..row.len() {
         let w = row.weights[k];
-        let (p, g) = image(row.sources[k] as usize, nr, images);
+        let (p, g) = image(row.source(k), nr, images);
         src += g.map_or(real.source[p], |g| images.tensor(g, real.source)) * w;
         eq += real.state.eq_vp_strain[p] * w;
         eqr += real.eq_rate[p] * w;

@@ -88,8 +88,8 @@ pub fn second_step<T: Real, const D: usize>(
                 // Ĩ v^{n+½} for the displacement (a second pass, so that the
                 // trapezoid update pays nothing for it)
                 let mut vmid = SVector::<T, D>::zeros();
-                for k in 0..row.sources.len() {
-                    let j = row.sources[k] as usize;
+                for k in 0..row.len() {
+                    let j = row.source(k);
                     let vj = if j < n_virt {
                         half.velocity[j]
                     } else {
@@ -101,8 +101,8 @@ pub fn second_step<T: Real, const D: usize>(
             }
             if input.has_tractions {
                 let mut f = SVector::<T, D>::zeros();
-                for k in 0..row.sources.len() {
-                    let j = row.sources[k] as usize;
+                for k in 0..row.len() {
+                    let j = row.source(k);
                     if j >= n_virt {
                         f += stress_dot(&gv.stress_offset[j - n_virt], &row.gradients[k]);
                     }
@@ -157,8 +157,8 @@ fn gather<T: Real, const D: usize>(
 ) -> (SMatrix<T, D, D>, SVector<T, D>) {
     let mut l = SMatrix::<T, D, D>::zeros();
     let mut div = SVector::<T, D>::zeros();
-    for k in 0..row.sources.len() {
-        let j = row.sources[k] as usize;
+    for k in 0..row.len() {
+        let j = row.source(k);
         let g = &row.gradients[k];
         let (vj, sj) = source(j, n_virt, &half.velocity, &half.stress, images);
         l += vj * g.transpose();
@@ -196,9 +196,9 @@ fn viscoplastic_update<T: Real, const D: usize>(
         let n_virt = half.velocity.len();
         let mut src = Sym3::<T>::zeros();
         let mut eqr = T::zero();
-        for k in 0..row.sources.len() {
+        for k in 0..row.len() {
             let w = row.weights[k];
-            let (p, g) = image(row.sources[k] as usize, n_virt, images);
+            let (p, g) = image(row.source(k), n_virt, images);
             src += g.map_or(half.source[p], |g| images.tensor(g, &half.source)) * w;
             eqr += half.eq_rate[p] * w;
         }
