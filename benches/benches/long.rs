@@ -8,6 +8,8 @@
 //! once) the group runs at 10⁴ particles instead, and says so: the large
 //! sets take minutes to build unoptimised.
 
+mod common;
+
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use tsph_benches::block;
 use tsph_core::Solver;
@@ -30,17 +32,7 @@ fn steps(c: &mut Criterion) {
     g.sample_size(10);
     for (nx, ny) in sizes() {
         for plastic in [false, true] {
-            let mut s = Solver::new(block(nx, ny, plastic)).expect("solver");
-            let n = (nx * ny) as u64;
-            g.throughput(Throughput::Elements(n));
-            let name = if plastic {
-                "block_2d_viscoplastic"
-            } else {
-                "block_2d_elastic"
-            };
-            g.bench_with_input(BenchmarkId::new(name, n), &n, |b, _| {
-                b.iter(|| s.step().expect("stable"))
-            });
+            common::block_step(&mut g, nx, ny, plastic);
         }
     }
     g.finish();

@@ -1,6 +1,8 @@
 //! Throughput of the time step (particle-steps per second) and cost of
 //! building the operators, in 1D and 2D.
 
+mod common;
+
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use tsph_benches::{bar, block};
 use tsph_core::Solver;
@@ -14,18 +16,8 @@ fn steps(c: &mut Criterion) {
             b.iter(|| s.step().expect("stable"))
         });
     }
-    for (nx, ny, plastic) in [(101usize, 201usize, false), (101, 201, true)] {
-        let mut s = Solver::new(block(nx, ny, plastic)).expect("solver");
-        let n = (nx * ny) as u64;
-        g.throughput(Throughput::Elements(n));
-        let name = if plastic {
-            "block_2d_viscoplastic"
-        } else {
-            "block_2d_elastic"
-        };
-        g.bench_with_input(BenchmarkId::new(name, n), &n, |b, _| {
-            b.iter(|| s.step().expect("stable"))
-        });
+    for plastic in [false, true] {
+        common::block_step(&mut g, 101, 201, plastic);
     }
     g.finish();
 }
