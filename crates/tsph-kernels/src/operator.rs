@@ -177,6 +177,15 @@ impl<T, const D: usize> Row<'_, T, D> {
         (self.first + self.relative[k]) as usize
     }
 
+    /// The largest source index of the row (sources increase; 0 for an
+    /// empty row).
+    #[inline(always)]
+    pub fn last(&self) -> usize {
+        self.relative
+            .last()
+            .map_or(0, |&r| (self.first + r) as usize)
+    }
+
     /// The number of sources.
     #[inline(always)]
     pub fn len(&self) -> usize {

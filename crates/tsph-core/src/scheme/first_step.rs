@@ -98,6 +98,20 @@ fn gather<T: Real, const D: usize>(
     let mut s = Sym3::<T>::zeros();
     let mut l = SMatrix::<T, D, D>::zeros();
     let mut div = SVector::<T, D>::zeros();
+    if row.last() < nr {
+        // a row of particles only (the interior): no image test per source
+        let (vel, sig) = (&state.velocity, &state.stress);
+        for k in 0..row.len() {
+            let j = row.source(k);
+            let (w, g) = (row.weights[k], &row.gradients[k]);
+            let (vj, sj) = (vel[j], sig[j]);
+            v += vj * w;
+            s += sj * w;
+            l += vj * g.transpose();
+            div += stress_dot(&sj, g);
+        }
+        return (v, s, l, div);
+    }
     for k in 0..row.len() {
         let j = row.source(k);
         let w = row.weights[k];

@@ -157,6 +157,17 @@ fn gather<T: Real, const D: usize>(
 ) -> (SMatrix<T, D, D>, SVector<T, D>) {
     let mut l = SMatrix::<T, D, D>::zeros();
     let mut div = SVector::<T, D>::zeros();
+    if row.last() < n_virt {
+        // a row of particles only (the interior): no image test per source
+        let (vel, sig) = (&half.velocity, &half.stress);
+        for k in 0..row.len() {
+            let j = row.source(k);
+            let g = &row.gradients[k];
+            l += vel[j] * g.transpose();
+            div += stress_dot(&sig[j], g);
+        }
+        return (l, div);
+    }
     for k in 0..row.len() {
         let j = row.source(k);
         let g = &row.gradients[k];
