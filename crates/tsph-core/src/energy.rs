@@ -44,7 +44,9 @@ pub struct EnergyAccount {
     /// Energy removed by mass-proportional damping since the start.
     pub damped: f64,
     /// Energy stored in the hourglass control now, `Φ(u)` (0 without it;
-    /// see `tsph_core::hourglass`).
+    /// see `tsph_core::hourglass`). A state function, not booked per step:
+    /// the ledger holds its value at the start, `Solver::energy` the
+    /// current one.
     pub hourglass: f64,
 }
 
@@ -104,8 +106,6 @@ pub struct StepEnergy {
     pub kinetic: f64,
     /// Elastic energy at `t^{n+1}` (J).
     pub elastic: f64,
-    /// Hourglass energy at `t^{n+1}`, when the control is on (J).
-    pub hourglass: Option<f64>,
     /// Energy removed by the viscoplastic source in the step (J).
     pub dissipated: f64,
     /// Energy removed by damping in the step (J).
@@ -168,9 +168,6 @@ impl EnergyLedger {
         a.kinetic = s.kinetic;
         a.elastic = s.elastic;
         a.dissipated += s.dissipated;
-        if let Some(h) = s.hourglass {
-            a.hourglass = h;
-        }
         let real_work = 0.5 * (self.last_power + s.power) * s.dt + s.load_work;
         match s.displacement_work {
             Some(w) => {

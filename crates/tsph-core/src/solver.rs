@@ -152,11 +152,13 @@ impl<T: Real, const D: usize> Solver<T, D> {
             .constraints
             .impose(&mut ws.function_values, &mut self.state, self.time);
         let (k, e) = kinetic_elastic(&self.material, &self.particles.real.volumes, &self.state);
+        // the value the next read of the account gives too
         self.hourglass_energy = std::sync::OnceLock::new();
-        let hg = self
-            .hourglass
-            .as_ref()
-            .map_or(0.0, |h| h.energy(&self.state.displacement));
+        let hg = self.hourglass.as_ref().map_or(0.0, |h| {
+            *self
+                .hourglass_energy
+                .get_or_init(|| h.energy(&self.state.displacement))
+        });
         let power = self.face_power(&self.state);
         self.ledger = EnergyLedger::start(k, e, hg, power);
     }
@@ -605,8 +607,6 @@ impl<T: Real, const D: usize> Solver<T, D> {
         let step = StepEnergy {
             kinetic,
             elastic,
-            // evaluated when the account is read (Solver::energy)
-            hourglass: None,
             dissipated: match self.material.viscoplastic {
                 Some(_) => total(&ws.dissipation),
                 None => 0.0,
