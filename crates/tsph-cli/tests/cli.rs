@@ -554,7 +554,7 @@ fn vtk_reader_sees_the_solver_state() {
         assert_eq!(coords[3 * i], solver.particles().real.positions[i][0]);
         assert_eq!(vel[3 * i], st.velocity[i][0]);
         assert_eq!(disp[3 * i], st.displacement[i][0]);
-        assert_eq!(sxx[i], st.stress[i][0]);
+        assert_eq!(sxx[i], st.stress.component(i, 0));
         assert_eq!(eq[i], st.eq_vp_strain[i]);
     }
     assert!(
@@ -599,7 +599,7 @@ fn vtk_reader_sees_the_solver_state() {
         values(&v, "eq_vp_strain"),
     );
     for i in 0..n {
-        let s = &st.stress[i];
+        let s = &st.stress.get(i);
         assert_eq!(vel[3 * i + 1], st.velocity[i][1]);
         assert_eq!(disp[3 * i + 1], st.displacement[i][1]);
         // the tensor is row-major 3 × 3: yy at 4, xy at 1 and 3, zz at 8

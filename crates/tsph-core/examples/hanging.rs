@@ -85,11 +85,14 @@ fn main() {
             .map(|(i, v)| (i, v.norm()))
             .fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
         let worst = (0..st.stress.len())
-            .map(|i| (st.stress[i][0] - b * (1.0 - s.particles().real.positions[i][0])).abs() / b)
+            .map(|i| {
+                (st.stress.component(i, 0) - b * (1.0 - s.particles().real.positions[i][0])).abs()
+                    / b
+            })
             .fold(0.0, f64::max);
         println!(
             "{name}: sigma(0) = {:.1} (exact {b}), max |sigma - exact|/bL = {worst:.2e}, max |v| = {vmax:.2e} at particle {imax}, K/W = {:.2e}",
-            st.stress[0][0],
+            st.stress.component(0, 0),
             s.energy().kinetic / s.energy().external_work
         );
     }

@@ -3,10 +3,10 @@
 
 use crate::geometry::Face;
 use crate::numerics::{det_sum, stress_dot};
-use crate::state::State;
+use crate::state::{State, StressArray};
 use tsph_kernels::Real;
 use tsph_kernels::nalgebra::SVector;
-use tsph_materials::{Material, Sym3};
+use tsph_materials::Material;
 
 /// Energies of the real particles and works accumulated since the start
 /// (J per unit section in 1D, per unit thickness in 2D, J in 3D).
@@ -210,7 +210,7 @@ pub fn kinetic_elastic<T: Real, const D: usize>(
     let el = &material.elastic;
     let k = kinetic(material.density, volumes, &state.velocity);
     let e = det_sum(volumes.len(), |i| {
-        (volumes[i] * el.energy_density(&state.stress[i])).to_f64()
+        (volumes[i] * el.energy_density(&state.stress.get(i))).to_f64()
     });
     (k, e)
 }
@@ -221,8 +221,8 @@ pub fn kinetic_elastic<T: Real, const D: usize>(
 pub fn face_flux<T: Real, const D: usize>(
     faces: &[Face<T, D>],
     traction_faces: &[usize],
-    sa: &[Sym3<T>],
-    sb: &[Sym3<T>],
+    sa: &StressArray<T, D>,
+    sb: &StressArray<T, D>,
     w: &[SVector<T, D>],
     with_tractions: bool,
 ) -> f64 {
@@ -232,7 +232,7 @@ pub fn face_flux<T: Real, const D: usize>(
             continue;
         }
         for (&i, &m) in f.particles.iter().zip(&f.measures) {
-            let t = stress_dot(&((sa[i] + sb[i]) * T::of(0.5)), &f.normal);
+            let t = stress_dot(&((sa.get(i) + sb.get(i)) * T::of(0.5)), &f.normal);
             p += (m * t.dot(&w[i])).to_f64();
         }
     }

@@ -117,8 +117,8 @@ impl<T: Real, const D: usize> Probes<T, D> {
                 match p.quantity {
                     Quantity::Velocity(c) => st.velocity[i][c],
                     Quantity::Displacement(c) => st.displacement[i][c],
-                    Quantity::Stress(k) => st.stress[i][k],
-                    Quantity::VonMises => von_mises(&st.stress[i]),
+                    Quantity::Stress(k) => st.stress.component(i, k),
+                    Quantity::VonMises => von_mises(&st.stress.get(i)),
                     Quantity::EqVpStrain => st.eq_vp_strain[i],
                 }
             };

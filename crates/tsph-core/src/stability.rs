@@ -6,6 +6,7 @@ use crate::solver::Solver;
 use crate::state::State;
 use tsph_kernels::Real;
 use tsph_kernels::nalgebra::{Complex, DMatrix, Schur};
+use tsph_materials::Sym3;
 
 /// The homogeneous version of a setup: every prescribed velocity (also of
 /// moving symmetry planes) and traction becomes zero and the material
@@ -50,7 +51,7 @@ pub fn step_matrix<T: Real, const D: usize>(
         if c < D {
             st.velocity[i][c] = T::one();
         } else if c < ns {
-            st.stress[i][keep[c - D]] = z;
+            st.stress.set_component(i, keep[c - D], z);
         } else {
             st.displacement[i][c - ns] = ul;
         }
@@ -70,7 +71,7 @@ pub fn step_matrix<T: Real, const D: usize>(
                 a[(i * per + c, k)] = if c < D {
                     st.velocity[i][c].to_f64()
                 } else if c < ns {
-                    (st.stress[i][keep[c - D]] / z).to_f64()
+                    (st.stress.component(i, keep[c - D]) / z).to_f64()
                 } else {
                     (st.displacement[i][c - ns] / ul).to_f64()
                 };
@@ -141,23 +142,23 @@ pub fn amplification<T: Real, const D: usize>(
     };
     let m = solver.material();
     let scale = (m.elastic.youngs_modulus() * m.density).sqrt();
+    let keep = crate::probe::carried_components(solver.stress_state());
     let mut st = State::<T, D>::zeros(n);
     for i in 0..n {
         for d in 0..D {
             st.velocity[i][d] = rnd();
         }
+        let mut x = Sym3::<T>::zeros();
         for k in 0..6 {
-            st.stress[i][k] = rnd() * scale;
+            x[k] = rnd() * scale;
         }
-    }
-    // keep only the stress components the stress state carries
-    let keep = crate::probe::carried_components(solver.stress_state());
-    for x in &mut st.stress {
+        // keep only the stress components the stress state carries
         for k in 0..6 {
             if !keep.contains(&k) {
                 x[k] = T::zero();
             }
         }
+        st.stress.set(i, &x);
     }
     solver.set_state(st);
     let mut logs = Vec::with_capacity(iterations);
@@ -173,8 +174,10 @@ pub fn amplification<T: Real, const D: usize>(
         for v in &mut st.velocity {
             *v *= f;
         }
-        for x in &mut st.stress {
-            *x *= f;
+        for x in st.stress.slots_mut() {
+            for c in x {
+                *c *= f;
+            }
         }
         solver.set_state(st);
     }

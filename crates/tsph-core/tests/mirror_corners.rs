@@ -78,8 +78,8 @@ fn spread<const D: usize>(setup: Setup<f64, D>) -> (f64, f64, f64) {
     for (i, p) in x.iter().enumerate() {
         // zero at the base, so that both base conditions allow it
         st.velocity[i][1] = (3.0 * p[1]).sin();
-        st.stress[i][1] = 1e5 * (2.0 * p[1]).cos();
-        st.stress[i][0] = 4e4 * (2.0 * p[1]).cos();
+        st.stress.set_component(i, 1, 1e5 * (2.0 * p[1]).cos());
+        st.stress.set_component(i, 0, 4e4 * (2.0 * p[1]).cos());
     }
     s.set_state(st);
     s.step().expect("one step");
@@ -92,7 +92,7 @@ fn spread<const D: usize>(setup: Setup<f64, D>) -> (f64, f64, f64) {
     for (i, p) in x.iter().enumerate() {
         let r = row(p);
         let f = *first[r].get_or_insert(i);
-        ds = ds.max((st.stress[i][1] - st.stress[f][1]).abs() / smax);
+        ds = ds.max((st.stress.component(i, 1) - st.stress.component(f, 1)).abs() / smax);
         dv = dv.max((st.velocity[i][1] - st.velocity[f][1]).abs() / vmax);
         for d in 0..D {
             if d != 1 {

@@ -168,7 +168,7 @@ pub fn frame_model<T: Real, const D: usize>(
     let velocity = vec3(&|i| pad3(st.velocity[i].as_slice()));
     let displacement = vec3(&|i| pad3(st.displacement[i].as_slice()));
     let mut tensor = Vec::with_capacity(9 * n);
-    for s in &st.stress {
+    for s in st.stress.iter() {
         for i in 0..3 {
             for j in 0..3 {
                 tensor.push(s[voigt_index(i, j)].to_f64());
@@ -206,7 +206,7 @@ pub fn frame_model<T: Real, const D: usize>(
     let scalars: [(&str, Vec<f64>); 3] = [
         (
             "von_mises_stress",
-            st.stress.iter().map(|s| von_mises(s).to_f64()).collect(),
+            st.stress.iter().map(|s| von_mises(&s).to_f64()).collect(),
         ),
         (
             "eq_vp_strain",

@@ -72,10 +72,10 @@ pub struct Summary {
 /// Memory per real particle (bytes), what a scene costs to hold.
 #[derive(Clone, Debug, Serialize, serde::Deserialize, PartialEq)]
 pub struct MemoryPerParticle {
-    /// The real particles' state as stored: velocity (`D`), stress (six
-    /// components, whatever the stress state carries), displacement (`D`)
-    /// and `ε̄vp` (one, also for an elastic material), in the run's float
-    /// type.
+    /// The real particles' state as stored: velocity (`D`), stress (the
+    /// components the dimension carries, `tsph_core::StressArray`: 1 in 1D,
+    /// 4 in 2D, 6 in 3D), displacement (`D`) and `ε̄vp` (one, also for an
+    /// elastic material), in the run's float type.
     pub state: f64,
     /// Both operators as stored (`Operator::bytes`): per target a pattern
     /// index and a first source (`u32` each), and per distinct row pattern
@@ -96,7 +96,7 @@ fn memory_per_particle<T: Real, const D: usize>(solver: &Solver<T, D>) -> Memory
     let t = std::mem::size_of::<T>() as f64;
     let st = solver.state();
     let scalars = st.velocity.len() * D
-        + st.stress.len() * 6
+        + st.stress.as_slice().len()
         + st.displacement.len() * D
         + st.eq_vp_strain.len();
     let ops = [solver.real_to_virtual(), solver.virtual_to_real()];

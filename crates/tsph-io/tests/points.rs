@@ -85,7 +85,7 @@ fn a_lattice_written_as_points_runs_like_the_lattice() {
             .iter()
             .position(|y| (y - x).norm() < 1e-12)
             .expect("every lattice particle is in the point set");
-        let ds = (a.state().stress[i] - b.state().stress[j]).norm();
+        let ds = (a.state().stress.get(i) - b.state().stress.get(j)).norm();
         assert!(ds <= 1e-9 * scale, "particle {i}: stress differs by {ds}");
         compared += 1;
     }

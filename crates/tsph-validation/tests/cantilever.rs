@@ -45,7 +45,7 @@ fn bending_rates(rows: usize, image: &str) -> Vec<(f64, f64)> {
         .iter()
         .enumerate()
         .filter(|(_, p)| (p[0] - 0.5).abs() < 1e-9 && p[1] > 1e-9)
-        .map(|(i, p)| (p[1], s.state().stress[i][0] / dt / (-e * kdot * p[1])))
+        .map(|(i, p)| (p[1], s.state().stress.get(i)[0] / dt / (-e * kdot * p[1])))
         .collect();
     out.sort_by(|a, b| a.0.total_cmp(&b.0));
     out
@@ -269,9 +269,10 @@ fn timoshenko_residual(rows: usize) -> Vec<(f64, f64)> {
     let x = s.particles().real.positions.clone();
     let mut st = State::zeros(x.len());
     for (k, q) in x.iter().enumerate() {
-        st.stress[k][0] = p * (l - q[0]) * q[1] / i;
+        st.stress.set_component(k, 0, p * (l - q[0]) * q[1] / i);
         // tensor shear σxy, Voigt slot 5 (xy)
-        st.stress[k][5] = -p * (c * c - q[1] * q[1]) / (2.0 * i);
+        st.stress
+            .set_component(k, 5, -p * (c * c - q[1] * q[1]) / (2.0 * i));
     }
     s.set_state(st);
     let dt = s.dt();

@@ -60,7 +60,8 @@ fn a_checkpoint_that_does_not_fit_is_refused_and_leaves_the_solver_alone() {
     let fresh = b.checkpoint();
 
     let mut short = good.clone();
-    short.state.stress.pop();
+    let n = short.state.stress.len();
+    short.state.stress.resize(n - 1);
     assert!(matches!(
         b.restore(short),
         Err(RestoreError::Particles {

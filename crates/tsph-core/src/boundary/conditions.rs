@@ -378,10 +378,14 @@ impl Constraints {
             state.velocity[p as usize][comp as usize] = values[f as usize];
         }
         for &(p, k) in &self.stress_zero {
-            state.stress[p as usize][k as usize] = T::zero();
+            state
+                .stress
+                .set_component(p as usize, k as usize, T::zero());
         }
         for &(p, k, f, s) in &self.stress_value {
-            state.stress[p as usize][k as usize] = values[f as usize] * T::of(s);
+            state
+                .stress
+                .set_component(p as usize, k as usize, values[f as usize] * T::of(s));
         }
     }
 

@@ -43,6 +43,7 @@
 //! the face too. Each image's value is `s ⊙ f(parent) + Σ c_k ⊙ f(anchor_k)`
 //! ([`Ghosts::anchors`]); at corners the reflections compose term by term.
 
+use crate::state::StressArray;
 use tsph_kernels::Real;
 use tsph_kernels::nalgebra::SVector;
 use tsph_materials::{Sym3, voigt_index};
@@ -206,7 +207,7 @@ impl<T: Real, const D: usize> Ghosts<T, D> {
 
     /// The stress of image `k` given the stresses of its set (Pa).
     #[inline(always)]
-    pub fn stress(&self, k: usize, sig: &[Sym3<T>]) -> Sym3<T> {
+    pub fn stress(&self, k: usize, sig: &StressArray<T, D>) -> Sym3<T> {
         self.tensor(k, sig) + self.stress_offset[k]
     }
 
@@ -224,10 +225,12 @@ impl<T: Real, const D: usize> Ghosts<T, D> {
     /// The image `k` of a stress-like field of the set, without offsets
     /// (viscoplastic sources: the stress's rule).
     #[inline(always)]
-    pub fn tensor(&self, k: usize, f: &[Sym3<T>]) -> Sym3<T> {
-        let mut out = f[self.parent[k] as usize].component_mul(&self.stress_sign[k]);
+    pub fn tensor(&self, k: usize, f: &StressArray<T, D>) -> Sym3<T> {
+        let mut out = f
+            .get(self.parent[k] as usize)
+            .component_mul(&self.stress_sign[k]);
         for a in self.anchors_of(k) {
-            out += f[a.index as usize].component_mul(&a.stress);
+            out += f.get(a.index as usize).component_mul(&a.stress);
         }
         out
     }
@@ -625,6 +628,7 @@ mod tests {
                     s
                 })
                 .collect();
+            let sig = StressArray::<f64, 2>::from_tensors(&sig).unwrap();
             let mut corners = 0;
             for k in 0..g.len() {
                 let x = g.positions[k];
@@ -658,11 +662,12 @@ mod tests {
             .iter()
             .map(|x| Sym3::from_column_slice(&[1.0, 2.0 + x[1], 3.0, 0.0, 0.0, -4.0 * x[1]]))
             .collect();
+        let sig = StressArray::<f64, 2>::from_tensors(&sig).unwrap();
         for k in 0..g.len() {
             let p = g.parent[k] as usize;
             let s = g.stress(k, &sig);
-            assert!((s[1] + sig[p][1]).abs() < 1e-12);
-            assert!((s[5] + sig[p][5]).abs() < 1e-12);
+            assert!((s[1] + sig.get(p)[1]).abs() < 1e-12);
+            assert!((s[5] + sig.get(p)[5]).abs() < 1e-12);
         }
     }
 

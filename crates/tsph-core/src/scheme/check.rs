@@ -100,7 +100,7 @@ pub fn check<T: Real, const D: usize>(
             .find_map(|i| {
                 if !state.velocity[i].iter().all(|x| x.is_finite()) {
                     Some((i, "velocity"))
-                } else if !state.stress[i].iter().all(|x| x.is_finite()) {
+                } else if !state.stress.get(i).iter().all(|x| x.is_finite()) {
                     Some((i, "stress"))
                 } else {
                     None
@@ -171,7 +171,7 @@ mod tests {
     fn the_first_non_finite_field_is_named() {
         let pos = [SVector::from([0.0]), SVector::from([1.0])];
         let mut s = State::<f64, 1>::zeros(2);
-        s.stress[1][0] = f64::NAN;
+        s.stress.set_component(1, 0, f64::NAN);
         let e = check(&s, f64::NAN, 1.0, 10.0, &at(&pos)).expect("non-finite");
         assert_eq!(
             e.kind,

@@ -6,7 +6,7 @@ use super::sources::plastic_source;
 use super::workspace::Half;
 use crate::boundary::mirror::Ghosts;
 use crate::numerics::{strain_rate, stress_dot};
-use crate::state::State;
+use crate::state::{State, StressArray};
 use rayon::prelude::*;
 use tsph_kernels::nalgebra::{SMatrix, SVector};
 use tsph_kernels::{Operator, Real, Row};
@@ -19,7 +19,7 @@ pub struct RealFields<'a, T, const D: usize> {
     /// The state at `tⁿ`.
     pub state: &'a State<T, D>,
     /// Stress source at `tⁿ` (Pa/s).
-    pub source: &'a [Sym3<T>],
+    pub source: &'a StressArray<T, D>,
     /// `ε̄̇vp` at `tⁿ` (1/s).
     pub eq_rate: &'a [T],
     /// Body force density (N/mᴰ), read when loads act.
@@ -41,8 +41,8 @@ pub fn first_step<T: Real, const D: usize>(
     let nr = real.state.len();
     (
         half.velocity.par_iter_mut(),
-        half.stress.par_iter_mut(),
-        half.source.par_iter_mut(),
+        half.stress.par_slots_mut(),
+        half.source.par_slots_mut(),
         half.eq_rate.par_iter_mut(),
     )
         .into_par_iter()
@@ -78,11 +78,11 @@ pub fn first_step<T: Real, const D: usize>(
                         eqh,
                         c.second_source_dt(),
                     );
-                    *hsrc = s2;
+                    StressArray::<T, D>::store(hsrc, &s2);
                     *hr = r2;
                 }
             }
-            *hs = sig;
+            StressArray::<T, D>::store(hs, &sig);
         });
 }
 
@@ -104,7 +104,7 @@ fn gather<T: Real, const D: usize>(
         for k in 0..row.len() {
             let j = row.source(k);
             let (w, g) = (row.weights[k], &row.gradients[k]);
-            let (vj, sj) = (vel[j], sig[j]);
+            let (vj, sj) = (vel[j], sig.get(j));
             v += vj * w;
             s += sj * w;
             l += vj * g.transpose();
@@ -139,7 +139,7 @@ fn interpolate_sources<T: Real, const D: usize>(
     for k in 0..row.len() {
         let w = row.weights[k];
         let (p, g) = image(row.source(k), nr, images);
-        src += g.map_or(real.source[p], |g| images.tensor(g, real.source)) * w;
+        src += g.map_or_else(|| real.source.get(p), |g| images.tensor(g, real.source)) * w;
         eq += real.state.eq_vp_strain[p] * w;
         eqr += real.eq_rate[p] * w;
     }
@@ -195,11 +195,11 @@ pub(crate) mod tests {
         let mut state = State::<f64, 1>::zeros(p.real.len());
         for (i, x) in p.real.positions.iter().enumerate() {
             state.velocity[i][0] = a * x[0];
-            state.stress[i][voigt_index(0, 0)] = s0;
+            state.stress.set_component(i, voigt_index(0, 0), s0);
         }
         let nv = p.virt.len();
         let mut half = crate::scheme::Workspace::<f64, 1>::new(p.real.len(), nv, 0).half;
-        let zeros_s = vec![Sym3::zeros(); p.real.len()];
+        let zeros_s = StressArray::zeros(p.real.len());
         let zeros = vec![0.0; p.real.len()];
         let body = vec![SVector::zeros(); p.real.len()];
         let real = RealFields {
@@ -216,7 +216,7 @@ pub(crate) mod tests {
             assert!(!interior || dv < 1e-12, "v at {k}: {dv}");
             let expect = s0 + c.half_dt * e * a;
             assert!(
-                (half.stress[k][voigt_index(0, 0)] - expect).abs() < 1e-9 * expect.abs(),
+                (half.stress.component(k, voigt_index(0, 0)) - expect).abs() < 1e-9 * expect.abs(),
                 "σ at {k}"
             );
         }

@@ -1,6 +1,7 @@
 //! Reading an operator's sources: particles first, then their images.
 
 use crate::boundary::mirror::Ghosts;
+use crate::state::StressArray;
 use tsph_kernels::Real;
 use tsph_kernels::nalgebra::SVector;
 use tsph_materials::Sym3;
@@ -12,11 +13,11 @@ pub(super) fn source<T: Real, const D: usize>(
     j: usize,
     n: usize,
     vel: &[SVector<T, D>],
-    sig: &[Sym3<T>],
+    sig: &StressArray<T, D>,
     g: &Ghosts<T, D>,
 ) -> (SVector<T, D>, Sym3<T>) {
     if j < n {
-        (vel[j], sig[j])
+        (vel[j], sig.get(j))
     } else {
         let k = j - n;
         (g.velocity(k, vel), g.stress(k, sig))

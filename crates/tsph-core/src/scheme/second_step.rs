@@ -8,7 +8,7 @@ use super::sources::plastic_source;
 use super::workspace::Half;
 use crate::boundary::mirror::Ghosts;
 use crate::numerics::{strain_rate, stress_dot};
-use crate::state::State;
+use crate::state::{State, StressArray};
 use rayon::prelude::*;
 use tsph_kernels::nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 use tsph_kernels::{Operator, Real, Row};
@@ -70,7 +70,7 @@ pub fn second_step<T: Real, const D: usize>(
     let rho = c.material.density;
     (
         out.next.velocity.par_iter_mut(),
-        out.next.stress.par_iter_mut(),
+        out.next.stress.par_slots_mut(),
         out.next.eq_vp_strain.par_iter_mut(),
         out.dissipation.par_iter_mut(),
         out.damped.par_iter_mut(),
@@ -129,20 +129,14 @@ pub fn second_step<T: Real, const D: usize>(
             {
                 rate = free_face_rate(rate, axes, &c.free_columns);
             }
-            let sig = state.stress[i] + rate * c.dt;
-            let (sig, eq, dissipated) = viscoplastic_update(
-                c,
-                &row,
-                half,
-                gv,
-                sig,
-                state.eq_vp_strain[i],
-                state.stress[i],
-            );
+            let sig_n = state.stress.get(i);
+            let sig = sig_n + rate * c.dt;
+            let (sig, eq, dissipated) =
+                viscoplastic_update(c, &row, half, gv, sig, state.eq_vp_strain[i], sig_n);
             if let Some(d) = dissipated {
                 *nd = d * input.volumes[i];
             }
-            *ns = sig;
+            StressArray::<T, D>::store(ns, &sig);
             *ne = eq;
         });
 }
@@ -164,7 +158,7 @@ fn gather<T: Real, const D: usize>(
             let j = row.source(k);
             let g = &row.gradients[k];
             l += vel[j] * g.transpose();
-            div += stress_dot(&sig[j], g);
+            div += stress_dot(&sig.get(j), g);
         }
         return (l, div);
     }
@@ -210,7 +204,7 @@ fn viscoplastic_update<T: Real, const D: usize>(
         for k in 0..row.len() {
             let w = row.weights[k];
             let (p, g) = image(row.source(k), n_virt, images);
-            src += g.map_or(half.source[p], |g| images.tensor(g, &half.source)) * w;
+            src += g.map_or_else(|| half.source.get(p), |g| images.tensor(g, &half.source)) * w;
             eqr += half.eq_rate[p] * w;
         }
         sig += src * c.dt;
@@ -317,7 +311,9 @@ mod tests {
         let (b, s1, g) = (2.0, 1e5, -4e5);
         for (k, x) in p.virt.positions.iter().enumerate() {
             ws.half.velocity[k][0] = b * x[0];
-            ws.half.stress[k][voigt_index(0, 0)] = s1 + g * x[0];
+            ws.half
+                .stress
+                .set_component(k, voigt_index(0, 0), s1 + g * x[0]);
         }
         let state = State::<f64, 1>::zeros(nr);
         let next = step(&c, &bar, &state, &mut ws);
@@ -326,7 +322,7 @@ mod tests {
             assert!((next.velocity[i][0] - v).abs() < 1e-9 * v.abs(), "v at {i}");
             let s = c.dt * 1e8 * b;
             assert!(
-                (next.stress[i][voigt_index(0, 0)] - s).abs() < 1e-9 * s.abs(),
+                (next.stress.component(i, voigt_index(0, 0)) - s).abs() < 1e-9 * s.abs(),
                 "σ at {i}"
             );
         }
@@ -347,12 +343,12 @@ mod tests {
         let (nr, nv) = (p.real.len(), p.virt.len());
         let mut ws = Workspace::<f64, 1>::new(nr, nv, 0);
         let mut state = State::<f64, 1>::zeros(nr);
-        for s in &mut state.stress {
-            s[voigt_index(0, 0)] = 3e5;
+        for i in 0..nr {
+            state.stress.set_component(i, voigt_index(0, 0), 3e5);
         }
         let next = step(&c, &bar, &state, &mut ws);
         for i in 0..nr {
-            let s = next.stress[i][voigt_index(0, 0)];
+            let s = next.stress.component(i, voigt_index(0, 0));
             assert!(s < 3e5 && s > 1e5, "relaxed toward the yield stress: {s}");
             assert!(next.eq_vp_strain[i] > 0.0);
             assert!(ws.dissipation[i] > 0.0);

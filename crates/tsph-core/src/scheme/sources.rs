@@ -1,7 +1,7 @@
 //! The viscoplastic sources at the real particles (paper eq. 3).
 
 use super::coefficients::Coefficients;
-use crate::state::State;
+use crate::state::{State, StressArray};
 use rayon::prelude::*;
 use tsph_kernels::Real;
 use tsph_materials::{Material, Perzyna, StressState, Sym3};
@@ -45,14 +45,14 @@ pub fn plastic_source<T: Real>(
 pub fn real_sources<T: Real, const D: usize>(
     c: &Coefficients<T>,
     state: &State<T, D>,
-    source: &mut [Sym3<T>],
+    source: &mut StressArray<T, D>,
     eq_rate: &mut [T],
 ) {
     let Some(vp) = &c.material.viscoplastic else {
         return;
     };
     let first_dt = c.first_source_dt();
-    (source.par_iter_mut(), eq_rate.par_iter_mut())
+    (source.par_slots_mut(), eq_rate.par_iter_mut())
         .into_par_iter()
         .enumerate()
         .with_min_len(256)
@@ -61,11 +61,11 @@ pub fn real_sources<T: Real, const D: usize>(
                 vp,
                 &c.material,
                 c.stress_state,
-                &state.stress[i],
+                &state.stress.get(i),
                 state.eq_vp_strain[i],
                 first_dt,
             );
-            *s = src;
+            StressArray::<T, D>::store(s, &src);
             *r = rate;
         });
 }
@@ -106,13 +106,13 @@ mod tests {
     fn real_sources_fill_every_particle_and_skip_elastic_materials() {
         let m = material();
         let mut state = State::<f64, 1>::zeros(3);
-        state.stress[1][voigt_index(0, 0)] = 2e5;
+        state.stress.set_component(1, voigt_index(0, 0), 2e5);
         let settings = Settings::<f64> {
             source_update: SourceUpdate::Explicit,
             ..Default::default()
         };
         let c = Coefficients::new(1e-6, m, StressState::UniaxialStress, &settings, false, 1);
-        let (mut src, mut rate) = (vec![Sym3::zeros(); 3], vec![0.0; 3]);
+        let (mut src, mut rate) = (StressArray::zeros(3), vec![0.0; 3]);
         real_sources(&c, &state, &mut src, &mut rate);
         assert_eq!(rate[0], 0.0);
         assert!(rate[1] > 0.0);

@@ -1,8 +1,8 @@
 //! The scratch of one step, apart from the state.
 
+use crate::state::StressArray;
 use tsph_kernels::Real;
 use tsph_kernels::nalgebra::SVector;
-use tsph_materials::Sym3;
 
 /// Values at the virtual particles at `t^{n+½}`, rebuilt every step by
 /// [`super::first_step`] (the virtual particles carry no state between
@@ -12,9 +12,9 @@ pub struct Half<T, const D: usize> {
     /// Velocity `v^{n+½}` (m/s).
     pub velocity: Vec<SVector<T, D>>,
     /// Stress `σ^{n+½}` (Pa).
-    pub stress: Vec<Sym3<T>>,
+    pub stress: StressArray<T, D>,
     /// Viscoplastic stress source `S = −D:ε̇vp` at n+½ (Pa/s).
-    pub source: Vec<Sym3<T>>,
+    pub source: StressArray<T, D>,
     /// `ε̄̇vp` at n+½ (1/s).
     pub eq_rate: Vec<T>,
 }
@@ -25,7 +25,7 @@ pub struct Workspace<T, const D: usize> {
     /// The virtual particles' values at n+½.
     pub half: Half<T, D>,
     /// Stress source at the real particles at `tⁿ` (Pa/s).
-    pub real_source: Vec<Sym3<T>>,
+    pub real_source: StressArray<T, D>,
     /// `ε̄̇vp` at the real particles at `tⁿ` (1/s).
     pub real_eq_rate: Vec<T>,
     /// Energy removed by the viscoplastic source in the last step, per real
@@ -54,11 +54,11 @@ impl<T: Real, const D: usize> Workspace<T, D> {
         Self {
             half: Half {
                 velocity: vec![SVector::zeros(); nv],
-                stress: vec![Sym3::zeros(); nv],
-                source: vec![Sym3::zeros(); nv],
+                stress: StressArray::zeros(nv),
+                source: StressArray::zeros(nv),
                 eq_rate: vec![T::zero(); nv],
             },
-            real_source: vec![Sym3::zeros(); nr],
+            real_source: StressArray::zeros(nr),
             real_eq_rate: vec![T::zero(); nr],
             dissipation: vec![T::zero(); nr],
             damped: vec![T::zero(); nr],
