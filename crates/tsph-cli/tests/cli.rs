@@ -1203,9 +1203,11 @@ fn bench_reports_throughput_traffic_and_memory_per_size() {
             .map(|v| v.as_f64().expect("stage"))
             .sum();
         assert!((stages / total - 1.0).abs() < 1e-9, "{b}");
-        // at least the operators: a u32, a weight and a 2-vector per pair
-        let pairs = s["pairs_per_real_particle"].as_f64().expect("pairs");
-        assert!(total > pairs * 28.0, "{s}");
+        // at least the real state read and written once: velocity (2) and
+        // the four stress components of plane strain, f64 (the operators
+        // store shared row patterns, so the pairs give no lower bound)
+        assert!(total > 2.0 * (2.0 + 4.0) * 8.0, "{s}");
+        assert!(s["pairs_per_real_particle"].as_f64().expect("pairs") > 20.0);
         let threads = s["threads"].as_array().expect("threads");
         assert_eq!(threads.len(), 2);
         for t in threads {

@@ -52,6 +52,12 @@ pub enum RestoreError {
         /// Values in the checkpoint.
         found: usize,
     },
+    /// An elastic solver's checkpoint holds a non-zero `ε̄vp` (one of a
+    /// viscoplastic run of another scene).
+    #[error(
+        "the checkpoint holds a non-zero eq_vp_strain, and this scene's material is elastic (a different scene?)"
+    )]
+    PlasticStrain,
     /// A value is NaN or infinite.
     #[error("the checkpoint's `{field}` holds a non-finite value")]
     NonFinite {

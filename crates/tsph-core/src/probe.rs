@@ -119,7 +119,7 @@ impl<T: Real, const D: usize> Probes<T, D> {
                     Quantity::Displacement(c) => st.displacement[i][c],
                     Quantity::Stress(k) => st.stress.component(i, k),
                     Quantity::VonMises => von_mises(&st.stress.get(i)),
-                    Quantity::EqVpStrain => st.eq_vp_strain[i],
+                    Quantity::EqVpStrain => st.eq_vp_strain.get(i).copied().unwrap_or(T::zero()),
                 }
             };
             let v = match s {

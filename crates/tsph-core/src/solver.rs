@@ -100,7 +100,6 @@ impl<T: Real, const D: usize> Solver<T, D> {
         plan.normalise_tractions(&particles, &r2v, &v2r);
         let hourglass = build_hourglass(&particles, &material, &settings, &os)?;
         let (nr, nv) = (particles.real.len(), particles.virt.len());
-        let workspace = Workspace::new(nr, nv, plan.constraints.functions.len());
         let coefficients = Coefficients::new(
             time_step.dt,
             material,
@@ -109,6 +108,10 @@ impl<T: Real, const D: usize> Solver<T, D> {
             !loads.is_empty(),
             D,
         );
+        let nf = plan.constraints.functions.len();
+        let has_tractions = !plan.virt.traction.is_empty();
+        let workspace = Workspace::for_step(nr, nv, nf, &coefficients, has_tractions);
+        let state = State::for_material(nr, material.viscoplastic.is_some());
         let mut s = Self {
             particles,
             material,
@@ -123,8 +126,8 @@ impl<T: Real, const D: usize> Solver<T, D> {
             hourglass,
             time: 0.0,
             steps: 0,
-            state: State::zeros(nr),
-            next: State::zeros(nr),
+            next: state.clone(),
+            state,
             workspace,
             coefficients,
             ledger: EnergyLedger::default(),
@@ -139,8 +142,15 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// Replaces the state (e.g. an initial velocity field); boundary
     /// conditions at the current time are imposed on it and the energy
     /// account restarts from it.
-    pub fn set_state(&mut self, state: State<T, D>) {
+    pub fn set_state(&mut self, mut state: State<T, D>) {
         assert_eq!(state.velocity.len(), self.particles.real.len());
+        if self.material.viscoplastic.is_none() {
+            assert!(
+                state.eq_vp_strain.iter().all(|x| *x == T::zero()),
+                "ε̄vp of an elastic material is zero"
+            );
+            state.eq_vp_strain = Vec::new();
+        }
         self.state = state;
         self.next = self.state.clone();
         self.reset_energy();
@@ -256,6 +266,11 @@ impl<T: Real, const D: usize> Solver<T, D> {
     pub fn real_to_virtual(&self) -> &Operator<T, D> {
         &self.r2v
     }
+    /// The step's scratch buffers ([`Workspace::for_step`]: those the
+    /// scene's step does not use are empty).
+    pub fn workspace(&self) -> &Workspace<T, D> {
+        &self.workspace
+    }
     /// The virtual→real operator (second step).
     pub fn virtual_to_real(&self) -> &Operator<T, D> {
         &self.v2r
@@ -284,9 +299,18 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// Puts back the state of a [`Solver::checkpoint`] taken from a solver
     /// of the same setup. Refused, leaving the solver as it was, when the
     /// fields are not one value per real particle, a value is not finite,
-    /// or the time is not within one step of `steps × Δt`.
-    pub fn restore(&mut self, c: Checkpoint<T, D>) -> Result<(), RestoreError> {
+    /// or the time is not within one step of `steps × Δt`. For an elastic
+    /// material the checkpoint's `ε̄vp` is empty, or one zero per particle
+    /// (checkpoints written before the elastic state stopped carrying it).
+    pub fn restore(&mut self, mut c: Checkpoint<T, D>) -> Result<(), RestoreError> {
         let n = self.state.len();
+        if self.material.viscoplastic.is_none() && c.state.eq_vp_strain.len() == n {
+            if c.state.eq_vp_strain.iter().any(|x| *x != T::zero()) {
+                return Err(RestoreError::PlasticStrain);
+            }
+            c.state.eq_vp_strain = Vec::new();
+        }
+        let n_eq = self.state.eq_vp_strain.len();
         let st = &c.state;
         for (field, found) in [
             ("velocity", st.velocity.len()),
@@ -294,7 +318,8 @@ impl<T: Real, const D: usize> Solver<T, D> {
             ("displacement", st.displacement.len()),
             ("eq_vp_strain", st.eq_vp_strain.len()),
         ] {
-            if found != n {
+            let expected = if field == "eq_vp_strain" { n_eq } else { n };
+            if found != expected {
                 return Err(RestoreError::Particles {
                     field,
                     expected: n,

@@ -210,7 +210,9 @@ pub struct State<T, const D: usize> {
     /// Displacement `u` (m), integrated as
     /// [`crate::Settings::displacement_update`] says.
     pub displacement: Vec<SVector<T, D>>,
-    /// Accumulated equivalent viscoplastic strain `ε̄vp` (dimensionless).
+    /// Accumulated equivalent viscoplastic strain `ε̄vp` (dimensionless);
+    /// empty for an elastic material, whose `ε̄vp` is zero
+    /// ([`State::for_material`]).
     pub eq_vp_strain: Vec<T>,
 }
 
@@ -223,6 +225,17 @@ impl<T: Real, const D: usize> State<T, D> {
             displacement: vec![SVector::zeros(); n],
             eq_vp_strain: vec![T::zero(); n],
         }
+    }
+
+    /// A state at rest, unstressed, for `n` particles of a material that is
+    /// viscoplastic or not: an elastic material's state carries no `ε̄vp`
+    /// (`eq_vp_strain` empty; it reads as zero).
+    pub fn for_material(n: usize, viscoplastic: bool) -> Self {
+        let mut s = Self::zeros(n);
+        if !viscoplastic {
+            s.eq_vp_strain = Vec::new();
+        }
+        s
     }
 
     /// Number of particles.

@@ -217,7 +217,8 @@ pub fn frame_model<T: Real, const D: usize>(
             p.real.volumes.iter().map(|x| x.to_f64()).collect(),
         ),
     ];
-    for (name, v) in scalars {
+    // an elastic state carries no ε̄vp: its frames have no such field
+    for (name, v) in scalars.into_iter().filter(|(_, v)| v.len() == n) {
         attrs.push(Attribute::DataArray(DataArray {
             name: name.into(),
             elem: ElementType::Scalars {

@@ -90,3 +90,33 @@ fn a_checkpoint_that_does_not_fit_is_refused_and_leaves_the_solver_alone() {
     let mut finer = Solver::<f64, 1>::new(build(&sc, &path).expect("build").setup).expect("solver");
     assert!(finer.restore(good).is_err());
 }
+
+/// An elastic scene's state carries no ε̄vp and its checkpoint none; a
+/// checkpoint with one zero per particle (as written before the elastic
+/// state stopped carrying it) restores to the same continuation, and one
+/// with a non-zero ε̄vp (a viscoplastic run's) is refused.
+#[test]
+fn an_elastic_state_carries_no_plastic_strain_and_restores_older_checkpoints() {
+    let mut a = solver::<2>("confined-column-2d.json");
+    assert!(a.state().eq_vp_strain.is_empty());
+    assert!(a.workspace().real_source.is_empty() && a.workspace().dissipation.is_empty());
+    for _ in 0..50 {
+        a.step().expect("stable");
+    }
+    let mut older = a.checkpoint();
+    assert!(older.state.eq_vp_strain.is_empty());
+    let n = older.state.len();
+    older.state.eq_vp_strain = vec![0.0; n];
+    let mut plastic = older.clone();
+    plastic.state.eq_vp_strain[n / 2] = 1e-3;
+    let mut b = solver::<2>("confined-column-2d.json");
+    assert_eq!(b.restore(plastic), Err(RestoreError::PlasticStrain));
+    assert_eq!(b.steps(), 0, "a refused checkpoint leaves the solver alone");
+    b.restore(older).expect("an older elastic checkpoint fits");
+    for _ in 0..50 {
+        a.step().expect("stable");
+        b.step().expect("stable");
+    }
+    assert!(a.state() == b.state());
+    assert_eq!(a.energy(), b.energy());
+}

@@ -3,7 +3,7 @@
 use super::coefficients::Coefficients;
 use super::gather::{image, source};
 use super::sources::plastic_source;
-use super::workspace::Half;
+use super::workspace::{Half, slots, stress_slots};
 use crate::boundary::mirror::Ghosts;
 use crate::numerics::{strain_rate, stress_dot};
 use crate::state::{State, StressArray};
@@ -39,11 +39,12 @@ pub fn first_step<T: Real, const D: usize>(
     half: &mut Half<T, D>,
 ) {
     let nr = real.state.len();
+    let nv = half.velocity.len();
     (
         half.velocity.par_iter_mut(),
         half.stress.par_slots_mut(),
-        half.source.par_slots_mut(),
-        half.eq_rate.par_iter_mut(),
+        stress_slots(&mut half.source, nv),
+        slots(&mut half.eq_rate, nv),
     )
         .into_par_iter()
         .enumerate()
@@ -68,7 +69,9 @@ pub fn first_step<T: Real, const D: usize>(
                 sig += src * c.half_dt;
                 // the n+½ sources feed only the interpolated source of the
                 // second step, which the local return replaces
-                if !c.local_return() {
+                if !c.local_return()
+                    && let (Some(hsrc), Some(hr)) = (hsrc, hr)
+                {
                     let eqh = eq + eqr * c.half_dt;
                     let (s2, r2) = plastic_source(
                         vp,

@@ -5,7 +5,7 @@
 use super::coefficients::Coefficients;
 use super::gather::{image, source};
 use super::sources::plastic_source;
-use super::workspace::Half;
+use super::workspace::{Half, slots};
 use crate::boundary::mirror::Ghosts;
 use crate::numerics::{strain_rate, stress_dot};
 use crate::state::{State, StressArray};
@@ -67,15 +67,16 @@ pub fn second_step<T: Real, const D: usize>(
     out: SecondOutputs<'_, T, D>,
 ) {
     let n_virt = half.velocity.len();
+    let nr = out.next.velocity.len();
     let rho = c.material.density;
     (
         out.next.velocity.par_iter_mut(),
         out.next.stress.par_slots_mut(),
-        out.next.eq_vp_strain.par_iter_mut(),
-        out.dissipation.par_iter_mut(),
-        out.damped.par_iter_mut(),
-        out.traction_force.par_iter_mut(),
-        out.mid_velocity.par_iter_mut(),
+        slots(&mut out.next.eq_vp_strain, nr),
+        slots(out.dissipation, nr),
+        slots(out.damped, nr),
+        slots(out.traction_force, nr),
+        slots(out.mid_velocity, nr),
     )
         .into_par_iter()
         .enumerate()
@@ -84,7 +85,9 @@ pub fn second_step<T: Real, const D: usize>(
             let row = input.v2r.row(i);
             let gv = input.images;
             let (l, div) = gather(&row, n_virt, half, gv);
-            if c.midpoint {
+            if c.midpoint
+                && let Some(nmid) = nmid
+            {
                 // Ĩ v^{n+½} for the displacement (a second pass, so that the
                 // trapezoid update pays nothing for it)
                 let mut vmid = SVector::<T, D>::zeros();
@@ -99,7 +102,9 @@ pub fn second_step<T: Real, const D: usize>(
                 }
                 *nmid = vmid;
             }
-            if input.has_tractions {
+            if input.has_tractions
+                && let Some(ntf) = ntf
+            {
                 let mut f = SVector::<T, D>::zeros();
                 for k in 0..row.len() {
                     let j = row.source(k);
@@ -116,8 +121,12 @@ pub fn second_step<T: Real, const D: usize>(
             }
             if c.decay < T::one() {
                 let v2 = v1 * c.decay;
-                *ndamp =
-                    T::of(0.5) * rho * input.volumes[i] * (v1.norm_squared() - v2.norm_squared());
+                if let Some(ndamp) = ndamp {
+                    *ndamp = T::of(0.5)
+                        * rho
+                        * input.volumes[i]
+                        * (v1.norm_squared() - v2.norm_squared());
+                }
                 v1 = v2;
             }
             *nv = v1;
@@ -131,13 +140,16 @@ pub fn second_step<T: Real, const D: usize>(
             }
             let sig_n = state.stress.get(i);
             let sig = sig_n + rate * c.dt;
-            let (sig, eq, dissipated) =
-                viscoplastic_update(c, &row, half, gv, sig, state.eq_vp_strain[i], sig_n);
-            if let Some(d) = dissipated {
+            // ε̄vp only for a viscoplastic material (an elastic state has none)
+            let eq_n = state.eq_vp_strain.get(i).copied().unwrap_or(T::zero());
+            let (sig, eq, dissipated) = viscoplastic_update(c, &row, half, gv, sig, eq_n, sig_n);
+            if let (Some(d), Some(nd)) = (dissipated, nd) {
                 *nd = d * input.volumes[i];
             }
             StressArray::<T, D>::store(ns, &sig);
-            *ne = eq;
+            if let Some(ne) = ne {
+                *ne = eq;
+            }
         });
 }
 

@@ -1,6 +1,9 @@
 //! The scratch of one step, apart from the state.
 
+use super::coefficients::Coefficients;
 use crate::state::StressArray;
+use rayon::iter::Either;
+use rayon::prelude::*;
 use tsph_kernels::Real;
 use tsph_kernels::nalgebra::SVector;
 
@@ -19,7 +22,10 @@ pub struct Half<T, const D: usize> {
     pub eq_rate: Vec<T>,
 }
 
-/// Every buffer one step writes besides the next state, allocated once.
+/// Every buffer one step writes besides the next state, allocated once:
+/// by [`Workspace::for_step`] only those the scene's step uses, each of the
+/// others empty (length 0), so that an elastic scene holds no source, a
+/// scene without damping no damped energy, and so on.
 #[derive(Clone, Debug)]
 pub struct Workspace<T, const D: usize> {
     /// The virtual particles' values at n+½.
@@ -48,8 +54,44 @@ pub struct Workspace<T, const D: usize> {
 }
 
 impl<T: Real, const D: usize> Workspace<T, D> {
-    /// Buffers for `nr` real and `nv` virtual particles and `nf` boundary
-    /// functions.
+    /// The buffers the step of coefficients `c` uses for `nr` real and `nv`
+    /// virtual particles and `nf` boundary functions, the others empty:
+    /// the sources at the real particles and the dissipation for a
+    /// viscoplastic material, the n+½ sources also unless the local return
+    /// replaces their interpolation, the damped energy under damping, the
+    /// traction force with tractions (`has_tractions`), `Ĩ v^{n+½}` under
+    /// the midpoint update, the body force with loads.
+    pub fn for_step(
+        nr: usize,
+        nv: usize,
+        nf: usize,
+        c: &Coefficients<T>,
+        has_tractions: bool,
+    ) -> Self {
+        let vp = c.material.viscoplastic.is_some();
+        let half_sources = vp && !c.local_return();
+        let n = |used: bool, n: usize| if used { n } else { 0 };
+        Self {
+            half: Half {
+                velocity: vec![SVector::zeros(); nv],
+                stress: StressArray::zeros(nv),
+                source: StressArray::zeros(n(half_sources, nv)),
+                eq_rate: vec![T::zero(); n(half_sources, nv)],
+            },
+            real_source: StressArray::zeros(n(vp, nr)),
+            real_eq_rate: vec![T::zero(); n(vp, nr)],
+            dissipation: vec![T::zero(); n(vp, nr)],
+            damped: vec![T::zero(); n(c.decay < T::one(), nr)],
+            traction_force: vec![SVector::zeros(); n(has_tractions, nr)],
+            mid_velocity: vec![SVector::zeros(); n(c.midpoint, nr)],
+            body: vec![SVector::zeros(); n(c.has_loads, nr)],
+            displacement_rate: vec![SVector::zeros(); nr],
+            function_values: vec![T::zero(); nf],
+        }
+    }
+
+    /// Every buffer at full size for `nr` real and `nv` virtual particles
+    /// and `nf` boundary functions, whatever the step uses.
     pub fn new(nr: usize, nv: usize, nf: usize) -> Self {
         Self {
             half: Half {
@@ -68,5 +110,32 @@ impl<T: Real, const D: usize> Workspace<T, D> {
             displacement_rate: vec![SVector::zeros(); nr],
             function_values: vec![T::zero(); nf],
         }
+    }
+}
+
+/// The slots of `v` for a parallel loop over `n` targets: `Some` of each
+/// element, or `None` for every target when `v` is an unused (empty)
+/// buffer of the [`Workspace`].
+pub fn slots<X: Send>(
+    v: &mut [X],
+    n: usize,
+) -> impl IndexedParallelIterator<Item = Option<&mut X>> {
+    if v.is_empty() {
+        Either::Left((0..n).into_par_iter().map(|_| None))
+    } else {
+        Either::Right(v.par_iter_mut().map(Some))
+    }
+}
+
+/// [`slots`] of a [`StressArray`]: each target's stored components, or
+/// `None` for every target when the array is unused (empty).
+pub fn stress_slots<T: Real, const D: usize>(
+    v: &mut StressArray<T, D>,
+    n: usize,
+) -> impl IndexedParallelIterator<Item = Option<&mut [T]>> {
+    if v.is_empty() {
+        Either::Left((0..n).into_par_iter().map(|_| None))
+    } else {
+        Either::Right(v.par_slots_mut().map(Some))
     }
 }
