@@ -317,6 +317,7 @@ fn bench_size<T: Real, const D: usize>(
             "time_over_bound": med / bound,
         }));
     }
+    let frame = pools[last].1.install(|| time_frame(&solver, sc))?;
     let rss1 = tsph_io::run::resident_bytes();
     let peak = tsph_io::run::peak_resident_bytes();
     let per = |b: Option<f64>| b.map_or(Value::Null, |b| json!(b / nr as f64));
@@ -345,6 +346,53 @@ fn bench_size<T: Real, const D: usize>(
         "peak_resident_bytes_per_real_particle": per(rss0.zip(peak).map(|(a, b)| b - a)),
         "threads": per_thread,
         "speedup": medians[0] / medians[last],
+        "frame": frame,
+    }))
+}
+
+/// Times writing one frame of `solver`'s state as a run writes it (the
+/// model of the point fields, the zlib-compressed `.vtu` bytes, the file
+/// written and synced to disk in the system's temporary folder, then
+/// removed), three times on the current pool: the median of each part and
+/// of the whole, the file's size, and the whole per real particle.
+fn time_frame<T: Real, const D: usize>(
+    solver: &tsph_core::Solver<T, D>,
+    sc: &tsph_io::Scene,
+) -> anyhow::Result<Value> {
+    use std::io::Write;
+    let path = std::env::temp_dir().join(format!("tsph-bench-frame-{}.vtu", std::process::id()));
+    let (mut model, mut encode, mut write, mut total) = (vec![], vec![], vec![], vec![]);
+    let mut size = 0;
+    for _ in 0..3 {
+        let t0 = Instant::now();
+        let vtk =
+            tsph_io::output::frame_model(solver, &sc.name, tsph_io::output::FrameCells::of(sc));
+        let t1 = Instant::now();
+        let bytes = tsph_io::output::vtu_bytes(vtk)?;
+        let t2 = Instant::now();
+        let mut f = std::fs::File::create(&path)?;
+        f.write_all(&bytes)?;
+        f.sync_all()?;
+        drop(f);
+        let t3 = Instant::now();
+        size = bytes.len();
+        model.push((t1 - t0).as_secs_f64());
+        encode.push((t2 - t1).as_secs_f64());
+        write.push((t3 - t2).as_secs_f64());
+        total.push((t3 - t0).as_secs_f64());
+    }
+    // best effort: a left-over temporary file is harmless
+    let _ = std::fs::remove_file(&path);
+    let nr = solver.particles().real.len() as f64;
+    let med = median(&mut total);
+    Ok(json!({
+        "samples": 3,
+        "total_s": med,
+        "model_s": median(&mut model),
+        "encode_s": median(&mut encode),
+        "write_s": median(&mut write),
+        "bytes": size,
+        "s_per_real_particle": med / nr,
     }))
 }
 
@@ -525,8 +573,14 @@ fn table_row(row: &Value) -> String {
         ));
     }
     s.push_str(&format!(
-        "\n          speed-up {:.2}",
-        row["speedup"].as_f64().unwrap_or(f64::NAN)
+        "\n          speed-up {:.2}; one frame {:.3} s ({:.1} MB, {:.2} µs/particle)",
+        row["speedup"].as_f64().unwrap_or(f64::NAN),
+        row["frame"]["total_s"].as_f64().unwrap_or(f64::NAN),
+        row["frame"]["bytes"].as_f64().unwrap_or(f64::NAN) / 1e6,
+        row["frame"]["s_per_real_particle"]
+            .as_f64()
+            .unwrap_or(f64::NAN)
+            * 1e6,
     ));
     s
 }

@@ -1216,6 +1216,14 @@ fn bench_reports_throughput_traffic_and_memory_per_size() {
             assert!(t["time_over_bound"].as_f64().expect("bound") > 0.0);
         }
         assert!(s["speedup"].as_f64().expect("speedup") > 0.0);
+        // one frame timed as a run writes it: its parts within the whole
+        let f = &s["frame"];
+        let whole = f["total_s"].as_f64().expect("frame time");
+        assert!(
+            whole > 0.0 && f["encode_s"].as_f64().expect("encode") <= whole,
+            "{f}"
+        );
+        assert!(f["bytes"].as_f64().expect("bytes") > 1000.0, "{f}");
         assert!(s["setup_s_per_real_particle"].as_f64().expect("setup") > 0.0);
     }
     // the report is kept without --force
