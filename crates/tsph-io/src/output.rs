@@ -49,13 +49,16 @@ fn replace(path: &Path, bytes: &[u8], sync: bool, keep: Option<&Path>) -> std::i
     std::fs::rename(&tmp, path)
 }
 
-/// Which stress components are meaningful in dimension `D`.
+/// Which stress components are meaningful in dimension `dim`: those its
+/// state stores ([`tsph_core::stored_components`]).
 pub fn stress_components(dim: usize) -> Vec<usize> {
+    use tsph_core::stored_components;
     match dim {
-        1 => vec![0],
-        2 => vec![0, 1, 2, 5],
-        _ => (0..6).collect(),
+        1 => stored_components::<1>(),
+        2 => stored_components::<2>(),
+        _ => stored_components::<3>(),
     }
+    .to_vec()
 }
 
 fn pad3<T: Real>(v: &[T]) -> [f64; 3] {
