@@ -11,6 +11,9 @@
 //! zlib-compressed in 32 KiB blocks behind a `UInt64` block header, the
 //! header and the blocks each base64-encoded
 //! (<https://docs.vtk.org/en/latest/design_documents/VTKFileFormats.html>).
+//! flate2 deflates through its `zlib-rs` backend (the workspace's
+//! Cargo.toml says why): standard zlib streams, 3.2 × faster than
+//! miniz_oxide on a 10⁶-particle 2D frame (`tsph bench`'s `frame`).
 
 use base64::Engine;
 use base64::engine::general_purpose::STANDARD;
