@@ -350,11 +350,13 @@ fn bench_size<T: Real, const D: usize>(
     }))
 }
 
-/// Times writing one frame of `solver`'s state as a run writes it (the
+/// Times writing frames of `solver`'s state as a run writes them (the
 /// model of the point fields, the zlib-compressed `.vtu` bytes, the file
 /// written and synced to disk in the system's temporary folder, then
-/// removed), three times on the current pool: the median of each part and
-/// of the whole, the file's size, and the whole per real particle.
+/// removed) with one [`tsph_io::vtu::FrameWriter`], on the current pool:
+/// the first frame (which encodes the points and cells) on its own, then
+/// the median of each part and of the whole of three more (a run's every
+/// later frame), the file's size, and the whole per real particle.
 fn time_frame<T: Real, const D: usize>(
     solver: &tsph_core::Solver<T, D>,
     sc: &tsph_io::Scene,
@@ -363,12 +365,14 @@ fn time_frame<T: Real, const D: usize>(
     let path = std::env::temp_dir().join(format!("tsph-bench-frame-{}.vtu", std::process::id()));
     let (mut model, mut encode, mut write, mut total) = (vec![], vec![], vec![], vec![]);
     let mut size = 0;
-    for _ in 0..3 {
+    let mut writer = tsph_io::vtu::FrameWriter::default();
+    let mut first = 0.0;
+    for k in 0..4 {
         let t0 = Instant::now();
         let vtk =
             tsph_io::output::frame_model(solver, &sc.name, tsph_io::output::FrameCells::of(sc));
         let t1 = Instant::now();
-        let bytes = tsph_io::output::vtu_bytes(vtk)?;
+        let bytes = writer.write(&vtk)?;
         let t2 = Instant::now();
         let mut f = std::fs::File::create(&path)?;
         f.write_all(&bytes)?;
@@ -376,6 +380,10 @@ fn time_frame<T: Real, const D: usize>(
         drop(f);
         let t3 = Instant::now();
         size = bytes.len();
+        if k == 0 {
+            first = (t3 - t0).as_secs_f64();
+            continue;
+        }
         model.push((t1 - t0).as_secs_f64());
         encode.push((t2 - t1).as_secs_f64());
         write.push((t3 - t2).as_secs_f64());
@@ -387,6 +395,7 @@ fn time_frame<T: Real, const D: usize>(
     let med = median(&mut total);
     Ok(json!({
         "samples": 3,
+        "first_s": first,
         "total_s": med,
         "model_s": median(&mut model),
         "encode_s": median(&mut encode),

@@ -159,6 +159,17 @@ impl<T: Real, const D: usize> StressArray<T, D> {
         }
     }
 
+    /// `acc += s w` in the stored components only: the per-pair sum of the
+    /// gathers. `s`'s other components are zero, so `acc`'s stay as they
+    /// are (zero) and each stored one is rounded as in `acc += s * w`; the
+    /// arithmetic the dimension does not carry is skipped.
+    #[inline(always)]
+    pub fn add_scaled(acc: &mut Sym3<T>, s: &Sym3<T>, w: T) {
+        for &k in Self::STORED {
+            acc[k] += s[k] * w;
+        }
+    }
+
     /// Resizes to `n` particles, new ones zero.
     pub fn resize(&mut self, n: usize) {
         self.data.resize(n * Self::STRIDE, T::zero());

@@ -834,6 +834,8 @@ struct Outputs<'a> {
     scene: &'a str,
     /// The cells the frames carry (the lattice's, or vertices).
     cells: FrameCells<'a>,
+    /// The frames' writer: their points and cells encoded once.
+    vtu: crate::vtu::FrameWriter,
     /// Every file this run writes in `out` (its manifest).
     written: Manifest,
     pvd_path: PathBuf,
@@ -897,6 +899,7 @@ impl<'a> Outputs<'a> {
             out,
             scene: &scene.name,
             cells: FrameCells::of(scene),
+            vtu: crate::vtu::FrameWriter::default(),
             written,
             pvd_path,
             pvd,
@@ -992,6 +995,7 @@ impl<'a> Outputs<'a> {
             out,
             scene: &scene.name,
             cells: FrameCells::of(scene),
+            vtu: crate::vtu::FrameWriter::default(),
             written,
             pvd_path,
             pvd,
@@ -1073,11 +1077,10 @@ impl<'a> Outputs<'a> {
         // listed before it is written, so that a kill leaves no unlisted file
         self.written.frames += 1;
         write_manifest(self.out, &self.written).map_err(out_err(&self.out.join(MANIFEST)))?;
-        let bytes = vtu_bytes(frame_model(solver, self.scene, self.cells)).map_err(|e| {
-            RunError::Output {
-                path: path.clone(),
-                message: e.to_string(),
-            }
+        let model = frame_model(solver, self.scene, self.cells);
+        let bytes = self.vtu.write(&model).map_err(|e| RunError::Output {
+            path: path.clone(),
+            message: e.to_string(),
         })?;
         write_atomic(&path, &bytes).map_err(out_err(&path))?;
         self.framed = Some(solver.steps());

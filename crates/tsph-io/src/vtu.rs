@@ -135,6 +135,50 @@ fn cell_code(t: CellType) -> u8 {
 /// Serialises a frame model (as [`crate::output::frame_model`] builds it)
 /// as a zlib-compressed VTK XML `.vtu`.
 pub fn write(vtk: &Vtk) -> Result<Vec<u8>, VtuError> {
+    FrameWriter::default().write(vtk)
+}
+
+/// The writer of one run's frames. The points and the cells are the
+/// reference configuration and the lattice's cells, the same in every
+/// frame of a Lagrangian run, and a third of a frame's bytes (in 3D the
+/// hexahedra's connectivity alone is 64 B per particle): their encoded
+/// `<Points>` and `<Cells>` are kept and written again while the bytes
+/// they come from are the same (same length and CRC-32), so that each
+/// frame after the first deflates only its point fields. The output is
+/// byte for byte that of [`write`].
+#[derive(Clone, Debug, Default)]
+pub struct FrameWriter {
+    /// (length, CRC-32) of the raw points and cells, and their XML.
+    geometry: Option<(usize, u32, String)>,
+}
+
+impl FrameWriter {
+    /// Serialises `vtk` as [`write`] does, reusing the encoded points and
+    /// cells of the previous frame when they are unchanged.
+    pub fn write(&mut self, vtk: &Vtk) -> Result<Vec<u8>, VtuError> {
+        write_with(vtk, &mut self.geometry)
+    }
+}
+
+/// The `<Points>` and `<Cells>` elements of raw points, connectivity,
+/// offsets and types.
+fn geometry_xml(
+    points: &[u8],
+    conn: &[u8],
+    offsets: &[u8],
+    types: &[u8],
+) -> Result<String, VtuError> {
+    let mut s = String::from("      <Points>\n");
+    array(&mut s, "        ", "Float64", "Points", 3, points)?;
+    s.push_str("      </Points>\n      <Cells>\n");
+    array(&mut s, "        ", "UInt64", "connectivity", 1, conn)?;
+    array(&mut s, "        ", "UInt64", "offsets", 1, offsets)?;
+    array(&mut s, "        ", "UInt8", "types", 1, types)?;
+    s.push_str("      </Cells>\n");
+    Ok(s)
+}
+
+fn write_with(vtk: &Vtk, cache: &mut Option<(usize, u32, String)>) -> Result<Vec<u8>, VtuError> {
     let DataSet::UnstructuredGrid { pieces, .. } = &vtk.data else {
         return Err(VtuError::Unsupported("not an unstructured grid"));
     };
@@ -176,29 +220,32 @@ pub fn write(vtk: &Vtk) -> Result<Vec<u8>, VtuError> {
             &f64_bytes(&d.data)?,
         )?;
     }
-    s.push_str("      </PointData>\n      <Points>\n");
-    array(
-        &mut s,
-        "        ",
-        "Float64",
-        "Points",
-        3,
-        &f64_bytes(&piece.points)?,
-    )?;
-    s.push_str("      </Points>\n      <Cells>\n");
+    s.push_str("      </PointData>\n");
     let u64s = |v: &[u64]| le_bytes(v, u64::to_le_bytes);
-    array(
-        &mut s,
-        "        ",
-        "UInt64",
-        "connectivity",
-        1,
-        &u64s(connectivity),
-    )?;
-    array(&mut s, "        ", "UInt64", "offsets", 1, &u64s(offsets))?;
-    let types: Vec<u8> = piece.cells.types.iter().map(|&t| cell_code(t)).collect();
-    array(&mut s, "        ", "UInt8", "types", 1, &types)?;
-    s.push_str("      </Cells>\n    </Piece>\n  </UnstructuredGrid>\n</VTKFile>\n");
+    let raw = [
+        f64_bytes(&piece.points)?,
+        u64s(connectivity),
+        u64s(offsets),
+        piece.cells.types.iter().map(|&t| cell_code(t)).collect(),
+    ];
+    let len = raw.iter().map(Vec::len).sum::<usize>();
+    let mut crc = crc32fast::Hasher::new();
+    for r in &raw {
+        // the length of each part too, so that bytes moved between the
+        // parts do not read as the same geometry
+        crc.update(&(r.len() as u64).to_le_bytes());
+        crc.update(r);
+    }
+    let crc = crc.finalize();
+    match cache {
+        Some((l, c, xml)) if *l == len && *c == crc => s.push_str(xml),
+        _ => {
+            let xml = geometry_xml(&raw[0], &raw[1], &raw[2], &raw[3])?;
+            s.push_str(&xml);
+            *cache = Some((len, crc, xml));
+        }
+    }
+    s.push_str("    </Piece>\n  </UnstructuredGrid>\n</VTKFile>\n");
     Ok(s.into_bytes())
 }
 
@@ -225,6 +272,64 @@ mod tests {
             at += len;
         }
         out
+    }
+
+    /// A two-line model with one point field.
+    fn model(points: Vec<f64>, conn: Vec<u64>, field: Vec<f64>) -> Vtk {
+        use vtkio::model::*;
+        Vtk {
+            version: Version::new_xml(1, 0),
+            title: "t".into(),
+            byte_order: ByteOrder::LittleEndian,
+            file_path: None,
+            data: DataSet::inline(UnstructuredGridPiece {
+                points: points.into(),
+                cells: Cells {
+                    cell_verts: VertexNumbers::XML {
+                        connectivity: conn,
+                        offsets: vec![2, 4],
+                    },
+                    types: vec![CellType::Line, CellType::Line],
+                },
+                data: Attributes {
+                    point: vec![Attribute::DataArray(DataArray {
+                        name: "f".into(),
+                        elem: ElementType::Scalars {
+                            num_comp: 1,
+                            lookup_table: None,
+                        },
+                        data: field.into(),
+                    })],
+                    cell: vec![],
+                },
+            }),
+        }
+    }
+
+    /// A run's writer gives every frame the bytes of a fresh one, reusing
+    /// its points and cells only while they are the same: new fields, then
+    /// moved points, then other cells, then the first geometry again.
+    #[test]
+    fn a_frame_writer_writes_the_bytes_of_a_fresh_one_frame_after_frame() {
+        let p0: Vec<f64> = (0..9).map(f64::from).collect();
+        let mut p1 = p0.clone();
+        p1[4] += 0.5;
+        let frames = [
+            model(p0.clone(), vec![0, 1, 1, 2], vec![1.0, 2.0, 3.0]),
+            model(p0.clone(), vec![0, 1, 1, 2], vec![4.0, 5.0, 6.0]),
+            model(p1, vec![0, 1, 1, 2], vec![4.0, 5.0, 6.0]),
+            model(p0.clone(), vec![0, 2, 2, 1], vec![4.0, 5.0, 6.0]),
+            model(p0, vec![0, 1, 1, 2], vec![7.0, 8.0, 9.0]),
+        ];
+        let mut w = FrameWriter::default();
+        let mut seen = Vec::new();
+        for f in &frames {
+            let fresh = write(f).expect("fresh");
+            assert_eq!(w.write(f).expect("reused"), fresh);
+            seen.push(fresh);
+        }
+        // the frames differ where their models do
+        assert!(seen.windows(2).all(|p| p[0] != p[1]));
     }
 
     #[test]

@@ -109,7 +109,7 @@ fn gather<T: Real, const D: usize>(
             let (w, g) = (row.weights[k], &row.gradients[k]);
             let (vj, sj) = (vel[j], sig.get(j));
             v += vj * w;
-            s += sj * w;
+            StressArray::<T, D>::add_scaled(&mut s, &sj, w);
             l += vj * g.transpose();
             div += stress_dot(&sj, g);
         }
@@ -121,7 +121,7 @@ fn gather<T: Real, const D: usize>(
         let g = &row.gradients[k];
         let (vj, sj) = source(j, nr, &state.velocity, &state.stress, images);
         v += vj * w;
-        s += sj * w;
+        StressArray::<T, D>::add_scaled(&mut s, &sj, w);
         l += vj * g.transpose();
         div += stress_dot(&sj, g);
     }
@@ -142,7 +142,8 @@ fn interpolate_sources<T: Real, const D: usize>(
     for k in 0..row.len() {
         let w = row.weights[k];
         let (p, g) = image(row.source(k), nr, images);
-        src += g.map_or_else(|| real.source.get(p), |g| images.tensor(g, real.source)) * w;
+        let sp = g.map_or_else(|| real.source.get(p), |g| images.tensor(g, real.source));
+        StressArray::<T, D>::add_scaled(&mut src, &sp, w);
         eq += real.state.eq_vp_strain[p] * w;
         eqr += real.eq_rate[p] * w;
     }

@@ -216,7 +216,8 @@ fn viscoplastic_update<T: Real, const D: usize>(
         for k in 0..row.len() {
             let w = row.weights[k];
             let (p, g) = image(row.source(k), n_virt, images);
-            src += g.map_or_else(|| half.source.get(p), |g| images.tensor(g, &half.source)) * w;
+            let sp = g.map_or_else(|| half.source.get(p), |g| images.tensor(g, &half.source));
+            StressArray::<T, D>::add_scaled(&mut src, &sp, w);
             eqr += half.eq_rate[p] * w;
         }
         sig += src * c.dt;
