@@ -145,7 +145,7 @@ pub fn write(vtk: &Vtk) -> Result<Vec<u8>, VtuError> {
 /// `<Points>` and `<Cells>` are kept and written again while the bytes
 /// they come from are the same (same length and CRC-32), so that each
 /// frame after the first deflates only its point fields. The output is
-/// byte for byte that of [`write`].
+/// byte for byte that of [`write()`].
 #[derive(Clone, Debug, Default)]
 pub struct FrameWriter {
     /// (length, CRC-32) of the raw points and cells, and their XML.
@@ -153,7 +153,7 @@ pub struct FrameWriter {
 }
 
 impl FrameWriter {
-    /// Serialises `vtk` as [`write`] does, reusing the encoded points and
+    /// Serialises `vtk` as [`write()`] does, reusing the encoded points and
     /// cells of the previous frame when they are unchanged.
     pub fn write(&mut self, vtk: &Vtk) -> Result<Vec<u8>, VtuError> {
         write_with(vtk, &mut self.geometry)
