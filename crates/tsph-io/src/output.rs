@@ -197,14 +197,7 @@ pub fn frame_model<T: Real, const D: usize>(
     ];
     for k in stress_components(D) {
         let v: Vec<f64> = st.stress.iter().map(|s| s[k].to_f64()).collect();
-        attrs.push(Attribute::DataArray(DataArray {
-            name: format!("stress_{}", VOIGT_NAMES[k]),
-            elem: ElementType::Scalars {
-                num_comp: 1,
-                lookup_table: None,
-            },
-            data: v.into(),
-        }));
+        attrs.push(scalar_array(&format!("stress_{}", VOIGT_NAMES[k]), v));
     }
     let scalars: [(&str, Vec<f64>); 3] = [
         (
@@ -222,16 +215,33 @@ pub fn frame_model<T: Real, const D: usize>(
     ];
     // an elastic state carries no ε̄vp: its frames have no such field
     for (name, v) in scalars.into_iter().filter(|(_, v)| v.len() == n) {
-        attrs.push(Attribute::DataArray(DataArray {
-            name: name.into(),
-            elem: ElementType::Scalars {
-                num_comp: 1,
-                lookup_table: None,
-            },
-            data: v.into(),
-        }));
+        attrs.push(scalar_array(name, v));
     }
     let (connectivity, offsets, types) = cell_list(cells, n);
+    unstructured_grid(title, points, (connectivity, offsets, types), attrs)
+}
+
+/// A one-component point field named `name`.
+pub(crate) fn scalar_array(name: &str, values: Vec<f64>) -> Attribute {
+    Attribute::DataArray(DataArray {
+        name: name.into(),
+        elem: ElementType::Scalars {
+            num_comp: 1,
+            lookup_table: None,
+        },
+        data: values.into(),
+    })
+}
+
+/// The model of one inline unstructured-grid piece: `points` (x, y, z per
+/// point), the cells as (connectivity, offsets, types) and the point
+/// fields, the shape [`crate::vtu::write`] serialises.
+pub(crate) fn unstructured_grid(
+    title: &str,
+    points: Vec<f64>,
+    (connectivity, offsets, types): (Vec<u64>, Vec<u64>, Vec<CellType>),
+    point: Vec<Attribute>,
+) -> Vtk {
     Vtk {
         version: Version::new_xml(1, 0),
         title: title.to_string(),
@@ -247,7 +257,7 @@ pub fn frame_model<T: Real, const D: usize>(
                 types,
             },
             data: Attributes {
-                point: attrs,
+                point,
                 cell: vec![],
             },
         }),

@@ -276,34 +276,9 @@ mod tests {
 
     /// A two-line model with one point field.
     fn model(points: Vec<f64>, conn: Vec<u64>, field: Vec<f64>) -> Vtk {
-        use vtkio::model::*;
-        Vtk {
-            version: Version::new_xml(1, 0),
-            title: "t".into(),
-            byte_order: ByteOrder::LittleEndian,
-            file_path: None,
-            data: DataSet::inline(UnstructuredGridPiece {
-                points: points.into(),
-                cells: Cells {
-                    cell_verts: VertexNumbers::XML {
-                        connectivity: conn,
-                        offsets: vec![2, 4],
-                    },
-                    types: vec![CellType::Line, CellType::Line],
-                },
-                data: Attributes {
-                    point: vec![Attribute::DataArray(DataArray {
-                        name: "f".into(),
-                        elem: ElementType::Scalars {
-                            num_comp: 1,
-                            lookup_table: None,
-                        },
-                        data: field.into(),
-                    })],
-                    cell: vec![],
-                },
-            }),
-        }
+        use crate::output::{scalar_array, unstructured_grid};
+        let cells = (conn, vec![2, 4], vec![CellType::Line, CellType::Line]);
+        unstructured_grid("t", points, cells, vec![scalar_array("f", field)])
     }
 
     /// A run's writer gives every frame the bytes of a fresh one, reusing
