@@ -79,8 +79,15 @@ pub struct Hourglass<T, const D: usize> {
     neighbours: Vec<u32>,
     /// `w_IJ` (N/m per unit thickness in 2D, N/m in 3D).
     weights: Vec<T>,
-    /// `φ(ξ_IJ)` per pair (`basis_len(D)` values each).
-    phi: Vec<T>,
+    /// The reference positions divided by the stretch per axis (m), from
+    /// which each pair's `ξ_IJ` and `φ(ξ_IJ)` are recomputed where they are
+    /// used ([`Self::phi`]): stored per pair they were `basis_len(D)` floats
+    /// (40 B in 2D, 72 B in 3D) read twice a step, four fifths of the
+    /// control's traffic and 1.6 GB at 10⁶ particles in 2D; recomputed from
+    /// the same operands in the same order they are the same bits.
+    scaled: Vec<SVector<T, D>>,
+    /// The fit's smoothing length `1.5 h` (m).
+    h: T,
     /// `(Σ_J w_IJ φ φᵀ)⁻¹` per particle (`q × q`, row-major).
     moment_inverse: Vec<T>,
     /// Scratch: the fitted coefficients per particle (`q × D`).
@@ -114,7 +121,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             positions.iter().map(|x| x.component_div(stretch)).collect();
         let radius = T::of(2.0) * h;
         let grid = CellList::new(&scaled, radius);
-        type Row<T> = (Vec<u32>, Vec<T>, Vec<T>, Vec<T>);
+        type Row<T> = (Vec<u32>, Vec<T>, Vec<T>);
         let rows: Vec<Option<Row<T>>> = scaled
             .par_iter()
             .enumerate()
@@ -125,11 +132,11 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                     j as usize != i && kernel.value((scaled[j as usize] - xi).norm()) > T::zero()
                 });
                 let mut w = Vec::with_capacity(nb.len());
-                let mut phi = Vec::with_capacity(nb.len() * q);
                 let mut m = vec![T::zero(); q * q];
                 for &j in &nb {
                     let x = positions[j as usize] - positions[i];
-                    let xs = (scaled[j as usize] - xi) / h;
+                    // the expression of `Self::phi`, operand for operand
+                    let xs = (scaled[j as usize] - scaled[i]) / h;
                     let wij = alpha
                         * youngs_modulus
                         * volumes[i]
@@ -143,31 +150,39 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                         }
                     }
                     w.push(wij);
-                    phi.extend_from_slice(&f[..q]);
                 }
                 let mut minv = vec![T::zero(); q * q];
                 tsph_kernels::invert(&mut m, &mut minv, q).then_some(())?;
-                Some((nb, w, phi, minv))
+                Some((nb, w, minv))
             })
             .collect();
         let mut out = Self {
             offsets: vec![0],
             neighbours: Vec::new(),
             weights: Vec::new(),
-            phi: Vec::new(),
+            scaled: Vec::new(),
+            h,
             moment_inverse: Vec::with_capacity(positions.len() * q * q),
             coef: vec![T::zero(); positions.len() * q * D],
             mid: vec![SVector::zeros(); positions.len()],
         };
         for r in rows {
-            let (nb, w, phi, minv) = r?;
+            let (nb, w, minv) = r?;
             out.neighbours.extend_from_slice(&nb);
             out.weights.extend_from_slice(&w);
-            out.phi.extend_from_slice(&phi);
             out.moment_inverse.extend_from_slice(&minv);
             out.offsets.push(out.neighbours.len());
         }
+        out.scaled = scaled;
         Some(out)
+    }
+
+    /// `φ(ξ_IJ)` of the pair of particles `i` and `j`, `ξ_IJ = (X̃_J −
+    /// X̃_I) / (1.5 h)` with `X̃` the stretched reference positions: the
+    /// expression [`Self::build`] fitted the moments with.
+    #[inline]
+    fn phi(&self, i: usize, j: usize) -> [T; 9] {
+        basis::<T, D>(&((self.scaled[j] - self.scaled[i]) / self.h))
     }
 
     /// The fitted coefficients `C_I = M_I⁻¹ Σ_J w_IJ φ_IJ (u_J − u_I)ᵀ`, into
@@ -181,11 +196,10 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     /// The fitted coefficients of `u` into `coef` (`q × D` per particle).
     fn fit_into(&self, u: &[SVector<T, D>], coef: &mut [T]) {
         let q = Self::Q;
-        let (off, nb, w, phi, minv) = (
+        let (off, nb, w, minv) = (
             &self.offsets,
             &self.neighbours,
             &self.weights,
-            &self.phi,
             &self.moment_inverse,
         );
         coef.par_chunks_mut(q * D)
@@ -194,9 +208,11 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             .for_each(|(i, c)| {
                 let mut b = [T::zero(); 27];
                 for k in off[i]..off[i + 1] {
-                    let du = u[nb[k] as usize] - u[i];
+                    let j = nb[k] as usize;
+                    let du = u[j] - u[i];
+                    let phi = self.phi(i, j);
                     for a in 0..q {
-                        let f = w[k] * phi[k * q + a];
+                        let f = w[k] * phi[a];
                         for d in 0..D {
                             b[a * D + d] += f * du[d];
                         }
@@ -254,7 +270,6 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         dt: T,
         velocity: &mut [SVector<T, D>],
     ) {
-        let q = Self::Q;
         let half = dt * T::of(0.5);
         let mut mid = std::mem::take(&mut self.mid);
         mid.par_iter_mut()
@@ -272,11 +287,11 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                 let mut f = SVector::<T, D>::zeros();
                 for k in this.offsets[i]..this.offsets[i + 1] {
                     let j = this.neighbours[k] as usize;
-                    let phi = &this.phi[k * q..(k + 1) * q];
+                    let phi = this.phi(i, j);
                     let du = u[j] - u[i];
                     // e_IJ with I's fit at ξ_IJ, e_JI with J's fit at −ξ_IJ
-                    let eij = this.residual(i, phi, T::one(), du);
-                    let eji = this.residual(j, phi, -T::one(), -du);
+                    let eij = this.residual(i, &phi, T::one(), du);
+                    let eji = this.residual(j, &phi, -T::one(), -du);
                     f += (eij - eji) * this.weights[k];
                 }
                 *vi += f * (dt / (density * volumes[i]));
@@ -285,17 +300,17 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     }
 
     /// The bytes (read, written) of one [`Hourglass::accelerate`]: it fits
-    /// the coefficients (pairs, moment inverses, the displacement;
-    /// coefficients written) and sweeps the pairs again; it also writes the
-    /// mid-step displacement from `u` and `v` and updates the velocity in
-    /// place, reading the volumes. ([`Hourglass::energy`] is not part of
-    /// the step.)
+    /// the coefficients (pairs, moment inverses, the displacement and the
+    /// scaled positions the basis is recomputed from; coefficients written)
+    /// and sweeps the pairs again; it also writes the mid-step displacement
+    /// from `u` and `v` and updates the velocity in place, reading the
+    /// volumes. ([`Hourglass::energy`] is not part of the step.)
     pub fn traffic(&self) -> (usize, usize) {
         use std::mem::size_of_val;
         let pairs = size_of_val(self.offsets.as_slice())
             + size_of_val(self.neighbours.as_slice())
             + size_of_val(self.weights.as_slice())
-            + size_of_val(self.phi.as_slice());
+            + size_of_val(self.scaled.as_slice());
         let field = size_of_val(self.mid.as_slice());
         let coef = size_of_val(self.coef.as_slice());
         let n = self.mid.len();
@@ -311,7 +326,6 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     /// the step: the solver evaluates it when its energy account is read
     /// (it allocates its own coefficients, `q × D` floats per particle).
     pub fn energy(&self, u: &[SVector<T, D>]) -> f64 {
-        let q = Self::Q;
         let mut coef = vec![T::zero(); self.coef.len()];
         self.fit_into(u, &mut coef);
         let (this, coef) = (self, &coef);
@@ -319,8 +333,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             let mut e = T::zero();
             for k in this.offsets[i]..this.offsets[i + 1] {
                 let j = this.neighbours[k] as usize;
-                let phi = &this.phi[k * q..(k + 1) * q];
-                let r = Self::residual_of(coef, i, phi, T::one(), u[j] - u[i]);
+                let r = Self::residual_of(coef, i, &this.phi(i, j), T::one(), u[j] - u[i]);
                 e += this.weights[k] * r.norm_squared();
             }
             (T::of(0.5) * e).to_f64()
