@@ -30,7 +30,8 @@ import vtk
 from vtk.util.numpy_support import vtk_to_numpy
 
 ROOT = Path(__file__).resolve().parent.parent
-TSPH = ROOT / "target" / "release" / "tsph"
+# the binary scripts/kill-test built (target/release/tsph by default)
+TSPH = Path(os.environ.get("TSPH_BIN", ROOT / "target" / "release" / "tsph"))
 CASES = [
     ("shear-band", ROOT / "scenes" / "shear-band.json", []),
     ("long bar", ROOT / "scenes" / "bar-1d.json",

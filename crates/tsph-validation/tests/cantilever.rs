@@ -207,7 +207,7 @@ fn the_end_traction_delivers_the_requested_force() {
 /// a creeping mean (the slow hourglass mechanism) shifts the deepest
 /// deflection.
 #[test]
-#[ignore = "release-mode study (119 s in the debug suite): .ci/run runs it in its own step"]
+#[ignore = "release-mode study (119 s in the debug suite): .ci/run runs it with the suite in its optimised `ci` profile"]
 fn the_undamped_cantilever_stays_bounded_for_twenty_periods() {
     let path = scene("cantilever.json");
     let sc = tsph_io::load(

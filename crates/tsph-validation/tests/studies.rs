@@ -70,7 +70,7 @@ fn stress_converges(rows: &[StudyRow]) {
 }
 
 #[test]
-#[ignore = "release-mode study: .ci/run runs it in its own step"]
+#[ignore = "release-mode study: .ci/run runs it with the suite in its optimised `ci` profile"]
 fn the_cantilever_converges_monotonically_at_second_order() {
     let rows = cantilever(&[3, 5], &["discretisation.kernel=radial"]);
     converges_rows("discretisation.kernel=radial", &rows, [0.143, 0.0217]);
@@ -78,7 +78,7 @@ fn the_cantilever_converges_monotonically_at_second_order() {
 }
 
 #[test]
-#[ignore = "release-mode study: .ci/run runs it in its own step"]
+#[ignore = "release-mode study: .ci/run runs it with the suite in its optimised `ci` profile"]
 fn the_cantilever_converges_monotonically_with_the_tensor_product_kernel() {
     converges("discretisation.kernel=tensor_product", [0.111, 0.0146]);
 }
@@ -89,7 +89,7 @@ fn the_cantilever_converges_monotonically_with_the_tensor_product_kernel() {
 /// bound of 17.4 %. (A modulus off does not move a statically determinate
 /// beam's stresses; the tip deflection catches it, below.)
 #[test]
-#[ignore = "release-mode study: .ci/run runs it in its own step"]
+#[ignore = "release-mode study: .ci/run runs it with the suite in its optimised `ci` profile"]
 fn the_cantilever_stress_check_catches_a_load_5_percent_off() {
     let rows = cantilever(
         &[3],
@@ -104,7 +104,7 @@ fn the_cantilever_stress_check_catches_a_load_5_percent_off() {
 /// of Timoshenko's deflection for the paper's E (measured) and fails the
 /// 5 × 41 bound of the study (0.0217).
 #[test]
-#[ignore = "release-mode study: .ci/run runs it in its own step"]
+#[ignore = "release-mode study: .ci/run runs it with the suite in its optimised `ci` profile"]
 fn the_cantilever_study_catches_a_modulus_5_percent_off() {
     for modulus in ["8.4e9", "7.6e9"] {
         let set = format!("material.elastic.youngs_modulus={modulus}");
@@ -125,7 +125,7 @@ fn the_cantilever_study_catches_a_modulus_5_percent_off() {
 /// residual in (0, 1.3 %] (below both coarser levels), p99/median above
 /// the 41 × 81 value, 60.3.
 #[test]
-#[ignore = "release-mode study: .ci/run runs it in its own step"]
+#[ignore = "release-mode study: .ci/run runs it with the suite in its optimised `ci` profile"]
 fn the_shear_band_at_61_by_121_closes_its_energy_and_sharpens() {
     let o = ["geometry.lattice.real_counts=[61, 121]".to_string()];
     let solver = run_to_end(&o).expect("runs and stays stable");
@@ -159,7 +159,7 @@ fn the_shear_band_at_61_by_121_closes_its_energy_and_sharpens() {
 /// localises it. Asserted: the corner's ratio in [1.7, 2.2] at each floor,
 /// and the growth away from it falling with the floor.
 #[test]
-#[ignore = "release-mode study: .ci/run runs it in its own step"]
+#[ignore = "release-mode study: .ci/run runs it with the suite in its optimised `ci` profile"]
 fn the_shear_band_corner_is_singular_at_every_yield_floor() {
     use tsph_validation::shear_band::band_without_corner;
     let corner = [0.5, 0.0];
@@ -202,7 +202,7 @@ fn the_shear_band_corner_is_singular_at_every_yield_floor() {
 /// files. The cantilever's quick rows (3 × 21, both kernels) are the
 /// convergence study's first level: +0.1244 and +0.0965 (above).
 #[test]
-#[ignore = "release-mode study: .ci/run runs it in its own step"]
+#[ignore = "release-mode study: .ci/run runs it with the suite in its optimised `ci` profile"]
 fn every_shipped_study_runs_at_its_quick_set() {
     let dir = tempfile::tempdir().expect("tempdir");
     let mut files: Vec<_> = std::fs::read_dir(tsph_validation::workspace_root().join("studies"))
@@ -278,7 +278,7 @@ fn numeric_csv(path: &std::path::Path, header: &str) -> Vec<Vec<f64>> {
 /// long runs' within 3 % above it (measured +1.1 … +1.7 %), the 2D
 /// strip's as the comment below says, and the files are written.
 #[test]
-#[ignore = "release-mode study: .ci/run runs it in its own step"]
+#[ignore = "release-mode study: .ci/run runs it with the suite in its optimised `ci` profile"]
 fn the_measured_courant_limits_follow_von_neumann() {
     let dir = tempfile::tempdir().expect("tempdir");
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_tsph-validate"))
@@ -361,7 +361,7 @@ fn the_measured_courant_limits_follow_von_neumann() {
 /// account; the local return mapping completes every bar case;
 /// `studies/sources-bar*.json` score them.)
 #[test]
-#[ignore = "release-mode study: .ci/run runs it in its own step"]
+#[ignore = "release-mode study: .ci/run runs it with the suite in its optimised `ci` profile"]
 fn every_source_ends_completed_or_diagnosed() {
     let dir = tempfile::tempdir().expect("tempdir");
     let mut cases: Vec<(&str, Vec<String>)> = Vec::new();
@@ -450,7 +450,7 @@ fn every_source_ends_completed_or_diagnosed() {
 /// waves must be called. Bound on E: 2 % of the static energy (measured
 /// 0.94 %); a modulus 5 % off moves the static energy by 5 %.
 #[test]
-#[ignore = "release-mode study: .ci/run runs it in its own step"]
+#[ignore = "release-mode study: .ci/run runs it with the suite in its optimised `ci` profile"]
 fn a_million_elastic_steps_keep_the_static_energy_and_never_grow() {
     let dir = tempfile::tempdir().expect("tempdir");
     let path = scene("bar-1d-elastic.json");
