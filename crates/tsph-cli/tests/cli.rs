@@ -1208,6 +1208,20 @@ fn bench_reports_throughput_traffic_and_memory_per_size() {
         // store shared row patterns, so the pairs give no lower bound)
         assert!(total > 2.0 * (2.0 + 4.0) * 8.0, "{s}");
         assert!(s["pairs_per_real_particle"].as_f64().expect("pairs") > 20.0);
+        // the step's Δt: C Δx / c with C 0.5, Δx the smaller lattice
+        // spacing of the 2 m × 1 m strip and c the plane-strain P-wave speed
+        // √((λ + 2μ)/ρ) of E 80 MPa, ν 0.3, ρ 2000 kg/m³ (232.05 m/s)
+        let count = |a: usize| s["real_counts"][a].as_f64().expect("count");
+        let dx = (2.0 / (count(0) - 1.0)).min(1.0 / (count(1) - 1.0));
+        let (e, nu, rho) = (8e7_f64, 0.3_f64, 2000.0_f64);
+        let c = (e * (1.0 - nu) / ((1.0 + nu) * (1.0 - 2.0 * nu)) / rho).sqrt();
+        let dt = 0.5 * dx / c;
+        let got = s["dt_s"].as_f64().expect("dt_s");
+        assert!(
+            (got / dt - 1.0).abs() < 1e-9,
+            "dt_s {got} against {dt}: {}",
+            s["real_counts"]
+        );
         let threads = s["threads"].as_array().expect("threads");
         assert_eq!(threads.len(), 2);
         for t in threads {
