@@ -23,7 +23,11 @@ use vtkio::model::{Attribute, CellType, DataSet, ElementType, IOBuffer, VertexNu
 /// Bytes of data per compressed block (VTK's default).
 const BLOCK: usize = 32 * 1024;
 
-/// zlib level of the frames (vtkio's default, as before).
+/// zlib level of the frames (vtkio's default, as before). Level 1 was
+/// measured against it on the same state, a 707 × 1414 shear band's three
+/// frames: 1.6 × the bytes (26.8–31.3 against 16.4–20.3 MB a frame) and
+/// about half the encoding time (`tsph bench --particles 1e6`: 0.72
+/// against 1.70 s for a first 2D frame), the data read back equal.
 const LEVEL: u32 = 6;
 
 /// Why a model cannot be written.
@@ -85,17 +89,31 @@ thread_local! {
 
 /// One block as a complete zlib stream (what a fresh encoder writes).
 fn deflate(block: &[u8]) -> Result<Vec<u8>, VtuError> {
-    ZLIB.with(|z| {
-        let mut z = z.borrow_mut();
+    ZLIB.with(|z| deflate_with(&mut z.borrow_mut(), block))
+}
+
+/// [`deflate`] with the encoder `z` (at any level).
+fn deflate_with(z: &mut flate2::Compress, block: &[u8]) -> Result<Vec<u8>, VtuError> {
+    {
         z.reset();
-        // zlib's bound on the compressed size of a block
+        // room for a block that does not compress; a level with fixed
+        // Huffman codes can expand such a block by up to 1/8, and then the
+        // stream goes on into more room
         let mut out = Vec::with_capacity(block.len() + block.len() / 1000 + 64);
-        match z.compress_vec(block, &mut out, flate2::FlushCompress::Finish) {
-            Ok(flate2::Status::StreamEnd) => Ok(out),
-            Ok(s) => Err(VtuError::Compress(format!("block not finished: {s:?}"))),
-            Err(e) => Err(VtuError::Compress(e.to_string())),
+        let start = z.total_in();
+        loop {
+            let read = (z.total_in() - start) as usize;
+            let room = out.capacity() - out.len();
+            match z.compress_vec(&block[read..], &mut out, flate2::FlushCompress::Finish) {
+                Ok(flate2::Status::StreamEnd) => return Ok(out),
+                Ok(_) if out.capacity() - out.len() < room || room == 0 => {
+                    out.reserve(block.len() / 8 + 64)
+                }
+                Ok(s) => return Err(VtuError::Compress(format!("block not finished: {s:?}"))),
+                Err(e) => return Err(VtuError::Compress(e.to_string())),
+            }
         }
-    })
+    }
 }
 
 /// One `<DataArray>` element.
@@ -314,5 +332,32 @@ mod tests {
         assert_eq!(decode(&text, 4), data);
         let exact: Vec<u8> = vec![5; 2 * BLOCK];
         assert_eq!(decode(&compressed(&exact).expect("compress"), 2), exact);
+    }
+
+    #[test]
+    fn blocks_that_do_not_compress_are_written_whole_at_every_level() {
+        // pseudo-random bytes (a 64-bit LCG's high bytes): level 1's fixed
+        // codes expand them beyond the first guess of the output's size,
+        // which failed a frame with "block not finished" before the
+        // encoder was given more room
+        let mut x = 0x2545_f491_4f6c_dd1d_u64;
+        let data: Vec<u8> = (0..4 * BLOCK + 77)
+            .map(|_| {
+                x = x.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
+                (x >> 56) as u8
+            })
+            .collect();
+        assert_eq!(decode(&compressed(&data).expect("compress"), 5), data);
+        for level in [1, 6, 9] {
+            let mut z = flate2::Compress::new(flate2::Compression::new(level), true);
+            for block in data.chunks(BLOCK) {
+                let packed = deflate_with(&mut z, block).expect("deflate");
+                let mut back = Vec::new();
+                flate2::read::ZlibDecoder::new(&packed[..])
+                    .read_to_end(&mut back)
+                    .expect("inflate");
+                assert_eq!(back, block, "level {level}");
+            }
+        }
     }
 }
