@@ -71,6 +71,19 @@ fn basis<T: Real, const D: usize>(xi: &SVector<T, D>) -> [T; 9] {
     out
 }
 
+/// `φ(ξ_IJ)`, `ξ_IJ = (X̃_J − X̃_I) / h` with `X̃` the stretched reference
+/// positions `scaled` and `h` the fit's smoothing length: the one expression
+/// of the moments' build and of the step, so that both get the same bits.
+#[inline]
+fn pair_basis<T: Real, const D: usize>(
+    scaled: &[SVector<T, D>],
+    h: T,
+    i: usize,
+    j: usize,
+) -> [T; 9] {
+    basis::<T, D>(&((scaled[j] - scaled[i]) / h))
+}
+
 /// The hourglass penalty on the real particles, built once from the
 /// reference configuration.
 #[derive(Clone, Debug)]
@@ -135,15 +148,14 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                 let mut m = vec![T::zero(); q * q];
                 for &j in &nb {
                     let x = positions[j as usize] - positions[i];
-                    // the expression of `Self::phi`, operand for operand
-                    let xs = (scaled[j as usize] - scaled[i]) / h;
                     let wij = alpha
                         * youngs_modulus
                         * volumes[i]
                         * volumes[j as usize]
                         * kernel.value((scaled[j as usize] - xi).norm())
                         / x.norm_squared();
-                    let f = basis::<T, D>(&xs);
+                    // the step recomputes the same values (`Self::phi`)
+                    let f = pair_basis(&scaled, h, i, j as usize);
                     for a in 0..q {
                         for b in 0..q {
                             m[a * q + b] += wij * f[a] * f[b];
@@ -177,12 +189,11 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         Some(out)
     }
 
-    /// `φ(ξ_IJ)` of the pair of particles `i` and `j`, `ξ_IJ = (X̃_J −
-    /// X̃_I) / (1.5 h)` with `X̃` the stretched reference positions: the
-    /// expression [`Self::build`] fitted the moments with.
+    /// `φ(ξ_IJ)` of the pair of particles `i` and `j` ([`pair_basis`], as
+    /// [`Self::build`] fitted the moments with).
     #[inline]
     fn phi(&self, i: usize, j: usize) -> [T; 9] {
-        basis::<T, D>(&((self.scaled[j] - self.scaled[i]) / self.h))
+        pair_basis(&self.scaled, self.h, i, j)
     }
 
     /// The fitted coefficients `C_I = M_I⁻¹ Σ_J w_IJ φ_IJ (u_J − u_I)ᵀ`, into

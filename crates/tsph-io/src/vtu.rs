@@ -25,9 +25,9 @@ const BLOCK: usize = 32 * 1024;
 
 /// zlib level of the frames (vtkio's default, as before). Level 1 was
 /// measured against it on the same state, a 707 × 1414 shear band's three
-/// frames: 1.6 × the bytes (26.8–31.3 against 16.4–20.3 MB a frame) and
-/// about half the encoding time (`tsph bench --particles 1e6`: 0.72
-/// against 1.70 s for a first 2D frame), the data read back equal.
+/// frames over 14 steps: 1.6 × the bytes (26.8–31.3 against 16.4–20.3 MB a
+/// frame) for about 0.8 s less a frame (the run's wall time 10.0 against
+/// 12.4 s), the data read back equal.
 const LEVEL: u32 = 6;
 
 /// Why a model cannot be written.
@@ -94,24 +94,22 @@ fn deflate(block: &[u8]) -> Result<Vec<u8>, VtuError> {
 
 /// [`deflate`] with the encoder `z` (at any level).
 fn deflate_with(z: &mut flate2::Compress, block: &[u8]) -> Result<Vec<u8>, VtuError> {
-    {
-        z.reset();
-        // room for a block that does not compress; a level with fixed
-        // Huffman codes can expand such a block by up to 1/8, and then the
-        // stream goes on into more room
-        let mut out = Vec::with_capacity(block.len() + block.len() / 1000 + 64);
-        let start = z.total_in();
-        loop {
-            let read = (z.total_in() - start) as usize;
-            let room = out.capacity() - out.len();
-            match z.compress_vec(&block[read..], &mut out, flate2::FlushCompress::Finish) {
-                Ok(flate2::Status::StreamEnd) => return Ok(out),
-                Ok(_) if out.capacity() - out.len() < room || room == 0 => {
-                    out.reserve(block.len() / 8 + 64)
-                }
-                Ok(s) => return Err(VtuError::Compress(format!("block not finished: {s:?}"))),
-                Err(e) => return Err(VtuError::Compress(e.to_string())),
+    z.reset();
+    // room for a block that does not compress; a level with fixed
+    // Huffman codes can expand such a block by up to 1/8, and then the
+    // stream goes on into more room
+    let mut out = Vec::with_capacity(block.len() + block.len() / 1000 + 64);
+    let start = z.total_in();
+    loop {
+        let read = (z.total_in() - start) as usize;
+        let room = out.capacity() - out.len();
+        match z.compress_vec(&block[read..], &mut out, flate2::FlushCompress::Finish) {
+            Ok(flate2::Status::StreamEnd) => return Ok(out),
+            Ok(_) if out.capacity() - out.len() < room || room == 0 => {
+                out.reserve(block.len() / 8 + 64)
             }
+            Ok(s) => return Err(VtuError::Compress(format!("block not finished: {s:?}"))),
+            Err(e) => return Err(VtuError::Compress(e.to_string())),
         }
     }
 }
