@@ -84,7 +84,10 @@ def main():
     ap.add_argument("--particle-steps", type=float, default=2e6,
                     help="LAMMPS's timed work per run (particle-steps)")
     args = ap.parse_args()
-    ranks = [int(r) for r in args.ranks.split(",")]
+    try:
+        ranks = [int(r) for r in args.ranks.split(",")]
+    except ValueError:
+        ranks = []
     if not ranks or min(ranks) < 1:
         fail(f"--ranks {args.ranks}: comma-separated counts >= 1")
     out = Path(args.out)
