@@ -4,6 +4,8 @@
 //! only parses the arguments and calls [`run`].
 
 mod bench;
+#[cfg(feature = "mpi")]
+pub mod distributed;
 
 pub use bench::BenchArgs;
 use clap::{Parser, Subcommand};
@@ -143,6 +145,24 @@ fn interrupt_flag() -> anyhow::Result<std::sync::Arc<std::sync::atomic::AtomicBo
     )))
 }
 
+/// This process's rank and the number of ranks of its run: `(0, 1)`
+/// unless it is one of several MPI ranks (the `mpi` feature, under
+/// `mpirun`).
+pub fn world() -> (usize, usize) {
+    #[cfg(feature = "mpi")]
+    return distributed::world();
+    #[cfg(not(feature = "mpi"))]
+    (0, 1)
+}
+
+/// The transport of a distributed run, if this is one.
+fn exchange() -> Option<tsph_io::ExchangeFactory> {
+    #[cfg(feature = "mpi")]
+    return distributed::factory();
+    #[cfg(not(feature = "mpi"))]
+    None
+}
+
 /// Executes a parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
@@ -199,8 +219,10 @@ fn execute(
         interrupt: Some(interrupt_flag()?),
         checkpoint_every: running.checkpoint_every,
         resume,
+        exchange: exchange(),
     };
-    let quiet = running.quiet;
+    // rank 0 of a distributed run reports for all
+    let quiet = running.quiet || world().0 > 0;
     let bar = if quiet || !std::io::stderr().is_terminal() {
         ProgressBar::hidden()
     } else {
@@ -384,11 +406,30 @@ pub fn report(e: &anyhow::Error) -> i32 {
         msg.push_str(": ");
         msg.push_str(&cause.to_string());
     }
-    eprintln!("tsph: error: {msg}");
+    // the ranks of a distributed run meet the same errors: rank 0 tells
+    if world().0 == 0 {
+        eprintln!("tsph: error: {msg}");
+    }
     match e.downcast_ref::<tsph_io::RunError>() {
         Some(tsph_io::RunError::Unstable { .. }) => 3,
         Some(tsph_io::RunError::Suspect { .. }) => 4,
         Some(tsph_io::RunError::Interrupted { .. }) => 130,
         _ => 1,
     }
+}
+
+/// Whether every rank of a distributed run meets error `e` at the same
+/// point (an instability, a suspect account, an interruption: all decided
+/// on reduced or agreed values), so that each can finalise MPI and exit
+/// with its code; any other error may be one rank's alone, and stops the
+/// others with `MPI_Abort` instead of leaving them waiting.
+pub fn met_by_every_rank(e: &anyhow::Error) -> bool {
+    matches!(
+        e.downcast_ref::<tsph_io::RunError>(),
+        Some(
+            tsph_io::RunError::Unstable { .. }
+                | tsph_io::RunError::Suspect { .. }
+                | tsph_io::RunError::Interrupted { .. }
+        )
+    )
 }

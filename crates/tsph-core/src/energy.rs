@@ -1,9 +1,11 @@
 //! The energy account of a run: the account itself, the ledger that books
 //! each step into it, and the sums it is made of.
 
+use crate::exact::ExactSum;
 use crate::geometry::Face;
-use crate::numerics::{det_sum, stress_dot};
+use crate::numerics::{exact_over, stress_dot};
 use crate::state::{State, StressArray};
+use std::ops::Range;
 use tsph_kernels::Real;
 use tsph_kernels::nalgebra::SVector;
 use tsph_materials::Material;
@@ -194,8 +196,15 @@ impl EnergyLedger {
 
 /// `Σ ½ ρ Ω |w|²` of a velocity field `w` (J per unit section / thickness),
 /// independent of the thread count.
-pub fn kinetic<T: Real, const D: usize>(rho: T, volumes: &[T], w: &[SVector<T, D>]) -> f64 {
-    det_sum(volumes.len(), |i| {
+/// The terms of the particles `range`, exact (any split of them gives the
+/// same sum).
+pub fn kinetic_over<T: Real, const D: usize>(
+    rho: T,
+    volumes: &[T],
+    w: &[SVector<T, D>],
+    range: Range<usize>,
+) -> ExactSum {
+    exact_over(range, |i| {
         (T::of(0.5) * rho * volumes[i] * w[i].norm_squared()).to_f64()
     })
 }
@@ -207,9 +216,20 @@ pub fn kinetic_elastic<T: Real, const D: usize>(
     volumes: &[T],
     state: &State<T, D>,
 ) -> (f64, f64) {
+    let (k, e) = kinetic_elastic_over(material, volumes, state, 0..volumes.len());
+    (k.value(), e.value())
+}
+
+/// The terms of [`kinetic_elastic`] of the particles `range`.
+pub fn kinetic_elastic_over<T: Real, const D: usize>(
+    material: &Material<T>,
+    volumes: &[T],
+    state: &State<T, D>,
+    range: Range<usize>,
+) -> (ExactSum, ExactSum) {
     let el = &material.elastic;
-    let k = kinetic(material.density, volumes, &state.velocity);
-    let e = det_sum(volumes.len(), |i| {
+    let k = kinetic_over(material.density, volumes, &state.velocity, range.clone());
+    let e = exact_over(range, |i| {
         (volumes[i] * el.energy_density(&state.stress.get(i))).to_f64()
     });
     (k, e)
@@ -226,14 +246,31 @@ pub fn face_flux<T: Real, const D: usize>(
     w: &[SVector<T, D>],
     with_tractions: bool,
 ) -> f64 {
-    let mut p = 0.0;
+    let n = w.len();
+    face_flux_over(faces, traction_faces, sa, sb, w, with_tractions, 0..n).value()
+}
+
+/// The terms of [`face_flux`] of the face particles in `owned`.
+pub fn face_flux_over<T: Real, const D: usize>(
+    faces: &[Face<T, D>],
+    traction_faces: &[usize],
+    sa: &StressArray<T, D>,
+    sb: &StressArray<T, D>,
+    w: &[SVector<T, D>],
+    with_tractions: bool,
+    owned: Range<usize>,
+) -> ExactSum {
+    let mut p = ExactSum::new();
     for (k, f) in faces.iter().enumerate() {
         if !with_tractions && traction_faces.contains(&k) {
             continue;
         }
         for (&i, &m) in f.particles.iter().zip(&f.measures) {
+            if !owned.contains(&i) {
+                continue;
+            }
             let t = stress_dot(&((sa.get(i) + sb.get(i)) * T::of(0.5)), &f.normal);
-            p += (m * t.dot(&w[i])).to_f64();
+            p.add((m * t.dot(&w[i])).to_f64());
         }
     }
     p
@@ -242,25 +279,32 @@ pub fn face_flux<T: Real, const D: usize>(
 /// The work of the prescribed tractions' force density `force` (N/mᴰ) on
 /// the real velocities over a step, `Σ Ω f·(vⁿ + vⁿ⁺¹) Δt/2` (J); 0 when
 /// there are none (`present` false).
-pub fn traction_work<T: Real, const D: usize>(
+/// The terms of the particles `range`.
+pub fn traction_work_over<T: Real, const D: usize>(
     present: bool,
     volumes: &[T],
     force: &[SVector<T, D>],
     v0: &[SVector<T, D>],
     v1: &[SVector<T, D>],
     half_dt: T,
-) -> f64 {
+    range: Range<usize>,
+) -> ExactSum {
     if !present {
-        return 0.0;
+        return ExactSum::new();
     }
-    det_sum(v0.len(), |i| {
+    exact_over(range, |i| {
         (volumes[i] * force[i].dot(&((v0[i] + v1[i]) * half_dt))).to_f64()
     })
 }
 
 /// The sum of a per-particle energy (J), independent of the thread count.
-pub fn total<T: Real>(per_particle: &[T]) -> f64 {
-    det_sum(per_particle.len(), |i| per_particle[i].to_f64())
+/// The terms of the particles `range` (none when the per-particle array
+/// is empty: an option the step does not use).
+pub fn total_over<T: Real>(per_particle: &[T], range: Range<usize>) -> ExactSum {
+    if per_particle.is_empty() {
+        return ExactSum::new();
+    }
+    exact_over(range, |i| per_particle[i].to_f64())
 }
 
 #[cfg(test)]

@@ -198,14 +198,9 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
 
     /// The fitted coefficients `C_I = M_I⁻¹ Σ_J w_IJ φ_IJ (u_J − u_I)ᵀ`, into
     /// the scratch.
-    fn fit(&mut self, u: &[SVector<T, D>]) {
-        let mut coef = std::mem::take(&mut self.coef);
-        self.fit_into(u, &mut coef);
-        self.coef = coef;
-    }
 
     /// The fitted coefficients of `u` into `coef` (`q × D` per particle).
-    fn fit_into(&self, u: &[SVector<T, D>], coef: &mut [T]) {
+    fn fit_into(&self, u: &[SVector<T, D>], coef: &mut [T], range: std::ops::Range<usize>) {
         let q = Self::Q;
         let (off, nb, w, minv) = (
             &self.offsets,
@@ -215,6 +210,8 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         );
         coef.par_chunks_mut(q * D)
             .enumerate()
+            .skip(range.start)
+            .take(range.len())
             .with_min_len(256)
             .for_each(|(i, c)| {
                 let mut b = [T::zero(); 27];
@@ -280,6 +277,8 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         density: T,
         dt: T,
         velocity: &mut [SVector<T, D>],
+        fit: std::ops::Range<usize>,
+        targets: std::ops::Range<usize>,
     ) {
         let half = dt * T::of(0.5);
         let mut mid = std::mem::take(&mut self.mid);
@@ -287,12 +286,16 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             .enumerate()
             .with_min_len(512)
             .for_each(|(i, m)| *m = u[i] + v[i] * half);
-        self.fit(&mid);
+        let mut coef = std::mem::take(&mut self.coef);
+        self.fit_into(&mid, &mut coef, fit);
+        self.coef = coef;
         let this = &*self;
         let u = &mid;
         velocity
             .par_iter_mut()
             .enumerate()
+            .skip(targets.start)
+            .take(targets.len())
             .with_min_len(256)
             .for_each(|(i, vi)| {
                 let mut f = SVector::<T, D>::zeros();
@@ -308,6 +311,11 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                 *vi += f * (dt / (density * volumes[i]));
             });
         self.mid = mid;
+    }
+
+    /// The particles `i` pairs with (its fit's neighbours), increasing.
+    pub fn pairs_of(&self, i: usize) -> &[u32] {
+        &self.neighbours[self.offsets[i]..self.offsets[i + 1]]
     }
 
     /// The bytes (read, written) of one [`Hourglass::accelerate`]: it fits
@@ -337,10 +345,22 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     /// the step: the solver evaluates it when its energy account is read
     /// (it allocates its own coefficients, `q × D` floats per particle).
     pub fn energy(&self, u: &[SVector<T, D>]) -> f64 {
+        self.energy_of(u, 0..u.len(), 0..u.len()).value()
+    }
+
+    /// The terms of [`Hourglass::energy`] of the particles `targets`, the
+    /// fit computed over `fit` (which must hold the targets): a rank's part
+    /// of the stored energy.
+    pub fn energy_of(
+        &self,
+        u: &[SVector<T, D>],
+        fit: std::ops::Range<usize>,
+        targets: std::ops::Range<usize>,
+    ) -> crate::exact::ExactSum {
         let mut coef = vec![T::zero(); self.coef.len()];
-        self.fit_into(u, &mut coef);
+        self.fit_into(u, &mut coef, fit);
         let (this, coef) = (self, &coef);
-        crate::numerics::det_sum(u.len(), |i| {
+        crate::numerics::exact_over(targets, |i| {
             let mut e = T::zero();
             for k in this.offsets[i]..this.offsets[i + 1] {
                 let j = this.neighbours[k] as usize;
@@ -380,7 +400,7 @@ mod tests {
         let u: Vec<SVector<f64, 2>> = p.iter().map(u).collect();
         let mut v = vec![SVector::<f64, 2>::zeros(); p.len()];
         let rest = vec![SVector::zeros(); u.len()];
-        hg.accelerate(&u, &rest, &vol, 2000.0, 1.0, &mut v);
+        hg.accelerate(&u, &rest, &vol, 2000.0, 1.0, &mut v, 0..u.len(), 0..u.len());
         let worst = v.iter().map(|v| v.norm()).fold(0.0, f64::max);
         (worst, hg.energy(&u), 1e9 * 0.1 * 2e-3 / 2000.0)
     }
@@ -424,7 +444,16 @@ mod tests {
             })
             .collect();
         let mut v = vec![SVector::<f64, 2>::zeros(); p.len()];
-        hg.accelerate(&u, &vec![SVector::zeros(); u.len()], &vol, 1.0, 1.0, &mut v);
+        hg.accelerate(
+            &u,
+            &vec![SVector::zeros(); u.len()],
+            &vol,
+            1.0,
+            1.0,
+            &mut v,
+            0..u.len(),
+            0..u.len(),
+        );
         for m in [0usize, 10, 24, 48] {
             for c in 0..2 {
                 let eps = 1e-9;
@@ -455,7 +484,16 @@ mod tests {
             })
             .collect();
         let mut v = vec![SVector::<f64, 2>::zeros(); p.len()];
-        hg.accelerate(&u, &vec![SVector::zeros(); u.len()], &vol, 1.0, 1.0, &mut v);
+        hg.accelerate(
+            &u,
+            &vec![SVector::zeros(); u.len()],
+            &vol,
+            1.0,
+            1.0,
+            &mut v,
+            0..u.len(),
+            0..u.len(),
+        );
         // an interior particle is pushed back against its displacement
         let c = 40;
         assert!(v[c][1] * u[c][1] < 0.0);

@@ -21,7 +21,9 @@
 
 mod boundary;
 pub mod checkpoint;
+pub mod decomposition;
 mod energy;
+pub mod exact;
 mod geometry;
 pub mod hourglass;
 mod loads;

@@ -134,13 +134,26 @@ impl<T: Real> LoadPlan<T> {
         body: &[SVector<T, D>],
         w: impl Fn(usize) -> SVector<T, D>,
     ) -> f64 {
-        self.loaded
-            .iter()
-            .map(|&p| {
-                let p = p as usize;
-                (volumes[p] * body[p].dot(&w(p))).to_f64()
-            })
-            .sum()
+        let n = volumes.len();
+        self.work_over(volumes, body, w, 0..n).value()
+    }
+
+    /// The terms of [`LoadPlan::work`] of the loaded particles in `owned`.
+    pub fn work_over<const D: usize>(
+        &self,
+        volumes: &[T],
+        body: &[SVector<T, D>],
+        w: impl Fn(usize) -> SVector<T, D>,
+        owned: std::ops::Range<usize>,
+    ) -> crate::exact::ExactSum {
+        let mut s = crate::exact::ExactSum::new();
+        for &p in &self.loaded {
+            let p = p as usize;
+            if owned.contains(&p) {
+                s.add((volumes[p] * body[p].dot(&w(p))).to_f64());
+            }
+        }
+        s
     }
 }
 

@@ -1,24 +1,35 @@
 //! Small numerics shared by the stages of the step, the hourglass control
-//! and the energy account: a thread-count-independent sum and the two
+//! and the energy account: a thread-count-independent (exact) sum and the two
 //! tensor contractions of the velocity–stress equations.
 
+use crate::exact::ExactSum;
 use rayon::prelude::*;
 use tsph_kernels::Real;
 use tsph_kernels::nalgebra::{SMatrix, SVector};
 use tsph_materials::{Sym3, voigt_index};
 
-/// The chunk length of [`det_sum`].
+/// The least number of terms a thread of [`exact_over`] takes.
 const CHUNK: usize = 4096;
 
-/// A sum over `0..n` that does not depend on the number of threads: fixed
-/// chunks summed in parallel, then the partial sums in order.
-pub(crate) fn det_sum<F: Fn(usize) -> f64 + Sync>(n: usize, f: F) -> f64 {
-    let nchunks = n.div_ceil(CHUNK);
-    let parts: Vec<f64> = (0..nchunks)
+/// The exact accumulator of `f(i)` over `range`: a sum that depends
+/// neither on the number of threads nor on how the terms are split
+/// between them or between ranks; each thread accumulates its terms
+/// exactly ([`ExactSum`]) and the total is rounded once, when read.
+pub(crate) fn exact_over<F: Fn(usize) -> f64 + Sync>(
+    range: std::ops::Range<usize>,
+    f: F,
+) -> ExactSum {
+    range
         .into_par_iter()
-        .map(|c| (c * CHUNK..((c + 1) * CHUNK).min(n)).map(&f).sum())
-        .collect();
-    parts.iter().sum()
+        .with_min_len(CHUNK)
+        .fold(ExactSum::new, |mut s, i| {
+            s.add(f(i));
+            s
+        })
+        .reduce(ExactSum::new, |mut a, b| {
+            a.merge(&b);
+            a
+        })
 }
 
 /// `ε̇ = sym(L)` of a `D × D` velocity gradient, as a 3D tensor.
@@ -54,20 +65,26 @@ mod tests {
     use super::*;
 
     #[test]
-    fn det_sum_is_the_same_for_any_thread_count() {
+    fn exact_over_is_the_same_for_any_thread_count() {
         let f = |i: usize| 1.0 / (1.0 + i as f64);
         let n = 3 * CHUNK + 17;
+        let sum = || exact_over(0..n, f).value();
         let one = rayon::ThreadPoolBuilder::new()
             .num_threads(1)
             .build()
-            .map(|p| p.install(|| det_sum(n, f)));
+            .map(|p| p.install(sum));
         let three = rayon::ThreadPoolBuilder::new()
             .num_threads(3)
             .build()
-            .map(|p| p.install(|| det_sum(n, f)));
+            .map(|p| p.install(sum));
         assert_eq!(one.ok(), three.ok());
         let serial: f64 = (0..n).map(f).sum();
-        assert!((det_sum(n, f) - serial).abs() < 1e-12 * serial);
+        assert!((sum() - serial).abs() < 1e-12 * serial);
+        // and is the exact sum, however the range is split
+        assert_eq!(sum(), crate::exact::exact_sum((0..n).map(f)));
+        let mut halves = exact_over(0..n / 3, f);
+        halves.merge(&exact_over(n / 3..n, f));
+        assert_eq!(halves.value(), sum());
     }
 
     #[test]

@@ -4,9 +4,12 @@
 
 use crate::boundary::BoundaryPlan;
 use crate::checkpoint::{Checkpoint, RestoreError};
+use crate::decomposition::{DomainPlan, Exchange, Reads, reduce_sums};
 use crate::energy::{
-    EnergyAccount, EnergyLedger, StepEnergy, face_flux, kinetic_elastic, total, traction_work,
+    EnergyAccount, EnergyLedger, StepEnergy, face_flux, face_flux_over, kinetic_elastic,
+    kinetic_elastic_over, kinetic_over, total_over, traction_work_over,
 };
+use crate::exact::ExactSum;
 use crate::geometry::Particles;
 use crate::hourglass::Hourglass;
 use crate::loads::LoadPlan;
@@ -16,7 +19,8 @@ use crate::setup::{
     Setup, SetupError, build_hourglass, build_operators, check_coordinates, check_initial,
     check_support, check_time_step, operator_settings,
 };
-use crate::state::State;
+use crate::state::{State, StressArray};
+use std::ops::Range;
 use tsph_kernels::nalgebra::SVector;
 use tsph_kernels::{Operator, OperatorSettings, Real};
 use tsph_materials::{Material, StressState};
@@ -53,6 +57,53 @@ pub struct Solver<T, const D: usize> {
     /// the step nor its stability check needs, so a step costs no fit of
     /// it (cleared whenever the state changes).
     hourglass_energy: std::sync::OnceLock<f64>,
+    /// The rank's part of a distributed run ([`Solver::distribute`]);
+    /// `None` for one rank owning every particle.
+    domain: Option<Domain>,
+}
+
+/// A rank's part of a distributed run: its blocks and halos
+/// ([`DomainPlan`]), the transport, and the message buffers (allocated
+/// once, reused every step).
+#[derive(Debug)]
+struct Domain {
+    plan: DomainPlan,
+    exchange: Box<dyn Exchange>,
+    /// Every real particle this rank receives, increasing by owner.
+    real_halo: Vec<u32>,
+    send: Vec<Vec<f64>>,
+    recv: Vec<Vec<f64>>,
+}
+
+/// The sources an operator's target reads in the other set: an image
+/// source stands for its parent and its anchors.
+struct OperatorReads<'a, T, const D: usize> {
+    op: &'a Operator<T, D>,
+    images: &'a crate::mirror::Ghosts<T, D>,
+    /// Particles of the source set (image sources come after them).
+    sources: usize,
+    targets: usize,
+}
+
+impl<T: Real, const D: usize> Reads for OperatorReads<'_, T, D> {
+    fn reads(&self, i: usize, f: &mut dyn FnMut(usize)) {
+        let row = self.op.row(i);
+        for k in 0..row.len() {
+            let j = row.source(k);
+            if j < self.sources {
+                f(j);
+            } else {
+                let g = j - self.sources;
+                f(self.images.parent[g] as usize);
+                for a in self.images.anchors_of(g) {
+                    f(a.index as usize);
+                }
+            }
+        }
+    }
+    fn targets(&self) -> usize {
+        self.targets
+    }
 }
 
 impl<T: Real, const D: usize> Solver<T, D> {
@@ -132,6 +183,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
             coefficients,
             ledger: EnergyLedger::default(),
             hourglass_energy: std::sync::OnceLock::new(),
+            domain: None,
         };
         s.reset_energy();
         let a = s.ledger.account;
@@ -156,6 +208,9 @@ impl<T: Real, const D: usize> Solver<T, D> {
         self.reset_energy();
     }
 
+    /// Restarts the account from the current state, which every rank holds
+    /// whole here (the sums are exact, so a rank's sum over all is the
+    /// distributed one).
     fn reset_energy(&mut self) {
         let ws = &mut self.workspace;
         self.plan
@@ -198,7 +253,8 @@ impl<T: Real, const D: usize> Solver<T, D> {
             &self.particles.real.volumes,
             &self.workspace.displacement_rate,
         );
-        crate::energy::kinetic(self.material.density, vol, rate)
+        let k = kinetic_over(self.material.density, vol, rate, self.owned());
+        self.reduce(&[k])[0]
     }
 
     /// Time step `Δt` (s).
@@ -256,11 +312,147 @@ impl<T: Real, const D: usize> Solver<T, D> {
     pub fn energy(&self) -> EnergyAccount {
         let mut a = self.ledger.account;
         if let Some(h) = &self.hourglass {
-            a.hourglass = *self
-                .hourglass_energy
-                .get_or_init(|| h.energy(&self.state.displacement));
+            a.hourglass = *self.hourglass_energy.get_or_init(|| {
+                let u = &self.state.displacement;
+                let part = h.energy_of(u, self.fit_range(), self.owned());
+                self.reduce(&[part])[0]
+            });
         }
         a
+    }
+
+    /// Makes this solver rank `exchange.rank()` of a distributed run of
+    /// `exchange.ranks()`: it keeps every array of the whole body (the
+    /// setup is replicated, every rank built the same one) but steps only
+    /// its own block of each particle set ([`DomainPlan`]), receiving the
+    /// halo it reads from the other ranks before each of the two steps,
+    /// and reduces every sum exactly. The results are bit-identical to one
+    /// rank's. Call it on every rank with the same state (after
+    /// [`Solver::new`], [`Solver::set_state`] or [`Solver::restore`]);
+    /// between steps only the rank's own particles and its halo are
+    /// current until [`Solver::gather`].
+    pub fn distribute(&mut self, exchange: Box<dyn Exchange>) {
+        let (nr, nv) = (self.particles.real.len(), self.particles.virt.len());
+        let r2v = OperatorReads {
+            op: &self.r2v,
+            images: &self.plan.real.ghosts,
+            sources: nr,
+            targets: nv,
+        };
+        let v2r = OperatorReads {
+            op: &self.v2r,
+            images: &self.plan.virt.ghosts,
+            sources: nv,
+            targets: nr,
+        };
+        let pairs = self.hourglass.as_ref().map(|h| {
+            move |i: usize, f: &mut dyn FnMut(usize)| {
+                for &j in h.pairs_of(i) {
+                    f(j as usize)
+                }
+            }
+        });
+        let pairs_dyn = pairs
+            .as_ref()
+            .map(|p| p as &dyn Fn(usize, &mut dyn FnMut(usize)));
+        let (rank, ranks) = (exchange.rank(), exchange.ranks());
+        let plan = DomainPlan::new(rank, ranks, &r2v, &v2r, pairs_dyn);
+        let real_halo: Vec<u32> = plan.real_halo().map(|j| j as u32).collect();
+        // what the rank neither owns nor receives is NaN from here on, so
+        // that a read of it shows as a non-finite result (the tests compare
+        // bits) instead of a silently stale value
+        let mut foreign = vec![true; nr];
+        plan.real().for_each(|i| foreign[i] = false);
+        real_halo.iter().for_each(|&j| foreign[j as usize] = false);
+        let nan = T::of(f64::NAN);
+        let stride = StressArray::<T, D>::STRIDE;
+        for st in [&mut self.state, &mut self.next] {
+            for i in (0..nr).filter(|&i| foreign[i]) {
+                st.velocity[i].fill(nan);
+                st.displacement[i].fill(nan);
+                st.stress.as_mut_slice()[i * stride..(i + 1) * stride].fill(nan);
+                if let Some(e) = st.eq_vp_strain.get_mut(i) {
+                    *e = nan;
+                }
+            }
+        }
+        let mut foreign_virt = vec![true; nv];
+        plan.virt().for_each(|i| foreign_virt[i] = false);
+        plan.virt_recv
+            .iter()
+            .flatten()
+            .for_each(|&j| foreign_virt[j as usize] = false);
+        let h = &mut self.workspace.half;
+        for i in (0..nv).filter(|&i| foreign_virt[i]) {
+            h.velocity[i].fill(nan);
+            h.stress.as_mut_slice()[i * stride..(i + 1) * stride].fill(nan);
+        }
+        self.domain = Some(Domain {
+            plan,
+            exchange,
+            real_halo,
+            send: vec![Vec::new(); ranks],
+            recv: vec![Vec::new(); ranks],
+        });
+    }
+
+    /// This rank's plan in a distributed run (`None` for one rank).
+    pub fn domain_plan(&self) -> Option<&DomainPlan> {
+        self.domain.as_ref().map(|d| &d.plan)
+    }
+
+    /// This rank (0 for a run that is not distributed).
+    pub fn rank(&self) -> usize {
+        self.domain.as_ref().map_or(0, |d| d.exchange.rank())
+    }
+
+    /// Rank 0's `value` on every rank (`value` itself on one rank):
+    /// decisions a rank takes from its own clock or signals.
+    pub fn agree(&self, value: bool) -> bool {
+        self.domain
+            .as_ref()
+            .map_or(value, |d| d.exchange.agree(value))
+    }
+
+    /// Brings every rank's own particles' state to every rank (a
+    /// collective), so that [`Solver::state`] is the whole body's on each:
+    /// what outputs, probes and checkpoints read. Nothing to do on one rank.
+    pub fn gather(&mut self) {
+        let Some(d) = &self.domain else {
+            return;
+        };
+        let vp = !self.state.eq_vp_strain.is_empty();
+        let width = 2 * D + StressArray::<T, D>::STRIDE + usize::from(vp);
+        let blocks = &d.plan.real_blocks;
+        let counts: Vec<usize> = blocks.iter().map(|b| b.len() * width).collect();
+        let own: Vec<u32> = d.plan.real().map(|j| j as u32).collect();
+        let mut mine = Vec::with_capacity(own.len() * width);
+        pack_state(&self.state, &own, &mut mine);
+        let all = d.exchange.all_gather(&mine, &counts);
+        let every: Vec<u32> = (0..self.state.len() as u32).collect();
+        unpack_state(&mut self.state, &every, &all);
+    }
+
+    /// The real particles this rank steps (all of them on one rank).
+    fn owned(&self) -> std::ops::Range<usize> {
+        self.domain
+            .as_ref()
+            .map_or(0..self.particles.real.len(), |d| d.plan.real())
+    }
+
+    /// The real particles whose hourglass fit this rank computes.
+    fn fit_range(&self) -> std::ops::Range<usize> {
+        self.domain
+            .as_ref()
+            .map_or(0..self.particles.real.len(), |d| d.plan.fit.clone())
+    }
+
+    /// Exact sums reduced over the ranks (rounded on one rank).
+    fn reduce(&self, sums: &[ExactSum]) -> Vec<f64> {
+        match &self.domain {
+            Some(d) => reduce_sums(d.exchange.as_ref(), sums),
+            None => sums.iter().map(ExactSum::value).collect(),
+        }
     }
     /// The real→virtual operator (first step).
     pub fn real_to_virtual(&self) -> &Operator<T, D> {
@@ -383,22 +575,36 @@ impl<T: Real, const D: usize> Solver<T, D> {
         result
     }
 
-    /// One step, the stages in order (see [`Solver::step`]).
+    /// One step, the stages in order (see [`Solver::step`]). In a
+    /// distributed run each stage covers the rank's own targets; the
+    /// virtual halo is received between the two steps and the real halo
+    /// after the step, so that it is current between steps.
     fn advance(&mut self) -> Result<(), Instability> {
         let c = self.coefficients;
         let t_mid = self.time + 0.5 * c.dt.to_f64();
         let t_new = self.time + c.dt.to_f64();
+        let (own, fit) = (self.owned(), self.fit_range());
+        let virt = self
+            .domain
+            .as_ref()
+            .map_or(0..self.particles.virt.len(), |d| d.plan.virt());
         let ws = &mut self.workspace;
         self.loads.body_force(t_mid, &mut ws.body);
         self.plan.set_offsets(self.time, t_mid);
-        scheme::real_sources(&c, &self.state, &mut ws.real_source, &mut ws.real_eq_rate);
+        let halo = self.domain.as_ref().map_or(&[][..], |d| &d.real_halo);
+        let (src, rate) = (&mut ws.real_source, &mut ws.real_eq_rate);
+        scheme::real_sources(&c, &self.state, src, rate, own.clone(), halo);
         let real = scheme::RealFields {
             state: &self.state,
             source: &ws.real_source,
             eq_rate: &ws.real_eq_rate,
             body: &ws.body,
         };
-        scheme::first_step(&c, &self.r2v, &self.plan.real.ghosts, real, &mut ws.half);
+        let images = &self.plan.real.ghosts;
+        scheme::first_step(&c, &self.r2v, images, real, &mut ws.half, virt);
+        if let Some(d) = &mut self.domain {
+            d.exchange_half(&mut ws.half);
+        }
         let input = scheme::SecondInputs {
             v2r: &self.v2r,
             images: &self.plan.virt.ghosts,
@@ -415,18 +621,13 @@ impl<T: Real, const D: usize> Solver<T, D> {
             traction_force: &mut ws.traction_force,
             mid_velocity: &mut ws.mid_velocity,
         };
-        scheme::second_step(&c, input, &ws.half, out);
+        scheme::second_step(&c, input, &ws.half, out, own.clone());
         if let Some(hg) = &mut self.hourglass {
             let (st, vol) = (&self.state, &self.particles.real.volumes);
             let rho = self.material.density;
-            hg.accelerate(
-                &st.displacement,
-                &st.velocity,
-                vol,
-                rho,
-                c.dt,
-                &mut self.next.velocity,
-            );
+            let v = &mut self.next.velocity;
+            let (u, v0) = (&st.displacement, &st.velocity);
+            hg.accelerate(u, v0, vol, rho, c.dt, v, fit, own.clone());
         }
         let (f, next) = (&mut ws.function_values, &mut self.next);
         self.plan.constraints.impose(f, next, t_new);
@@ -435,12 +636,16 @@ impl<T: Real, const D: usize> Solver<T, D> {
             &ws.mid_velocity,
             &mut ws.displacement_rate,
         );
-        scheme::update_displacement(&c, p, mid, &self.state, &mut self.next, rate);
-        let load_work = self.load_work(c.half_dt);
+        let (st, next) = (&self.state, &mut self.next);
+        scheme::update_displacement(&c, p, mid, st, next, rate, own.clone());
+        let load_work = self.load_work(c.half_dt, own.clone());
         std::mem::swap(&mut self.state, &mut self.next);
         self.time = t_new;
         self.steps += 1;
-        self.account(&c, load_work);
+        self.account(&c, load_work, own);
+        if let Some(d) = &mut self.domain {
+            d.exchange_state(&mut self.state);
+        }
         self.check()
     }
 
@@ -604,46 +809,72 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// The prescribed tractions' and the loads' work in the last step on
     /// the real velocities `(vⁿ + vⁿ⁺¹)/2 Δt` (J), whose kinetic energy the
     /// account holds. Called before the state buffers are swapped.
-    fn load_work(&self, half_dt: T) -> f64 {
+    /// The rank's terms (`own`): the tractions' and the loads' work, to
+    /// be reduced and added as two rounded sums.
+    fn load_work(&self, half_dt: T, own: std::ops::Range<usize>) -> [ExactSum; 2] {
         let (v0, v1) = (&self.state.velocity, &self.next.velocity);
         let (ws, vol) = (&self.workspace, &self.particles.real.volumes);
         let tractions = !self.plan.virt.traction.is_empty();
-        let work = traction_work(tractions, vol, &ws.traction_force, v0, v1, half_dt);
-        work + self
+        let force = &ws.traction_force;
+        let work = traction_work_over(tractions, vol, force, v0, v1, half_dt, own.clone());
+        let body = &ws.body;
+        let loads = self
             .loads
-            .work(vol, &ws.body, |p| (v0[p] + v1[p]) * half_dt)
+            .work_over(vol, body, |p| (v0[p] + v1[p]) * half_dt, own);
+        [work, loads]
     }
 
     /// Books the step just taken (state swapped: `next` holds `tⁿ`).
-    fn account(&mut self, c: &Coefficients<T>, load_work: f64) {
+    /// Every sum of the account is the exact sum of the rank's terms
+    /// reduced over the ranks, in one message.
+    fn account(&mut self, c: &Coefficients<T>, load_work: [ExactSum; 2], own: Range<usize>) {
         let ws = &self.workspace;
         let vol = &self.particles.real.volumes;
-        let (kinetic, elastic) = kinetic_elastic(&self.material, vol, &self.state);
+        let (kinetic, elastic) =
+            kinetic_elastic_over(&self.material, vol, &self.state, own.clone());
         // under the midpoint update the account books every face's and
         // load's work on the displacement increments, Σ m (σ̄·n)·Δu with σ̄
         // the mean of the two levels (damped to rest this work is F δ,
         // tested on the cantilever)
-        let displacement_work = c.midpoint.then(|| {
-            let (faces, rate) = (&self.particles.faces, &ws.displacement_rate);
-            let (sa, sb) = (&self.next.stress, &self.state.stress);
-            face_flux(faces, &self.plan.traction_faces, sa, sb, rate, true) * c.dt.to_f64()
-                + self.loads.work(vol, &ws.body, |p| rate[p] * c.dt)
-        });
-        let step = StepEnergy {
+        let (faces, rate) = (&self.particles.faces, &ws.displacement_rate);
+        let (sa, sb) = (&self.next.stress, &self.state.stress);
+        let tf = &self.plan.traction_faces;
+        let (face_work, body_work) = if c.midpoint {
+            (
+                face_flux_over(faces, tf, sa, sb, rate, true, own.clone()),
+                self.loads
+                    .work_over(vol, &ws.body, |p| rate[p] * c.dt, own.clone()),
+            )
+        } else {
+            (ExactSum::new(), ExactSum::new())
+        };
+        let st = &self.state.stress;
+        let power = face_flux_over(faces, tf, st, st, &self.state.velocity, false, own.clone());
+        let [tractions, loads] = load_work;
+        let sums = [
             kinetic,
             elastic,
-            dissipated: match self.material.viscoplastic {
-                Some(_) => total(&ws.dissipation),
-                None => 0.0,
-            },
-            damped: if c.decay < T::one() {
-                total(&ws.damped)
+            total_over(&ws.dissipation, own.clone()),
+            total_over(&ws.damped, own),
+            power,
+            tractions,
+            loads,
+            face_work,
+            body_work,
+        ];
+        let r = self.reduce(&sums);
+        let step = StepEnergy {
+            kinetic: r[0],
+            elastic: r[1],
+            dissipated: if self.material.viscoplastic.is_some() {
+                r[2]
             } else {
                 0.0
             },
-            power: self.face_power(&self.state),
-            load_work,
-            displacement_work,
+            damped: if c.decay < T::one() { r[3] } else { 0.0 },
+            power: r[4],
+            load_work: r[5] + r[6],
+            displacement_work: c.midpoint.then(|| r[7] * c.dt.to_f64() + r[8]),
             dt: c.dt.to_f64(),
         };
         self.ledger.close_step(step);
@@ -661,14 +892,161 @@ impl<T: Real, const D: usize> Solver<T, D> {
         }
     }
 
-    /// The stability check of the state just reached.
-    fn check(&self) -> Result<(), Instability> {
+    /// The stability check of the state just reached. Its verdict rests
+    /// on the reduced energy, the same on every rank; the diagnosis of a
+    /// failure reads the whole body's state, gathered first.
+    fn check(&mut self) -> Result<(), Instability> {
         let a = self.ledger.account;
         let (energy, supplied) = (a.kinetic + a.elastic, self.ledger.supplied());
         let limit = self.settings.energy_growth_limit.to_f64();
+        let fails = !energy.is_finite() || (supplied > 0.0 && energy > limit * supplied);
+        if fails {
+            self.gather();
+        }
         match scheme::check(&self.state, energy, supplied, limit, &self.diagnostics()) {
             Some(e) => Err(e),
             None => Ok(()),
+        }
+    }
+}
+
+impl Domain {
+    /// Receives the virtual halo's n+½ values (velocity, stress, and the
+    /// interpolated sources when the step has them) from their owners.
+    fn exchange_half<T: Real, const D: usize>(&mut self, half: &mut crate::scheme::Half<T, D>) {
+        let plan = &self.plan;
+        for (s, list) in plan.virt_send.iter().enumerate() {
+            pack_half(half, list, &mut self.send[s]);
+        }
+        let width = half_width(half);
+        for (s, list) in plan.virt_recv.iter().enumerate() {
+            self.recv[s].resize(list.len() * width, 0.0);
+        }
+        self.exchange.swap(&self.send, &mut self.recv);
+        for (s, list) in plan.virt_recv.iter().enumerate() {
+            unpack_half(half, list, &self.recv[s]);
+        }
+    }
+
+    /// Receives the real halo's state (velocity, stress, `ε̄vp`,
+    /// displacement) from its owners.
+    fn exchange_state<T: Real, const D: usize>(&mut self, state: &mut State<T, D>) {
+        let plan = &self.plan;
+        for (s, list) in plan.real_send.iter().enumerate() {
+            pack_state(state, list, &mut self.send[s]);
+        }
+        let width =
+            2 * D + StressArray::<T, D>::STRIDE + usize::from(!state.eq_vp_strain.is_empty());
+        for (s, list) in plan.real_recv.iter().enumerate() {
+            self.recv[s].resize(list.len() * width, 0.0);
+        }
+        self.exchange.swap(&self.send, &mut self.recv);
+        for (s, list) in plan.real_recv.iter().enumerate() {
+            unpack_state(state, list, &self.recv[s]);
+        }
+    }
+}
+
+/// Values per virtual particle in a halo message.
+fn half_width<T: Real, const D: usize>(half: &crate::scheme::Half<T, D>) -> usize {
+    let stride = StressArray::<T, D>::STRIDE;
+    D + stride
+        + if half.source.is_empty() { 0 } else { stride }
+        + usize::from(!half.eq_rate.is_empty())
+}
+
+/// The state of the particles `list`, particle by particle (velocity,
+/// stored stress components, `ε̄vp` if carried, displacement), as `f64`
+/// (exact for `f32` and `f64`).
+fn pack_state<T: Real, const D: usize>(st: &State<T, D>, list: &[u32], out: &mut Vec<f64>) {
+    out.clear();
+    let stride = StressArray::<T, D>::STRIDE;
+    let sig = st.stress.as_slice();
+    for &j in list {
+        let j = j as usize;
+        out.extend(st.velocity[j].iter().map(|x| x.to_f64()));
+        out.extend(sig[j * stride..(j + 1) * stride].iter().map(|x| x.to_f64()));
+        if let Some(e) = st.eq_vp_strain.get(j) {
+            out.push(e.to_f64());
+        }
+        out.extend(st.displacement[j].iter().map(|x| x.to_f64()));
+    }
+}
+
+/// The inverse of [`pack_state`].
+fn unpack_state<T: Real, const D: usize>(st: &mut State<T, D>, list: &[u32], buf: &[f64]) {
+    let stride = StressArray::<T, D>::STRIDE;
+    let vp = !st.eq_vp_strain.is_empty();
+    let mut it = buf.iter().map(|&x| T::of(x));
+    let mut next = || it.next().unwrap_or_else(T::zero);
+    for &j in list {
+        let j = j as usize;
+        for d in 0..D {
+            st.velocity[j][d] = next();
+        }
+        let sig = st.stress.as_mut_slice();
+        for c in 0..stride {
+            sig[j * stride + c] = next();
+        }
+        if vp {
+            st.eq_vp_strain[j] = next();
+        }
+        for d in 0..D {
+            st.displacement[j][d] = next();
+        }
+    }
+}
+
+/// The n+½ values of the virtual particles `list` (velocity, stress, and
+/// the sources if the step interpolates them), as `f64`.
+fn pack_half<T: Real, const D: usize>(
+    h: &crate::scheme::Half<T, D>,
+    list: &[u32],
+    out: &mut Vec<f64>,
+) {
+    out.clear();
+    let stride = StressArray::<T, D>::STRIDE;
+    let (sig, src) = (h.stress.as_slice(), h.source.as_slice());
+    for &j in list {
+        let j = j as usize;
+        out.extend(h.velocity[j].iter().map(|x| x.to_f64()));
+        out.extend(sig[j * stride..(j + 1) * stride].iter().map(|x| x.to_f64()));
+        if !src.is_empty() {
+            out.extend(src[j * stride..(j + 1) * stride].iter().map(|x| x.to_f64()));
+        }
+        if let Some(r) = h.eq_rate.get(j) {
+            out.push(r.to_f64());
+        }
+    }
+}
+
+/// The inverse of [`pack_half`].
+fn unpack_half<T: Real, const D: usize>(
+    h: &mut crate::scheme::Half<T, D>,
+    list: &[u32],
+    buf: &[f64],
+) {
+    let stride = StressArray::<T, D>::STRIDE;
+    let (with_src, with_rate) = (!h.source.is_empty(), !h.eq_rate.is_empty());
+    let mut it = buf.iter().map(|&x| T::of(x));
+    let mut next = || it.next().unwrap_or_else(T::zero);
+    for &j in list {
+        let j = j as usize;
+        for d in 0..D {
+            h.velocity[j][d] = next();
+        }
+        let sig = h.stress.as_mut_slice();
+        for c in 0..stride {
+            sig[j * stride + c] = next();
+        }
+        if with_src {
+            let src = h.source.as_mut_slice();
+            for c in 0..stride {
+                src[j * stride + c] = next();
+            }
+        }
+        if with_rate {
+            h.eq_rate[j] = next();
         }
     }
 }

@@ -139,6 +139,12 @@ impl<T: Real, const D: usize> StressArray<T, D> {
         &self.data
     }
 
+    /// The stored components, particle by particle, mutable (a halo
+    /// exchange's unpacking).
+    pub fn as_mut_slice(&mut self) -> &mut [T] {
+        &mut self.data
+    }
+
     /// The tensor of one particle's stored components.
     #[inline(always)]
     pub fn load(slot: &[T]) -> Sym3<T> {

@@ -23,6 +23,7 @@ pub mod vtu;
 
 pub use build::{Built, build, parse_quantity};
 pub use run::{
-    EnergySummary, OutputLock, RunError, RunOptions, Summary, prepare_output, run, run_scene,
+    EnergySummary, ExchangeFactory, OutputLock, RunError, RunOptions, Summary, prepare_output, run,
+    run_scene,
 };
 pub use scene::{Scene, SceneError, apply_override, load, parse};

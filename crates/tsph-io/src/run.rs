@@ -8,6 +8,7 @@ use serde::Serialize;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+use tsph_core::decomposition::Exchange;
 use tsph_core::tsph_kernels::Real;
 use tsph_core::{BoundaryError, EnergyAccount, Instability, PlanError, Probes, SetupError, Solver};
 
@@ -53,8 +54,11 @@ pub struct Summary {
     pub source_stiffness: f64,
     /// Frames written.
     pub frames: usize,
-    /// Threads used.
+    /// Threads used (per rank).
     pub threads: usize,
+    /// MPI ranks of a distributed run (1 otherwise); the results do not
+    /// depend on it.
+    pub ranks: usize,
     /// Wall time of the time loop and outputs (s).
     pub wall_time_s: f64,
     /// Particle-steps per second of wall time.
@@ -423,6 +427,21 @@ pub struct RunOptions {
     /// Continue the run whose checkpoint is in the output folder instead
     /// of starting afresh (the scene must be the same).
     pub resume: bool,
+    /// Run as one rank of a distributed run ([`tsph_core::Solver::distribute`]):
+    /// the transport this rank's solver gets. Rank 0 writes every output,
+    /// the same files as a run on one rank; the others write nothing.
+    pub exchange: Option<ExchangeFactory>,
+}
+
+/// Makes the transport of a distributed run's rank (e.g. over MPI, in
+/// `tsph-cli`'s `mpi` feature).
+#[derive(Clone)]
+pub struct ExchangeFactory(pub std::sync::Arc<dyn Fn() -> Box<dyn Exchange> + Send + Sync>);
+
+impl std::fmt::Debug for ExchangeFactory {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("ExchangeFactory")
+    }
 }
 
 /// Receives progress: `(steps done, steps in total)`.
@@ -648,22 +667,56 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
     let mut probes = Probes::new(probes, &solver).map_err(|e| setup_err(e.to_string()))?;
     let total = crate::build::step_count(&solver, end_time, max_steps, file)?;
     let scene_value = serde_json::to_value(scene).map_err(|e| setup_err(e.to_string()))?;
-    let _lock = if opts.resume {
-        lock_for_resume(out)?
-    } else {
-        prepare_output(out, opts.force)?
-    };
+    if let Some(f) = &opts.exchange {
+        solver.distribute((f.0)());
+    }
+    // rank 0 owns the output folder; the others learn whether it could
+    // take it, so that a refused folder stops every rank
+    let root = solver.rank() == 0;
+    let lock = root.then(|| {
+        if opts.resume {
+            lock_for_resume(out)
+        } else {
+            prepare_output(out, opts.force)
+        }
+    });
+    let taken = lock.as_ref().is_none_or(|l| l.is_ok());
+    if !solver.agree(taken) {
+        return match lock {
+            Some(Err(e)) => Err(e),
+            _ => Err(RunError::Output {
+                path: out.to_path_buf(),
+                message: "rank 0 could not take the output folder".into(),
+            }),
+        };
+    }
+    let _lock = lock.transpose()?;
 
     let started = Instant::now();
     let mut last_checkpoint = started;
-    let mut w = Outputs::open(
-        out,
-        scene,
-        &scene_value,
-        opts.resume,
-        &mut solver,
-        &mut probes,
-    )?;
+    if !opts.resume {
+        // the first row and frame
+        for_output(&mut solver);
+    }
+    let mut w = if root {
+        Some(Outputs::open(
+            out,
+            scene,
+            &scene_value,
+            opts.resume,
+            &mut solver,
+            &mut probes,
+        )?)
+    } else {
+        if opts.resume {
+            let c = resume::read::<T, D>(out, &scene_value)?;
+            solver.restore(c.solver).map_err(|e| RunError::Resume {
+                path: out.join(resume::CHECKPOINT),
+                message: e.to_string(),
+            })?;
+        }
+        None
+    };
     let frame_dt = end_time / frames as f64;
     // the first frame time after t (the frames due up to t are written)
     let eps = 1e-9 * solver.dt().to_f64();
@@ -674,8 +727,22 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
     let mut failure = None;
     let mut stopped_at_rest = false;
     let mut interrupted = false;
-    let checkpoint =
-        |w: &mut Outputs, solver: &Solver<T, D>| w.checkpoint(&scene_value, file, solver);
+    // every output reads the whole state: each rank's part gathered first
+    // (on one rank nothing to do), rank 0 writing
+    let checkpoint = |w: &mut Option<Outputs>, solver: &mut Solver<T, D>| {
+        for_output(solver);
+        match w {
+            Some(w) => {
+                w.flush()?;
+                w.checkpoint(&scene_value, file, solver)
+            }
+            None => Ok(()),
+        }
+    };
+    let (mut recorded, mut framed) = match &w {
+        Some(w) => (w.recorded, w.framed),
+        None => (None, None),
+    };
     progress(solver.steps(), total);
     for k in (solver.steps() + 1)..=total {
         if let Err(e) = solver.step() {
@@ -688,63 +755,92 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
         });
         let last = k == total || at_rest;
         if k.is_multiple_of(probe_every as u64) || last {
-            w.record(&solver, &mut probes)?;
+            for_output(&mut solver);
+            if let Some(w) = &mut w {
+                w.record(&solver, &mut probes)?;
+            }
+            recorded = Some(solver.steps());
         }
         let due = solver.time() >= next_frame as f64 * frame_dt - eps;
         if due || last {
-            w.frame(&solver)?;
+            for_output(&mut solver);
+            if let Some(w) = &mut w {
+                w.frame(&solver)?;
+                w.flush()?;
+            }
+            framed = Some(solver.steps());
             while next_frame as f64 * frame_dt <= solver.time() + eps {
                 next_frame += 1;
             }
-            w.flush()?;
         }
         progress(k, total);
         if at_rest {
             stopped_at_rest = true;
             break;
         }
+        // a rank's own signal or clock: rank 0's decides for all
         let stop = opts.interrupt.as_ref();
-        if stop.is_some_and(|f| f.load(std::sync::atomic::Ordering::Relaxed)) && k < total {
+        let stop = stop.is_some_and(|f| f.load(std::sync::atomic::Ordering::Relaxed));
+        if solver.agree(stop) && k < total {
             interrupted = true;
             // before the extra row and frame of the interruption, which an
             // uninterrupted run does not write
-            w.flush()?;
-            checkpoint(&mut w, &solver)?;
+            checkpoint(&mut w, &mut solver)?;
             break;
         }
         let due = match opts.checkpoint_every {
             Some(resume::CheckpointEvery::Steps(n)) => k.is_multiple_of(n),
             Some(resume::CheckpointEvery::Seconds(s)) => {
-                last_checkpoint.elapsed().as_secs_f64() >= s
+                solver.agree(last_checkpoint.elapsed().as_secs_f64() >= s)
             }
             None => false,
         };
         if due && !last {
-            w.flush()?;
-            checkpoint(&mut w, &solver)?;
+            checkpoint(&mut w, &mut solver)?;
             last_checkpoint = Instant::now();
         }
     }
     if failure.is_some() || interrupted {
         // the state at the failure (the last finite one when a step went
         // non-finite), unless it was just written
-        if w.recorded != Some(solver.steps()) {
+        for_output(&mut solver);
+        if recorded != Some(solver.steps())
+            && let Some(w) = &mut w
+        {
             w.record(&solver, &mut probes)?;
         }
-        if w.framed != Some(solver.steps()) {
+        if framed != Some(solver.steps())
+            && let Some(w) = &mut w
+        {
             w.frame(&solver)?;
         }
     }
-    w.flush()?;
-    w.pvd.sync().map_err(out_err(&w.pvd_path))?;
+    for_output(&mut solver);
+    let frames = match &mut w {
+        Some(w) => {
+            w.flush()?;
+            w.pvd.sync().map_err(out_err(&w.pvd_path))?;
+            w.pvd.collection().len()
+        }
+        None => 0,
+    };
     let ending = Ending {
         failure,
         interrupted,
         stopped_at_rest,
-        frames: w.pvd.collection().len(),
+        frames,
         wall: started.elapsed().as_secs_f64(),
     };
-    conclude(&solver, scene, file, out, ending)
+    conclude(&solver, scene, file, root.then_some(out), ending)
+}
+
+/// Readies the solver for an output on every rank of a distributed run:
+/// the state gathered whole, and the energy account (whose hourglass
+/// energy is a reduction) read, so that what rank 0 then writes needs no
+/// other rank. Nothing to gather on one rank.
+fn for_output<T: Real, const D: usize>(solver: &mut Solver<T, D>) {
+    solver.gather();
+    let _ = solver.energy();
 }
 
 /// How the time loop of a run ended.
@@ -758,11 +854,13 @@ struct Ending {
 
 /// Writes the summary of a run that ended as `ending` says and returns it,
 /// or the error its status calls for.
+/// `out` is `None` on the ranks of a distributed run other than 0, which
+/// write nothing (they return the same summary and error).
 fn conclude<T: Real, const D: usize>(
     solver: &Solver<T, D>,
     scene: &Scene,
     file: &Path,
-    out: &Path,
+    out: Option<&Path>,
     ending: Ending,
 ) -> Result<Summary, RunError> {
     let Ending {
@@ -803,12 +901,15 @@ fn conclude<T: Real, const D: usize>(
         ));
     }
     summary.frames = frames;
-    let sp = out.join("summary.json");
-    let text = serde_json::to_string_pretty(&summary).map_err(|e| RunError::Output {
-        path: sp.clone(),
-        message: e.to_string(),
-    })?;
-    write_atomic(&sp, text.as_bytes()).map_err(out_err(&sp))?;
+    if let Some(out) = out {
+        let sp = out.join("summary.json");
+        let text = serde_json::to_string_pretty(&summary).map_err(|e| RunError::Output {
+            path: sp.clone(),
+            message: e.to_string(),
+        })?;
+        write_atomic(&sp, text.as_bytes()).map_err(out_err(&sp))?;
+    }
+    let out = out.unwrap_or(Path::new(""));
     match failure {
         Some(instability) => Err(RunError::Unstable {
             instability: Box::new(instability),
@@ -1165,6 +1266,7 @@ fn summary<T: Real, const D: usize>(
         }),
         frames: 0,
         threads: rayon::current_num_threads(),
+        ranks: solver.domain_plan().map_or(1, |p| p.real_blocks.len()),
         wall_time_s: wall,
         particle_steps_per_s: if wall > 0.0 {
             p.real.len() as f64 * solver.steps() as f64 / wall

@@ -20,6 +20,7 @@ pub fn update_displacement<T: Real, const D: usize>(
     state: &State<T, D>,
     next: &mut State<T, D>,
     rate: &mut [SVector<T, D>],
+    targets: std::ops::Range<usize>,
 ) {
     let (v0, u0) = (&state.velocity, &state.displacement);
     let inv_dt = T::one() / c.dt;
@@ -30,6 +31,8 @@ pub fn update_displacement<T: Real, const D: usize>(
     )
         .into_par_iter()
         .enumerate()
+        .skip(targets.start)
+        .take(targets.len())
         .with_min_len(512)
         .for_each(|(i, (u, v1, rate))| {
             let trapezoid = (v0[i] + v1) * c.half_dt;
@@ -85,6 +88,7 @@ mod tests {
             &state,
             &mut next,
             &mut rate,
+            0..1,
         );
         assert_eq!(next.displacement[0], SVector::from([11.0, 21.5]));
         assert_eq!(rate[0], SVector::from([2.0, 3.0]));
@@ -96,6 +100,7 @@ mod tests {
             &state,
             &mut next,
             &mut rate,
+            0..1,
         );
         assert_eq!(next.displacement[0], SVector::from([12.5, 21.5]));
     }

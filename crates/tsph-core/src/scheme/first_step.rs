@@ -37,6 +37,7 @@ pub fn first_step<T: Real, const D: usize>(
     images: &Ghosts<T, D>,
     real: RealFields<'_, T, D>,
     half: &mut Half<T, D>,
+    targets: std::ops::Range<usize>,
 ) {
     let nr = real.state.len();
     let nv = half.velocity.len();
@@ -48,6 +49,8 @@ pub fn first_step<T: Real, const D: usize>(
     )
         .into_par_iter()
         .enumerate()
+        .skip(targets.start)
+        .take(targets.len())
         .with_min_len(128)
         .for_each(|(i, (hv, hs, hsrc, hr))| {
             let row = r2v.row(i);
@@ -212,7 +215,7 @@ pub(crate) mod tests {
             eq_rate: &zeros,
             body: &body,
         };
-        first_step(&c, &r2v, &plan.real.ghosts, real, &mut half);
+        first_step(&c, &r2v, &plan.real.ghosts, real, &mut half, 0..nv);
         let e = 1e8;
         for (k, x) in p.virt.positions.iter().enumerate() {
             let interior = k >= 2 && k + 2 < nv;

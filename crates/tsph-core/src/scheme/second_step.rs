@@ -65,6 +65,7 @@ pub fn second_step<T: Real, const D: usize>(
     input: SecondInputs<'_, T, D>,
     half: &Half<T, D>,
     out: SecondOutputs<'_, T, D>,
+    targets: std::ops::Range<usize>,
 ) {
     let n_virt = half.velocity.len();
     let nr = out.next.velocity.len();
@@ -80,6 +81,8 @@ pub fn second_step<T: Real, const D: usize>(
     )
         .into_par_iter()
         .enumerate()
+        .skip(targets.start)
+        .take(targets.len())
         .with_min_len(128)
         .for_each(|(i, (nv, ns, ne, nd, ndamp, ntf, nmid))| {
             let row = input.v2r.row(i);
@@ -301,6 +304,7 @@ mod tests {
             body: &ws.body,
             free_axes: &plan.free_axes,
         };
+        let nr = next.len();
         let out = SecondOutputs {
             next: &mut next,
             dissipation: &mut ws.dissipation,
@@ -308,7 +312,7 @@ mod tests {
             traction_force: &mut ws.traction_force,
             mid_velocity: &mut ws.mid_velocity,
         };
-        second_step(c, input, &ws.half, out);
+        second_step(c, input, &ws.half, out, 0..nr);
         next
     }
 

@@ -47,27 +47,39 @@ pub fn real_sources<T: Real, const D: usize>(
     state: &State<T, D>,
     source: &mut StressArray<T, D>,
     eq_rate: &mut [T],
+    targets: std::ops::Range<usize>,
+    halo: &[u32],
 ) {
     let Some(vp) = &c.material.viscoplastic else {
         return;
     };
     let first_dt = c.first_source_dt();
+    let at = |i: usize, s: &mut [T], r: &mut T| {
+        let (src, rate) = plastic_source(
+            vp,
+            &c.material,
+            c.stress_state,
+            &state.stress.get(i),
+            state.eq_vp_strain[i],
+            first_dt,
+        );
+        StressArray::<T, D>::store(s, &src);
+        *r = rate;
+    };
     (source.par_slots_mut(), eq_rate.par_iter_mut())
         .into_par_iter()
         .enumerate()
+        .skip(targets.start)
+        .take(targets.len())
         .with_min_len(256)
-        .for_each(|(i, (s, r))| {
-            let (src, rate) = plastic_source(
-                vp,
-                &c.material,
-                c.stress_state,
-                &state.stress.get(i),
-                state.eq_vp_strain[i],
-                first_dt,
-            );
-            StressArray::<T, D>::store(s, &src);
-            *r = rate;
-        });
+        .for_each(|(i, (s, r))| at(i, s, r));
+    // the halo's sources, which the first step reads with the rank's own
+    let stride = StressArray::<T, D>::STRIDE;
+    let slots = source.as_mut_slice();
+    for &j in halo {
+        let j = j as usize;
+        at(j, &mut slots[j * stride..(j + 1) * stride], &mut eq_rate[j]);
+    }
 }
 
 #[cfg(test)]
@@ -113,7 +125,7 @@ mod tests {
         };
         let c = Coefficients::new(1e-6, m, StressState::UniaxialStress, &settings, false, 1);
         let (mut src, mut rate) = (StressArray::zeros(3), vec![0.0; 3]);
-        real_sources(&c, &state, &mut src, &mut rate);
+        real_sources(&c, &state, &mut src, &mut rate, 0..3, &[]);
         assert_eq!(rate[0], 0.0);
         assert!(rate[1] > 0.0);
         let elastic = Coefficients::new(
@@ -128,7 +140,7 @@ mod tests {
             1,
         );
         let mut rate2 = vec![7.0; 3];
-        real_sources(&elastic, &state, &mut src, &mut rate2);
+        real_sources(&elastic, &state, &mut src, &mut rate2, 0..3, &[]);
         assert_eq!(rate2, vec![7.0; 3], "elastic: untouched");
     }
 }

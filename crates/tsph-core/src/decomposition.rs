@@ -1,0 +1,465 @@
+//! A static domain decomposition: the real and the virtual particles split
+//! into one contiguous block of indices per rank, and the halos each rank
+//! reads from the others, planned once from the operators.
+//!
+//! The kernel is Lagrangian, so every row of both operators, every mirror
+//! image and every hourglass pair is fixed for the run, and so is what a
+//! rank must receive before each of the two steps: the real particles its
+//! virtual rows read (through their images' parents and anchors, and the
+//! hourglass fit's neighbours two pairs deep), and the virtual particles
+//! its real rows read. [`DomainPlan::new`] lists them from the operators
+//! themselves, so a halo that missed a source would read a value the rank
+//! never received (the tests poison those and compare bits).
+//!
+//! Blocks are contiguous in the particles' index order: on a lattice (row
+//! order, the first axis fastest) they are slabs across the last axis, so
+//! the cut is the body's section normal to it; for a scattered point set
+//! they are what its order makes them (correct, possibly with larger
+//! halos). Blocks are balanced by particle count. Results do not depend on
+//! the split: every sum over a row runs over its sources in their fixed
+//! order on whichever rank owns the target, and every reduction is exact
+//! ([`crate::exact`]).
+//!
+//! The transport is the [`Exchange`] trait: one rank ([`Serial`]) and
+//! ranks as threads of one process ([`Threads`], what the tests use) in
+//! this crate, MPI in the command line's `mpi` feature.
+
+use crate::exact::{ExactSum, LIMBS};
+use std::ops::Range;
+
+/// The messages a distributed run needs, implemented over a transport (MPI
+/// in `tsph-cli`'s `mpi` feature, [`Serial`] for one rank). Every method is
+/// collective: every rank calls it, in the same order, with the same
+/// lengths.
+pub trait Exchange: Send + Sync + std::fmt::Debug {
+    /// This rank, `0..ranks()`.
+    fn rank(&self) -> usize;
+    /// The number of ranks.
+    fn ranks(&self) -> usize;
+    /// Sends `send[s]` to each rank `s` and receives from each rank `s`
+    /// into `recv[s]` (its length is the message's; empty for none).
+    fn swap(&self, send: &[Vec<f64>], recv: &mut [Vec<f64>]);
+    /// The element-wise sum of `values` over the ranks, on every rank
+    /// (exact: integers).
+    fn sum(&self, values: &mut [i64]);
+    /// The concatenation over the ranks, in rank order, of each rank's
+    /// `mine` (rank `s` gives `counts[s]` values), on every rank.
+    fn all_gather(&self, mine: &[f64], counts: &[usize]) -> Vec<f64>;
+    /// Rank 0's `value`, on every rank (decisions a rank takes from its own
+    /// clock or signals, such as a checkpoint due by wall time).
+    fn agree(&self, value: bool) -> bool;
+}
+
+/// The transport of a single rank: nothing to send.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct Serial;
+
+impl Exchange for Serial {
+    fn rank(&self) -> usize {
+        0
+    }
+    fn ranks(&self) -> usize {
+        1
+    }
+    fn swap(&self, _send: &[Vec<f64>], _recv: &mut [Vec<f64>]) {}
+    fn sum(&self, _values: &mut [i64]) {}
+    fn all_gather(&self, mine: &[f64], _counts: &[usize]) -> Vec<f64> {
+        mine.to_vec()
+    }
+    fn agree(&self, value: bool) -> bool {
+        value
+    }
+}
+
+/// Ranks as threads of one process: the transport of the tests, and of a
+/// decomposition checked without MPI. [`Threads::new`] gives one handle
+/// per rank; each rank's solver runs in its own thread.
+#[derive(Debug, Clone)]
+pub struct Threads {
+    rank: usize,
+    shared: std::sync::Arc<Shared>,
+}
+
+#[derive(Debug)]
+struct Shared {
+    ranks: usize,
+    barrier: std::sync::Barrier,
+    /// `mail[from * ranks + to]`.
+    mail: std::sync::Mutex<Vec<Vec<f64>>>,
+    /// One slot per rank for the collectives.
+    slots: std::sync::Mutex<Vec<Vec<i64>>>,
+}
+
+impl Threads {
+    /// One handle per rank of `ranks`.
+    pub fn new(ranks: usize) -> Vec<Threads> {
+        let shared = std::sync::Arc::new(Shared {
+            ranks,
+            barrier: std::sync::Barrier::new(ranks),
+            mail: std::sync::Mutex::new(vec![Vec::new(); ranks * ranks]),
+            slots: std::sync::Mutex::new(vec![Vec::new(); ranks]),
+        });
+        (0..ranks)
+            .map(|rank| Threads {
+                rank,
+                shared: shared.clone(),
+            })
+            .collect()
+    }
+
+    fn slots(&self) -> std::sync::MutexGuard<'_, Vec<Vec<i64>>> {
+        self.shared.slots.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Puts `mine` in this rank's slot and returns every slot, in rank
+    /// order, once every rank has put its own.
+    fn all(&self, mine: Vec<i64>) -> Vec<Vec<i64>> {
+        self.slots()[self.rank] = mine;
+        self.shared.barrier.wait();
+        let all = self.slots().clone();
+        self.shared.barrier.wait();
+        all
+    }
+}
+
+impl Exchange for Threads {
+    fn rank(&self) -> usize {
+        self.rank
+    }
+    fn ranks(&self) -> usize {
+        self.shared.ranks
+    }
+    fn swap(&self, send: &[Vec<f64>], recv: &mut [Vec<f64>]) {
+        let n = self.shared.ranks;
+        let lock = || self.shared.mail.lock().unwrap_or_else(|e| e.into_inner());
+        {
+            let mut mail = lock();
+            for (to, m) in send.iter().enumerate() {
+                mail[self.rank * n + to].clone_from(m);
+            }
+        }
+        self.shared.barrier.wait();
+        {
+            let mail = lock();
+            for (from, r) in recv.iter_mut().enumerate() {
+                let m = &mail[from * n + self.rank];
+                assert_eq!(m.len(), r.len(), "message {from} → {}", self.rank);
+                r.copy_from_slice(m);
+            }
+        }
+        self.shared.barrier.wait();
+    }
+    fn sum(&self, values: &mut [i64]) {
+        let all = self.all(values.to_vec());
+        for (k, v) in values.iter_mut().enumerate() {
+            *v = all.iter().map(|a| a[k]).sum();
+        }
+    }
+    fn all_gather(&self, mine: &[f64], counts: &[usize]) -> Vec<f64> {
+        assert_eq!(mine.len(), counts[self.rank]);
+        let bits = mine.iter().map(|x| x.to_bits() as i64).collect();
+        self.all(bits)
+            .into_iter()
+            .flatten()
+            .map(|b| f64::from_bits(b as u64))
+            .collect()
+    }
+    fn agree(&self, value: bool) -> bool {
+        self.all(vec![i64::from(value)])[0][0] != 0
+    }
+}
+
+/// Exact sums reduced over the ranks in one message: each becomes the sum
+/// of every rank's terms, rounded once, the same bits on every rank and
+/// for any split of the terms.
+pub fn reduce_sums(exchange: &dyn Exchange, sums: &[ExactSum]) -> Vec<f64> {
+    if exchange.ranks() == 1 {
+        return sums.iter().map(ExactSum::value).collect();
+    }
+    let width = LIMBS + 3;
+    let mut flat = vec![0i64; width * sums.len()];
+    for (s, out) in sums.iter().zip(flat.chunks_exact_mut(width)) {
+        let (limbs, special) = s.parts();
+        out[..LIMBS].copy_from_slice(&limbs);
+        for b in 0..3 {
+            out[LIMBS + b] = i64::from(special >> b & 1);
+        }
+    }
+    exchange.sum(&mut flat);
+    flat.chunks_exact(width)
+        .map(|c| {
+            let mut limbs = [0i64; LIMBS];
+            limbs.copy_from_slice(&c[..LIMBS]);
+            let special = (0..3).fold(0u8, |f, b| f | u8::from(c[LIMBS + b] > 0) << b);
+            ExactSum::from_parts(limbs, special).value()
+        })
+        .collect()
+}
+
+/// `n` items in `ranks` contiguous blocks balanced by count (the first
+/// `n mod ranks` one longer).
+pub fn blocks(n: usize, ranks: usize) -> Vec<Range<usize>> {
+    let ranks = ranks.max(1);
+    (0..ranks)
+        .map(|r| (r * n / ranks)..((r + 1) * n / ranks))
+        .collect()
+}
+
+/// The rank whose block holds `i`.
+pub fn owner(blocks: &[Range<usize>], i: usize) -> usize {
+    blocks.partition_point(|b| b.end <= i)
+}
+
+/// What one rank of a distributed run reads from the others, and sends
+/// them, for both particle sets.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DomainPlan {
+    /// This rank.
+    pub rank: usize,
+    /// Every rank's block of real particles.
+    pub real_blocks: Vec<Range<usize>>,
+    /// Every rank's block of virtual particles.
+    pub virt_blocks: Vec<Range<usize>>,
+    /// The real particles of other ranks this rank reads, increasing, by
+    /// owner: `real_recv[s]` from rank `s`.
+    pub real_recv: Vec<Vec<u32>>,
+    /// This rank's real particles each other rank reads: `real_send[s]`.
+    pub real_send: Vec<Vec<u32>>,
+    /// The same for the virtual particles.
+    pub virt_recv: Vec<Vec<u32>>,
+    /// The same for the virtual particles.
+    pub virt_send: Vec<Vec<u32>>,
+    /// The real particles whose hourglass fit this rank computes: its own
+    /// and those its own pair with (a covering range).
+    pub fit: Range<usize>,
+}
+
+/// The reads of one target of an operator: its sources, an image source
+/// standing for its parent and its anchors in the other set.
+pub trait Reads {
+    /// Calls `f` with every index of the source set that target `i` reads.
+    fn reads(&self, i: usize, f: &mut dyn FnMut(usize));
+    /// The number of targets.
+    fn targets(&self) -> usize;
+}
+
+impl DomainPlan {
+    /// The plan of `rank` of `ranks`: `r2v` gives the real particles each
+    /// virtual target reads, `v2r` the virtual particles each real target
+    /// reads, and `pairs(i, f)` calls `f` with the hourglass neighbours of
+    /// real particle `i` (none without the control).
+    pub fn new(
+        rank: usize,
+        ranks: usize,
+        r2v: &dyn Reads,
+        v2r: &dyn Reads,
+        pairs: Option<&dyn Fn(usize, &mut dyn FnMut(usize))>,
+    ) -> Self {
+        let (nr, nv) = (v2r.targets(), r2v.targets());
+        let real_blocks = blocks(nr, ranks);
+        let virt_blocks = blocks(nv, ranks);
+        let real_needs = |r: usize| -> (Vec<u32>, Range<usize>) {
+            let own = real_blocks[r].clone();
+            let mut need = vec![false; nr];
+            for i in virt_blocks[r].clone() {
+                r2v.reads(i, &mut |j| need[j] = true);
+            }
+            let mut fit = own.clone();
+            if let Some(pairs) = pairs {
+                // the fit of a particle and of each of its partners, and the
+                // neighbours of every fitted particle
+                for i in own.clone() {
+                    pairs(i, &mut |j| {
+                        fit.start = fit.start.min(j);
+                        fit.end = fit.end.max(j + 1);
+                    });
+                }
+                for i in fit.clone() {
+                    need[i] = true;
+                    pairs(i, &mut |j| need[j] = true);
+                }
+            }
+            let halo = (0..nr)
+                .filter(|&j| need[j] && !own.contains(&j))
+                .map(|j| j as u32)
+                .collect();
+            (halo, fit)
+        };
+        let virt_needs = |r: usize| -> Vec<u32> {
+            let own = virt_blocks[r].clone();
+            let mut need = vec![false; nv];
+            for i in real_blocks[r].clone() {
+                v2r.reads(i, &mut |j| need[j] = true);
+            }
+            (0..nv)
+                .filter(|&j| need[j] && !own.contains(&j))
+                .map(|j| j as u32)
+                .collect()
+        };
+        let by_owner = |halo: &[u32], blocks: &[Range<usize>]| -> Vec<Vec<u32>> {
+            let mut out = vec![Vec::new(); ranks];
+            for &j in halo {
+                out[owner(blocks, j as usize)].push(j);
+            }
+            out
+        };
+        let (mut real_recv, mut real_send) = (Vec::new(), vec![Vec::new(); ranks]);
+        let (mut virt_recv, mut virt_send) = (Vec::new(), vec![Vec::new(); ranks]);
+        let mut fit = 0..0;
+        for s in 0..ranks {
+            let (rh, f) = real_needs(s);
+            let rs = by_owner(&rh, &real_blocks);
+            let vs = by_owner(&virt_needs(s), &virt_blocks);
+            if s == rank {
+                (real_recv, virt_recv, fit) = (rs, vs, f);
+            } else {
+                real_send[s] = rs[rank].clone();
+                virt_send[s] = vs[rank].clone();
+            }
+        }
+        Self {
+            rank,
+            real_blocks,
+            virt_blocks,
+            real_recv,
+            real_send,
+            virt_recv,
+            virt_send,
+            fit,
+        }
+    }
+
+    /// This rank's real particles.
+    pub fn real(&self) -> Range<usize> {
+        self.real_blocks[self.rank].clone()
+    }
+    /// This rank's virtual particles.
+    pub fn virt(&self) -> Range<usize> {
+        self.virt_blocks[self.rank].clone()
+    }
+    /// The real particles this rank receives (all owners).
+    pub fn real_halo(&self) -> impl Iterator<Item = usize> + '_ {
+        self.real_recv.iter().flatten().map(|&j| j as usize)
+    }
+    /// Halo particles received per step (real, virtual).
+    pub fn halo_counts(&self) -> (usize, usize) {
+        let n = |v: &[Vec<u32>]| v.iter().map(Vec::len).sum();
+        (n(&self.real_recv), n(&self.virt_recv))
+    }
+    /// The ranks this rank exchanges with (either direction).
+    pub fn neighbours(&self) -> usize {
+        (0..self.real_blocks.len())
+            .filter(|&s| {
+                !(self.real_recv[s].is_empty()
+                    && self.real_send[s].is_empty()
+                    && self.virt_recv[s].is_empty()
+                    && self.virt_send[s].is_empty())
+            })
+            .count()
+    }
+}
+
+/// Packs the values of `list` from `fields` (each with its values per
+/// particle) into one message.
+pub fn pack(list: &[u32], fields: &[(&[f64], usize)], out: &mut Vec<f64>) {
+    out.clear();
+    for &j in list {
+        for (f, w) in fields {
+            out.extend_from_slice(&f[j as usize * w..(j as usize + 1) * w]);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    struct Band {
+        n: usize,
+        reach: usize,
+    }
+    impl Reads for Band {
+        fn reads(&self, i: usize, f: &mut dyn FnMut(usize)) {
+            for j in i.saturating_sub(self.reach)..(i + self.reach + 1).min(self.n) {
+                f(j);
+            }
+        }
+        fn targets(&self) -> usize {
+            self.n
+        }
+    }
+
+    #[test]
+    fn blocks_cover_every_index_once_balanced() {
+        for n in [0, 1, 5, 50, 1001] {
+            for ranks in 1..6 {
+                let b = blocks(n, ranks);
+                assert_eq!(b.len(), ranks);
+                assert_eq!(b[0].start, 0);
+                assert_eq!(b[ranks - 1].end, n);
+                for w in b.windows(2) {
+                    assert_eq!(w[0].end, w[1].start);
+                }
+                let (lo, hi) = (
+                    b.iter().map(|r| r.len()).min().unwrap_or(0),
+                    b.iter().map(|r| r.len()).max().unwrap_or(0),
+                );
+                assert!(hi - lo <= 1);
+                for i in 0..n {
+                    assert!(b[owner(&b, i)].contains(&i));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn halos_are_what_the_rows_read_and_sends_mirror_receives() {
+        let (r2v, v2r) = (Band { n: 40, reach: 2 }, Band { n: 41, reach: 2 });
+        let ranks = 3;
+        let plans: Vec<_> = (0..ranks)
+            .map(|r| DomainPlan::new(r, ranks, &r2v, &v2r, None))
+            .collect();
+        for p in &plans {
+            for s in 0..ranks {
+                assert_eq!(p.real_send[s], plans[s].real_recv[p.rank]);
+                assert_eq!(p.virt_send[s], plans[s].virt_recv[p.rank]);
+            }
+            // a band of reach 2 reads two particles across each cut
+            let (rh, _) = p.halo_counts();
+            let cuts = usize::from(p.rank > 0) + usize::from(p.rank + 1 < ranks);
+            assert!(rh >= 2 * cuts && rh <= 3 * cuts, "{rh}");
+        }
+        let one = DomainPlan::new(0, 1, &r2v, &v2r, None);
+        assert_eq!(one.halo_counts(), (0, 0));
+    }
+
+    #[test]
+    fn the_hourglass_halo_is_two_pairs_deep() {
+        let (r2v, v2r) = (Band { n: 30, reach: 0 }, Band { n: 30, reach: 0 });
+        let pairs = |i: usize, f: &mut dyn FnMut(usize)| {
+            if i > 0 {
+                f(i - 1);
+            }
+            if i + 1 < 30 {
+                f(i + 1);
+            }
+        };
+        let p = DomainPlan::new(1, 3, &r2v, &v2r, Some(&pairs));
+        assert_eq!(p.real(), 10..20);
+        assert_eq!(p.fit, 9..21);
+        assert_eq!(p.real_recv[0], vec![8, 9]);
+        assert_eq!(p.real_recv[2], vec![20, 21]);
+    }
+
+    #[test]
+    fn reduced_sums_are_exact() {
+        let mut a = ExactSum::new();
+        a.add(1e16);
+        a.add(1.0);
+        let mut b = ExactSum::new();
+        b.add(-1e16);
+        assert_eq!(reduce_sums(&Serial, &[a.clone()]), vec![1e16 + 1.0]);
+        a.merge(&b);
+        assert_eq!(reduce_sums(&Serial, &[a]), vec![1.0]);
+    }
+}
