@@ -96,6 +96,11 @@ pub enum Command {
         /// and power-iteration estimates on the full set.
         #[arg(long)]
         stability: bool,
+        /// Also report the decomposition of a distributed run on this many
+        /// ranks (1..=4096): each rank's particles, halo and messages per
+        /// step, as `mpirun -n RANKS tsph run` would plan them.
+        #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096))]
+        ranks: Option<u32>,
     },
     /// Measure the time step's throughput (real-particle-steps per second,
     /// median of repeated samples after a warm-up) at chosen sizes and
@@ -185,12 +190,14 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             scene,
             overrides,
             stability,
+            ranks,
         } => {
             let sc = tsph_io::load(&scene, &overrides)?;
+            let ranks = ranks.map(|r| r as usize);
             let report = match sc.dimension {
-                1 => check::<1>(&sc, &scene, stability)?,
-                2 => check::<2>(&sc, &scene, stability)?,
-                3 => check::<3>(&sc, &scene, stability)?,
+                1 => check::<1>(&sc, &scene, stability, ranks)?,
+                2 => check::<2>(&sc, &scene, stability, ranks)?,
+                3 => check::<3>(&sc, &scene, stability, ranks)?,
                 d => anyhow::bail!(
                     "{}: field `dimension`: {d} is not allowed: must be 1, 2 or 3",
                     scene.display()
@@ -370,6 +377,7 @@ fn check<const D: usize>(
     sc: &tsph_io::Scene,
     file: &std::path::Path,
     with_stability: bool,
+    ranks: Option<usize>,
 ) -> anyhow::Result<serde_json::Value> {
     let built = tsph_io::build::<f64, D>(sc, file)?;
     let solver = tsph_io::run::prepare_solver(built.setup, file)?;
@@ -394,7 +402,46 @@ fn check<const D: usize>(
     if with_stability {
         report["stability"] = stability(sc, file, &solver)?;
     }
+    if let Some(ranks) = ranks {
+        report["decomposition"] = decomposition(&solver, ranks);
+    }
     Ok(report)
+}
+
+/// `tsph check --ranks N`: each rank's block, halo and the bytes of its
+/// two halo messages per step (8-byte values), as a distributed run plans
+/// them ([`tsph_core::Solver::partition`]).
+fn decomposition<const D: usize>(
+    solver: &tsph_core::Solver<f64, D>,
+    ranks: usize,
+) -> serde_json::Value {
+    let (wr, wv) = solver.halo_widths();
+    let plans = solver.partition(ranks);
+    let per_rank: Vec<serde_json::Value> = plans
+        .iter()
+        .map(|p| {
+            let (hr, hv) = p.halo_counts();
+            let sent: usize = p.real_send.iter().map(Vec::len).sum::<usize>() * wr
+                + p.virt_send.iter().map(Vec::len).sum::<usize>() * wv;
+            serde_json::json!({
+                "rank": p.rank,
+                "real_particles": p.real().len(),
+                "virtual_particles": p.virt().len(),
+                "real_halo": hr,
+                "virtual_halo": hv,
+                "neighbours": p.neighbours(),
+                "bytes_received_per_step": 8 * (hr * wr + hv * wv),
+                "bytes_sent_per_step": 8 * sent,
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "ranks": ranks,
+        "blocks": "contiguous in particle order (slabs across the lattice's last axis)",
+        "values_per_real_halo_particle": wr,
+        "values_per_virtual_halo_particle": wv,
+        "per_rank": per_rank,
+    })
 }
 
 /// Prints an error as one paragraph and returns the exit code: 3 for an

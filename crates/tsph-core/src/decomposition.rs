@@ -83,7 +83,7 @@ pub struct Threads {
 #[derive(Debug)]
 struct Shared {
     ranks: usize,
-    barrier: std::sync::Barrier,
+    barrier: Gate,
     /// `mail[from * ranks + to]`.
     mail: std::sync::Mutex<Vec<Vec<f64>>>,
     /// One slot per rank for the collectives.
@@ -95,7 +95,7 @@ impl Threads {
     pub fn new(ranks: usize) -> Vec<Threads> {
         let shared = std::sync::Arc::new(Shared {
             ranks,
-            barrier: std::sync::Barrier::new(ranks),
+            barrier: Gate::default(),
             mail: std::sync::Mutex::new(vec![Vec::new(); ranks * ranks]),
             slots: std::sync::Mutex::new(vec![Vec::new(); ranks]),
         });
@@ -115,10 +115,59 @@ impl Threads {
     /// order, once every rank has put its own.
     fn all(&self, mine: Vec<i64>) -> Vec<Vec<i64>> {
         self.slots()[self.rank] = mine;
-        self.shared.barrier.wait();
+        self.wait();
         let all = self.slots().clone();
-        self.shared.barrier.wait();
+        self.wait();
         all
+    }
+
+    fn wait(&self) {
+        self.shared.barrier.wait(self.shared.ranks);
+    }
+}
+
+/// A rank that panics (a failed assertion in a test) releases the others
+/// instead of leaving them waiting: they panic too, naming the cause.
+impl Drop for Threads {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            self.shared.barrier.kill();
+        }
+    }
+}
+
+/// A reusable barrier that a dying rank opens for good.
+#[derive(Debug, Default)]
+struct Gate {
+    /// (ranks arrived, generation, a rank died)
+    state: std::sync::Mutex<(usize, u64, bool)>,
+    turn: std::sync::Condvar,
+}
+
+impl Gate {
+    fn lock(&self) -> std::sync::MutexGuard<'_, (usize, u64, bool)> {
+        self.state.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn wait(&self, ranks: usize) {
+        let mut g = self.lock();
+        let generation = g.1;
+        g.0 += 1;
+        if g.0 == ranks {
+            g.0 = 0;
+            g.1 += 1;
+            self.turn.notify_all();
+            return;
+        }
+        while g.1 == generation && !g.2 {
+            g = self.turn.wait(g).unwrap_or_else(|e| e.into_inner());
+        }
+        assert!(!g.2, "another rank stopped (it panicked)");
+    }
+
+    fn kill(&self) {
+        self.lock().2 = true;
+        self.turn.notify_all();
     }
 }
 
@@ -138,7 +187,7 @@ impl Exchange for Threads {
                 mail[self.rank * n + to].clone_from(m);
             }
         }
-        self.shared.barrier.wait();
+        self.wait();
         {
             let mail = lock();
             for (from, r) in recv.iter_mut().enumerate() {
@@ -147,7 +196,7 @@ impl Exchange for Threads {
                 r.copy_from_slice(m);
             }
         }
-        self.shared.barrier.wait();
+        self.wait();
     }
     fn sum(&self, values: &mut [i64]) {
         let all = self.all(values.to_vec());
@@ -234,6 +283,10 @@ pub struct DomainPlan {
     pub fit: Range<usize>,
 }
 
+/// The hourglass pairs of a real particle: `pairs(i, f)` calls `f` with
+/// each neighbour of `i`.
+pub type Pairs<'a> = dyn Fn(usize, &mut dyn FnMut(usize)) + 'a;
+
 /// The reads of one target of an operator: its sources, an image source
 /// standing for its parent and its anchors in the other set.
 pub trait Reads {
@@ -244,88 +297,108 @@ pub trait Reads {
 }
 
 impl DomainPlan {
-    /// The plan of `rank` of `ranks`: `r2v` gives the real particles each
-    /// virtual target reads, `v2r` the virtual particles each real target
-    /// reads, and `pairs(i, f)` calls `f` with the hourglass neighbours of
-    /// real particle `i` (none without the control).
+    /// What `rank` of `ranks` receives: `r2v` gives the real particles
+    /// each virtual target reads, `v2r` the virtual particles each real
+    /// target reads, and `pairs(i, f)` calls `f` with the hourglass
+    /// neighbours of real particle `i` (none without the control). The
+    /// send lists are empty until [`DomainPlan::link`]. O(N) per rank.
     pub fn new(
         rank: usize,
         ranks: usize,
         r2v: &dyn Reads,
         v2r: &dyn Reads,
-        pairs: Option<&dyn Fn(usize, &mut dyn FnMut(usize))>,
+        pairs: Option<&Pairs<'_>>,
     ) -> Self {
         let (nr, nv) = (v2r.targets(), r2v.targets());
         let real_blocks = blocks(nr, ranks);
         let virt_blocks = blocks(nv, ranks);
-        let real_needs = |r: usize| -> (Vec<u32>, Range<usize>) {
-            let own = real_blocks[r].clone();
-            let mut need = vec![false; nr];
-            for i in virt_blocks[r].clone() {
-                r2v.reads(i, &mut |j| need[j] = true);
+        let own = real_blocks[rank].clone();
+        let mut need = vec![false; nr];
+        for i in virt_blocks[rank].clone() {
+            r2v.reads(i, &mut |j| need[j] = true);
+        }
+        let mut fit = own.clone();
+        if let Some(pairs) = pairs {
+            // the fit of a particle and of each of its partners, and the
+            // neighbours of every fitted particle
+            for i in own.clone() {
+                pairs(i, &mut |j| {
+                    fit.start = fit.start.min(j);
+                    fit.end = fit.end.max(j + 1);
+                });
             }
-            let mut fit = own.clone();
-            if let Some(pairs) = pairs {
-                // the fit of a particle and of each of its partners, and the
-                // neighbours of every fitted particle
-                for i in own.clone() {
-                    pairs(i, &mut |j| {
-                        fit.start = fit.start.min(j);
-                        fit.end = fit.end.max(j + 1);
-                    });
-                }
-                for i in fit.clone() {
-                    need[i] = true;
-                    pairs(i, &mut |j| need[j] = true);
-                }
+            for i in fit.clone() {
+                need[i] = true;
+                pairs(i, &mut |j| need[j] = true);
             }
-            let halo = (0..nr)
-                .filter(|&j| need[j] && !own.contains(&j))
-                .map(|j| j as u32)
-                .collect();
-            (halo, fit)
-        };
-        let virt_needs = |r: usize| -> Vec<u32> {
-            let own = virt_blocks[r].clone();
-            let mut need = vec![false; nv];
-            for i in real_blocks[r].clone() {
-                v2r.reads(i, &mut |j| need[j] = true);
-            }
-            (0..nv)
-                .filter(|&j| need[j] && !own.contains(&j))
-                .map(|j| j as u32)
-                .collect()
-        };
-        let by_owner = |halo: &[u32], blocks: &[Range<usize>]| -> Vec<Vec<u32>> {
+        }
+        let by_owner = |need: &[bool], own: &Range<usize>, blocks: &[Range<usize>]| {
             let mut out = vec![Vec::new(); ranks];
-            for &j in halo {
-                out[owner(blocks, j as usize)].push(j);
+            for (j, _) in need
+                .iter()
+                .enumerate()
+                .filter(|(j, n)| **n && !own.contains(j))
+            {
+                out[owner(blocks, j)].push(j as u32);
             }
             out
         };
-        let (mut real_recv, mut real_send) = (Vec::new(), vec![Vec::new(); ranks]);
-        let (mut virt_recv, mut virt_send) = (Vec::new(), vec![Vec::new(); ranks]);
-        let mut fit = 0..0;
-        for s in 0..ranks {
-            let (rh, f) = real_needs(s);
-            let rs = by_owner(&rh, &real_blocks);
-            let vs = by_owner(&virt_needs(s), &virt_blocks);
-            if s == rank {
-                (real_recv, virt_recv, fit) = (rs, vs, f);
-            } else {
-                real_send[s] = rs[rank].clone();
-                virt_send[s] = vs[rank].clone();
-            }
+        let real_recv = by_owner(&need, &own, &real_blocks);
+        let own_virt = virt_blocks[rank].clone();
+        let mut need_virt = vec![false; nv];
+        for i in own.clone() {
+            v2r.reads(i, &mut |j| need_virt[j] = true);
         }
+        let virt_recv = by_owner(&need_virt, &own_virt, &virt_blocks);
         Self {
             rank,
             real_blocks,
             virt_blocks,
             real_recv,
-            real_send,
+            real_send: vec![Vec::new(); ranks],
             virt_recv,
-            virt_send,
+            virt_send: vec![Vec::new(); ranks],
             fit,
+        }
+    }
+
+    /// Fills the send lists from every rank's receive lists, which each
+    /// rank gives the others (a collective: every rank calls it).
+    pub fn link(&mut self, exchange: &dyn Exchange) {
+        let ranks = self.real_blocks.len();
+        // this rank's lists: per rank s, the real then the virtual list,
+        // each as its length and its indices
+        let mut mine = Vec::new();
+        for s in 0..ranks {
+            for list in [&self.real_recv[s], &self.virt_recv[s]] {
+                mine.push(list.len() as f64);
+                mine.extend(list.iter().map(|&j| f64::from(j)));
+            }
+        }
+        let counts = exchange.all_gather(&[mine.len() as f64], &vec![1; ranks]);
+        let counts: Vec<usize> = counts.iter().map(|&c| c as usize).collect();
+        let all = exchange.all_gather(&mine, &counts);
+        let mut at = 0;
+        for (s, &n) in counts.iter().enumerate() {
+            let theirs = &all[at..at + n];
+            at += n;
+            let mut k = 0;
+            let mut take = || {
+                let len = theirs[k] as usize;
+                let list: Vec<u32> = theirs[k + 1..k + 1 + len]
+                    .iter()
+                    .map(|&x| x as u32)
+                    .collect();
+                k += 1 + len;
+                list
+            };
+            for r in 0..ranks {
+                let (real, virt) = (take(), take());
+                if r == self.rank && s != self.rank {
+                    self.real_send[s] = real;
+                    self.virt_send[s] = virt;
+                }
+            }
         }
     }
 
@@ -374,19 +447,26 @@ pub fn pack(list: &[u32], fields: &[(&[f64], usize)], out: &mut Vec<f64>) {
 mod tests {
     use super::*;
 
+    /// `n` targets, each reading the sources within `reach` of its index
+    /// among `sources`.
     struct Band {
         n: usize,
+        sources: usize,
         reach: usize,
     }
     impl Reads for Band {
         fn reads(&self, i: usize, f: &mut dyn FnMut(usize)) {
-            for j in i.saturating_sub(self.reach)..(i + self.reach + 1).min(self.n) {
+            for j in i.saturating_sub(self.reach)..(i + self.reach + 1).min(self.sources) {
                 f(j);
             }
         }
         fn targets(&self) -> usize {
             self.n
         }
+    }
+
+    fn band(n: usize, sources: usize, reach: usize) -> Band {
+        Band { n, sources, reach }
     }
 
     #[test]
@@ -414,20 +494,40 @@ mod tests {
 
     #[test]
     fn halos_are_what_the_rows_read_and_sends_mirror_receives() {
-        let (r2v, v2r) = (Band { n: 40, reach: 2 }, Band { n: 41, reach: 2 });
+        let (r2v, v2r) = (band(40, 41, 2), band(41, 40, 2));
         let ranks = 3;
-        let plans: Vec<_> = (0..ranks)
-            .map(|r| DomainPlan::new(r, ranks, &r2v, &v2r, None))
-            .collect();
+        let plans: Vec<DomainPlan> = std::thread::scope(|scope| {
+            let runs: Vec<_> = Threads::new(ranks)
+                .into_iter()
+                .map(|h| {
+                    let (r2v, v2r) = (&r2v, &v2r);
+                    scope.spawn(move || {
+                        let mut p = DomainPlan::new(h.rank(), ranks, r2v, v2r, None);
+                        p.link(&h);
+                        p
+                    })
+                })
+                .collect();
+            runs.into_iter().map(|r| r.join().expect("rank")).collect()
+        });
         for p in &plans {
             for s in 0..ranks {
                 assert_eq!(p.real_send[s], plans[s].real_recv[p.rank]);
                 assert_eq!(p.virt_send[s], plans[s].virt_recv[p.rank]);
             }
-            // a band of reach 2 reads two particles across each cut
-            let (rh, _) = p.halo_counts();
-            let cuts = usize::from(p.rank > 0) + usize::from(p.rank + 1 < ranks);
-            assert!(rh >= 2 * cuts && rh <= 3 * cuts, "{rh}");
+            // a band of reach 2: what the rank's virtual block reads beyond
+            // its real block, and the converse
+            let (v, r) = (p.virt(), p.real());
+            let real: Vec<u32> = (v.start.saturating_sub(2)..(v.end + 2).min(41))
+                .filter(|j| !r.contains(j))
+                .map(|j| j as u32)
+                .collect();
+            let virt: Vec<u32> = (r.start.saturating_sub(2)..(r.end + 2).min(40))
+                .filter(|j| !v.contains(j))
+                .map(|j| j as u32)
+                .collect();
+            assert_eq!(p.real_recv.concat(), real, "rank {}", p.rank);
+            assert_eq!(p.virt_recv.concat(), virt, "rank {}", p.rank);
         }
         let one = DomainPlan::new(0, 1, &r2v, &v2r, None);
         assert_eq!(one.halo_counts(), (0, 0));
@@ -435,7 +535,7 @@ mod tests {
 
     #[test]
     fn the_hourglass_halo_is_two_pairs_deep() {
-        let (r2v, v2r) = (Band { n: 30, reach: 0 }, Band { n: 30, reach: 0 });
+        let (r2v, v2r) = (band(30, 30, 0), band(30, 30, 0));
         let pairs = |i: usize, f: &mut dyn FnMut(usize)| {
             if i > 0 {
                 f(i - 1);
@@ -449,6 +549,25 @@ mod tests {
         assert_eq!(p.fit, 9..21);
         assert_eq!(p.real_recv[0], vec![8, 9]);
         assert_eq!(p.real_recv[2], vec![20, 21]);
+    }
+
+    #[test]
+    fn a_rank_that_panics_releases_the_others() {
+        let r = std::thread::scope(|scope| {
+            let runs: Vec<_> = Threads::new(3)
+                .into_iter()
+                .map(|h| {
+                    scope.spawn(move || {
+                        assert!(h.rank() != 1, "rank 1 fails");
+                        h.agree(true)
+                    })
+                })
+                .collect();
+            runs.into_iter()
+                .map(|r| r.join().is_ok())
+                .collect::<Vec<_>>()
+        });
+        assert_eq!(r, vec![false, false, false]);
     }
 
     #[test]

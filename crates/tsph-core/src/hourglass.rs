@@ -196,10 +196,9 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         pair_basis(&self.scaled, self.h, i, j)
     }
 
-    /// The fitted coefficients `C_I = M_I⁻¹ Σ_J w_IJ φ_IJ (u_J − u_I)ᵀ`, into
-    /// the scratch.
-
-    /// The fitted coefficients of `u` into `coef` (`q × D` per particle).
+    /// The fitted coefficients `C_I = M_I⁻¹ Σ_J w_IJ φ_IJ (u_J − u_I)ᵀ` of
+    /// `u` into `coef` (`q × D` per particle), for the particles `range`
+    /// (the others left as they are).
     fn fit_into(&self, u: &[SVector<T, D>], coef: &mut [T], range: std::ops::Range<usize>) {
         let q = Self::Q;
         let (off, nb, w, minv) = (

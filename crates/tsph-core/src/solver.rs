@@ -333,30 +333,9 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// current until [`Solver::gather`].
     pub fn distribute(&mut self, exchange: Box<dyn Exchange>) {
         let (nr, nv) = (self.particles.real.len(), self.particles.virt.len());
-        let r2v = OperatorReads {
-            op: &self.r2v,
-            images: &self.plan.real.ghosts,
-            sources: nr,
-            targets: nv,
-        };
-        let v2r = OperatorReads {
-            op: &self.v2r,
-            images: &self.plan.virt.ghosts,
-            sources: nv,
-            targets: nr,
-        };
-        let pairs = self.hourglass.as_ref().map(|h| {
-            move |i: usize, f: &mut dyn FnMut(usize)| {
-                for &j in h.pairs_of(i) {
-                    f(j as usize)
-                }
-            }
-        });
-        let pairs_dyn = pairs
-            .as_ref()
-            .map(|p| p as &dyn Fn(usize, &mut dyn FnMut(usize)));
         let (rank, ranks) = (exchange.rank(), exchange.ranks());
-        let plan = DomainPlan::new(rank, ranks, &r2v, &v2r, pairs_dyn);
+        let mut plan = self.plan_of(rank, ranks);
+        plan.link(exchange.as_ref());
         let real_halo: Vec<u32> = plan.real_halo().map(|j| j as u32).collect();
         // what the rank neither owns nor receives is NaN from here on, so
         // that a read of it shows as a non-finite result (the tests compare
@@ -394,6 +373,59 @@ impl<T: Real, const D: usize> Solver<T, D> {
             send: vec![Vec::new(); ranks],
             recv: vec![Vec::new(); ranks],
         });
+    }
+
+    /// The receive lists of `rank` of `ranks` ([`DomainPlan::new`] from
+    /// this solver's operators, images and hourglass pairs).
+    fn plan_of(&self, rank: usize, ranks: usize) -> DomainPlan {
+        let (nr, nv) = (self.particles.real.len(), self.particles.virt.len());
+        let r2v = OperatorReads {
+            op: &self.r2v,
+            images: &self.plan.real.ghosts,
+            sources: nr,
+            targets: nv,
+        };
+        let v2r = OperatorReads {
+            op: &self.v2r,
+            images: &self.plan.virt.ghosts,
+            sources: nv,
+            targets: nr,
+        };
+        let pairs = self.hourglass.as_ref().map(|h| {
+            move |i: usize, f: &mut dyn FnMut(usize)| {
+                for &j in h.pairs_of(i) {
+                    f(j as usize)
+                }
+            }
+        });
+        let pairs_dyn = pairs
+            .as_ref()
+            .map(|p| p as &crate::decomposition::Pairs<'_>);
+        DomainPlan::new(rank, ranks, &r2v, &v2r, pairs_dyn)
+    }
+
+    /// Every rank's plan of a run of this scene on `ranks` ranks, send
+    /// lists included, computed here without running it (what
+    /// `tsph check --ranks` reports): O(N) per rank.
+    pub fn partition(&self, ranks: usize) -> Vec<DomainPlan> {
+        let mut plans: Vec<DomainPlan> = (0..ranks).map(|r| self.plan_of(r, ranks)).collect();
+        for r in 0..ranks {
+            for s in 0..ranks {
+                if r != s {
+                    plans[r].real_send[s] = plans[s].real_recv[r].clone();
+                    plans[r].virt_send[s] = plans[s].virt_recv[r].clone();
+                }
+            }
+        }
+        plans
+    }
+
+    /// The values per particle of the two halo messages of a step: (real
+    /// state, virtual n+½ values), each sent as an 8-byte float.
+    pub fn halo_widths(&self) -> (usize, usize) {
+        let stride = StressArray::<T, D>::STRIDE;
+        let real = 2 * D + stride + usize::from(!self.state.eq_vp_strain.is_empty());
+        (real, half_width(&self.workspace.half))
     }
 
     /// This rank's plan in a distributed run (`None` for one rank).

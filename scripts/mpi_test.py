@@ -1,0 +1,182 @@
+#!/usr/bin/env python3
+"""The distributed run against one rank, through mpirun (scripts/mpi-test).
+
+For the bar, the shear band and the 3D column: every output file of
+`mpirun -n N tsph run` for N = 1..4 is compared byte for byte with the
+run of one process without MPI (summary.json field by field, less the
+wall time, the throughput, the thread and rank counts and the memory per
+particle). Then:
+- a 2-rank run of the shear band interrupted by SIGTERM to mpirun, resumed
+  on 3 ranks, ends with the bytes of the uninterrupted 1-process run;
+- a run resumed from a 1-process checkpoint on 4 ranks, the same;
+- an unstable scene stops every rank with the diagnosis of one rank (exit
+  code 3, the same summary.json), and an output folder that is refused
+  stops every rank; no mpirun may outlast its timeout (no rank hangs).
+
+Environment: TSPH_MPI_BIN, a tsph binary built with `--features mpi`.
+"""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+BIN = os.environ["TSPH_MPI_BIN"]
+ROOT = Path(__file__).resolve().parent.parent
+TIMEOUT = 600
+VOLATILE = {
+    "wall_time_s",
+    "particle_steps_per_s",
+    "threads",
+    "ranks",
+    "bytes_per_real_particle",
+}
+
+
+def mpirun_prefix(n):
+    version = subprocess.run(
+        ["mpirun", "--version"], capture_output=True, text=True
+    ).stdout
+    args = ["mpirun", "-n", str(n)]
+    if "Open MPI" in version or "OpenRTE" in version:
+        args += ["--oversubscribe"]
+        if os.geteuid() == 0:
+            args += ["--allow-run-as-root"]
+    return args
+
+
+def run(args, ranks=None, expect=0, timeout=TIMEOUT):
+    cmd = ([BIN] if ranks is None else mpirun_prefix(ranks) + [BIN]) + args
+    t = time.time()
+    try:
+        p = subprocess.run(
+            cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout
+        )
+    except subprocess.TimeoutExpired:
+        sys.exit(f"FAIL: {' '.join(cmd)} hung for {timeout} s")
+    ok = p.returncode == expect if expect == 0 else p.returncode != 0
+    if not ok:
+        sys.exit(
+            f"FAIL: {' '.join(cmd)} exited {p.returncode} (expected "
+            f"{'0' if expect == 0 else 'non-zero'}):\n{p.stderr[-2000:]}"
+        )
+    return p, time.time() - t
+
+
+def summary(d):
+    s = json.loads((d / "summary.json").read_text())
+    return {k: v for k, v in s.items() if k not in VOLATILE}, s
+
+
+def compare(ref, other, what):
+    files = sorted(p.relative_to(ref) for p in ref.rglob("*") if p.is_file())
+    theirs = sorted(p.relative_to(other) for p in other.rglob("*") if p.is_file())
+    if files != theirs:
+        sys.exit(f"FAIL: {what}: files differ: {set(files) ^ set(theirs)}")
+    for f in files:
+        if f.name == "summary.json":
+            (a, _), (b, _) = summary(ref), summary(other)
+            if a != b:
+                diff = [k for k in a if a[k] != b.get(k)]
+                sys.exit(f"FAIL: {what}: summary.json differs in {diff}")
+        elif (ref / f).read_bytes() != (other / f).read_bytes():
+            sys.exit(f"FAIL: {what}: {f} differs")
+    return len(files)
+
+
+def main():
+    tmp = Path(tempfile.mkdtemp(prefix="tsph-mpi-"))
+    cases = [
+        ("bar-1d", []),
+        ("shear-band", []),
+        ("confined-column-3d", []),
+    ]
+    for name, sets in cases:
+        scene = f"scenes/{name}.json"
+        extra = sum((["--set", s] for s in sets), [])
+        ref = tmp / f"{name}-serial"
+        _, wall1 = run(["run", scene, "--out", str(ref), "--quiet",
+                        "--checkpoint-every", "20"] + extra)
+        for n in [1, 2, 3, 4]:
+            d = tmp / f"{name}-{n}"
+            _, wall = run(["run", scene, "--out", str(d), "--quiet",
+                           "--checkpoint-every", "20"] + extra, ranks=n)
+            ranks = summary(d)[1].get("ranks")
+            if ranks != n:
+                sys.exit(f"FAIL: {name} on {n} ranks: summary.json says {ranks}")
+            k = compare(ref, d, f"{name} on {n} ranks")
+            print(f"{name}: {n} rank(s): {k} files the same as one process "
+                  f"({wall:.1f} s against {wall1:.1f} s)")
+
+    # interrupted on 2 ranks, resumed on 3
+    scene = "scenes/shear-band.json"
+    # (checkpoints every 25 steps in both, so that the last two are the
+    # same periodic ones, as in scripts/kill-test)
+    every = ["--checkpoint-every", "25"]
+    ref = tmp / "band-serial"
+    run(["run", scene, "--out", str(ref), "--quiet"] + every)
+    d = tmp / "band-interrupted"
+    cmd = mpirun_prefix(2) + [BIN, "run", scene, "--out", str(d), "--quiet"] + every
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.PIPE, text=True)
+    # the moment: once the run has written a few frames
+    deadline = time.time() + TIMEOUT
+    while time.time() < deadline and p.poll() is None:
+        if (d / "frame_00003.vtu").exists():
+            p.send_signal(signal.SIGTERM)
+            break
+        time.sleep(0.02)
+    try:
+        p.wait(timeout=TIMEOUT)
+    except subprocess.TimeoutExpired:
+        sys.exit("FAIL: the interrupted mpirun hung")
+    status = summary(d)[1]["status"]
+    if status == "interrupted":
+        run(["resume", str(d), "--quiet"] + every, ranks=3)
+    elif status != "completed":
+        sys.exit(f"FAIL: the interrupted run ended {status}")
+    k = compare(ref, d, "interrupted on 2 ranks, resumed on 3")
+    print(f"shear band: {status} on 2 ranks, resumed on 3: {k} files the same")
+
+    # a 1-process checkpoint resumed on 4 ranks
+    d = tmp / "band-resumed-4"
+    shutil.copytree(tmp / "shear-band-serial", d)
+    run(["resume", str(d), "--quiet", "--checkpoint-every", "20"], ranks=4)
+    k = compare(tmp / "shear-band-serial", d, "1-process checkpoint resumed on 4")
+    print(f"shear band: a 1-process checkpoint resumed on 4 ranks: {k} files the same")
+
+    # an unstable run: every rank stops with the same diagnosis
+    sets = ["--set", "discretisation.courant=1.2", "--set",
+            "discretisation.allow_unstable_courant=true", "--set", "time.end=0.06"]
+    ref = tmp / "unstable-serial"
+    run(["run", "scenes/bar-1d-elastic.json", "--out", str(ref), "--quiet"] + sets,
+        expect=3)
+    for n in [2, 4]:
+        d = tmp / f"unstable-{n}"
+        p, _ = run(["run", "scenes/bar-1d-elastic.json", "--out", str(d), "--quiet"]
+                   + sets, ranks=n, expect=3)
+        a, b = summary(ref)[0], summary(d)[0]
+        if a != b or a["status"] != "unstable":
+            sys.exit(f"FAIL: unstable on {n} ranks: {b.get('diagnosis')}")
+        if p.stderr.count("tsph: error:") != 1:
+            sys.exit(f"FAIL: unstable on {n} ranks: the error is not told once:\n{p.stderr}")
+    print("unstable bar: every rank stops with the 1-process diagnosis "
+          f"({a['diagnosis'][:60]}...)")
+
+    # a refused output folder stops every rank
+    p, _ = run(["run", "scenes/bar-1d.json", "--out", str(tmp / "bar-1d-2"),
+                "--quiet"], ranks=3, expect=1, timeout=120)
+    if "tsph: error:" not in p.stderr:
+        sys.exit(f"FAIL: a refused folder gave no message:\n{p.stderr}")
+    print("a refused output folder: every rank stops, the message told")
+    shutil.rmtree(tmp)
+    print("mpi test passed")
+
+
+if __name__ == "__main__":
+    main()
