@@ -68,19 +68,21 @@ def run(args, ranks=None, expect=0, timeout=TIMEOUT):
     return p, time.time() - t
 
 
-def summary(d):
+def summary(d, also=()):
     s = json.loads((d / "summary.json").read_text())
-    return {k: v for k, v in s.items() if k not in VOLATILE}, s
+    return {k: v for k, v in s.items() if k not in VOLATILE and k not in also}, s
 
 
-def compare(ref, other, what):
+def compare(ref, other, what, also=()):
+    """Every file of `ref` and `other` the same bytes; summary.json the
+    same fields but the volatile ones and `also`."""
     files = sorted(p.relative_to(ref) for p in ref.rglob("*") if p.is_file())
     theirs = sorted(p.relative_to(other) for p in other.rglob("*") if p.is_file())
     if files != theirs:
         sys.exit(f"FAIL: {what}: files differ: {set(files) ^ set(theirs)}")
     for f in files:
         if f.name == "summary.json":
-            (a, _), (b, _) = summary(ref), summary(other)
+            (a, _), (b, _) = summary(ref, also), summary(other, also)
             if a != b:
                 diff = [k for k in a if a[k] != b.get(k)]
                 sys.exit(f"FAIL: {what}: summary.json differs in {diff}")
@@ -89,8 +91,7 @@ def compare(ref, other, what):
     return len(files)
 
 
-def main():
-    tmp = Path(tempfile.mkdtemp(prefix="tsph-mpi-"))
+def same_outputs(tmp):
     cases = [
         ("bar-1d", []),
         ("shear-band", []),
@@ -113,17 +114,21 @@ def main():
             print(f"{name}: {n} rank(s): {k} files the same as one process "
                   f"({wall:.1f} s against {wall1:.1f} s)")
 
-    # interrupted on 2 ranks, resumed on 3
+
+
+def interrupted(tmp):
+    """Interrupted on 2 ranks, resumed on 3."""
+    # (the shear band at 41 x 81, some 10 s; checkpoints every 25 steps in
+    # both runs, so that the last two are the same periodic ones, as in
+    # scripts/kill-test)
     scene = "scenes/shear-band.json"
-    # (checkpoints every 25 steps in both, so that the last two are the
-    # same periodic ones, as in scripts/kill-test)
-    every = ["--checkpoint-every", "25"]
+    every = ["--checkpoint-every", "25", "--set", "geometry.lattice.real_counts=[41,81]"]
     ref = tmp / "band-serial"
     run(["run", scene, "--out", str(ref), "--quiet"] + every)
     d = tmp / "band-interrupted"
     cmd = mpirun_prefix(2) + [BIN, "run", scene, "--out", str(d), "--quiet"] + every
     p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL,
-                         stderr=subprocess.PIPE, text=True)
+                         stderr=subprocess.DEVNULL)
     # the moment: once the run has written a few frames
     deadline = time.time() + TIMEOUT
     while time.time() < deadline and p.poll() is None:
@@ -136,21 +141,33 @@ def main():
     except subprocess.TimeoutExpired:
         sys.exit("FAIL: the interrupted mpirun hung")
     status = summary(d)[1]["status"]
-    if status == "interrupted":
-        run(["resume", str(d), "--quiet"] + every, ranks=3)
-    elif status != "completed":
-        sys.exit(f"FAIL: the interrupted run ended {status}")
-    k = compare(ref, d, "interrupted on 2 ranks, resumed on 3")
-    print(f"shear band: {status} on 2 ranks, resumed on 3: {k} files the same")
+    if status != "interrupted":
+        sys.exit(f"FAIL: the run to interrupt ended {status}")
+    run(["resume", str(d), "--quiet", "--checkpoint-every", "25"], ranks=3)
+    # a resumed run names its scene file by its absolute path
+    k = compare(ref, d, "interrupted on 2 ranks, resumed on 3", also={"scene_file"})
+    print(f"shear band 41 x 81: interrupted on 2 ranks, resumed on 3: {k} files the same "
+          "as one process")
 
-    # a 1-process checkpoint resumed on 4 ranks
+
+
+def resumed(tmp):
+    """A 1-process checkpoint resumed on 4 ranks."""
+    ref = tmp / "shear-band-serial"
+    if not ref.exists():
+        run(["run", "scenes/shear-band.json", "--out", str(ref), "--quiet",
+             "--checkpoint-every", "20"])
     d = tmp / "band-resumed-4"
-    shutil.copytree(tmp / "shear-band-serial", d)
+    shutil.copytree(ref, d)
     run(["resume", str(d), "--quiet", "--checkpoint-every", "20"], ranks=4)
-    k = compare(tmp / "shear-band-serial", d, "1-process checkpoint resumed on 4")
+    k = compare(tmp / "shear-band-serial", d, "1-process checkpoint resumed on 4",
+                also={"scene_file"})
     print(f"shear band: a 1-process checkpoint resumed on 4 ranks: {k} files the same")
 
-    # an unstable run: every rank stops with the same diagnosis
+
+
+def unstable(tmp):
+    """An unstable run: every rank stops with the same diagnosis."""
     sets = ["--set", "discretisation.courant=1.2", "--set",
             "discretisation.allow_unstable_courant=true", "--set", "time.end=0.06"]
     ref = tmp / "unstable-serial"
@@ -168,12 +185,33 @@ def main():
     print("unstable bar: every rank stops with the 1-process diagnosis "
           f"({a['diagnosis'][:60]}...)")
 
-    # a refused output folder stops every rank
-    p, _ = run(["run", "scenes/bar-1d.json", "--out", str(tmp / "bar-1d-2"),
-                "--quiet"], ranks=3, expect=1, timeout=120)
+
+
+def refused(tmp):
+    """A refused output folder stops every rank."""
+    d = tmp / "refused"
+    run(["run", "scenes/bar-1d.json", "--out", str(d), "--quiet"])
+    p, _ = run(["run", "scenes/bar-1d.json", "--out", str(d), "--quiet"],
+               ranks=3, expect=1, timeout=120)
     if "tsph: error:" not in p.stderr:
         sys.exit(f"FAIL: a refused folder gave no message:\n{p.stderr}")
     print("a refused output folder: every rank stops, the message told")
+
+
+PARTS = {
+    "outputs": same_outputs,
+    "interrupted": interrupted,
+    "resumed": resumed,
+    "unstable": unstable,
+    "refused": refused,
+}
+
+
+def main():
+    parts = sys.argv[1:] or list(PARTS)
+    tmp = Path(tempfile.mkdtemp(prefix="tsph-mpi-"))
+    for part in parts:
+        PARTS[part](tmp)
     shutil.rmtree(tmp)
     print("mpi test passed")
 

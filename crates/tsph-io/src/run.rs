@@ -1175,8 +1175,10 @@ impl<'a> Outputs<'a> {
     fn frame<T: Real, const D: usize>(&mut self, solver: &Solver<T, D>) -> Result<(), RunError> {
         let name = frame_name(self.pvd.collection().len());
         let path = self.out.join(&name);
-        // listed before it is written, so that a kill leaves no unlisted file
-        self.written.frames += 1;
+        // listed before it is written, so that a kill leaves no unlisted
+        // file; a resumed run writes again the frames its interrupted run
+        // wrote after the checkpoint, already counted
+        self.written.frames = self.written.frames.max(self.pvd.collection().len() + 1);
         write_manifest(self.out, &self.written).map_err(out_err(&self.out.join(MANIFEST)))?;
         let model = frame_model(solver, self.scene, self.cells);
         let bytes = self.vtu.write(&model).map_err(|e| RunError::Output {

@@ -58,6 +58,15 @@ fn same_outputs(a: &Path, b: &Path) {
             .count()
     };
     assert_eq!(count(a), count(b), "frame count");
+    // the manifest counts the frames once, the interruption's last frame
+    // (written after the checkpoint, then again by the resumed run)
+    // included
+    let frames = |d: &Path| {
+        let m = std::fs::read_to_string(d.join("tsph-manifest.json")).expect("manifest");
+        let v: serde_json::Value = serde_json::from_str(&m).expect("json");
+        v["frames"].as_u64()
+    };
+    assert_eq!(frames(a), frames(b), "the manifest's frame count");
 }
 
 #[test]
