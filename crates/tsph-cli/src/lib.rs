@@ -466,17 +466,15 @@ pub fn report(e: &anyhow::Error) -> i32 {
 }
 
 /// Whether every rank of a distributed run meets error `e` at the same
-/// point (an instability, a suspect account, an interruption: all decided
-/// on reduced or agreed values), so that each can finalise MPI and exit
-/// with its code; any other error may be one rank's alone, and stops the
-/// others with `MPI_Abort` instead of leaving them waiting.
+/// point, so that each can finalise MPI and exit with its code: the scene
+/// and setup errors (every rank reads the same scene), a refused output
+/// folder (agreed), an instability, a suspect account, an interruption
+/// (decided on reduced or agreed values). A write that failed is rank 0's
+/// alone (it writes every output): the others, waiting in the next
+/// exchange, are stopped with `MPI_Abort` instead.
 pub fn met_by_every_rank(e: &anyhow::Error) -> bool {
-    matches!(
+    !matches!(
         e.downcast_ref::<tsph_io::RunError>(),
-        Some(
-            tsph_io::RunError::Unstable { .. }
-                | tsph_io::RunError::Suspect { .. }
-                | tsph_io::RunError::Interrupted { .. }
-        )
+        Some(tsph_io::RunError::Output { .. })
     )
 }

@@ -381,6 +381,13 @@ pub enum RunError {
         message: String,
     },
     /// Writing an output failed.
+    /// A rank of a distributed run other than 0: rank 0 could not take
+    /// the output folder (it reports why).
+    #[error("rank 0 could not take the output folder {path}")]
+    FolderElsewhere {
+        /// The output folder.
+        path: PathBuf,
+    },
     #[error("writing {path}: {message}")]
     Output {
         /// The file.
@@ -684,9 +691,8 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
     if !solver.agree(taken) {
         return match lock {
             Some(Err(e)) => Err(e),
-            _ => Err(RunError::Output {
+            _ => Err(RunError::FolderElsewhere {
                 path: out.to_path_buf(),
-                message: "rank 0 could not take the output folder".into(),
             }),
         };
     }
