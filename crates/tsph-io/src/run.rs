@@ -380,7 +380,6 @@ pub enum RunError {
         /// The cause.
         message: String,
     },
-    /// Writing an output failed.
     /// A rank of a distributed run other than 0: rank 0 could not take
     /// the output folder (it reports why).
     #[error("rank 0 could not take the output folder {path}")]
@@ -388,6 +387,7 @@ pub enum RunError {
         /// The output folder.
         path: PathBuf,
     },
+    /// Writing an output failed.
     #[error("writing {path}: {message}")]
     Output {
         /// The file.
