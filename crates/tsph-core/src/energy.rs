@@ -238,19 +238,7 @@ pub fn kinetic_elastic_over<T: Real, const D: usize>(
 /// `Σ_faces Σ_p m_p ((σa_p + σb_p)/2 · n)·w_p`: the faces' power on the
 /// motion `w` (per particle), with the stress the mean of two levels; the
 /// faces listed in `traction_faces` are skipped unless `with_tractions`.
-pub fn face_flux<T: Real, const D: usize>(
-    faces: &[Face<T, D>],
-    traction_faces: &[usize],
-    sa: &StressArray<T, D>,
-    sb: &StressArray<T, D>,
-    w: &[SVector<T, D>],
-    with_tractions: bool,
-) -> f64 {
-    let n = w.len();
-    face_flux_over(faces, traction_faces, sa, sb, w, with_tractions, 0..n).value()
-}
-
-/// The terms of [`face_flux`] of the face particles in `owned`.
+/// The terms of the face particles in `owned`, exact.
 pub fn face_flux_over<T: Real, const D: usize>(
     faces: &[Face<T, D>],
     traction_faces: &[usize],

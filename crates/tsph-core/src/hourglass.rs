@@ -404,6 +404,17 @@ mod tests {
         (worst, hg.energy(&u), 1e9 * 0.1 * 2e-3 / 2000.0)
     }
 
+    /// One acceleration of every particle from rest (unit density and Δt).
+    fn at_rest(
+        hg: &mut Hourglass<f64, 2>,
+        u: &[SVector<f64, 2>],
+        vol: &[f64],
+        v: &mut [SVector<f64, 2>],
+    ) {
+        let rest = vec![SVector::zeros(); u.len()];
+        hg.accelerate(u, &rest, vol, 1.0, 1.0, v, 0..u.len(), 0..u.len());
+    }
+
     #[test]
     fn no_force_and_no_energy_for_linear_fields() {
         let (worst, energy, scale) = response(|x| {
@@ -443,16 +454,7 @@ mod tests {
             })
             .collect();
         let mut v = vec![SVector::<f64, 2>::zeros(); p.len()];
-        hg.accelerate(
-            &u,
-            &vec![SVector::zeros(); u.len()],
-            &vol,
-            1.0,
-            1.0,
-            &mut v,
-            0..u.len(),
-            0..u.len(),
-        );
+        at_rest(&mut hg, &u, &vol, &mut v);
         for m in [0usize, 10, 24, 48] {
             for c in 0..2 {
                 let eps = 1e-9;
@@ -483,16 +485,7 @@ mod tests {
             })
             .collect();
         let mut v = vec![SVector::<f64, 2>::zeros(); p.len()];
-        hg.accelerate(
-            &u,
-            &vec![SVector::zeros(); u.len()],
-            &vol,
-            1.0,
-            1.0,
-            &mut v,
-            0..u.len(),
-            0..u.len(),
-        );
+        at_rest(&mut hg, &u, &vol, &mut v);
         // an interior particle is pushed back against its displacement
         let c = 40;
         assert!(v[c][1] * u[c][1] < 0.0);

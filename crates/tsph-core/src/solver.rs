@@ -6,8 +6,8 @@ use crate::boundary::BoundaryPlan;
 use crate::checkpoint::{Checkpoint, RestoreError};
 use crate::decomposition::{DomainPlan, Exchange, Reads, reduce_sums};
 use crate::energy::{
-    EnergyAccount, EnergyLedger, StepEnergy, face_flux, face_flux_over, kinetic_elastic,
-    kinetic_elastic_over, kinetic_over, total_over, traction_work_over,
+    EnergyAccount, EnergyLedger, StepEnergy, face_flux_over, kinetic_elastic, kinetic_elastic_over,
+    kinetic_over, total_over, traction_work_over,
 };
 use crate::exact::ExactSum;
 use crate::geometry::Particles;
@@ -231,15 +231,9 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// `∮ (σ·n)·v dA` over the faces without a prescribed traction (W per
     /// unit section/thickness).
     fn face_power(&self, st: &State<T, D>) -> f64 {
-        let f = &self.particles.faces;
-        face_flux(
-            f,
-            &self.plan.traction_faces,
-            &st.stress,
-            &st.stress,
-            &st.velocity,
-            false,
-        )
+        let (f, tf) = (&self.particles.faces, &self.plan.traction_faces);
+        let all = 0..st.len();
+        face_flux_over(f, tf, &st.stress, &st.stress, &st.velocity, false, all).value()
     }
 
     /// The kinetic energy of the last step's displacement rate,
