@@ -28,7 +28,8 @@ pub struct Running {
     /// No progress bar (it is also off when stderr is not a terminal).
     #[arg(short, long)]
     pub quiet: bool,
-    /// Worker threads (default: all cores). Results do not depend on it.
+    /// Worker threads (default: all cores; a rank of a distributed run
+    /// takes its share of its node's cores). Results do not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,
     /// Write `checkpoint.json` into the output folder every this many
@@ -110,8 +111,24 @@ pub enum Command {
     Bench(BenchArgs),
 }
 
+/// The threads of one rank of a distributed run when `--threads` is not
+/// given: its share of its node's cores (the node's rank count from
+/// OpenMPI's `OMPI_COMM_WORLD_LOCAL_SIZE` or MPICH's `MPI_LOCALNRANKS`), so
+/// that the ranks of a node do not oversubscribe it. `None` for a run of
+/// one rank or when the launcher does not say.
+fn share_of_node() -> Option<usize> {
+    if world().1 <= 1 {
+        return None;
+    }
+    let local = ["OMPI_COMM_WORLD_LOCAL_SIZE", "MPI_LOCALNRANKS"]
+        .iter()
+        .find_map(|k| std::env::var(k).ok()?.parse::<usize>().ok())?;
+    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+    Some((cores / local.max(1)).max(1))
+}
+
 fn threads(n: Option<usize>) -> anyhow::Result<()> {
-    if let Some(n) = n {
+    if let Some(n) = n.or_else(share_of_node) {
         let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
         let most = (16 * cores).max(64);
         if n == 0 || n > most {

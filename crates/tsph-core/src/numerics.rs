@@ -8,7 +8,7 @@ use tsph_kernels::Real;
 use tsph_kernels::nalgebra::{SMatrix, SVector};
 use tsph_materials::{Sym3, voigt_index};
 
-/// The least number of terms a thread of [`exact_over`] takes.
+/// The terms of one accumulator of [`exact_over`].
 const CHUNK: usize = 4096;
 
 /// The exact accumulator of `f(i)` over `range`: a sum that depends
@@ -19,11 +19,16 @@ pub(crate) fn exact_over<F: Fn(usize) -> f64 + Sync>(
     range: std::ops::Range<usize>,
     f: F,
 ) -> ExactSum {
-    range
+    // one accumulator per chunk, filled in place (a fold would move the
+    // 0.5 kB accumulator once per term)
+    let (start, n) = (range.start, range.len());
+    (0..n.div_ceil(CHUNK))
         .into_par_iter()
-        .with_min_len(CHUNK)
-        .fold(ExactSum::new, |mut s, i| {
-            s.add(f(i));
+        .map(|c| {
+            let mut s = ExactSum::new();
+            for i in start + c * CHUNK..start + ((c + 1) * CHUNK).min(n) {
+                s.add(f(i));
+            }
             s
         })
         .reduce(ExactSum::new, |mut a, b| {
