@@ -410,10 +410,6 @@ impl DomainPlan {
     pub fn virt(&self) -> Range<usize> {
         self.virt_blocks[self.rank].clone()
     }
-    /// The real particles this rank receives (all owners).
-    pub fn real_halo(&self) -> impl Iterator<Item = usize> + '_ {
-        self.real_recv.iter().flatten().map(|&j| j as usize)
-    }
     /// Halo particles received per step (real, virtual).
     pub fn halo_counts(&self) -> (usize, usize) {
         let n = |v: &[Vec<u32>]| v.iter().map(Vec::len).sum();
@@ -429,17 +425,6 @@ impl DomainPlan {
                     && self.virt_send[s].is_empty())
             })
             .count()
-    }
-}
-
-/// Packs the values of `list` from `fields` (each with its values per
-/// particle) into one message.
-pub fn pack(list: &[u32], fields: &[(&[f64], usize)], out: &mut Vec<f64>) {
-    out.clear();
-    for &j in list {
-        for (f, w) in fields {
-            out.extend_from_slice(&f[j as usize * w..(j as usize + 1) * w]);
-        }
     }
 }
 

@@ -60,6 +60,10 @@ pub struct Solver<T, const D: usize> {
     /// The rank's part of a distributed run ([`Solver::distribute`]);
     /// `None` for one rank owning every particle.
     domain: Option<Domain>,
+    /// Whether every rank holds the whole body's current state (one rank
+    /// always; a distributed one after [`Solver::gather`] until the next
+    /// step), so that a second gather of the same state costs nothing.
+    whole: bool,
 }
 
 /// A rank's part of a distributed run: its blocks and halos
@@ -184,6 +188,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
             ledger: EnergyLedger::default(),
             hourglass_energy: std::sync::OnceLock::new(),
             domain: None,
+            whole: true,
         };
         s.reset_energy();
         let a = s.ledger.account;
@@ -205,6 +210,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
         }
         self.state = state;
         self.next = self.state.clone();
+        self.whole = true;
         self.reset_energy();
     }
 
@@ -224,16 +230,16 @@ impl<T: Real, const D: usize> Solver<T, D> {
                 .hourglass_energy
                 .get_or_init(|| h.energy(&self.state.displacement))
         });
-        let power = self.face_power(&self.state);
+        let power = self.face_power(&self.state, 0..self.state.len()).value();
         self.ledger = EnergyLedger::start(k, e, hg, power);
     }
 
     /// `∮ (σ·n)·v dA` over the faces without a prescribed traction (W per
     /// unit section/thickness).
-    fn face_power(&self, st: &State<T, D>) -> f64 {
+    /// The terms of the face particles in `own`.
+    fn face_power(&self, st: &State<T, D>, own: Range<usize>) -> ExactSum {
         let (f, tf) = (&self.particles.faces, &self.plan.traction_faces);
-        let all = 0..st.len();
-        face_flux_over(f, tf, &st.stress, &st.stress, &st.velocity, false, all).value()
+        face_flux_over(f, tf, &st.stress, &st.stress, &st.velocity, false, own)
     }
 
     /// The kinetic energy of the last step's displacement rate,
@@ -330,7 +336,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
         let (rank, ranks) = (exchange.rank(), exchange.ranks());
         let mut plan = self.plan_of(rank, ranks);
         plan.link(exchange.as_ref());
-        let real_halo: Vec<u32> = plan.real_halo().map(|j| j as u32).collect();
+        let real_halo = plan.real_recv.concat();
         // what the rank neither owns nor receives is NaN from here on, so
         // that a read of it shows as a non-finite result (the tests compare
         // bits) instead of a silently stale value
@@ -360,6 +366,8 @@ impl<T: Real, const D: usize> Solver<T, D> {
             h.velocity[i].fill(nan);
             h.stress.as_mut_slice()[i * stride..(i + 1) * stride].fill(nan);
         }
+        // the foreign entries are NaN: the state is whole again at a gather
+        self.whole = false;
         self.domain = Some(Domain {
             plan,
             exchange,
@@ -417,9 +425,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// The values per particle of the two halo messages of a step: (real
     /// state, virtual n+½ values), each sent as an 8-byte float.
     pub fn halo_widths(&self) -> (usize, usize) {
-        let stride = StressArray::<T, D>::STRIDE;
-        let real = 2 * D + stride + usize::from(!self.state.eq_vp_strain.is_empty());
-        (real, half_width(&self.workspace.half))
+        (state_width(&self.state), half_width(&self.workspace.half))
     }
 
     /// This rank's plan in a distributed run (`None` for one rank).
@@ -443,12 +449,16 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// Brings every rank's own particles' state to every rank (a
     /// collective), so that [`Solver::state`] is the whole body's on each:
     /// what outputs, probes and checkpoints read. Nothing to do on one rank.
+    /// A second call on the same state returns at once.
     pub fn gather(&mut self) {
         let Some(d) = &self.domain else {
             return;
         };
-        let vp = !self.state.eq_vp_strain.is_empty();
-        let width = 2 * D + StressArray::<T, D>::STRIDE + usize::from(vp);
+        if self.whole {
+            return;
+        }
+        self.whole = true;
+        let width = state_width(&self.state);
         let blocks = &d.plan.real_blocks;
         let counts: Vec<usize> = blocks.iter().map(|b| b.len() * width).collect();
         let own: Vec<u32> = d.plan.real().map(|j| j as u32).collect();
@@ -464,6 +474,13 @@ impl<T: Real, const D: usize> Solver<T, D> {
         self.domain
             .as_ref()
             .map_or(0..self.particles.real.len(), |d| d.plan.real())
+    }
+
+    /// The virtual particles this rank steps (all of them on one rank).
+    fn owned_virt(&self) -> Range<usize> {
+        self.domain
+            .as_ref()
+            .map_or(0..self.particles.virt.len(), |d| d.plan.virt())
     }
 
     /// The real particles whose hourglass fit this rank computes.
@@ -571,6 +588,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
         }
         (self.time, self.steps, self.ledger) = (c.time, c.steps, c.ledger);
         self.state = c.state;
+        self.whole = true;
         self.hourglass_energy = std::sync::OnceLock::new();
         Ok(())
     }
@@ -591,11 +609,13 @@ impl<T: Real, const D: usize> Solver<T, D> {
     pub fn step(&mut self) -> Result<(), Instability> {
         let (ledger, time, steps) = (self.ledger, self.time, self.steps);
         self.hourglass_energy = std::sync::OnceLock::new();
+        self.whole = self.domain.is_none();
         let result = self.advance();
         if let Err(e) = &result
             && matches!(e.kind, InstabilityKind::NonFinite { .. })
         {
             std::mem::swap(&mut self.state, &mut self.next);
+            self.whole = self.domain.is_none();
             (self.ledger, self.time, self.steps) = (ledger, time, steps);
         }
         result
@@ -609,11 +629,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
         let c = self.coefficients;
         let t_mid = self.time + 0.5 * c.dt.to_f64();
         let t_new = self.time + c.dt.to_f64();
-        let (own, fit) = (self.owned(), self.fit_range());
-        let virt = self
-            .domain
-            .as_ref()
-            .map_or(0..self.particles.virt.len(), |d| d.plan.virt());
+        let (own, fit, virt) = (self.owned(), self.fit_range(), self.owned_virt());
         let ws = &mut self.workspace;
         self.loads.body_force(t_mid, &mut ws.body);
         self.plan.set_offsets(self.time, t_mid);
@@ -874,8 +890,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
         } else {
             (ExactSum::new(), ExactSum::new())
         };
-        let st = &self.state.stress;
-        let power = face_flux_over(faces, tf, st, st, &self.state.velocity, false, own.clone());
+        let power = self.face_power(&self.state, own.clone());
         let [tractions, loads] = load_work;
         let sums = [
             kinetic,
@@ -940,37 +955,81 @@ impl Domain {
     /// Receives the virtual halo's n+½ values (velocity, stress, and the
     /// interpolated sources when the step has them) from their owners.
     fn exchange_half<T: Real, const D: usize>(&mut self, half: &mut crate::scheme::Half<T, D>) {
-        let plan = &self.plan;
-        for (s, list) in plan.virt_send.iter().enumerate() {
-            pack_half(half, list, &mut self.send[s]);
-        }
+        let Domain {
+            plan,
+            exchange,
+            send,
+            recv,
+            ..
+        } = self;
+        let lists = (&plan.virt_send[..], &plan.virt_recv[..]);
+        let bufs = (&mut send[..], &mut recv[..]);
         let width = half_width(half);
-        for (s, list) in plan.virt_recv.iter().enumerate() {
-            self.recv[s].resize(list.len() * width, 0.0);
-        }
-        self.exchange.swap(&self.send, &mut self.recv);
-        for (s, list) in plan.virt_recv.iter().enumerate() {
-            unpack_half(half, list, &self.recv[s]);
-        }
+        swap_halo(
+            exchange.as_ref(),
+            bufs,
+            half,
+            lists,
+            width,
+            pack_half,
+            unpack_half,
+        );
     }
 
     /// Receives the real halo's state (velocity, stress, `ε̄vp`,
     /// displacement) from its owners.
     fn exchange_state<T: Real, const D: usize>(&mut self, state: &mut State<T, D>) {
-        let plan = &self.plan;
-        for (s, list) in plan.real_send.iter().enumerate() {
-            pack_state(state, list, &mut self.send[s]);
-        }
-        let width =
-            2 * D + StressArray::<T, D>::STRIDE + usize::from(!state.eq_vp_strain.is_empty());
-        for (s, list) in plan.real_recv.iter().enumerate() {
-            self.recv[s].resize(list.len() * width, 0.0);
-        }
-        self.exchange.swap(&self.send, &mut self.recv);
-        for (s, list) in plan.real_recv.iter().enumerate() {
-            unpack_state(state, list, &self.recv[s]);
-        }
+        let Domain {
+            plan,
+            exchange,
+            send,
+            recv,
+            ..
+        } = self;
+        let lists = (&plan.real_send[..], &plan.real_recv[..]);
+        let bufs = (&mut send[..], &mut recv[..]);
+        let width = state_width(state);
+        swap_halo(
+            exchange.as_ref(),
+            bufs,
+            state,
+            lists,
+            width,
+            pack_state,
+            unpack_state,
+        );
     }
+}
+
+/// Sends each rank the values of `data` it reads (`lists.0[s]`, packed by
+/// `pack`) and unpacks what this rank reads (`lists.1[s]`, `width` values
+/// per particle) into `data`, through the message buffers `bufs`.
+fn swap_halo<X>(
+    exchange: &dyn Exchange,
+    bufs: (&mut [Vec<f64>], &mut [Vec<f64>]),
+    data: &mut X,
+    lists: (&[Vec<u32>], &[Vec<u32>]),
+    width: usize,
+    pack: fn(&X, &[u32], &mut Vec<f64>),
+    unpack: fn(&mut X, &[u32], &[f64]),
+) {
+    let ((send, recv), (to, from)) = (bufs, lists);
+    for (s, list) in to.iter().enumerate() {
+        pack(data, list, &mut send[s]);
+    }
+    for (s, list) in from.iter().enumerate() {
+        recv[s].resize(list.len() * width, 0.0);
+    }
+    exchange.swap(send, recv);
+    for (s, list) in from.iter().enumerate() {
+        unpack(data, list, &recv[s]);
+    }
+}
+
+/// Values per real particle in a halo message or a gather: velocity,
+/// stored stress components, `ε̄vp` if carried, displacement.
+fn state_width<T: Real, const D: usize>(state: &State<T, D>) -> usize {
+    2 * D + StressArray::<T, D>::STRIDE + usize::from(!state.eq_vp_strain.is_empty())
 }
 
 /// Values per virtual particle in a halo message.

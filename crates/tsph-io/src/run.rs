@@ -715,11 +715,7 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
         )?)
     } else {
         if opts.resume {
-            let c = resume::read::<T, D>(out, &scene_value)?;
-            solver.restore(c.solver).map_err(|e| RunError::Resume {
-                path: out.join(resume::CHECKPOINT),
-                message: e.to_string(),
-            })?;
+            restore_from::<T, D>(out, &scene_value, &mut solver)?;
         }
         None
     };
@@ -838,6 +834,21 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
         wall: started.elapsed().as_secs_f64(),
     };
     conclude(&solver, scene, file, root.then_some(out), ending)
+}
+
+/// Restores `solver` from the checkpoint in `out` (of the scene
+/// `scene_value`), returning the history rows and the frames it lists.
+fn restore_from<T: Real + for<'de> serde::Deserialize<'de>, const D: usize>(
+    out: &Path,
+    scene_value: &serde_json::Value,
+    solver: &mut Solver<T, D>,
+) -> Result<(u64, Vec<(f64, String)>), RunError> {
+    let c = resume::read::<T, D>(out, scene_value)?;
+    solver.restore(c.solver).map_err(|e| RunError::Resume {
+        path: out.join(resume::CHECKPOINT),
+        message: e.to_string(),
+    })?;
+    Ok((c.rows, c.frames))
 }
 
 /// Readies the solver for an output on every rank of a distributed run:
@@ -1033,13 +1044,8 @@ impl<'a> Outputs<'a> {
         probes: &mut Probes<T, D>,
     ) -> Result<Self, RunError> {
         if resume {
-            let c = resume::read::<T, D>(out, scene_value)?;
-            let at = out.join(resume::CHECKPOINT);
-            solver.restore(c.solver).map_err(|e| RunError::Resume {
-                path: at,
-                message: e.to_string(),
-            })?;
-            Self::reopen(out, scene, c.rows, c.frames)
+            let (rows, frames) = restore_from(out, scene_value, solver)?;
+            Self::reopen(out, scene, rows, frames)
         } else {
             let mut w = Self::create(out, scene, probes)?;
             w.record(solver, probes)?;
