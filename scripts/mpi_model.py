@@ -9,8 +9,9 @@ a network of bandwidth B and latency L as parameters.
 Assumptions (stated in the report):
 - a cube of n^3 real particles (N = n^3), the 3D column's discretisation
   (elastic, tensor-product kernel, h/dx 0.9): the halo depth in lattice
-  layers per cut is measured on the column's own cuts (across its 5 x 100
-  section) and taken as the same for any section;
+  layers per cut is measured on the column's own cuts (slabs along its
+  long axis: sections of 5 x 5 real, 4 x 4 virtual particles) and taken as
+  the same for any section;
 - a rank's step time is its N/P particles at the one-core throughput
   measured here (`tsph bench --dimension 3 --threads 1`), the same per core
   on the cluster;
@@ -49,12 +50,12 @@ def tsph(*args):
 
 def measured_depths():
     """Halo layers per cut (real, virtual) and values per halo particle,
-    from an interior rank of the 3D column on 4 ranks (cuts across its
-    last axis: sections of 5 x 100 real, 4 x 99 virtual particles)."""
+    from an interior rank of the 3D column on 4 ranks (slabs along its long
+    axis: sections of 5 x 5 real, 4 x 4 virtual particles)."""
     r = json.loads(tsph("check", "scenes/confined-column-3d.json", "--ranks", "4"))
     d = r["decomposition"]
     interior = d["per_rank"][1]
-    real_section, virt_section = 5 * 100, 4 * 99
+    real_section, virt_section = 5 * 5, 4 * 4
     return {
         "real_layers": interior["real_halo"] / 2 / real_section,
         "virtual_layers": interior["virtual_halo"] / 2 / virt_section,

@@ -443,6 +443,7 @@ fn decomposition<const D: usize>(
             serde_json::json!({
                 "rank": p.rank,
                 "real_particles": p.real().len(),
+                "real_runs": p.real().runs().len(),
                 "virtual_particles": p.virt().len(),
                 "real_halo": hr,
                 "virtual_halo": hv,
@@ -454,7 +455,10 @@ fn decomposition<const D: usize>(
         .collect();
     serde_json::json!({
         "ranks": ranks,
-        "blocks": "contiguous in particle order (slabs across the lattice's last axis)",
+        "blocks": format!(
+            "slabs along {} (the longest axis), each set balanced by particle count",
+            ["x", "y", "z"][solver.cut_axis()]
+        ),
         "values_per_real_halo_particle": wr,
         "values_per_virtual_halo_particle": wv,
         "per_rank": per_rank,

@@ -1,6 +1,6 @@
 //! A static domain decomposition: the real and the virtual particles split
-//! into one contiguous block of indices per rank, and the halos each rank
-//! reads from the others, planned once from the operators.
+//! into one slab per rank along the body's longest axis, and the halos
+//! each rank reads from the others, planned once from the operators.
 //!
 //! The kernel is Lagrangian, so every row of both operators, every mirror
 //! image and every hourglass pair is fixed for the run, and so is what a
@@ -11,20 +11,21 @@
 //! themselves, so a halo that missed a source would read a value the rank
 //! never received (the tests poison those and compare bits).
 //!
-//! Blocks are contiguous in the particles' index order: on a lattice (row
-//! order, the first axis fastest) they are slabs across the last axis, so
-//! the cut is the body's section normal to it; for a scattered point set
-//! they are what its order makes them (correct, possibly with larger
-//! halos). Blocks are balanced by particle count. Results do not depend on
-//! the split: every sum over a row runs over its sources in their fixed
-//! order on whichever rank owns the target, and every reduction is exact
-//! ([`crate::exact`]).
+//! Blocks are slabs along the real set's longest axis ([`slabs`]): each
+//! set sorted by its coordinate on that axis (ties by index) and cut
+//! into count-balanced pieces, so that the cut is a section of the body
+//! whatever the lattice's index order; a block is a set of index runs
+//! ([`Runs`]), one per row of the lattice axes slower than the cut axis.
+//! Results do not depend on the split: every sum over a row runs over its
+//! sources in their fixed order on whichever rank owns the target, and
+//! every reduction is exact ([`crate::exact`]).
 //!
 //! The transport is the [`Exchange`] trait: one rank ([`Serial`]) and
 //! ranks as threads of one process ([`Threads`], what the tests use) in
 //! this crate, MPI in the command line's `mpi` feature.
 
 use crate::exact::{ExactSum, LIMBS};
+use crate::runs::Runs;
 use std::ops::Range;
 
 /// The messages a distributed run needs, implemented over a transport (MPI
@@ -245,8 +246,8 @@ pub fn reduce_sums(exchange: &dyn Exchange, sums: &[ExactSum]) -> Vec<f64> {
         .collect()
 }
 
-/// `n` items in `ranks` contiguous blocks balanced by count (the first
-/// `n mod ranks` one longer).
+/// `n` items in `ranks` contiguous blocks balanced by count (the last
+/// `n mod ranks` one longer): the cuts of [`slabs`] in sorted order.
 pub fn blocks(n: usize, ranks: usize) -> Vec<Range<usize>> {
     let ranks = ranks.max(1);
     (0..ranks)
@@ -254,9 +255,55 @@ pub fn blocks(n: usize, ranks: usize) -> Vec<Range<usize>> {
         .collect()
 }
 
-/// The rank whose block holds `i`.
-pub fn owner(blocks: &[Range<usize>], i: usize) -> usize {
-    blocks.partition_point(|b| b.end <= i)
+/// The items in `ranks` slabs balanced by count: sorted by `keys` (their
+/// coordinates along the cut axis; ties by index) and cut into
+/// [`blocks`] of that order. On a lattice cut along its slowest axis the
+/// slabs are contiguous index blocks; along another axis each is one run
+/// per row of the slower axes. O(N log N).
+pub fn slabs(keys: &[f64], ranks: usize) -> Vec<Runs> {
+    let ranks = ranks.max(1);
+    let mut order: Vec<u32> = (0..keys.len() as u32).collect();
+    order.sort_by(|&a, &b| {
+        keys[a as usize]
+            .total_cmp(&keys[b as usize])
+            .then(a.cmp(&b))
+    });
+    let mut owner = vec![0u32; keys.len()];
+    for (r, block) in blocks(keys.len(), ranks).into_iter().enumerate() {
+        for &i in &order[block] {
+            owner[i as usize] = r as u32;
+        }
+    }
+    Runs::partition(&owner, ranks)
+}
+
+/// The rank of every item of a partition into `blocks`.
+pub fn owners(blocks: &[Runs], n: usize) -> Vec<u32> {
+    let mut owner = vec![u32::MAX; n];
+    for (r, b) in blocks.iter().enumerate() {
+        b.iter().for_each(|i| owner[i] = r as u32);
+    }
+    owner
+}
+
+/// The axis of the largest extent of `points` (the first of equals): the
+/// axis [`slabs`] cut along.
+pub fn longest_axis<const D: usize>(points: &[[f64; D]]) -> usize {
+    let mut lo = [f64::INFINITY; D];
+    let mut hi = [f64::NEG_INFINITY; D];
+    for p in points {
+        for d in 0..D {
+            lo[d] = lo[d].min(p[d]);
+            hi[d] = hi[d].max(p[d]);
+        }
+    }
+    (0..D).fold(0, |best, d| {
+        if hi[d] - lo[d] > hi[best] - lo[best] {
+            d
+        } else {
+            best
+        }
+    })
 }
 
 /// What one rank of a distributed run reads from the others, and sends
@@ -266,9 +313,9 @@ pub struct DomainPlan {
     /// This rank.
     pub rank: usize,
     /// Every rank's block of real particles.
-    pub real_blocks: Vec<Range<usize>>,
+    pub real_blocks: Vec<Runs>,
     /// Every rank's block of virtual particles.
-    pub virt_blocks: Vec<Range<usize>>,
+    pub virt_blocks: Vec<Runs>,
     /// The real particles of other ranks this rank reads, increasing, by
     /// owner: `real_recv[s]` from rank `s`.
     pub real_recv: Vec<Vec<u32>>,
@@ -279,8 +326,8 @@ pub struct DomainPlan {
     /// The same for the virtual particles.
     pub virt_send: Vec<Vec<u32>>,
     /// The real particles whose hourglass fit this rank computes: its own
-    /// and those its own pair with (a covering range).
-    pub fit: Range<usize>,
+    /// and those its own pair with.
+    pub fit: Runs,
 }
 
 /// The hourglass pairs of a real particle: `pairs(i, f)` calls `f` with
@@ -297,59 +344,59 @@ pub trait Reads {
 }
 
 impl DomainPlan {
-    /// What `rank` of `ranks` receives: `r2v` gives the real particles
-    /// each virtual target reads, `v2r` the virtual particles each real
-    /// target reads, and `pairs(i, f)` calls `f` with the hourglass
-    /// neighbours of real particle `i` (none without the control). The
-    /// send lists are empty until [`DomainPlan::link`]. O(N) per rank.
+    /// What `rank` receives in a run split into `real_blocks` and
+    /// `virt_blocks` (one per rank, e.g. [`slabs`]): `r2v` gives the real
+    /// particles each virtual target reads, `v2r` the virtual particles
+    /// each real target reads, and `pairs(i, f)` calls `f` with the
+    /// hourglass neighbours of real particle `i` (none without the
+    /// control). The send lists are empty until [`DomainPlan::link`]. O(N)
+    /// per rank.
     pub fn new(
         rank: usize,
-        ranks: usize,
+        real_blocks: Vec<Runs>,
+        virt_blocks: Vec<Runs>,
         r2v: &dyn Reads,
         v2r: &dyn Reads,
         pairs: Option<&Pairs<'_>>,
     ) -> Self {
+        let ranks = real_blocks.len();
         let (nr, nv) = (v2r.targets(), r2v.targets());
-        let real_blocks = blocks(nr, ranks);
-        let virt_blocks = blocks(nv, ranks);
         let own = real_blocks[rank].clone();
         let mut need = vec![false; nr];
-        for i in virt_blocks[rank].clone() {
+        for i in virt_blocks[rank].iter() {
             r2v.reads(i, &mut |j| need[j] = true);
         }
-        let mut fit = own.clone();
+        let mut fitted = vec![false; nr];
+        own.iter().for_each(|i| fitted[i] = true);
         if let Some(pairs) = pairs {
             // the fit of a particle and of each of its partners, and the
             // neighbours of every fitted particle
-            for i in own.clone() {
-                pairs(i, &mut |j| {
-                    fit.start = fit.start.min(j);
-                    fit.end = fit.end.max(j + 1);
-                });
+            for i in own.iter() {
+                pairs(i, &mut |j| fitted[j] = true);
             }
-            for i in fit.clone() {
+            for i in (0..nr).filter(|&i| fitted[i]) {
                 need[i] = true;
                 pairs(i, &mut |j| need[j] = true);
             }
         }
-        let by_owner = |need: &[bool], own: &Range<usize>, blocks: &[Range<usize>]| {
+        let by_owner = |need: &[bool], own: &Runs, blocks: &[Runs]| {
+            let owner = owners(blocks, need.len());
             let mut out = vec![Vec::new(); ranks];
             for (j, _) in need
                 .iter()
                 .enumerate()
-                .filter(|(j, n)| **n && !own.contains(j))
+                .filter(|(j, n)| **n && !own.contains(*j))
             {
-                out[owner(blocks, j)].push(j as u32);
+                out[owner[j] as usize].push(j as u32);
             }
             out
         };
         let real_recv = by_owner(&need, &own, &real_blocks);
-        let own_virt = virt_blocks[rank].clone();
         let mut need_virt = vec![false; nv];
-        for i in own.clone() {
+        for i in own.iter() {
             v2r.reads(i, &mut |j| need_virt[j] = true);
         }
-        let virt_recv = by_owner(&need_virt, &own_virt, &virt_blocks);
+        let virt_recv = by_owner(&need_virt, &virt_blocks[rank], &virt_blocks);
         Self {
             rank,
             real_blocks,
@@ -358,7 +405,7 @@ impl DomainPlan {
             real_send: vec![Vec::new(); ranks],
             virt_recv,
             virt_send: vec![Vec::new(); ranks],
-            fit,
+            fit: Runs::from_mask(&fitted),
         }
     }
 
@@ -403,12 +450,12 @@ impl DomainPlan {
     }
 
     /// This rank's real particles.
-    pub fn real(&self) -> Range<usize> {
-        self.real_blocks[self.rank].clone()
+    pub fn real(&self) -> &Runs {
+        &self.real_blocks[self.rank]
     }
     /// This rank's virtual particles.
-    pub fn virt(&self) -> Range<usize> {
-        self.virt_blocks[self.rank].clone()
+    pub fn virt(&self) -> &Runs {
+        &self.virt_blocks[self.rank]
     }
     /// Halo particles received per step (real, virtual).
     pub fn halo_counts(&self) -> (usize, usize) {
@@ -470,11 +517,51 @@ mod tests {
                     b.iter().map(|r| r.len()).max().unwrap_or(0),
                 );
                 assert!(hi - lo <= 1);
-                for i in 0..n {
-                    assert!(b[owner(&b, i)].contains(&i));
-                }
             }
         }
+    }
+
+    fn split(n: usize, ranks: usize) -> Vec<Runs> {
+        blocks(n, ranks).into_iter().map(Runs::from).collect()
+    }
+
+    /// A `nx × ny` lattice, x fastest: its x and y coordinates.
+    fn lattice(nx: usize, ny: usize) -> (Vec<f64>, Vec<f64>) {
+        let idx = 0..nx * ny;
+        (
+            idx.clone().map(|i| (i % nx) as f64).collect(),
+            idx.map(|i| (i / nx) as f64).collect(),
+        )
+    }
+
+    #[test]
+    fn slabs_are_balanced_cuts_along_the_key() {
+        // along the slow axis: the contiguous blocks
+        let (x, y) = lattice(4, 10);
+        assert_eq!(slabs(&y, 3), split(40, 3));
+        assert_eq!(
+            longest_axis(&x.iter().zip(&y).map(|(a, b)| [*a, *b]).collect::<Vec<_>>()),
+            1
+        );
+        // along the fast axis of a long lattice: one run per row
+        let (x, y) = lattice(12, 3);
+        assert_eq!(
+            longest_axis(&x.iter().zip(&y).map(|(a, b)| [*a, *b]).collect::<Vec<_>>()),
+            0
+        );
+        let s = slabs(&x, 4);
+        for (r, b) in s.iter().enumerate() {
+            assert_eq!(b.len(), 9, "rank {r}");
+            assert_eq!(b.runs().len(), 3, "rank {r}: one run per row");
+            for i in b.iter() {
+                assert_eq!(x[i] as usize / 3, r, "particle {i} in rank {r}'s slab");
+            }
+        }
+        // ties split by index, and the sizes stay balanced
+        let s = slabs(&[0.0; 7], 3);
+        assert_eq!(s, split(7, 3));
+        let owner = owners(&s, 7);
+        assert!(owner.iter().all(|&o| o < 3));
     }
 
     #[test]
@@ -487,7 +574,8 @@ mod tests {
                 .map(|h| {
                     let (r2v, v2r) = (&r2v, &v2r);
                     scope.spawn(move || {
-                        let mut p = DomainPlan::new(h.rank(), ranks, r2v, v2r, None);
+                        let (rb, vb) = (split(41, ranks), split(40, ranks));
+                        let mut p = DomainPlan::new(h.rank(), rb, vb, r2v, v2r, None);
                         p.link(&h);
                         p
                     })
@@ -502,7 +590,7 @@ mod tests {
             }
             // a band of reach 2: what the rank's virtual block reads beyond
             // its real block, and the converse
-            let (v, r) = (p.virt(), p.real());
+            let (v, r) = (p.virt().span(), p.real().span());
             let real: Vec<u32> = (v.start.saturating_sub(2)..(v.end + 2).min(41))
                 .filter(|j| !r.contains(j))
                 .map(|j| j as u32)
@@ -514,7 +602,7 @@ mod tests {
             assert_eq!(p.real_recv.concat(), real, "rank {}", p.rank);
             assert_eq!(p.virt_recv.concat(), virt, "rank {}", p.rank);
         }
-        let one = DomainPlan::new(0, 1, &r2v, &v2r, None);
+        let one = DomainPlan::new(0, split(41, 1), split(40, 1), &r2v, &v2r, None);
         assert_eq!(one.halo_counts(), (0, 0));
     }
 
@@ -529,9 +617,9 @@ mod tests {
                 f(i + 1);
             }
         };
-        let p = DomainPlan::new(1, 3, &r2v, &v2r, Some(&pairs));
-        assert_eq!(p.real(), 10..20);
-        assert_eq!(p.fit, 9..21);
+        let p = DomainPlan::new(1, split(30, 3), split(30, 3), &r2v, &v2r, Some(&pairs));
+        assert_eq!(p.real(), &Runs::from(10..20));
+        assert_eq!(p.fit, Runs::from(9..21));
         assert_eq!(p.real_recv[0], vec![8, 9]);
         assert_eq!(p.real_recv[2], vec![20, 21]);
     }

@@ -4,8 +4,8 @@
 use crate::exact::ExactSum;
 use crate::geometry::Face;
 use crate::numerics::{exact_over, stress_dot};
+use crate::runs::Runs;
 use crate::state::{State, StressArray};
-use std::ops::Range;
 use tsph_kernels::Real;
 use tsph_kernels::nalgebra::SVector;
 use tsph_materials::Material;
@@ -202,7 +202,7 @@ pub fn kinetic_over<T: Real, const D: usize>(
     rho: T,
     volumes: &[T],
     w: &[SVector<T, D>],
-    range: Range<usize>,
+    range: &Runs,
 ) -> ExactSum {
     exact_over(range, |i| {
         (T::of(0.5) * rho * volumes[i] * w[i].norm_squared()).to_f64()
@@ -216,7 +216,8 @@ pub fn kinetic_elastic<T: Real, const D: usize>(
     volumes: &[T],
     state: &State<T, D>,
 ) -> (f64, f64) {
-    let (k, e) = kinetic_elastic_over(material, volumes, state, 0..volumes.len());
+    let all = Runs::all(volumes.len());
+    let (k, e) = kinetic_elastic_over(material, volumes, state, &all);
     (k.value(), e.value())
 }
 
@@ -225,10 +226,10 @@ pub fn kinetic_elastic_over<T: Real, const D: usize>(
     material: &Material<T>,
     volumes: &[T],
     state: &State<T, D>,
-    range: Range<usize>,
+    range: &Runs,
 ) -> (ExactSum, ExactSum) {
     let el = &material.elastic;
-    let k = kinetic_over(material.density, volumes, &state.velocity, range.clone());
+    let k = kinetic_over(material.density, volumes, &state.velocity, range);
     let e = exact_over(range, |i| {
         (volumes[i] * el.energy_density(&state.stress.get(i))).to_f64()
     });
@@ -246,7 +247,7 @@ pub fn face_flux_over<T: Real, const D: usize>(
     sb: &StressArray<T, D>,
     w: &[SVector<T, D>],
     with_tractions: bool,
-    owned: Range<usize>,
+    owned: &Runs,
 ) -> ExactSum {
     let mut p = ExactSum::new();
     for (k, f) in faces.iter().enumerate() {
@@ -254,7 +255,7 @@ pub fn face_flux_over<T: Real, const D: usize>(
             continue;
         }
         for (&i, &m) in f.particles.iter().zip(&f.measures) {
-            if !owned.contains(&i) {
+            if !owned.contains(i) {
                 continue;
             }
             let t = stress_dot(&((sa.get(i) + sb.get(i)) * T::of(0.5)), &f.normal);
@@ -275,7 +276,7 @@ pub fn traction_work_over<T: Real, const D: usize>(
     v0: &[SVector<T, D>],
     v1: &[SVector<T, D>],
     half_dt: T,
-    range: Range<usize>,
+    range: &Runs,
 ) -> ExactSum {
     if !present {
         return ExactSum::new();
@@ -288,7 +289,7 @@ pub fn traction_work_over<T: Real, const D: usize>(
 /// The sum of a per-particle energy (J), independent of the thread count.
 /// The terms of the particles `range` (none when the per-particle array
 /// is empty: an option the step does not use).
-pub fn total_over<T: Real>(per_particle: &[T], range: Range<usize>) -> ExactSum {
+pub fn total_over<T: Real>(per_particle: &[T], range: &Runs) -> ExactSum {
     if per_particle.is_empty() {
         return ExactSum::new();
     }

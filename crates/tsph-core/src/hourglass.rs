@@ -199,7 +199,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     /// The fitted coefficients `C_I = M_I⁻¹ Σ_J w_IJ φ_IJ (u_J − u_I)ᵀ` of
     /// `u` into `coef` (`q × D` per particle), for the particles `range`
     /// (the others left as they are).
-    fn fit_into(&self, u: &[SVector<T, D>], coef: &mut [T], range: std::ops::Range<usize>) {
+    fn fit_into(&self, u: &[SVector<T, D>], coef: &mut [T], range: &crate::runs::Runs) {
         let q = Self::Q;
         let (off, nb, w, minv) = (
             &self.offsets,
@@ -209,9 +209,10 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         );
         coef.par_chunks_mut(q * D)
             .enumerate()
-            .skip(range.start)
-            .take(range.len())
+            .skip(range.span().start)
+            .take(range.span().len())
             .with_min_len(256)
+            .filter(|(i, _)| range.contains(*i))
             .for_each(|(i, c)| {
                 let mut b = [T::zero(); 27];
                 for k in off[i]..off[i + 1] {
@@ -276,8 +277,8 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         density: T,
         dt: T,
         velocity: &mut [SVector<T, D>],
-        fit: std::ops::Range<usize>,
-        targets: std::ops::Range<usize>,
+        fit: &crate::runs::Runs,
+        targets: &crate::runs::Runs,
     ) {
         let half = dt * T::of(0.5);
         let mut mid = std::mem::take(&mut self.mid);
@@ -293,9 +294,10 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         velocity
             .par_iter_mut()
             .enumerate()
-            .skip(targets.start)
-            .take(targets.len())
+            .skip(targets.span().start)
+            .take(targets.span().len())
             .with_min_len(256)
+            .filter(|(i, _)| targets.contains(*i))
             .for_each(|(i, vi)| {
                 let mut f = SVector::<T, D>::zeros();
                 for k in this.offsets[i]..this.offsets[i + 1] {
@@ -344,7 +346,8 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     /// the step: the solver evaluates it when its energy account is read
     /// (it allocates its own coefficients, `q × D` floats per particle).
     pub fn energy(&self, u: &[SVector<T, D>]) -> f64 {
-        self.energy_of(u, 0..u.len(), 0..u.len()).value()
+        let all = crate::runs::Runs::all(u.len());
+        self.energy_of(u, &all, &all).value()
     }
 
     /// The terms of [`Hourglass::energy`] of the particles `targets`, the
@@ -353,8 +356,8 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     pub fn energy_of(
         &self,
         u: &[SVector<T, D>],
-        fit: std::ops::Range<usize>,
-        targets: std::ops::Range<usize>,
+        fit: &crate::runs::Runs,
+        targets: &crate::runs::Runs,
     ) -> crate::exact::ExactSum {
         let mut coef = vec![T::zero(); self.coef.len()];
         self.fit_into(u, &mut coef, fit);
@@ -374,6 +377,11 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::runs::Runs;
+
+    fn all(n: usize) -> Runs {
+        Runs::all(n)
+    }
 
     fn lattice(n: usize, jitter: f64) -> (Vec<SVector<f64, 2>>, Vec<f64>) {
         let dx = 1.0 / (n - 1) as f64;
@@ -399,7 +407,16 @@ mod tests {
         let u: Vec<SVector<f64, 2>> = p.iter().map(u).collect();
         let mut v = vec![SVector::<f64, 2>::zeros(); p.len()];
         let rest = vec![SVector::zeros(); u.len()];
-        hg.accelerate(&u, &rest, &vol, 2000.0, 1.0, &mut v, 0..u.len(), 0..u.len());
+        hg.accelerate(
+            &u,
+            &rest,
+            &vol,
+            2000.0,
+            1.0,
+            &mut v,
+            &all(u.len()),
+            &all(u.len()),
+        );
         let worst = v.iter().map(|v| v.norm()).fold(0.0, f64::max);
         (worst, hg.energy(&u), 1e9 * 0.1 * 2e-3 / 2000.0)
     }
@@ -412,7 +429,7 @@ mod tests {
         v: &mut [SVector<f64, 2>],
     ) {
         let rest = vec![SVector::zeros(); u.len()];
-        hg.accelerate(u, &rest, vol, 1.0, 1.0, v, 0..u.len(), 0..u.len());
+        hg.accelerate(u, &rest, vol, 1.0, 1.0, v, &all(u.len()), &all(u.len()));
     }
 
     #[test]

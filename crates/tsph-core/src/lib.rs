@@ -29,6 +29,7 @@ pub mod hourglass;
 mod loads;
 mod numerics;
 mod probe;
+pub mod runs;
 pub mod scheme;
 mod settings;
 mod setup;
@@ -48,6 +49,7 @@ pub use energy::{EnergyAccount, EnergyLedger, StepEnergy};
 pub use geometry::{Face, GeometryError, ParticleSet, Particles, SIDE_NAMES};
 pub use loads::{Load, LoadPlan};
 pub use probe::{Probe, Probes, Quantity, Sampling, carried_components};
+pub use runs::Runs;
 pub use scheme::{Instability, InstabilityKind};
 pub use settings::{
     BoundaryTreatment, DisplacementUpdate, FreeFaceImage, Precision, Settings, SettingsError,

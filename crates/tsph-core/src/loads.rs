@@ -135,7 +135,8 @@ impl<T: Real> LoadPlan<T> {
         w: impl Fn(usize) -> SVector<T, D>,
     ) -> f64 {
         let n = volumes.len();
-        self.work_over(volumes, body, w, 0..n).value()
+        self.work_over(volumes, body, w, &crate::runs::Runs::all(n))
+            .value()
     }
 
     /// The terms of [`LoadPlan::work`] of the loaded particles in `owned`.
@@ -144,12 +145,12 @@ impl<T: Real> LoadPlan<T> {
         volumes: &[T],
         body: &[SVector<T, D>],
         w: impl Fn(usize) -> SVector<T, D>,
-        owned: std::ops::Range<usize>,
+        owned: &crate::runs::Runs,
     ) -> crate::exact::ExactSum {
         let mut s = crate::exact::ExactSum::new();
         for &p in &self.loaded {
             let p = p as usize;
-            if owned.contains(&p) {
+            if owned.contains(p) {
                 s.add((volumes[p] * body[p].dot(&w(p))).to_f64());
             }
         }

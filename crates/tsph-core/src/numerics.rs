@@ -3,7 +3,7 @@
 //! tensor contractions of the velocity–stress equations.
 
 use crate::exact::ExactSum;
-use rayon::prelude::*;
+use crate::runs::Runs;
 use tsph_kernels::Real;
 use tsph_kernels::nalgebra::{SMatrix, SVector};
 use tsph_materials::{Sym3, voigt_index};
@@ -11,30 +11,22 @@ use tsph_materials::{Sym3, voigt_index};
 /// The terms of one accumulator of [`exact_over`].
 const CHUNK: usize = 4096;
 
-/// The exact accumulator of `f(i)` over `range`: a sum that depends
-/// neither on the number of threads nor on how the terms are split
-/// between them or between ranks; each thread accumulates its terms
+/// The exact accumulator of `f(i)` over the indices `targets`: a sum that
+/// depends neither on the number of threads nor on how the terms are
+/// split between them or between ranks; each thread accumulates its terms
 /// exactly ([`ExactSum`]) and the total is rounded once, when read.
-pub(crate) fn exact_over<F: Fn(usize) -> f64 + Sync>(
-    range: std::ops::Range<usize>,
-    f: F,
-) -> ExactSum {
+pub(crate) fn exact_over<F: Fn(usize) -> f64 + Sync>(targets: &Runs, f: F) -> ExactSum {
     // one accumulator per chunk, filled in place (a fold would move the
     // 0.5 kB accumulator once per term)
-    let (start, n) = (range.start, range.len());
-    (0..n.div_ceil(CHUNK))
-        .into_par_iter()
-        .map(|c| {
-            let mut s = ExactSum::new();
-            for i in start + c * CHUNK..start + ((c + 1) * CHUNK).min(n) {
-                s.add(f(i));
-            }
-            s
-        })
-        .reduce(ExactSum::new, |mut a, b| {
+    targets.par_fold(
+        CHUNK,
+        ExactSum::new,
+        |s, range| range.for_each(|i| s.add(f(i))),
+        |mut a, b| {
             a.merge(&b);
             a
-        })
+        },
+    )
 }
 
 /// `ε̇ = sym(L)` of a `D × D` velocity gradient, as a 3D tensor.
@@ -73,7 +65,7 @@ mod tests {
     fn exact_over_is_the_same_for_any_thread_count() {
         let f = |i: usize| 1.0 / (1.0 + i as f64);
         let n = 3 * CHUNK + 17;
-        let sum = || exact_over(0..n, f).value();
+        let sum = || exact_over(&Runs::all(n), f).value();
         let one = rayon::ThreadPoolBuilder::new()
             .num_threads(1)
             .build()
@@ -87,9 +79,15 @@ mod tests {
         assert!((sum() - serial).abs() < 1e-12 * serial);
         // and is the exact sum, however the range is split
         assert_eq!(sum(), crate::exact::exact_sum((0..n).map(f)));
-        let mut halves = exact_over(0..n / 3, f);
-        halves.merge(&exact_over(n / 3..n, f));
+        let mut halves = exact_over(&Runs::from(0..n / 3), f);
+        halves.merge(&exact_over(&Runs::from(n / 3..n), f));
         assert_eq!(halves.value(), sum());
+        // and over scattered runs
+        let odd: Vec<bool> = (0..n).map(|i| (i / 100) % 2 == 1).collect();
+        let even: Vec<bool> = odd.iter().map(|m| !m).collect();
+        let mut parts = exact_over(&Runs::from_mask(&odd), f);
+        parts.merge(&exact_over(&Runs::from_mask(&even), f));
+        assert_eq!(parts.value(), sum());
     }
 
     #[test]

@@ -108,6 +108,28 @@ impl<T: Real, const D: usize> Probes<T, D> {
         &self.sampling
     }
 
+    /// The real particles the probes read, increasing: each probe's
+    /// particle or its interpolation row's sources. A distributed run
+    /// brings only these to the rank that writes the history
+    /// ([`Solver::gather_only`]).
+    pub fn reads(&self) -> Vec<u32> {
+        let mut r: Vec<u32> = Vec::new();
+        for s in &self.sampling {
+            match s {
+                Sampling::Particle(i) => r.push(*i as u32),
+                Sampling::Interpolated(k) => {
+                    if let Some(op) = &self.op {
+                        let row = op.row(*k);
+                        r.extend((0..row.len()).map(|j| row.source(j) as u32));
+                    }
+                }
+            }
+        }
+        r.sort_unstable();
+        r.dedup();
+        r
+    }
+
     /// Evaluates every probe on the solver's current state into `out`.
     pub fn sample(&mut self, solver: &Solver<T, D>, out: &mut Vec<f64>) {
         out.clear();

@@ -13,6 +13,7 @@ use crate::exact::ExactSum;
 use crate::geometry::Particles;
 use crate::hourglass::Hourglass;
 use crate::loads::LoadPlan;
+use crate::runs::Runs;
 use crate::scheme::{self, Coefficients, Diagnostics, Instability, InstabilityKind, Workspace};
 use crate::settings::{Settings, TimeStep};
 use crate::setup::{
@@ -20,7 +21,6 @@ use crate::setup::{
     check_support, check_time_step, operator_settings,
 };
 use crate::state::{State, StressArray};
-use std::ops::Range;
 use tsph_kernels::nalgebra::SVector;
 use tsph_kernels::{Operator, OperatorSettings, Real};
 use tsph_materials::{Material, StressState};
@@ -64,6 +64,8 @@ pub struct Solver<T, const D: usize> {
     /// always; a distributed one after [`Solver::gather`] until the next
     /// step), so that a second gather of the same state costs nothing.
     whole: bool,
+    /// Every real and every virtual particle: what one rank steps.
+    all: (Runs, Runs),
 }
 
 /// A rank's part of a distributed run: its blocks and halos
@@ -189,6 +191,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
             hourglass_energy: std::sync::OnceLock::new(),
             domain: None,
             whole: true,
+            all: (Runs::all(nr), Runs::all(nv)),
         };
         s.reset_energy();
         let a = s.ledger.account;
@@ -230,14 +233,14 @@ impl<T: Real, const D: usize> Solver<T, D> {
                 .hourglass_energy
                 .get_or_init(|| h.energy(&self.state.displacement))
         });
-        let power = self.face_power(&self.state, 0..self.state.len()).value();
+        let power = self.face_power(&self.state, &self.all.0).value();
         self.ledger = EnergyLedger::start(k, e, hg, power);
     }
 
     /// `∮ (σ·n)·v dA` over the faces without a prescribed traction (W per
     /// unit section/thickness).
     /// The terms of the face particles in `own`.
-    fn face_power(&self, st: &State<T, D>, own: Range<usize>) -> ExactSum {
+    fn face_power(&self, st: &State<T, D>, own: &Runs) -> ExactSum {
         let (f, tf) = (&self.particles.faces, &self.plan.traction_faces);
         face_flux_over(f, tf, &st.stress, &st.stress, &st.velocity, false, own)
     }
@@ -253,7 +256,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
             &self.particles.real.volumes,
             &self.workspace.displacement_rate,
         );
-        let k = kinetic_over(self.material.density, vol, rate, self.owned());
+        let k = kinetic_over(self.material.density, vol, rate, &self.owned());
         self.reduce(&[k])[0]
     }
 
@@ -314,7 +317,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
         if let Some(h) = &self.hourglass {
             a.hourglass = *self.hourglass_energy.get_or_init(|| {
                 let u = &self.state.displacement;
-                let part = h.energy_of(u, self.fit_range(), self.owned());
+                let part = h.energy_of(u, &self.fit_range(), &self.owned());
                 self.reduce(&[part])[0]
             });
         }
@@ -334,14 +337,14 @@ impl<T: Real, const D: usize> Solver<T, D> {
     pub fn distribute(&mut self, exchange: Box<dyn Exchange>) {
         let (nr, nv) = (self.particles.real.len(), self.particles.virt.len());
         let (rank, ranks) = (exchange.rank(), exchange.ranks());
-        let mut plan = self.plan_of(rank, ranks);
+        let mut plan = self.plan_of(rank, self.blocks(ranks));
         plan.link(exchange.as_ref());
         let real_halo = plan.real_recv.concat();
         // what the rank neither owns nor receives is NaN from here on, so
         // that a read of it shows as a non-finite result (the tests compare
         // bits) instead of a silently stale value
         let mut foreign = vec![true; nr];
-        plan.real().for_each(|i| foreign[i] = false);
+        plan.real().iter().for_each(|i| foreign[i] = false);
         real_halo.iter().for_each(|&j| foreign[j as usize] = false);
         let nan = T::of(f64::NAN);
         let stride = StressArray::<T, D>::STRIDE;
@@ -356,7 +359,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
             }
         }
         let mut foreign_virt = vec![true; nv];
-        plan.virt().for_each(|i| foreign_virt[i] = false);
+        plan.virt().iter().for_each(|i| foreign_virt[i] = false);
         plan.virt_recv
             .iter()
             .flatten()
@@ -377,9 +380,9 @@ impl<T: Real, const D: usize> Solver<T, D> {
         });
     }
 
-    /// The receive lists of `rank` of `ranks` ([`DomainPlan::new`] from
-    /// this solver's operators, images and hourglass pairs).
-    fn plan_of(&self, rank: usize, ranks: usize) -> DomainPlan {
+    /// The receive lists of `rank` in the split `blocks` ([`DomainPlan::new`]
+    /// from this solver's operators, images and hourglass pairs).
+    fn plan_of(&self, rank: usize, blocks: (Vec<Runs>, Vec<Runs>)) -> DomainPlan {
         let (nr, nv) = (self.particles.real.len(), self.particles.virt.len());
         let r2v = OperatorReads {
             op: &self.r2v,
@@ -403,14 +406,41 @@ impl<T: Real, const D: usize> Solver<T, D> {
         let pairs_dyn = pairs
             .as_ref()
             .map(|p| p as &crate::decomposition::Pairs<'_>);
-        DomainPlan::new(rank, ranks, &r2v, &v2r, pairs_dyn)
+        let (real_blocks, virt_blocks) = blocks;
+        DomainPlan::new(rank, real_blocks, virt_blocks, &r2v, &v2r, pairs_dyn)
+    }
+
+    /// Both particle sets in `ranks` slabs along the longest axis of the
+    /// real set, each balanced by its particle count
+    /// ([`crate::decomposition::slabs`]).
+    fn blocks(&self, ranks: usize) -> (Vec<Runs>, Vec<Runs>) {
+        let axis = self.cut_axis();
+        let keys = |set: &crate::geometry::ParticleSet<T, D>| -> Vec<f64> {
+            set.positions.iter().map(|p| p[axis].to_f64()).collect()
+        };
+        (
+            crate::decomposition::slabs(&keys(&self.particles.real), ranks),
+            crate::decomposition::slabs(&keys(&self.particles.virt), ranks),
+        )
+    }
+
+    /// The axis a distributed run cuts its slabs along: that of the real
+    /// set's largest extent (the first of equals).
+    pub fn cut_axis(&self) -> usize {
+        let points: Vec<[f64; D]> = (self.particles.real.positions.iter())
+            .map(|p| std::array::from_fn(|d| p[d].to_f64()))
+            .collect();
+        crate::decomposition::longest_axis(&points)
     }
 
     /// Every rank's plan of a run of this scene on `ranks` ranks, send
     /// lists included, computed here without running it (what
     /// `tsph check --ranks` reports): O(N) per rank.
     pub fn partition(&self, ranks: usize) -> Vec<DomainPlan> {
-        let mut plans: Vec<DomainPlan> = (0..ranks).map(|r| self.plan_of(r, ranks)).collect();
+        let blocks = self.blocks(ranks);
+        let mut plans: Vec<DomainPlan> = (0..ranks)
+            .map(|r| self.plan_of(r, blocks.clone()))
+            .collect();
         for r in 0..ranks {
             for s in 0..ranks {
                 if r != s {
@@ -461,33 +491,73 @@ impl<T: Real, const D: usize> Solver<T, D> {
         let width = state_width(&self.state);
         let blocks = &d.plan.real_blocks;
         let counts: Vec<usize> = blocks.iter().map(|b| b.len() * width).collect();
-        let own: Vec<u32> = d.plan.real().map(|j| j as u32).collect();
+        let own: Vec<u32> = d.plan.real().iter().map(|j| j as u32).collect();
         let mut mine = Vec::with_capacity(own.len() * width);
         pack_state(&self.state, &own, &mut mine);
         let all = d.exchange.all_gather(&mine, &counts);
-        let every: Vec<u32> = (0..self.state.len() as u32).collect();
+        // every rank's block in rank order, as the values arrive
+        let every: Vec<u32> = blocks
+            .iter()
+            .flat_map(Runs::iter)
+            .map(|j| j as u32)
+            .collect();
         unpack_state(&mut self.state, &every, &all);
     }
 
+    /// Brings the current state of the real particles `list` (increasing)
+    /// from their owners to every rank (a collective; nothing to do on
+    /// one rank or when the state is whole): what a probe history reads,
+    /// a few particles instead of the body. The rest of the state is left
+    /// as it is.
+    pub fn gather_only(&mut self, list: &[u32]) {
+        let Some(d) = &self.domain else {
+            return;
+        };
+        if self.whole {
+            return;
+        }
+        let width = state_width(&self.state);
+        let blocks = &d.plan.real_blocks;
+        // each rank's part of the list, in rank order as the values arrive
+        let parts: Vec<Vec<u32>> = blocks
+            .iter()
+            .map(|b| {
+                list.iter()
+                    .copied()
+                    .filter(|&j| b.contains(j as usize))
+                    .collect()
+            })
+            .collect();
+        let counts: Vec<usize> = parts.iter().map(|p| p.len() * width).collect();
+        let mine = &parts[d.plan.rank];
+        let mut packed = Vec::with_capacity(mine.len() * width);
+        pack_state(&self.state, mine, &mut packed);
+        let all = d.exchange.all_gather(&packed, &counts);
+        unpack_state(&mut self.state, &parts.concat(), &all);
+    }
+
     /// The real particles this rank steps (all of them on one rank).
-    fn owned(&self) -> std::ops::Range<usize> {
+    fn owned(&self) -> Runs {
         self.domain
             .as_ref()
-            .map_or(0..self.particles.real.len(), |d| d.plan.real())
+            .map_or(&self.all.0, |d| d.plan.real())
+            .clone()
     }
 
     /// The virtual particles this rank steps (all of them on one rank).
-    fn owned_virt(&self) -> Range<usize> {
+    fn owned_virt(&self) -> Runs {
         self.domain
             .as_ref()
-            .map_or(0..self.particles.virt.len(), |d| d.plan.virt())
+            .map_or(&self.all.1, |d| d.plan.virt())
+            .clone()
     }
 
     /// The real particles whose hourglass fit this rank computes.
-    fn fit_range(&self) -> std::ops::Range<usize> {
+    fn fit_range(&self) -> Runs {
         self.domain
             .as_ref()
-            .map_or(0..self.particles.real.len(), |d| d.plan.fit.clone())
+            .map_or(&self.all.0, |d| &d.plan.fit)
+            .clone()
     }
 
     /// Exact sums reduced over the ranks (rounded on one rank).
@@ -635,7 +705,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
         self.plan.set_offsets(self.time, t_mid);
         let halo = self.domain.as_ref().map_or(&[][..], |d| &d.real_halo);
         let (src, rate) = (&mut ws.real_source, &mut ws.real_eq_rate);
-        scheme::real_sources(&c, &self.state, src, rate, own.clone(), halo);
+        scheme::real_sources(&c, &self.state, src, rate, &own, halo);
         let real = scheme::RealFields {
             state: &self.state,
             source: &ws.real_source,
@@ -643,7 +713,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
             body: &ws.body,
         };
         let images = &self.plan.real.ghosts;
-        scheme::first_step(&c, &self.r2v, images, real, &mut ws.half, virt);
+        scheme::first_step(&c, &self.r2v, images, real, &mut ws.half, &virt);
         if let Some(d) = &mut self.domain {
             d.exchange_half(&mut ws.half);
         }
@@ -663,13 +733,13 @@ impl<T: Real, const D: usize> Solver<T, D> {
             traction_force: &mut ws.traction_force,
             mid_velocity: &mut ws.mid_velocity,
         };
-        scheme::second_step(&c, input, &ws.half, out, own.clone());
+        scheme::second_step(&c, input, &ws.half, out, &own);
         if let Some(hg) = &mut self.hourglass {
             let (st, vol) = (&self.state, &self.particles.real.volumes);
             let rho = self.material.density;
             let v = &mut self.next.velocity;
             let (u, v0) = (&st.displacement, &st.velocity);
-            hg.accelerate(u, v0, vol, rho, c.dt, v, fit, own.clone());
+            hg.accelerate(u, v0, vol, rho, c.dt, v, &fit, &own);
         }
         let (f, next) = (&mut ws.function_values, &mut self.next);
         self.plan.constraints.impose(f, next, t_new);
@@ -679,12 +749,12 @@ impl<T: Real, const D: usize> Solver<T, D> {
             &mut ws.displacement_rate,
         );
         let (st, next) = (&self.state, &mut self.next);
-        scheme::update_displacement(&c, p, mid, st, next, rate, own.clone());
-        let load_work = self.load_work(c.half_dt, own.clone());
+        scheme::update_displacement(&c, p, mid, st, next, rate, &own);
+        let load_work = self.load_work(c.half_dt, &own);
         std::mem::swap(&mut self.state, &mut self.next);
         self.time = t_new;
         self.steps += 1;
-        self.account(&c, load_work, own);
+        self.account(&c, load_work, &own);
         if let Some(d) = &mut self.domain {
             d.exchange_state(&mut self.state);
         }
@@ -853,12 +923,12 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// account holds. Called before the state buffers are swapped.
     /// The rank's terms (`own`): the tractions' and the loads' work, to
     /// be reduced and added as two rounded sums.
-    fn load_work(&self, half_dt: T, own: std::ops::Range<usize>) -> [ExactSum; 2] {
+    fn load_work(&self, half_dt: T, own: &Runs) -> [ExactSum; 2] {
         let (v0, v1) = (&self.state.velocity, &self.next.velocity);
         let (ws, vol) = (&self.workspace, &self.particles.real.volumes);
         let tractions = !self.plan.virt.traction.is_empty();
         let force = &ws.traction_force;
-        let work = traction_work_over(tractions, vol, force, v0, v1, half_dt, own.clone());
+        let work = traction_work_over(tractions, vol, force, v0, v1, half_dt, own);
         let body = &ws.body;
         let loads = self
             .loads
@@ -869,11 +939,10 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// Books the step just taken (state swapped: `next` holds `tⁿ`).
     /// Every sum of the account is the exact sum of the rank's terms
     /// reduced over the ranks, in one message.
-    fn account(&mut self, c: &Coefficients<T>, load_work: [ExactSum; 2], own: Range<usize>) {
+    fn account(&mut self, c: &Coefficients<T>, load_work: [ExactSum; 2], own: &Runs) {
         let ws = &self.workspace;
         let vol = &self.particles.real.volumes;
-        let (kinetic, elastic) =
-            kinetic_elastic_over(&self.material, vol, &self.state, own.clone());
+        let (kinetic, elastic) = kinetic_elastic_over(&self.material, vol, &self.state, own);
         // under the midpoint update the account books every face's and
         // load's work on the displacement increments, Σ m (σ̄·n)·Δu with σ̄
         // the mean of the two levels (damped to rest this work is F δ,
@@ -883,19 +952,18 @@ impl<T: Real, const D: usize> Solver<T, D> {
         let tf = &self.plan.traction_faces;
         let (face_work, body_work) = if c.midpoint {
             (
-                face_flux_over(faces, tf, sa, sb, rate, true, own.clone()),
-                self.loads
-                    .work_over(vol, &ws.body, |p| rate[p] * c.dt, own.clone()),
+                face_flux_over(faces, tf, sa, sb, rate, true, own),
+                self.loads.work_over(vol, &ws.body, |p| rate[p] * c.dt, own),
             )
         } else {
             (ExactSum::new(), ExactSum::new())
         };
-        let power = self.face_power(&self.state, own.clone());
+        let power = self.face_power(&self.state, own);
         let [tractions, loads] = load_work;
         let sums = [
             kinetic,
             elastic,
-            total_over(&ws.dissipation, own.clone()),
+            total_over(&ws.dissipation, own),
             total_over(&ws.damped, own),
             power,
             tractions,

@@ -719,6 +719,7 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
         }
         None
     };
+    let probe_reads = probes.reads();
     let frame_dt = end_time / frames as f64;
     // the first frame time after t (the frames due up to t are written)
     let eps = 1e-9 * solver.dt().to_f64();
@@ -757,7 +758,9 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
         });
         let last = k == total || at_rest;
         if k.is_multiple_of(probe_every as u64) || last {
-            for_output(&mut solver);
+            // the probes' particles only: a history row reads no more
+            solver.gather_only(&probe_reads);
+            let _ = solver.energy();
             if let Some(w) = &mut w {
                 w.record(&solver, &mut probes)?;
             }

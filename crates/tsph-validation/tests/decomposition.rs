@@ -133,3 +133,116 @@ fn a_rank_exchanges_with_its_neighbours_only_and_its_halo_does_not_grow_with_its
         assert_eq!(s, t, "rank {rank}");
     }
 }
+
+#[test]
+fn the_column_is_cut_along_its_length_so_a_halo_is_a_few_sections() {
+    // 5 × 100 × 5 real particles, the lattice's slowest axis z: slabs along
+    // y (the longest) cut sections of 25 real particles; contiguous index
+    // blocks would cut across the 5 thin z layers, a halo of 875–1375
+    let s = solver::<3>("confined-column-3d.json");
+    assert_eq!(s.cut_axis(), 1);
+    let plans = s.partition(4);
+    let section = 5 * 5;
+    for p in &plans {
+        let (real, _) = p.halo_counts();
+        assert_eq!(p.real().len(), 625, "rank {}", p.rank);
+        // one run per z layer: the slab is 5 rows of the slower axis
+        assert_eq!(p.real().runs().len(), 5, "rank {}", p.rank);
+        let cuts = if p.rank == 0 || p.rank == 3 { 1 } else { 2 };
+        assert_eq!(p.neighbours(), cuts, "rank {}", p.rank);
+        assert!(
+            real <= cuts * 2 * section,
+            "rank {}: a real halo of {real}, more than two sections per cut",
+            p.rank
+        );
+    }
+}
+
+/// The files of a run's output folder, by name (the summary aside: it
+/// holds the wall time, throughput and rank count).
+fn outputs(dir: &std::path::Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    std::fs::read_dir(dir)
+        .expect("output folder")
+        .map(|e| e.expect("entry").path())
+        .filter(|p| p.file_name().is_some_and(|n| n != "summary.json"))
+        .map(|p| {
+            let name = p.file_name().expect("name").to_string_lossy().into_owned();
+            (name, std::fs::read(&p).expect("output file"))
+        })
+        .collect()
+}
+
+/// A whole run of `name` (with `set` overrides) on `ranks` thread-ranks
+/// into `out`, through the command line's path (`tsph_io::run`): rank 0
+/// writes, the others only step and exchange.
+fn run_on<const D: usize>(name: &str, set: &[&str], ranks: usize, out: &std::path::Path) {
+    let path = scene(name);
+    let set: Vec<String> = set.iter().map(|s| s.to_string()).collect();
+    let sc = load(&path, &set).expect("scene");
+    let opts = |exchange| tsph_io::RunOptions {
+        checkpoint_every: Some(tsph_io::resume::CheckpointEvery::Steps(7)),
+        exchange,
+        ..Default::default()
+    };
+    if ranks == 1 {
+        tsph_io::run::<f64, D>(&sc, &path, out, &opts(None), &mut |_, _| {}).expect("run");
+        return;
+    }
+    std::thread::scope(|scope| {
+        let runs: Vec<_> = Threads::new(ranks)
+            .into_iter()
+            .map(|h| {
+                let (sc, path) = (&sc, &path);
+                let cell = std::sync::Mutex::new(Some(h));
+                let factory = tsph_io::ExchangeFactory(std::sync::Arc::new(move || {
+                    let h = cell.lock().expect("handle").take().expect("one transport");
+                    Box::new(h) as Box<dyn Exchange>
+                }));
+                let o = opts(Some(factory));
+                scope.spawn(move || {
+                    tsph_io::run::<f64, D>(sc, path, out, &o, &mut |_, _| {}).expect("rank run")
+                })
+            })
+            .collect();
+        for r in runs {
+            r.join().expect("rank");
+        }
+    });
+}
+
+#[test]
+fn a_distributed_run_writes_the_same_files_as_one_rank() {
+    // frames, probes.csv (interpolated and particle probes, read by a
+    // gather of their particles only), energy.csv, checkpoints, .pvd and
+    // manifest; the bar and the shear band (hourglass pairs, sources)
+    for (name, set, ranks) in [
+        ("bar-1d.json", vec!["time.end=0.004", "time.frames=4"], 3),
+        (
+            "shear-band.json",
+            vec!["time.end=0.004", "time.frames=3"],
+            4,
+        ),
+    ] {
+        let (one, many) = (
+            tempfile::tempdir().expect("tmp"),
+            tempfile::tempdir().expect("tmp"),
+        );
+        if name.contains("bar") {
+            run_on::<1>(name, &set, 1, one.path());
+            run_on::<1>(name, &set, ranks, many.path());
+        } else {
+            run_on::<2>(name, &set, 1, one.path());
+            run_on::<2>(name, &set, ranks, many.path());
+        }
+        let (a, b) = (outputs(one.path()), outputs(many.path()));
+        assert_eq!(
+            a.keys().collect::<Vec<_>>(),
+            b.keys().collect::<Vec<_>>(),
+            "{name}: the files"
+        );
+        assert!(a.contains_key("probes.csv") && a.contains_key("checkpoint.json"));
+        for (file, bytes) in &a {
+            assert!(bytes == &b[file], "{name} on {ranks} ranks: {file} differs");
+        }
+    }
+}

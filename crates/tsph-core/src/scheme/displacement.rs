@@ -20,7 +20,7 @@ pub fn update_displacement<T: Real, const D: usize>(
     state: &State<T, D>,
     next: &mut State<T, D>,
     rate: &mut [SVector<T, D>],
-    targets: std::ops::Range<usize>,
+    targets: &crate::runs::Runs,
 ) {
     let (v0, u0) = (&state.velocity, &state.displacement);
     let inv_dt = T::one() / c.dt;
@@ -31,9 +31,10 @@ pub fn update_displacement<T: Real, const D: usize>(
     )
         .into_par_iter()
         .enumerate()
-        .skip(targets.start)
-        .take(targets.len())
+        .skip(targets.span().start)
+        .take(targets.span().len())
         .with_min_len(512)
+        .filter(|(i, _)| targets.contains(*i))
         .for_each(|(i, (u, v1, rate))| {
             let trapezoid = (v0[i] + v1) * c.half_dt;
             let du = if c.midpoint {
@@ -88,7 +89,7 @@ mod tests {
             &state,
             &mut next,
             &mut rate,
-            0..1,
+            &crate::Runs::all(1),
         );
         assert_eq!(next.displacement[0], SVector::from([11.0, 21.5]));
         assert_eq!(rate[0], SVector::from([2.0, 3.0]));
@@ -100,7 +101,7 @@ mod tests {
             &state,
             &mut next,
             &mut rate,
-            0..1,
+            &crate::Runs::all(1),
         );
         assert_eq!(next.displacement[0], SVector::from([12.5, 21.5]));
     }

@@ -37,7 +37,7 @@ pub fn first_step<T: Real, const D: usize>(
     images: &Ghosts<T, D>,
     real: RealFields<'_, T, D>,
     half: &mut Half<T, D>,
-    targets: std::ops::Range<usize>,
+    targets: &crate::runs::Runs,
 ) {
     let nr = real.state.len();
     let nv = half.velocity.len();
@@ -49,9 +49,10 @@ pub fn first_step<T: Real, const D: usize>(
     )
         .into_par_iter()
         .enumerate()
-        .skip(targets.start)
-        .take(targets.len())
+        .skip(targets.span().start)
+        .take(targets.span().len())
         .with_min_len(128)
+        .filter(|(i, _)| targets.contains(*i))
         .for_each(|(i, (hv, hs, hsrc, hr))| {
             let row = r2v.row(i);
             let (v, s, l, mut div) = gather(&row, nr, real.state, images);
@@ -215,7 +216,14 @@ pub(crate) mod tests {
             eq_rate: &zeros,
             body: &body,
         };
-        first_step(&c, &r2v, &plan.real.ghosts, real, &mut half, 0..nv);
+        first_step(
+            &c,
+            &r2v,
+            &plan.real.ghosts,
+            real,
+            &mut half,
+            &crate::Runs::all(nv),
+        );
         let e = 1e8;
         for (k, x) in p.virt.positions.iter().enumerate() {
             let interior = k >= 2 && k + 2 < nv;

@@ -65,7 +65,7 @@ pub fn second_step<T: Real, const D: usize>(
     input: SecondInputs<'_, T, D>,
     half: &Half<T, D>,
     out: SecondOutputs<'_, T, D>,
-    targets: std::ops::Range<usize>,
+    targets: &crate::runs::Runs,
 ) {
     let n_virt = half.velocity.len();
     let nr = out.next.velocity.len();
@@ -81,9 +81,10 @@ pub fn second_step<T: Real, const D: usize>(
     )
         .into_par_iter()
         .enumerate()
-        .skip(targets.start)
-        .take(targets.len())
+        .skip(targets.span().start)
+        .take(targets.span().len())
         .with_min_len(128)
+        .filter(|(i, _)| targets.contains(*i))
         .for_each(|(i, (nv, ns, ne, nd, ndamp, ntf, nmid))| {
             let row = input.v2r.row(i);
             let gv = input.images;
@@ -312,7 +313,7 @@ mod tests {
             traction_force: &mut ws.traction_force,
             mid_velocity: &mut ws.mid_velocity,
         };
-        second_step(c, input, &ws.half, out, 0..nr);
+        second_step(c, input, &ws.half, out, &crate::Runs::all(nr));
         next
     }
 

@@ -47,7 +47,7 @@ pub fn real_sources<T: Real, const D: usize>(
     state: &State<T, D>,
     source: &mut StressArray<T, D>,
     eq_rate: &mut [T],
-    targets: std::ops::Range<usize>,
+    targets: &crate::runs::Runs,
     halo: &[u32],
 ) {
     let Some(vp) = &c.material.viscoplastic else {
@@ -69,9 +69,10 @@ pub fn real_sources<T: Real, const D: usize>(
     (source.par_slots_mut(), eq_rate.par_iter_mut())
         .into_par_iter()
         .enumerate()
-        .skip(targets.start)
-        .take(targets.len())
+        .skip(targets.span().start)
+        .take(targets.span().len())
         .with_min_len(256)
+        .filter(|(i, _)| targets.contains(*i))
         .for_each(|(i, (s, r))| at(i, s, r));
     // the halo's sources, which the first step reads with the rank's own
     let stride = StressArray::<T, D>::STRIDE;
@@ -125,7 +126,7 @@ mod tests {
         };
         let c = Coefficients::new(1e-6, m, StressState::UniaxialStress, &settings, false, 1);
         let (mut src, mut rate) = (StressArray::zeros(3), vec![0.0; 3]);
-        real_sources(&c, &state, &mut src, &mut rate, 0..3, &[]);
+        real_sources(&c, &state, &mut src, &mut rate, &crate::Runs::all(3), &[]);
         assert_eq!(rate[0], 0.0);
         assert!(rate[1] > 0.0);
         let elastic = Coefficients::new(
@@ -140,7 +141,14 @@ mod tests {
             1,
         );
         let mut rate2 = vec![7.0; 3];
-        real_sources(&elastic, &state, &mut src, &mut rate2, 0..3, &[]);
+        real_sources(
+            &elastic,
+            &state,
+            &mut src,
+            &mut rate2,
+            &crate::Runs::all(3),
+            &[],
+        );
         assert_eq!(rate2, vec![7.0; 3], "elastic: untouched");
     }
 }
