@@ -1023,74 +1023,45 @@ impl Domain {
     /// Receives the virtual halo's n+½ values (velocity, stress, and the
     /// interpolated sources when the step has them) from their owners.
     fn exchange_half<T: Real, const D: usize>(&mut self, half: &mut crate::scheme::Half<T, D>) {
-        let Domain {
-            plan,
-            exchange,
-            send,
-            recv,
-            ..
-        } = self;
-        let lists = (&plan.virt_send[..], &plan.virt_recv[..]);
-        let bufs = (&mut send[..], &mut recv[..]);
         let width = half_width(half);
-        swap_halo(
-            exchange.as_ref(),
-            bufs,
-            half,
-            lists,
-            width,
-            pack_half,
-            unpack_half,
-        );
+        self.swap_halo(false, half, width, pack_half, unpack_half);
     }
 
     /// Receives the real halo's state (velocity, stress, `ε̄vp`,
     /// displacement) from its owners.
     fn exchange_state<T: Real, const D: usize>(&mut self, state: &mut State<T, D>) {
-        let Domain {
-            plan,
-            exchange,
-            send,
-            recv,
-            ..
-        } = self;
-        let lists = (&plan.real_send[..], &plan.real_recv[..]);
-        let bufs = (&mut send[..], &mut recv[..]);
         let width = state_width(state);
-        swap_halo(
-            exchange.as_ref(),
-            bufs,
-            state,
-            lists,
-            width,
-            pack_state,
-            unpack_state,
-        );
+        self.swap_halo(true, state, width, pack_state, unpack_state);
     }
-}
 
-/// Sends each rank the values of `data` it reads (`lists.0[s]`, packed by
-/// `pack`) and unpacks what this rank reads (`lists.1[s]`, `width` values
-/// per particle) into `data`, through the message buffers `bufs`.
-fn swap_halo<X>(
-    exchange: &dyn Exchange,
-    bufs: (&mut [Vec<f64>], &mut [Vec<f64>]),
-    data: &mut X,
-    lists: (&[Vec<u32>], &[Vec<u32>]),
-    width: usize,
-    pack: fn(&X, &[u32], &mut Vec<f64>),
-    unpack: fn(&mut X, &[u32], &[f64]),
-) {
-    let ((send, recv), (to, from)) = (bufs, lists);
-    for (s, list) in to.iter().enumerate() {
-        pack(data, list, &mut send[s]);
-    }
-    for (s, list) in from.iter().enumerate() {
-        recv[s].resize(list.len() * width, 0.0);
-    }
-    exchange.swap(send, recv);
-    for (s, list) in from.iter().enumerate() {
-        unpack(data, list, &recv[s]);
+    /// Sends each rank the values of `data` it reads (the plan's send
+    /// lists of the real set, or of the virtual set, packed by `pack`) and
+    /// unpacks what this rank reads (its receive lists, `width` values per
+    /// particle) into `data`, through the message buffers.
+    fn swap_halo<X>(
+        &mut self,
+        real: bool,
+        data: &mut X,
+        width: usize,
+        pack: fn(&X, &[u32], &mut Vec<f64>),
+        unpack: fn(&mut X, &[u32], &[f64]),
+    ) {
+        let p = &self.plan;
+        let (to, from) = if real {
+            (&p.real_send, &p.real_recv)
+        } else {
+            (&p.virt_send, &p.virt_recv)
+        };
+        for (s, list) in to.iter().enumerate() {
+            pack(data, list, &mut self.send[s]);
+        }
+        for (s, list) in from.iter().enumerate() {
+            self.recv[s].resize(list.len() * width, 0.0);
+        }
+        self.exchange.swap(&self.send, &mut self.recv);
+        for (s, list) in from.iter().enumerate() {
+            unpack(data, list, &self.recv[s]);
+        }
     }
 }
 

@@ -702,7 +702,7 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
     let mut last_checkpoint = started;
     if !opts.resume {
         // the first row and frame
-        for_output(&mut solver);
+        for_output(&mut solver, None);
     }
     let mut w = if root {
         Some(Outputs::open(
@@ -733,7 +733,7 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
     // every output reads the whole state: each rank's part gathered first
     // (on one rank nothing to do), rank 0 writing
     let checkpoint = |w: &mut Option<Outputs>, solver: &mut Solver<T, D>| {
-        for_output(solver);
+        for_output(solver, None);
         match w {
             Some(w) => {
                 w.flush()?;
@@ -759,8 +759,7 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
         let last = k == total || at_rest;
         if k.is_multiple_of(probe_every as u64) || last {
             // the probes' particles only: a history row reads no more
-            solver.gather_only(&probe_reads);
-            let _ = solver.energy();
+            for_output(&mut solver, Some(&probe_reads));
             if let Some(w) = &mut w {
                 w.record(&solver, &mut probes)?;
             }
@@ -768,7 +767,7 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
         }
         let due = solver.time() >= next_frame as f64 * frame_dt - eps;
         if due || last {
-            for_output(&mut solver);
+            for_output(&mut solver, None);
             if let Some(w) = &mut w {
                 w.frame(&solver)?;
                 w.flush()?;
@@ -808,7 +807,7 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
     if failure.is_some() || interrupted {
         // the state at the failure (the last finite one when a step went
         // non-finite), unless it was just written
-        for_output(&mut solver);
+        for_output(&mut solver, None);
         if recorded != Some(solver.steps())
             && let Some(w) = &mut w
         {
@@ -820,7 +819,7 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
             w.frame(&solver)?;
         }
     }
-    for_output(&mut solver);
+    for_output(&mut solver, None);
     let frames = match &mut w {
         Some(w) => {
             w.flush()?;
@@ -855,11 +854,15 @@ fn restore_from<T: Real + for<'de> serde::Deserialize<'de>, const D: usize>(
 }
 
 /// Readies the solver for an output on every rank of a distributed run:
-/// the state gathered whole, and the energy account (whose hourglass
+/// the state gathered whole (or only the real particles `only`, what a
+/// history row's probes read), and the energy account (whose hourglass
 /// energy is a reduction) read, so that what rank 0 then writes needs no
 /// other rank. Nothing to gather on one rank.
-fn for_output<T: Real, const D: usize>(solver: &mut Solver<T, D>) {
-    solver.gather();
+fn for_output<T: Real, const D: usize>(solver: &mut Solver<T, D>, only: Option<&[u32]>) {
+    match only {
+        Some(list) => solver.gather_only(list),
+        None => solver.gather(),
+    }
     let _ = solver.energy();
 }
 
