@@ -13,11 +13,10 @@
 
 use crate::energy::EnergyLedger;
 use crate::state::State;
-#[cfg(feature = "serde")]
 use tsph_kernels::Real;
 
 /// The state of a solver between two steps.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[cfg_attr(
     feature = "serde",
@@ -35,6 +34,17 @@ pub struct Checkpoint<T, const D: usize> {
     pub state: State<T, D>,
     /// The energy account and the sums it carries across steps.
     pub ledger: EnergyLedger,
+}
+
+/// Equal when every field is ([`State`]'s equality: the same values,
+/// whatever the stress layouts).
+impl<T: Real, const D: usize> PartialEq for Checkpoint<T, D> {
+    fn eq(&self, o: &Self) -> bool {
+        self.time == o.time
+            && self.steps == o.steps
+            && self.state == o.state
+            && self.ledger == o.ledger
+    }
 }
 
 /// Why a checkpoint does not fit a solver.
@@ -58,6 +68,18 @@ pub enum RestoreError {
         "the checkpoint holds a non-zero eq_vp_strain, and this scene's material is elastic (a different scene?)"
     )]
     PlasticStrain,
+    /// The checkpoint's stress has a non-zero component this scene's
+    /// stress state does not carry (`σ_zz` for plane stress: a plane-strain
+    /// run's checkpoint?).
+    #[error(
+        "the checkpoint's stress at particle {particle} has a non-zero sigma_{component}, which this scene's stress state does not carry (a different scene?)"
+    )]
+    NotCarried {
+        /// The first such particle.
+        particle: usize,
+        /// The component (Voigt name, `zz`).
+        component: &'static str,
+    },
     /// A value is NaN or infinite.
     #[error("the checkpoint's `{field}` holds a non-finite value")]
     NonFinite {

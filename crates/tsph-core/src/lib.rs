@@ -58,7 +58,7 @@ pub use settings::{
 };
 pub use setup::{MAX_COORDINATE, MAX_COURANT, Setup, SetupError};
 pub use solver::Solver;
-pub use state::{State, StressArray, stored_components};
+pub use state::{State, StressArray, StressLayout, stored_components};
 pub use time_function::TimeFunction;
 pub use traffic::{StepTraffic, Stream};
 pub use tsph_kernels;

@@ -20,7 +20,7 @@ use crate::setup::{
     Setup, SetupError, build_hourglass, build_operators, check_coordinates, check_initial,
     check_support, check_time_step, operator_settings,
 };
-use crate::state::{State, StressArray};
+use crate::state::{State, StressArray, StressLayout};
 use tsph_kernels::nalgebra::SVector;
 use tsph_kernels::{Operator, OperatorSettings, Real};
 use tsph_materials::{Material, StressState};
@@ -168,7 +168,8 @@ impl<T: Real, const D: usize> Solver<T, D> {
         let nf = plan.constraints.functions.len();
         let has_tractions = !plan.virt.traction.is_empty();
         let workspace = Workspace::for_step(nr, nv, nf, &coefficients, has_tractions);
-        let state = State::for_material(nr, material.viscoplastic.is_some());
+        let layout = StressLayout::of(stress_state);
+        let state = State::for_material(nr, material.viscoplastic.is_some(), layout);
         let mut s = Self {
             particles,
             material,
@@ -201,9 +202,24 @@ impl<T: Real, const D: usize> Solver<T, D> {
 
     /// Replaces the state (e.g. an initial velocity field); boundary
     /// conditions at the current time are imposed on it and the energy
-    /// account restarts from it.
+    /// account restarts from it. Its stress is put into the solver's layout
+    /// ([`StressLayout::of`] the stress state).
+    ///
+    /// # Panics
+    /// When the state is not one value per real particle, carries a
+    /// non-zero `ε̄vp` for an elastic material, or a non-zero component its
+    /// stress state does not carry (`σ_zz` in plane stress).
     pub fn set_state(&mut self, mut state: State<T, D>) {
         assert_eq!(state.velocity.len(), self.particles.real.len());
+        let layout = self.state.stress.layout();
+        state.stress = std::mem::replace(&mut state.stress, StressArray::zeros(0))
+            .in_layout(layout)
+            .unwrap_or_else(|(i, k)| {
+                panic!(
+                    "particle {i}: σ_{k} is not zero, and {:?} does not carry it",
+                    self.stress_state
+                )
+            });
         if self.material.viscoplastic.is_none() {
             assert!(
                 state.eq_vp_strain.iter().all(|x| *x == T::zero()),
@@ -350,7 +366,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
         plan.real().iter().for_each(|i| foreign[i] = false);
         real_halo.iter().for_each(|&j| foreign[j as usize] = false);
         let nan = T::of(f64::NAN);
-        let stride = StressArray::<T, D>::STRIDE;
+        let stride = self.state.stress.stride();
         for st in [&mut self.state, &mut self.next] {
             for i in (0..nr).filter(|&i| foreign[i]) {
                 st.velocity[i].fill(nan);
@@ -607,9 +623,12 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// Puts back the state of a [`Solver::checkpoint`] taken from a solver
     /// of the same setup. Refused, leaving the solver as it was, when the
     /// fields are not one value per real particle, a value is not finite,
+    /// the stress has a non-zero component the stress state does not carry,
     /// or the time is not within one step of `steps × Δt`. For an elastic
     /// material the checkpoint's `ε̄vp` is empty, or one zero per particle
     /// (checkpoints written before the elastic state stopped carrying it).
+    /// A checkpoint stores six stress components per particle whatever the
+    /// layout; they are put into the solver's.
     pub fn restore(&mut self, mut c: Checkpoint<T, D>) -> Result<(), RestoreError> {
         let n = self.state.len();
         if self.material.viscoplastic.is_none() && c.state.eq_vp_strain.len() == n {
@@ -618,6 +637,12 @@ impl<T: Real, const D: usize> Solver<T, D> {
             }
             c.state.eq_vp_strain = Vec::new();
         }
+        c.state.stress = std::mem::replace(&mut c.state.stress, StressArray::zeros(0))
+            .in_layout(self.state.stress.layout())
+            .map_err(|(particle, component)| RestoreError::NotCarried {
+                particle,
+                component,
+            })?;
         let n_eq = self.state.eq_vp_strain.len();
         let st = &c.state;
         for (field, found) in [
@@ -1086,12 +1111,12 @@ impl Domain {
 /// Values per real particle in a halo message or a gather: velocity,
 /// stored stress components, `ε̄vp` if carried, displacement.
 fn state_width<T: Real, const D: usize>(state: &State<T, D>) -> usize {
-    2 * D + StressArray::<T, D>::STRIDE + usize::from(!state.eq_vp_strain.is_empty())
+    2 * D + state.stress.stride() + usize::from(!state.eq_vp_strain.is_empty())
 }
 
 /// Values per virtual particle in a halo message.
 fn half_width<T: Real, const D: usize>(half: &crate::scheme::Half<T, D>) -> usize {
-    let stride = StressArray::<T, D>::STRIDE;
+    let stride = half.stress.stride();
     D + stride
         + if half.source.is_empty() { 0 } else { stride }
         + usize::from(!half.eq_rate.is_empty())
@@ -1102,7 +1127,7 @@ fn half_width<T: Real, const D: usize>(half: &crate::scheme::Half<T, D>) -> usiz
 /// (exact for `f32` and `f64`).
 fn pack_state<T: Real, const D: usize>(st: &State<T, D>, list: &[u32], out: &mut Vec<f64>) {
     out.clear();
-    let stride = StressArray::<T, D>::STRIDE;
+    let stride = st.stress.stride();
     let sig = st.stress.as_slice();
     for &j in list {
         let j = j as usize;
@@ -1117,7 +1142,7 @@ fn pack_state<T: Real, const D: usize>(st: &State<T, D>, list: &[u32], out: &mut
 
 /// The inverse of [`pack_state`].
 fn unpack_state<T: Real, const D: usize>(st: &mut State<T, D>, list: &[u32], buf: &[f64]) {
-    let stride = StressArray::<T, D>::STRIDE;
+    let stride = st.stress.stride();
     let vp = !st.eq_vp_strain.is_empty();
     let mut it = buf.iter().map(|&x| T::of(x));
     let mut next = || it.next().unwrap_or_else(T::zero);
@@ -1147,7 +1172,7 @@ fn pack_half<T: Real, const D: usize>(
     out: &mut Vec<f64>,
 ) {
     out.clear();
-    let stride = StressArray::<T, D>::STRIDE;
+    let stride = h.stress.stride();
     let (sig, src) = (h.stress.as_slice(), h.source.as_slice());
     for &j in list {
         let j = j as usize;
@@ -1168,7 +1193,7 @@ fn unpack_half<T: Real, const D: usize>(
     list: &[u32],
     buf: &[f64],
 ) {
-    let stride = StressArray::<T, D>::STRIDE;
+    let stride = h.stress.stride();
     let (with_src, with_rate) = (!h.source.is_empty(), !h.eq_rate.is_empty());
     let mut it = buf.iter().map(|&x| T::of(x));
     let mut next = || it.next().unwrap_or_else(T::zero);

@@ -4,16 +4,15 @@
 use rayon::prelude::*;
 use tsph_kernels::Real;
 use tsph_kernels::nalgebra::SVector;
-use tsph_materials::{Sym3, VOIGT_NAMES};
+use tsph_materials::{StressState, Sym3, VOIGT_NAMES};
 
-/// The Voigt components ([`tsph_materials::voigt_index`]) a `D`-dimensional
-/// stress state carries, in storage order: the bar's uniaxial stress
-/// `σ_xx` alone; in 2D `σ_xx, σ_yy, σ_zz, σ_xy` (plane strain needs the
-/// out-of-plane `σ_zz` for the Von Mises invariant; plane stress stores it
-/// too and keeps it at zero, one component more than it resolves, so that
-/// one layout serves both 2D states); in 3D all six. Every other component
-/// is zero by construction: the flux and the sources are stress rates
-/// [`tsph_materials::StressState::stress_rate`] sets only on these.
+/// The Voigt components ([`tsph_materials::voigt_index`]) the widest stress
+/// state of dimension `D` carries, in storage order: the bar's uniaxial
+/// stress `σ_xx` alone; in 2D plane strain's `σ_xx, σ_yy, σ_zz, σ_xy` (it
+/// needs the out-of-plane `σ_zz` for the Von Mises invariant); in 3D all
+/// six. Plane stress stores one fewer ([`StressLayout`]). Every other
+/// component is zero by construction: the flux and the sources are stress
+/// rates [`tsph_materials::StressState::stress_rate`] sets only on these.
 pub const fn stored_components<const D: usize>() -> &'static [usize] {
     match D {
         1 => &[0],
@@ -22,49 +21,184 @@ pub const fn stored_components<const D: usize>() -> &'static [usize] {
     }
 }
 
-/// A stress-like array (stress in Pa, stress sources in Pa/s) of one set of
-/// particles, stored as the components the dimension's stress state
-/// carries ([`stored_components`]): one `T` per component and particle,
-/// particle by particle. Read and written as whole [`Sym3`] tensors, the
-/// components it does not store reading as zero, so the arithmetic is that
-/// of six components and the results are bit-identical to them; the bytes a
-/// step moves per particle for it are 1/6 (1D), 4/6 (2D) of six.
-#[derive(Clone, Debug, PartialEq)]
-pub struct StressArray<T, const D: usize> {
-    data: Vec<T>,
+/// Which Voigt components a stress-like array of dimension `D` stores per
+/// particle: those of its stress state. In 1D and 3D the dimension fixes
+/// them ([`stored_components`]); in 2D plane strain stores `σ_xx, σ_yy,
+/// σ_zz, σ_xy` and plane stress, whose `σ_zz` is zero, `σ_xx, σ_yy, σ_xy`.
+/// The choice is made once per solver and read per particle: in 1D and 3D
+/// it folds away at compile time, in 2D it is one predictable branch.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct StressLayout<const D: usize> {
+    /// 2D only: `σ_zz` is not stored (plane stress).
+    without_zz: bool,
 }
 
-impl<T: Real, const D: usize> StressArray<T, D> {
-    /// The components stored per particle, [`stored_components`] of `D`.
-    pub const STORED: &'static [usize] = stored_components::<D>();
-    /// The number of stored components per particle.
-    pub const STRIDE: usize = Self::STORED.len();
+impl<const D: usize> StressLayout<D> {
+    /// The dimension's widest layout ([`stored_components`]): what
+    /// [`StressArray::zeros`] and a checkpoint's tensors load into.
+    pub const WIDEST: Self = Self { without_zz: false };
 
-    /// A zero field of `n` particles.
-    pub fn zeros(n: usize) -> Self {
+    /// The layout of a stress state of dimension `D`: plane stress drops
+    /// `σ_zz` in 2D; every other state stores [`stored_components`].
+    pub fn of(state: StressState) -> Self {
         Self {
-            data: vec![T::zero(); n * Self::STRIDE],
+            without_zz: D == 2 && state == StressState::PlaneStress,
         }
     }
 
-    /// The field of the tensors `t`, or the first particle and component
-    /// name where a tensor has a non-zero component the dimension does not
-    /// carry.
+    /// True for plane stress in 2D (`σ_zz` not stored); always false in
+    /// 1D and 3D.
+    #[inline(always)]
+    pub fn plane_stress(self) -> bool {
+        D == 2 && self.without_zz
+    }
+
+    /// The stored components, in storage order.
+    #[inline(always)]
+    pub fn stored(self) -> &'static [usize] {
+        if D == 2 && self.without_zz {
+            &[0, 1, 5]
+        } else {
+            stored_components::<D>()
+        }
+    }
+
+    /// The number of stored components per particle.
+    #[inline(always)]
+    pub fn stride(self) -> usize {
+        if D == 2 && self.without_zz {
+            3
+        } else {
+            stored_components::<D>().len()
+        }
+    }
+
+    /// The tensor of one particle's stored components (zero in the others).
+    #[inline(always)]
+    pub fn load<T: Real>(self, slot: &[T]) -> Sym3<T> {
+        let mut s = Sym3::<T>::zeros();
+        if D == 2 && self.without_zz {
+            let slot = &slot[..3];
+            (s[0], s[1], s[5]) = (slot[0], slot[1], slot[2]);
+        } else {
+            let stored = stored_components::<D>();
+            let slot = &slot[..stored.len()];
+            for (c, &k) in stored.iter().enumerate() {
+                s[k] = slot[c];
+            }
+        }
+        s
+    }
+
+    /// Writes the stored components of `s` into one particle's slot.
+    #[inline(always)]
+    pub fn store<T: Real>(self, slot: &mut [T], s: &Sym3<T>) {
+        if D == 2 && self.without_zz {
+            let slot = &mut slot[..3];
+            (slot[0], slot[1], slot[2]) = (s[0], s[1], s[5]);
+        } else {
+            let stored = stored_components::<D>();
+            let slot = &mut slot[..stored.len()];
+            for (c, &k) in stored.iter().enumerate() {
+                slot[c] = s[k];
+            }
+        }
+    }
+}
+
+/// A stress-like array (stress in Pa, stress sources in Pa/s) of one set of
+/// particles, stored as the components its stress state carries
+/// ([`StressLayout`]): one `T` per component and particle, particle by
+/// particle. Read and written as whole [`Sym3`] tensors, the components it
+/// does not store reading as zero, so the arithmetic is that of six
+/// components and the results are bit-identical to them; the bytes a step
+/// moves per particle for it are 1/6 (1D), 3/6 (plane stress), 4/6 (plane
+/// strain) of six.
+#[derive(Clone, Debug)]
+pub struct StressArray<T, const D: usize> {
+    data: Vec<T>,
+    layout: StressLayout<D>,
+}
+
+/// Equal when they hold the same tensors, whatever their layouts (a
+/// checkpoint's tensors load into the widest layout; a plane-stress
+/// solver's are in three components).
+impl<T: Real, const D: usize> PartialEq for StressArray<T, D> {
+    fn eq(&self, other: &Self) -> bool {
+        if self.layout == other.layout {
+            self.data == other.data
+        } else {
+            self.len() == other.len() && self.iter().eq(other.iter())
+        }
+    }
+}
+
+impl<T: Real, const D: usize> StressArray<T, D> {
+    /// A zero field of `n` particles in the dimension's widest layout.
+    pub fn zeros(n: usize) -> Self {
+        Self::zeros_in(n, StressLayout::WIDEST)
+    }
+
+    /// A zero field of `n` particles in `layout`.
+    pub fn zeros_in(n: usize, layout: StressLayout<D>) -> Self {
+        Self {
+            data: vec![T::zero(); n * layout.stride()],
+            layout,
+        }
+    }
+
+    /// The field of the tensors `t` in the widest layout, or the first
+    /// particle and component name where a tensor has a non-zero component
+    /// the dimension does not carry.
     pub fn from_tensors(t: &[Sym3<T>]) -> Result<Self, (usize, &'static str)> {
         let mut f = Self::zeros(t.len());
         for (i, s) in t.iter().enumerate() {
-            if let Some(k) = (0..6).find(|k| !Self::STORED.contains(k) && s[*k] != T::zero()) {
-                return Err((i, VOIGT_NAMES[k]));
-            }
+            f.check(i, s)?;
             f.set(i, s);
         }
         Ok(f)
     }
 
+    /// The same tensors in `layout`, or the first particle and component
+    /// name that `layout` cannot hold (a non-zero `σ_zz` for plane stress).
+    pub fn in_layout(self, layout: StressLayout<D>) -> Result<Self, (usize, &'static str)> {
+        if layout == self.layout {
+            return Ok(self);
+        }
+        let mut f = Self::zeros_in(self.len(), layout);
+        for (i, s) in self.iter().enumerate() {
+            f.check(i, &s)?;
+            f.set(i, &s);
+        }
+        Ok(f)
+    }
+
+    /// `Err` with particle `i` and the first component of `s` this array's
+    /// layout does not store and that is not zero.
+    fn check(&self, i: usize, s: &Sym3<T>) -> Result<(), (usize, &'static str)> {
+        let stored = self.layout.stored();
+        match (0..6).find(|k| !stored.contains(k) && s[*k] != T::zero()) {
+            Some(k) => Err((i, VOIGT_NAMES[k])),
+            None => Ok(()),
+        }
+    }
+
+    /// The layout: which components are stored.
+    #[inline(always)]
+    pub fn layout(&self) -> StressLayout<D> {
+        self.layout
+    }
+
+    /// The number of stored components per particle.
+    #[inline(always)]
+    pub fn stride(&self) -> usize {
+        self.layout.stride()
+    }
+
     /// Number of particles.
     #[inline]
     pub fn len(&self) -> usize {
-        self.data.len() / Self::STRIDE
+        self.data.len() / self.stride()
     }
 
     /// True for a field of no particle.
@@ -76,38 +210,55 @@ impl<T: Real, const D: usize> StressArray<T, D> {
     /// The tensor of particle `i` (zero in the components not stored).
     #[inline(always)]
     pub fn get(&self, i: usize) -> Sym3<T> {
-        // `[..STRIDE]`: a slice of constant length, so `load` needs no
-        // bounds check per component
-        Self::load(&self.data[i * Self::STRIDE..][..Self::STRIDE])
+        let stride = self.stride();
+        self.layout.load(&self.data[i * stride..])
+    }
+
+    /// [`Self::get`] with the layout known at compile time: `PLANE_STRESS`
+    /// is [`StressLayout::plane_stress`] of [`Self::layout`]. The per-pair
+    /// loops of the step choose it once per row, so that the loads inside
+    /// have a constant stride and no branch.
+    #[inline(always)]
+    pub fn get_fixed<const PLANE_STRESS: bool>(&self, i: usize) -> Sym3<T> {
+        debug_assert_eq!(PLANE_STRESS, self.layout.plane_stress());
+        let layout = StressLayout::<D> {
+            without_zz: PLANE_STRESS,
+        };
+        let stride = layout.stride();
+        layout.load(&self.data[i * stride..])
     }
 
     /// Stores the carried components of `s` as particle `i`'s tensor.
     #[inline(always)]
     pub fn set(&mut self, i: usize, s: &Sym3<T>) {
-        Self::store(&mut self.data[i * Self::STRIDE..][..Self::STRIDE], s);
+        let stride = self.stride();
+        self.layout.store(&mut self.data[i * stride..], s);
     }
 
     /// Component `k` (Voigt) of particle `i`: zero where not stored.
     #[inline]
     pub fn component(&self, i: usize, k: usize) -> T {
-        match Self::STORED.iter().position(|&c| c == k) {
-            Some(c) => self.data[i * Self::STRIDE + c],
+        match self.layout.stored().iter().position(|&c| c == k) {
+            Some(c) => self.data[i * self.stride() + c],
             None => T::zero(),
         }
     }
 
     /// Sets component `k` (Voigt) of particle `i`. Setting a component the
-    /// dimension does not store is allowed only to zero, which it is.
+    /// layout does not store is allowed only to zero, which it is.
     ///
     /// # Panics
     /// On a non-zero value for a component not stored.
     #[inline]
     pub fn set_component(&mut self, i: usize, k: usize, v: T) {
-        match Self::STORED.iter().position(|&c| c == k) {
-            Some(c) => self.data[i * Self::STRIDE + c] = v,
+        match self.layout.stored().iter().position(|&c| c == k) {
+            Some(c) => {
+                let stride = self.stride();
+                self.data[i * stride + c] = v
+            }
             None => assert!(
                 v == T::zero(),
-                "σ_{} is not carried in {D}D",
+                "σ_{} is not carried by this {D}D stress state",
                 VOIGT_NAMES[k]
             ),
         }
@@ -115,7 +266,10 @@ impl<T: Real, const D: usize> StressArray<T, D> {
 
     /// The tensors in particle order.
     pub fn iter(&self) -> impl ExactSizeIterator<Item = Sym3<T>> + '_ {
-        self.data.chunks_exact(Self::STRIDE).map(Self::load)
+        let layout = self.layout;
+        self.data
+            .chunks_exact(self.stride())
+            .map(move |s| layout.load(s))
     }
 
     /// The tensors as a vector of [`Sym3`].
@@ -124,14 +278,16 @@ impl<T: Real, const D: usize> StressArray<T, D> {
     }
 
     /// Each particle's stored components, for a parallel loop that writes
-    /// them with [`Self::store`].
+    /// them with [`StressLayout::store`] of [`Self::layout`].
     pub fn par_slots_mut(&mut self) -> rayon::slice::ChunksExactMut<'_, T> {
-        self.data.par_chunks_exact_mut(Self::STRIDE)
+        let stride = self.stride();
+        self.data.par_chunks_exact_mut(stride)
     }
 
     /// Each particle's stored components, mutable, in order.
     pub fn slots_mut(&mut self) -> std::slice::ChunksExactMut<'_, T> {
-        self.data.chunks_exact_mut(Self::STRIDE)
+        let stride = self.stride();
+        self.data.chunks_exact_mut(stride)
     }
 
     /// The stored components, particle by particle (what a step streams).
@@ -145,40 +301,23 @@ impl<T: Real, const D: usize> StressArray<T, D> {
         &mut self.data
     }
 
-    /// The tensor of one particle's stored components.
-    #[inline(always)]
-    pub fn load(slot: &[T]) -> Sym3<T> {
-        let slot = &slot[..Self::STRIDE];
-        let mut s = Sym3::<T>::zeros();
-        for (c, &k) in Self::STORED.iter().enumerate() {
-            s[k] = slot[c];
-        }
-        s
-    }
-
-    /// Writes the carried components of `s` into one particle's slot.
-    #[inline(always)]
-    pub fn store(slot: &mut [T], s: &Sym3<T>) {
-        let slot = &mut slot[..Self::STRIDE];
-        for (c, &k) in Self::STORED.iter().enumerate() {
-            slot[c] = s[k];
-        }
-    }
-
-    /// `acc += s w` in the stored components only: the per-pair sum of the
-    /// gathers. `s`'s other components are zero, so `acc`'s stay as they
-    /// are (zero) and each stored one is rounded as in `acc += s * w`; the
-    /// arithmetic the dimension does not carry is skipped.
+    /// `acc += s w` in the dimension's widest stored components
+    /// ([`stored_components`]): the per-pair sum of the gathers. `s`'s other
+    /// components are zero (and a plane-stress `σ_zz` is), so `acc`'s stay
+    /// as they are (zero) and each stored one is rounded as in
+    /// `acc += s * w`; the arithmetic the dimension does not carry is
+    /// skipped.
     #[inline(always)]
     pub fn add_scaled(acc: &mut Sym3<T>, s: &Sym3<T>, w: T) {
-        for &k in Self::STORED {
+        for &k in stored_components::<D>() {
             acc[k] += s[k] * w;
         }
     }
 
     /// Resizes to `n` particles, new ones zero.
     pub fn resize(&mut self, n: usize) {
-        self.data.resize(n * Self::STRIDE, T::zero());
+        let stride = self.stride();
+        self.data.resize(n * stride, T::zero());
     }
 }
 
@@ -208,8 +347,9 @@ impl<'de, T: Real + serde::Deserialize<'de>, const D: usize> serde::Deserialize<
 
 /// The state carried by the real particles between steps, one array per
 /// field (structure of arrays). The virtual particles carry none: their
-/// values are rebuilt every step ([`crate::scheme::Workspace`]).
-#[derive(Clone, Debug, PartialEq)]
+/// values are rebuilt every step ([`crate::scheme::Workspace`]). Equal
+/// states hold the same values, whatever their stress layouts.
+#[derive(Clone, Debug)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[cfg_attr(
     feature = "serde",
@@ -233,8 +373,19 @@ pub struct State<T, const D: usize> {
     pub eq_vp_strain: Vec<T>,
 }
 
+impl<T: Real, const D: usize> PartialEq for State<T, D> {
+    fn eq(&self, o: &Self) -> bool {
+        self.velocity == o.velocity
+            && self.stress == o.stress
+            && self.displacement == o.displacement
+            && self.eq_vp_strain == o.eq_vp_strain
+    }
+}
+
 impl<T: Real, const D: usize> State<T, D> {
-    /// A state at rest, unstressed, for `n` particles.
+    /// A state at rest, unstressed, for `n` particles, its stress in the
+    /// dimension's widest layout ([`StressLayout::WIDEST`]; a solver puts
+    /// a state it is given into its own, [`crate::Solver::set_state`]).
     pub fn zeros(n: usize) -> Self {
         Self {
             velocity: vec![SVector::zeros(); n],
@@ -245,10 +396,11 @@ impl<T: Real, const D: usize> State<T, D> {
     }
 
     /// A state at rest, unstressed, for `n` particles of a material that is
-    /// viscoplastic or not: an elastic material's state carries no `ε̄vp`
-    /// (`eq_vp_strain` empty; it reads as zero).
-    pub fn for_material(n: usize, viscoplastic: bool) -> Self {
+    /// viscoplastic or not, its stress in `layout`: an elastic material's
+    /// state carries no `ε̄vp` (`eq_vp_strain` empty; it reads as zero).
+    pub fn for_material(n: usize, viscoplastic: bool, layout: StressLayout<D>) -> Self {
         let mut s = Self::zeros(n);
+        s.stress = StressArray::zeros_in(n, layout);
         if !viscoplastic {
             s.eq_vp_strain = Vec::new();
         }
@@ -307,5 +459,38 @@ mod tests {
             f2.iter().collect::<Vec<_>>(),
             vec![Sym3::zeros(), Sym3::zeros(), t2]
         );
+    }
+
+    /// Plane stress stores three components and reads `σ_zz` as zero; a
+    /// tensor with a non-zero `σ_zz` does not fit it; the other states keep
+    /// the dimension's layout.
+    #[test]
+    fn plane_stress_stores_three_components() {
+        let ps = StressLayout::<2>::of(StressState::PlaneStress);
+        assert_eq!((ps.stride(), ps.stored()), (3, &[0, 1, 5][..]));
+        assert_eq!(
+            StressLayout::<2>::of(StressState::PlaneStrain),
+            StressLayout::WIDEST
+        );
+        assert_eq!(
+            StressLayout::<1>::of(StressState::UniaxialStress).stride(),
+            1
+        );
+        assert_eq!(StressLayout::<3>::of(StressState::ThreeD).stride(), 6);
+        let t = Sym3::<f64>::from_column_slice(&[1.0, 2.0, 0.0, 0.0, 0.0, 6.0]);
+        let mut f = StressArray::<f64, 2>::zeros_in(2, ps);
+        f.set(1, &t);
+        assert_eq!(f.as_slice(), &[0.0, 0.0, 0.0, 1.0, 2.0, 6.0]);
+        assert_eq!((f.get(1), f.len(), f.component(1, 2)), (t, 2, 0.0));
+        // through the widest layout and back: the same tensors
+        let wide = f.clone().in_layout(StressLayout::WIDEST).unwrap();
+        assert_eq!((wide.stride(), wide.to_tensors()), (4, f.to_tensors()));
+        assert_eq!(wide, f, "equal tensors are equal arrays");
+        assert_ne!(wide, StressArray::zeros(2));
+        assert_eq!(wide.in_layout(ps), Ok(f));
+        let mut zz = t;
+        zz[2] = 3.0;
+        let strain = StressArray::<f64, 2>::from_tensors(&[t, zz]).unwrap();
+        assert_eq!(strain.in_layout(ps), Err((1, "zz")));
     }
 }

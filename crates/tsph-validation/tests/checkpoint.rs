@@ -91,6 +91,35 @@ fn a_checkpoint_that_does_not_fit_is_refused_and_leaves_the_solver_alone() {
     assert!(finer.restore(good).is_err());
 }
 
+/// The plane-stress cantilever stores three stress components per particle
+/// (its σ_zz is zero) and plane strain four; a plane-stress solver refuses
+/// a checkpoint whose σ_zz is not zero (a plane-strain run's).
+#[test]
+fn plane_stress_stores_three_stress_components_and_refuses_a_plane_strain_state() {
+    let mut a = solver::<2>("cantilever.json");
+    let n = a.state().len();
+    assert_eq!(a.state().stress.as_slice().len(), 3 * n);
+    assert_eq!(a.workspace().half.stress.stride(), 3);
+    let strain = solver::<2>("shear-band.json");
+    assert_eq!(strain.state().stress.stride(), 4);
+    for _ in 0..20 {
+        a.step().expect("stable");
+    }
+    let mut other = a.checkpoint();
+    other.state.stress = tsph_core::StressArray::from_tensors(&other.state.stress.to_tensors())
+        .expect("widest layout");
+    other.state.stress.set_component(n / 2, 2, 1e3);
+    let mut b = solver::<2>("cantilever.json");
+    assert_eq!(
+        b.restore(other),
+        Err(RestoreError::NotCarried {
+            particle: n / 2,
+            component: "zz"
+        })
+    );
+    assert_eq!(b.steps(), 0, "a refused checkpoint leaves the solver alone");
+}
+
 /// An elastic scene's state carries no ε̄vp and its checkpoint none; a
 /// checkpoint with one zero per particle (as written before the elastic
 /// state stopped carrying it) restores to the same continuation, and one

@@ -41,6 +41,7 @@ pub fn first_step<T: Real, const D: usize>(
 ) {
     let nr = real.state.len();
     let nv = half.velocity.len();
+    let layout = half.stress.layout();
     (
         half.velocity.par_iter_mut(),
         half.stress.par_slots_mut(),
@@ -85,11 +86,11 @@ pub fn first_step<T: Real, const D: usize>(
                         eqh,
                         c.second_source_dt(),
                     );
-                    StressArray::<T, D>::store(hsrc, &s2);
+                    layout.store(hsrc, &s2);
                     *hr = r2;
                 }
             }
-            StressArray::<T, D>::store(hs, &sig);
+            layout.store(hs, &sig);
         });
 }
 
@@ -106,24 +107,43 @@ fn gather<T: Real, const D: usize>(
     let mut l = SMatrix::<T, D, D>::zeros();
     let mut div = SVector::<T, D>::zeros();
     if row.last() < nr {
-        // a row of particles only (the interior): no image test per source
-        let (vel, sig) = (&state.velocity, &state.stress);
-        for k in 0..row.len() {
-            let j = row.source(k);
-            let (w, g) = (row.weights[k], &row.gradients[k]);
-            let (vj, sj) = (vel[j], sig.get(j));
-            v += vj * w;
-            StressArray::<T, D>::add_scaled(&mut s, &sj, w);
-            l += vj * g.transpose();
-            div += stress_dot(&sj, g);
-        }
-        return (v, s, l, div);
+        // a row of particles only (the interior): no image test per source,
+        // and the stress layout fixed for the row
+        return if state.stress.layout().plane_stress() {
+            gather_interior::<T, D, true>(row, state)
+        } else {
+            gather_interior::<T, D, false>(row, state)
+        };
     }
     for k in 0..row.len() {
         let j = row.source(k);
         let w = row.weights[k];
         let g = &row.gradients[k];
         let (vj, sj) = source(j, nr, &state.velocity, &state.stress, images);
+        v += vj * w;
+        StressArray::<T, D>::add_scaled(&mut s, &sj, w);
+        l += vj * g.transpose();
+        div += stress_dot(&sj, g);
+    }
+    (v, s, l, div)
+}
+
+/// [`gather`] of a row of particles only, the stress layout fixed
+/// ([`StressArray::get_fixed`]).
+#[inline(always)]
+fn gather_interior<T: Real, const D: usize, const PLANE_STRESS: bool>(
+    row: &Row<'_, T, D>,
+    state: &State<T, D>,
+) -> (SVector<T, D>, Sym3<T>, SMatrix<T, D, D>, SVector<T, D>) {
+    let mut v = SVector::<T, D>::zeros();
+    let mut s = Sym3::<T>::zeros();
+    let mut l = SMatrix::<T, D, D>::zeros();
+    let mut div = SVector::<T, D>::zeros();
+    let (vel, sig) = (&state.velocity, &state.stress);
+    for k in 0..row.len() {
+        let j = row.source(k);
+        let (w, g) = (row.weights[k], &row.gradients[k]);
+        let (vj, sj) = (vel[j], sig.get_fixed::<PLANE_STRESS>(j));
         v += vj * w;
         StressArray::<T, D>::add_scaled(&mut s, &sj, w);
         l += vj * g.transpose();

@@ -70,6 +70,7 @@ pub fn second_step<T: Real, const D: usize>(
     let n_virt = half.velocity.len();
     let nr = out.next.velocity.len();
     let rho = c.material.density;
+    let layout = out.next.stress.layout();
     (
         out.next.velocity.par_iter_mut(),
         out.next.stress.par_slots_mut(),
@@ -150,7 +151,7 @@ pub fn second_step<T: Real, const D: usize>(
             if let (Some(d), Some(nd)) = (dissipated, nd) {
                 *nd = d * input.volumes[i];
             }
-            StressArray::<T, D>::store(ns, &sig);
+            layout.store(ns, &sig);
             if let Some(ne) = ne {
                 *ne = eq;
             }
@@ -165,25 +166,42 @@ fn gather<T: Real, const D: usize>(
     half: &Half<T, D>,
     images: &Ghosts<T, D>,
 ) -> (SMatrix<T, D, D>, SVector<T, D>) {
+    if row.last() < n_virt {
+        // a row of particles only (the interior): no image test per source,
+        // and the stress layout fixed for the row
+        return if half.stress.layout().plane_stress() {
+            gather_interior::<T, D, true>(row, half)
+        } else {
+            gather_interior::<T, D, false>(row, half)
+        };
+    }
     let mut l = SMatrix::<T, D, D>::zeros();
     let mut div = SVector::<T, D>::zeros();
-    if row.last() < n_virt {
-        // a row of particles only (the interior): no image test per source
-        let (vel, sig) = (&half.velocity, &half.stress);
-        for k in 0..row.len() {
-            let j = row.source(k);
-            let g = &row.gradients[k];
-            l += vel[j] * g.transpose();
-            div += stress_dot(&sig.get(j), g);
-        }
-        return (l, div);
-    }
     for k in 0..row.len() {
         let j = row.source(k);
         let g = &row.gradients[k];
         let (vj, sj) = source(j, n_virt, &half.velocity, &half.stress, images);
         l += vj * g.transpose();
         div += stress_dot(&sj, g);
+    }
+    (l, div)
+}
+
+/// [`gather`] of a row of virtual particles only, the stress layout fixed
+/// ([`StressArray::get_fixed`]).
+#[inline(always)]
+fn gather_interior<T: Real, const D: usize, const PLANE_STRESS: bool>(
+    row: &Row<'_, T, D>,
+    half: &Half<T, D>,
+) -> (SMatrix<T, D, D>, SVector<T, D>) {
+    let mut l = SMatrix::<T, D, D>::zeros();
+    let mut div = SVector::<T, D>::zeros();
+    let (vel, sig) = (&half.velocity, &half.stress);
+    for k in 0..row.len() {
+        let j = row.source(k);
+        let g = &row.gradients[k];
+        l += vel[j] * g.transpose();
+        div += stress_dot(&sig.get_fixed::<PLANE_STRESS>(j), g);
     }
     (l, div)
 }

@@ -54,6 +54,7 @@ pub fn real_sources<T: Real, const D: usize>(
         return;
     };
     let first_dt = c.first_source_dt();
+    let layout = source.layout();
     let at = |i: usize, s: &mut [T], r: &mut T| {
         let (src, rate) = plastic_source(
             vp,
@@ -63,7 +64,7 @@ pub fn real_sources<T: Real, const D: usize>(
             state.eq_vp_strain[i],
             first_dt,
         );
-        StressArray::<T, D>::store(s, &src);
+        layout.store(s, &src);
         *r = rate;
     };
     (source.par_slots_mut(), eq_rate.par_iter_mut())
@@ -75,7 +76,7 @@ pub fn real_sources<T: Real, const D: usize>(
         .filter(|(i, _)| targets.contains(*i))
         .for_each(|(i, (s, r))| at(i, s, r));
     // the halo's sources, which the first step reads with the rank's own
-    let stride = StressArray::<T, D>::STRIDE;
+    let stride = layout.stride();
     let slots = source.as_mut_slice();
     for &j in halo {
         let j = j as usize;

@@ -1,7 +1,7 @@
 //! The scratch of one step, apart from the state.
 
 use super::coefficients::Coefficients;
-use crate::state::StressArray;
+use crate::state::{StressArray, StressLayout};
 use rayon::iter::Either;
 use rayon::prelude::*;
 use tsph_kernels::Real;
@@ -71,14 +71,15 @@ impl<T: Real, const D: usize> Workspace<T, D> {
         let vp = c.material.viscoplastic.is_some();
         let half_sources = vp && !c.local_return();
         let n = |used: bool, n: usize| if used { n } else { 0 };
+        let layout = StressLayout::of(c.stress_state);
         Self {
             half: Half {
                 velocity: vec![SVector::zeros(); nv],
-                stress: StressArray::zeros(nv),
-                source: StressArray::zeros(n(half_sources, nv)),
+                stress: StressArray::zeros_in(nv, layout),
+                source: StressArray::zeros_in(n(half_sources, nv), layout),
                 eq_rate: vec![T::zero(); n(half_sources, nv)],
             },
-            real_source: StressArray::zeros(n(vp, nr)),
+            real_source: StressArray::zeros_in(n(vp, nr), layout),
             real_eq_rate: vec![T::zero(); n(vp, nr)],
             dissipation: vec![T::zero(); n(vp, nr)],
             damped: vec![T::zero(); n(c.decay < T::one(), nr)],
@@ -91,7 +92,8 @@ impl<T: Real, const D: usize> Workspace<T, D> {
     }
 
     /// Every buffer at full size for `nr` real and `nv` virtual particles
-    /// and `nf` boundary functions, whatever the step uses.
+    /// and `nf` boundary functions, whatever the step uses, the stresses in
+    /// the dimension's widest layout.
     pub fn new(nr: usize, nv: usize, nf: usize) -> Self {
         Self {
             half: Half {
