@@ -41,23 +41,7 @@ impl Bar {
             .elastic
             .youngs_modulus
             .ok_or_else(|| anyhow::anyhow!("needs youngs_modulus"))?;
-        let mut drive = None;
-        for b in &s.boundaries {
-            for c in &b.conditions {
-                if let ConditionSpec::Velocity {
-                    value: TimeFunctionSpec::Step { value, start, end },
-                    ..
-                } = c
-                {
-                    anyhow::ensure!(*start == 0.0, "the step must start at t = 0");
-                    drive = Some((
-                        *value,
-                        end.ok_or_else(|| anyhow::anyhow!("the step needs an end"))?,
-                    ));
-                }
-            }
-        }
-        let (v0, pulse) = drive.ok_or_else(|| anyhow::anyhow!("no velocity step found"))?;
+        let (v0, pulse) = velocity_step(s)?;
         let (yield_stress, fluidity, exponent, hardening, floor_ratio) =
             match &s.material.viscoplastic {
                 Some(p) => (
@@ -80,6 +64,50 @@ impl Bar {
             exponent,
             hardening,
             floor_ratio,
+        })
+    }
+
+    /// The 1D problem a confined column reduces to (the shape of
+    /// `scenes/confined-column-2d.json` and `-3d.json`: an elastic plane
+    /// strain or 3D lattice between symmetry planes, its top `y_max` pushed
+    /// by a velocity step, its base fixed): a bar of the constrained
+    /// modulus `M = E(1−ν)/((1+ν)(1−2ν))` and of the lattice's height along
+    /// `y`, whose base stress is d'Alembert's `2 ρ c_p v0` on
+    /// `t0 < t < t0 + tf`, `c_p = sqrt(M/ρ)`.
+    pub fn column(s: &Scene) -> anyhow::Result<Self> {
+        use tsph_io::scene::StressStateSpec;
+        anyhow::ensure!(matches!(s.dimension, 2 | 3), "a column is a 2D or 3D scene");
+        anyhow::ensure!(
+            matches!(
+                s.stress_state,
+                Some(StressStateSpec::PlaneStrain | StressStateSpec::ThreeD) | None
+            ),
+            "a column's base stress is the constrained modulus's in plane strain or 3D"
+        );
+        anyhow::ensure!(
+            s.material.viscoplastic.is_none(),
+            "the column reference is elastic (d'Alembert)"
+        );
+        let Geometry::Lattice(l) = &s.geometry else {
+            anyhow::bail!("the column needs a lattice geometry");
+        };
+        let el = &s.material.elastic;
+        let (Some(e), Some(nu)) = (el.youngs_modulus, el.poisson_ratio) else {
+            anyhow::bail!("the column reference needs youngs_modulus and poisson_ratio");
+        };
+        // the top is pushed down: the speed is the step's magnitude
+        let (v0, pulse) = velocity_step(s)?;
+        Ok(Self {
+            density: s.material.density,
+            youngs_modulus: crate::column::constrained_modulus(e, nu),
+            length: l.max[1] - l.min[1],
+            v0: v0.abs(),
+            pulse,
+            yield_stress: f64::INFINITY,
+            fluidity: 0.0,
+            exponent: 0.0,
+            hardening: 0.0,
+            floor_ratio: 1.0,
         })
     }
 
@@ -174,6 +202,28 @@ impl Bar {
             f64::NAN
         }
     }
+}
+
+/// The (value, end) of the scene's velocity step, which must start at
+/// `t = 0` and end.
+fn velocity_step(s: &Scene) -> anyhow::Result<(f64, f64)> {
+    let mut drive = None;
+    for b in &s.boundaries {
+        for c in &b.conditions {
+            if let ConditionSpec::Velocity {
+                value: TimeFunctionSpec::Step { value, start, end },
+                ..
+            } = c
+            {
+                anyhow::ensure!(*start == 0.0, "the step must start at t = 0");
+                drive = Some((
+                    *value,
+                    end.ok_or_else(|| anyhow::anyhow!("the step needs an end"))?,
+                ));
+            }
+        }
+    }
+    drive.ok_or_else(|| anyhow::anyhow!("no velocity step found"))
 }
 
 #[cfg(test)]

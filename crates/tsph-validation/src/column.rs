@@ -19,3 +19,22 @@ pub fn run_probe<const D: usize>(
 pub fn constrained_modulus(e: f64, nu: f64) -> f64 {
     e * (1.0 - nu) / ((1.0 + nu) * (1.0 - 2.0 * nu))
 }
+
+/// Runs a column scene of dimension `D` with `overrides` and scores its
+/// base stress (probe `stress_at_base`) as the bar's `e` against d'Alembert
+/// with the constrained modulus ([`crate::analytic::Bar::column`]; what a
+/// study with `"reference": "column"` reports).
+pub fn scored<const D: usize>(
+    scene: &Path,
+    overrides: &[String],
+) -> anyhow::Result<crate::bar::BarRun> {
+    let bar = crate::analytic::Bar::column(&tsph_io::load(scene, overrides)?)?;
+    let r = record::<D>(scene, overrides, "stress_at_base", None)?;
+    Ok(crate::bar::BarRun::new(
+        bar,
+        r.probe,
+        r.energy,
+        r.spacing,
+        r.real_particles,
+    ))
+}

@@ -90,6 +90,10 @@ pub enum Reference {
     /// bar, else the method-of-characteristics solution
     /// ([`crate::bar::BarRun::error`]).
     Bar,
+    /// A confined column (probe `stress_at_base`, an elastic plane-strain
+    /// or 3D scene): the bar's `e` of the base stress against d'Alembert
+    /// with the constrained modulus ([`crate::analytic::Bar::column`]).
+    Column,
     /// The cantilever (probe `tip_deflection`, run to rest): the error is
     /// `|δ − δ_T| / |δ_T|` against Timoshenko
     /// ([`crate::cantilever::timoshenko_deflection`]).
@@ -108,6 +112,9 @@ impl Reference {
         match self {
             Reference::Bar => {
                 "the bar's e: mean over t0 < t < tr of | |σ(L,t)| − σ_exact(t) | / 2ρcv0, σ_exact from eq. 25 where it holds, d'Alembert for an elastic bar, else the method-of-characteristics solution (tsph_validation::bar)"
+            }
+            Reference::Column => {
+                "the bar's e of the column's base stress: mean over t0 < t < tr of | |σ_yy(base,t)| − 2ρc_p v0 | / 2ρc_p v0, d'Alembert with the constrained modulus M = E(1−ν)/((1+ν)(1−2ν)), c_p = sqrt(M/ρ) (tsph_validation::analytic::Bar::column)"
             }
             Reference::Timoshenko => {
                 "|δ − δ_T| / |δ_T|, the tip deflection at rest against Timoshenko's −0.050012 m"
@@ -599,6 +606,23 @@ fn run_in<T: tsph_core::tsph_kernels::Real, const D: usize>(
             ))),
             (None, _) => {
                 o.status = "error: the scene has no probe `stress_at_L`".into();
+                CaseData::None
+            }
+            (_, Err(e)) => {
+                o.status = format!("error: {e}");
+                CaseData::None
+            }
+        },
+        Reference::Column => match (probe("stress_at_base"), crate::analytic::Bar::column(sc)) {
+            (Some(k), Ok(bar)) => CaseData::Bar(Box::new(BarRun::new(
+                bar,
+                std::mem::take(&mut histories[k]),
+                energy,
+                spacing,
+                o.real_particles,
+            ))),
+            (None, _) => {
+                o.status = "error: the scene has no probe `stress_at_base`".into();
                 CaseData::None
             }
             (_, Err(e)) => {

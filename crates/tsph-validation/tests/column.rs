@@ -182,3 +182,42 @@ fn with_the_radial_kernel_the_columns_differ_from_the_bar_at_the_fronts_less_whe
     assert!(means[1].0 < means[0].0, "2D difference falls: {means:?}");
     assert!(means[1].1 < means[0].1, "3D difference falls: {means:?}");
 }
+
+/// The column reference of the studies (`"reference": "column"`): the
+/// shipped 2D column's base stress scored as the bar's `e` against
+/// d'Alembert with the constrained modulus, plus the plateau mean against
+/// `2 ρ c_p v0`; and the same column with E 5 % off scored against the
+/// correct reference. Measured: e 0.0744 and plateau 0.13 % (correct),
+/// e 0.0702 and 2.41 % (E 5 % high: the earlier front offsets part of its
+/// smearing, so e alone would pass), e 0.1168 and 2.23 % (E 5 % low). The bounds are the measured values
+/// plus a margin (e 0.080, 7.5 % of it; plateau 0.5 %, against a 2.5 %
+/// change of `2 ρ c_p v0` for 5 % of E), and each wrong modulus fails one.
+#[test]
+fn the_column_reference_catches_a_modulus_5_percent_off() {
+    use tsph_validation::column::scored;
+    let file = scene("confined-column-2d.json");
+    let (e_bound, plateau_bound) = (0.080, 0.005);
+    let plateau = |r: &tsph_validation::bar::BarRun| {
+        (r.plateau_mean() - r.bar.reflected()).abs() / r.bar.reflected()
+    };
+    let passes =
+        |r: &tsph_validation::bar::BarRun| r.error() <= e_bound && plateau(r) <= plateau_bound;
+    let correct = scored::<2>(&file, &[]).expect("column runs");
+    eprintln!(
+        "column, correct: e {:.4}, plateau {:.4}",
+        correct.error(),
+        plateau(&correct)
+    );
+    assert!(passes(&correct));
+    for (set, what) in [(E * 1.05, "E + 5 %"), (E * 0.95, "E − 5 %")] {
+        let o = [format!("material.elastic.youngs_modulus={set}")];
+        let mut r = scored::<2>(&file, &o).expect("column runs");
+        r.score_against(&correct);
+        eprintln!(
+            "column, {what}: e {:.4}, plateau {:.4}",
+            r.error(),
+            plateau(&r)
+        );
+        assert!(!passes(&r), "{what} passes the column checks");
+    }
+}
