@@ -247,6 +247,57 @@ fn every_shipped_study_runs_at_its_quick_set() {
             assert_eq!(e.len(), 2, "{name}");
             assert!(e[1] > e[0] && e[1] - e[0] < 0.03, "{e:?}");
         }
+        if name == "shear-band-precision" {
+            // rows: 21 × 41 f64 (the reference), f32, 11 × 21 f64, f32.
+            // Single precision adds 6.1e-6 to the probes' RMS difference at
+            // 21 × 41 (557 steps of f32 rounding, 6e-8 each, through a
+            // softening band) and changes the 11 × 21 error by 3e-7: within
+            // 1e-4, a margin of 15 on the measured value
+            let e: Vec<Option<f64>> = r.rows.iter().map(|row| row.error).collect();
+            let (f32_added, coarse) = (e[1].expect("f32 row"), (e[2], e[3]));
+            assert!(f32_added < 1e-4, "{e:?}");
+            let (Some(c64), Some(c32)) = coarse else {
+                panic!("{e:?}")
+            };
+            assert!((c64 - c32).abs() < 1e-4 && c64 > 0.1, "{e:?}");
+        }
+        if name == "cantilever-precision" {
+            // rows: 3 × 21 f64, f32. Double precision comes to rest with
+            // the tip 12.44 % off Timoshenko; single precision never meets
+            // the rest test (kinetic energy below 1e-9 of the energy scale:
+            // its rounding keeps the body moving above that) and runs to the
+            // step limit, where its energy account is off by 67 % and the
+            // row says `suspect` with its diagnosis: a row, not a NaN
+            assert!(r.rows[0].status == "at_rest", "{:?}", r.rows[0].status);
+            assert!((r.rows[0].error.expect("f64 tip") - 0.1244).abs() < 5e-4);
+            let f32_row = &r.rows[1];
+            assert!(
+                !f32_row.status.starts_with("error")
+                    && f32_row.energy_residual.is_some_and(f64::is_finite),
+                "{f32_row:?}"
+            );
+        }
+        if name == "extremes-bar" {
+            // rows: 5 f64, 5 f32, 50 f64, 50 f32. The coarsest bar completes
+            // with its energy account within 5 % (measured −3.56 % in both
+            // precisions); its e differs between precisions (0.440 against
+            // 0.540) only because f32's Δt puts a sample just inside the
+            // window t0 < t < tr that f64's puts on t0: ten steps, a window
+            // of two or three samples
+            assert!(r.rows.iter().all(|row| row.status == "completed"), "{name}");
+            for row in &r.rows[..2] {
+                let residual = row.energy_residual.expect("residual");
+                assert!(residual.abs() < 0.05, "{name}: {residual}");
+            }
+        }
+        if name == "extremes-column" {
+            // rows: 5 × 100 and 5 × 50, each with the tensor-product and the
+            // radial kernel. Measured e: 0.0744, 0.0677 at 100 over the
+            // height, 0.1010, 0.0918 at 50: each kernel converges
+            let e: Vec<f64> = r.rows.iter().filter_map(|row| row.error).collect();
+            assert_eq!(e.len(), 4, "{name}");
+            assert!(e[0] < e[2] && e[1] < e[3], "{e:?}");
+        }
         if name == "cantilever" {
             let e: Vec<f64> = r.rows.iter().filter_map(|row| row.error).collect();
             assert_eq!(e.len(), 2);
