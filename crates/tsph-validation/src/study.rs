@@ -596,40 +596,31 @@ fn run_in<T: tsph_core::tsph_kernels::Real, const D: usize>(
     }
     let probe = |name: &str| names.iter().position(|n| n == name);
     o.data = match reference {
-        Reference::Bar => match (probe("stress_at_L"), crate::analytic::Bar::from_scene(sc)) {
-            (Some(k), Ok(bar)) => CaseData::Bar(Box::new(BarRun::new(
-                bar,
-                std::mem::take(&mut histories[k]),
-                energy,
-                spacing,
-                o.real_particles,
-            ))),
-            (None, _) => {
-                o.status = "error: the scene has no probe `stress_at_L`".into();
-                CaseData::None
+        Reference::Bar | Reference::Column => {
+            // the bar's e of one probe against the 1D problem the scene is
+            let (name, bar) = if reference == Reference::Bar {
+                ("stress_at_L", crate::analytic::Bar::from_scene(sc))
+            } else {
+                ("stress_at_base", crate::analytic::Bar::column(sc))
+            };
+            match (probe(name), bar) {
+                (Some(k), Ok(bar)) => CaseData::Bar(Box::new(BarRun::new(
+                    bar,
+                    std::mem::take(&mut histories[k]),
+                    energy,
+                    spacing,
+                    o.real_particles,
+                ))),
+                (None, _) => {
+                    o.status = format!("error: the scene has no probe `{name}`");
+                    CaseData::None
+                }
+                (_, Err(e)) => {
+                    o.status = format!("error: {e}");
+                    CaseData::None
+                }
             }
-            (_, Err(e)) => {
-                o.status = format!("error: {e}");
-                CaseData::None
-            }
-        },
-        Reference::Column => match (probe("stress_at_base"), crate::analytic::Bar::column(sc)) {
-            (Some(k), Ok(bar)) => CaseData::Bar(Box::new(BarRun::new(
-                bar,
-                std::mem::take(&mut histories[k]),
-                energy,
-                spacing,
-                o.real_particles,
-            ))),
-            (None, _) => {
-                o.status = "error: the scene has no probe `stress_at_base`".into();
-                CaseData::None
-            }
-            (_, Err(e)) => {
-                o.status = format!("error: {e}");
-                CaseData::None
-            }
-        },
+        }
         Reference::Timoshenko => match probe("tip_deflection") {
             Some(k) => CaseData::Tip(histories[k].last().map_or(f64::NAN, |p| p.1)),
             None => {
