@@ -387,24 +387,19 @@ impl<T: Real, const D: usize> State<T, D> {
     /// dimension's widest layout ([`StressLayout::WIDEST`]; a solver puts
     /// a state it is given into its own, [`crate::Solver::set_state`]).
     pub fn zeros(n: usize) -> Self {
-        Self {
-            velocity: vec![SVector::zeros(); n],
-            stress: StressArray::zeros(n),
-            displacement: vec![SVector::zeros(); n],
-            eq_vp_strain: vec![T::zero(); n],
-        }
+        Self::for_material(n, true, StressLayout::WIDEST)
     }
 
     /// A state at rest, unstressed, for `n` particles of a material that is
     /// viscoplastic or not, its stress in `layout`: an elastic material's
     /// state carries no `ε̄vp` (`eq_vp_strain` empty; it reads as zero).
     pub fn for_material(n: usize, viscoplastic: bool, layout: StressLayout<D>) -> Self {
-        let mut s = Self::zeros(n);
-        s.stress = StressArray::zeros_in(n, layout);
-        if !viscoplastic {
-            s.eq_vp_strain = Vec::new();
+        Self {
+            velocity: vec![SVector::zeros(); n],
+            stress: StressArray::zeros_in(n, layout),
+            displacement: vec![SVector::zeros(); n],
+            eq_vp_strain: vec![T::zero(); if viscoplastic { n } else { 0 }],
         }
-        s
     }
 
     /// Number of particles.
