@@ -168,8 +168,17 @@ impl<T: Real> Perzyna<T> {
     /// in one step, whatever γ, N and softening: the increment is bracketed
     /// in `[0, (F − r σY)/k]`, so the relaxed `F − k Δε̄` lies between the
     /// floor `r σY` and the trial `F` (tested for N = 0…10, γ dt up to 1e6
-    /// and softening to the floor). The root is found by bisection to 1e-14
-    /// relative (60 halvings); at the bracket end it is the end itself.
+    /// and softening to the floor).
+    ///
+    /// For the paper's exponents, `N = 0` and `N = 1`, the root has a closed
+    /// form ([`Perzyna::closed_form_increment`]); other exponents, and a
+    /// softening that outruns the elastic relaxation (`k + H ≤ 0`), are
+    /// solved by bisection to 1e-14 relative (60 halvings; at the bracket end
+    /// the root is the end itself), [`Perzyna::bisected_increment`]. The two
+    /// agree to 1e-12 relative wherever both apply (tested), and the closed
+    /// form is about ten times cheaper: the bisection's 47 dependent
+    /// halvings, each with a division, were most of a yielding particle's
+    /// step.
     pub fn flow_implicit(&self, sigma: &Sym3<T>, eq_strain: T, dt: T, k: T) -> Flow<T> {
         let f = von_mises(sigma);
         let f0 = self.current_yield(eq_strain);
@@ -179,6 +188,77 @@ impl<T: Real> Perzyna<T> {
                 equivalent_rate: T::zero(),
             };
         }
+        let de = self
+            .closed_form_increment(f, eq_strain, dt, k)
+            .unwrap_or_else(|| self.bisected_increment(f, eq_strain, dt, k));
+        let rate = de / dt;
+        let s = deviator(sigma);
+        Flow {
+            strain_rate: s * (rate * T::of(1.5) / f),
+            equivalent_rate: rate,
+        }
+    }
+
+    /// The increment `Δε̄` of [`Perzyna::flow_implicit`] in closed form, for
+    /// a trial `F = f` above the current yield stress: `None` unless `N` is
+    /// 0 or 1 and `k + H > 0` (then the root is unique and the overstress,
+    /// once it vanishes, stays zero). With `a = σY + H ε̄` and the floor
+    /// `c = r σY`, the yield stress is `a + H Δε̄` until it reaches `c`,
+    /// then `c`:
+    ///
+    /// - `N = 1`: `Δε̄ (a + H Δε̄) = dt γ (f − k Δε̄ − a − H Δε̄)`, the root
+    ///   `2 dt γ (f − a) / (B + sqrt(B² + 4 H dt γ (f − a)))` with
+    ///   `B = a + dt γ (k + H)`; past the floor
+    ///   `Δε̄ = dt γ (f − c) / (c + dt γ k)`.
+    /// - `N = 0`: the step law moves at `dt γ` unless that would cross the
+    ///   yield surface, at `Δε̄ = (f − a) / (k + H)` (past the floor
+    ///   `(f − c) / k`), where it stops.
+    pub fn closed_form_increment(&self, f: T, eq_strain: T, dt: T, k: T) -> Option<T> {
+        let h = self.hardening_modulus;
+        let n1 = self.exponent == T::one();
+        if !(n1 || self.exponent == T::zero()) || !(k + h > T::zero()) {
+            return None;
+        }
+        let gdt = dt * self.fluidity;
+        let a = self.yield_stress + h * eq_strain;
+        let c = self.floor_ratio * self.yield_stress;
+        // where the softened yield stress meets the floor (never, hardening)
+        let floor_at = (h < T::zero()).then(|| (a - c) / -h);
+        let before_floor = |de: T| floor_at.is_none_or(|x| de <= x);
+        let de = if a <= c {
+            // already on the floor
+            if n1 {
+                gdt * (f - c) / (c + gdt * k)
+            } else {
+                gdt.min((f - c) / k)
+            }
+        } else if n1 {
+            let b = a + gdt * (k + h);
+            let de =
+                T::of(2.0) * gdt * (f - a) / (b + (b * b + T::of(4.0) * h * gdt * (f - a)).sqrt());
+            if before_floor(de) {
+                de
+            } else {
+                gdt * (f - c) / (c + gdt * k)
+            }
+        } else {
+            let to_surface = (f - a) / (k + h);
+            let to_surface = if before_floor(to_surface) {
+                to_surface
+            } else {
+                (f - c) / k
+            };
+            gdt.min(to_surface)
+        };
+        // the closed forms hold where their assumptions do; anything else
+        // (a non-finite or out-of-bracket value) goes to the bisection
+        let hi = (f - c).max(T::zero()) / k;
+        (de.is_finite() && de >= T::zero() && de <= hi).then_some(de)
+    }
+
+    /// The increment `Δε̄` of [`Perzyna::flow_implicit`] by bisection on
+    /// `[0, (F − r σY)/k]` to 1e-14 relative, for any exponent.
+    pub fn bisected_increment(&self, f: T, eq_strain: T, dt: T, k: T) -> T {
         let g = |de: T| {
             de - dt
                 * self.fluidity
@@ -206,13 +286,7 @@ impl<T: Real> Perzyna<T> {
                 break;
             }
         }
-        let de = (lo + hi) * T::of(0.5);
-        let rate = de / dt;
-        let s = deviator(sigma);
-        Flow {
-            strain_rate: s * (rate * T::of(1.5) / f),
-            equivalent_rate: rate,
-        }
+        (lo + hi) * T::of(0.5)
     }
 
     /// The dissipation density rate `σ : ε̇vp` (W/m³) of a flow.
@@ -332,6 +406,79 @@ mod tests {
             }
         }
         eprintln!("largest undershoot of the floor: {worst:e} of r σY");
+    }
+
+    /// The closed-form increments of `N = 0` and `N = 1` are the bisection's
+    /// roots: over γ Δt from 1e-8 to 1e6, hardening, softening to the floor
+    /// and past it, trial stresses from just above yield to 100 σY and any
+    /// accumulated strain, they agree to 1e-12 relative or to the resolution
+    /// of the residual the bisection tests, `4 ε F / (k + H)` (an overstress
+    /// of 1e-12 σY is a few ulps of F; the worst ratio is printed), and the closed
+    /// form is taken in every case of the paper's material (`k + H > 0`).
+    #[test]
+    fn the_closed_form_return_is_the_bisections_root() {
+        let e: f64 = 8e7;
+        let mut worst: f64 = 0.0;
+        let mut closed = 0;
+        for n in [0.0, 1.0] {
+            for h in [8e6, 0.0, -8e6, -4e7] {
+                for gdt in [1e-8, 1e-5, 1e-3, 1.0, 1e2, 1e4, 1e6] {
+                    let m = Perzyna::new(4e5, h, 1.0, n).unwrap();
+                    for eq in [0.0, 0.01, 0.0433, 0.2, 10.0] {
+                        let f0 = m.current_yield(eq);
+                        for over in [1.0 + 1e-12, 1.001, 1.01, 1.5, 3.0, 100.0] {
+                            let f = f0 * over;
+                            let cf = m.closed_form_increment(f, eq, gdt, e);
+                            let bi = m.bisected_increment(f, eq, gdt, e);
+                            let cf = cf.unwrap_or_else(|| {
+                                panic!("N {n}, H {h}, γΔt {gdt}, ε̄ {eq}, F {f}: no closed form")
+                            });
+                            closed += 1;
+                            // the bisection resolves the sign of its residual,
+                            // whose stresses carry ulp(F): an uncertainty in
+                            // Δε̄ of ulp(F) / (k + H), beside its 1e-14
+                            let resolution = 4.0 * f64::EPSILON * f / (e + h);
+                            let err = (cf - bi).abs() / (1e-12 * bi + resolution);
+                            assert!(
+                                err < 1.0,
+                                "N {n}, H {h}, γΔt {gdt}, ε̄ {eq}, F {f}: {cf:e} against {bi:e}"
+                            );
+                            worst = worst.max(err);
+                        }
+                    }
+                }
+            }
+        }
+        assert_eq!(closed, 2 * 4 * 7 * 5 * 6);
+        eprintln!("closed form against bisection: worst {worst:.3} of the tolerance");
+        // other exponents and a softening faster than the relaxation have none
+        let m = Perzyna::new(4e5, -8e6, 1.0, 2.0).unwrap();
+        assert!(m.closed_form_increment(5e5, 0.0, 1.0, e).is_none());
+        let m = Perzyna::new(4e5, -8e7, 1.0, 1.0).unwrap();
+        assert!(m.closed_form_increment(5e5, 0.0, 1.0, e).is_none());
+    }
+
+    /// The closed form solves the scalar equation it stands for: with a
+    /// deliberately wrong fluidity (10 % high) its residual is of the order
+    /// of the increment, with the right one it is round-off.
+    #[test]
+    fn the_closed_form_solves_the_backward_euler_equation() {
+        let (e, gdt) = (8e7, 2e-3);
+        let m = Perzyna::new(5e5, -8e6, 25.0, 1.0).unwrap();
+        let wrong = Perzyna::new(5e5, -8e6, 27.5, 1.0).unwrap();
+        for (eq, f) in [(0.0, 6e5), (0.01, 5.5e5), (0.05, 4e5), (0.06, 2e5)] {
+            let residual = |p: &Perzyna<f64>| {
+                let de = p.closed_form_increment(f, eq, gdt / 25.0, e).unwrap();
+                let phi = m.overstress(f - e * de, m.current_yield(eq + de));
+                ((de - gdt * phi) / de).abs()
+            };
+            assert!(residual(&m) < 1e-13, "ε̄ {eq}, F {f}: {:e}", residual(&m));
+            assert!(
+                residual(&wrong) > 1e-3,
+                "ε̄ {eq}, F {f}: {:e}",
+                residual(&wrong)
+            );
+        }
     }
 
     #[test]

@@ -111,9 +111,18 @@ mod tests {
         assert!(rate > 0.0 && src[voigt_index(0, 0)] < 0.0);
         // N = 0: ε̄̇vp = γ, the source −E γ in 1D
         assert!((src[voigt_index(0, 0)] + 1e8).abs() < 1e-6);
-        // the backward-Euler rate is smaller than the explicit one
+        // the backward-Euler rate of the step law is the explicit one while
+        // the step does not reach the yield surface (γ Δt = 1e-3 against
+        // the return's (F − σY)/(E + H) = 1.11e-3)
         let (src_be, _) = plastic_source(&vp, &m, st, &s, 0.0, Some(1e-3));
+        assert!((src_be[voigt_index(0, 0)] - src[voigt_index(0, 0)]).abs() < 1e-9 * 1e8);
+        // and smaller where it would cross it: the stress stops on the
+        // softened surface, F − E Δε̄ = σY + H Δε̄
+        let dt = 1e-2;
+        let (src_be, rate) = plastic_source(&vp, &m, st, &s, 0.0, Some(dt));
         assert!(src_be[voigt_index(0, 0)].abs() < src[voigt_index(0, 0)].abs());
+        let de = rate * dt;
+        assert!((2e5 - 1e8 * de - (1e5 - 1e7 * de)).abs() < 1e-6, "{de}");
     }
 
     #[test]
