@@ -71,17 +71,16 @@ fn basis<T: Real, const D: usize>(xi: &SVector<T, D>) -> [T; 9] {
     out
 }
 
-/// `φ(ξ_IJ)`, `ξ_IJ = (X̃_J − X̃_I) / h` with `X̃` the stretched reference
-/// positions `scaled` and `h` the fit's smoothing length: the one expression
-/// of the moments' build and of the step, so that both get the same bits.
+/// `φ(ξ_IJ)`, `ξ_IJ = ξ_J − ξ_I` with `ξ = X̃ / h` the stretched reference
+/// positions in units of the fit's smoothing length (`unit`): the one
+/// expression of the moments' build and of the step, so that both get the
+/// same bits. The positions are divided by `h` once, at the build, not per
+/// pair: `(X̃_J − X̃_I) / h` per pair was `2D` divisions per pair and step
+/// (the fit and the sweep each recompute the basis), most of the control's
+/// time.
 #[inline]
-fn pair_basis<T: Real, const D: usize>(
-    scaled: &[SVector<T, D>],
-    h: T,
-    i: usize,
-    j: usize,
-) -> [T; 9] {
-    basis::<T, D>(&((scaled[j] - scaled[i]) / h))
+fn pair_basis<T: Real, const D: usize>(unit: &[SVector<T, D>], i: usize, j: usize) -> [T; 9] {
+    basis::<T, D>(&(unit[j] - unit[i]))
 }
 
 /// The hourglass penalty on the real particles, built once from the
@@ -92,15 +91,14 @@ pub struct Hourglass<T, const D: usize> {
     neighbours: Vec<u32>,
     /// `w_IJ` (N/m per unit thickness in 2D, N/m in 3D).
     weights: Vec<T>,
-    /// The reference positions divided by the stretch per axis (m), from
-    /// which each pair's `ξ_IJ` and `φ(ξ_IJ)` are recomputed where they are
-    /// used ([`Self::phi`]): stored per pair they were `basis_len(D)` floats
+    /// The reference positions divided by the stretch per axis and by the
+    /// fit's smoothing length `1.5 h` (dimensionless), from which each
+    /// pair's `ξ_IJ` and `φ(ξ_IJ)` are recomputed where they are used
+    /// ([`Self::phi`]): stored per pair they were `basis_len(D)` floats
     /// (40 B in 2D, 72 B in 3D) read twice a step, four fifths of the
     /// control's traffic and 1.6 GB at 10⁶ particles in 2D; recomputed from
     /// the same operands in the same order they are the same bits.
-    scaled: Vec<SVector<T, D>>,
-    /// The fit's smoothing length `1.5 h` (m).
-    h: T,
+    unit: Vec<SVector<T, D>>,
     /// `(Σ_J w_IJ φ φᵀ)⁻¹` per particle (`q × q`, row-major).
     moment_inverse: Vec<T>,
     /// Scratch: the fitted coefficients per particle (`q × D`).
@@ -134,6 +132,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             positions.iter().map(|x| x.component_div(stretch)).collect();
         let radius = T::of(2.0) * h;
         let grid = CellList::new(&scaled, radius);
+        let unit: Vec<SVector<T, D>> = scaled.iter().map(|x| x / h).collect();
         type Row<T> = (Vec<u32>, Vec<T>, Vec<T>);
         let rows: Vec<Option<Row<T>>> = scaled
             .par_iter()
@@ -155,7 +154,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                         * kernel.value((scaled[j as usize] - xi).norm())
                         / x.norm_squared();
                     // the step recomputes the same values (`Self::phi`)
-                    let f = pair_basis(&scaled, h, i, j as usize);
+                    let f = pair_basis(&unit, i, j as usize);
                     for a in 0..q {
                         for b in 0..q {
                             m[a * q + b] += wij * f[a] * f[b];
@@ -172,8 +171,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             offsets: vec![0],
             neighbours: Vec::new(),
             weights: Vec::new(),
-            scaled: Vec::new(),
-            h,
+            unit: Vec::new(),
             moment_inverse: Vec::with_capacity(positions.len() * q * q),
             coef: vec![T::zero(); positions.len() * q * D],
             mid: vec![SVector::zeros(); positions.len()],
@@ -185,7 +183,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             out.moment_inverse.extend_from_slice(&minv);
             out.offsets.push(out.neighbours.len());
         }
-        out.scaled = scaled;
+        out.unit = unit;
         Some(out)
     }
 
@@ -193,7 +191,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     /// [`Self::build`] fitted the moments with).
     #[inline]
     fn phi(&self, i: usize, j: usize) -> [T; 9] {
-        pair_basis(&self.scaled, self.h, i, j)
+        pair_basis(&self.unit, i, j)
     }
 
     /// The fitted coefficients `C_I = M_I⁻¹ Σ_J w_IJ φ_IJ (u_J − u_I)ᵀ` of
@@ -330,7 +328,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         let pairs = size_of_val(self.offsets.as_slice())
             + size_of_val(self.neighbours.as_slice())
             + size_of_val(self.weights.as_slice())
-            + size_of_val(self.scaled.as_slice());
+            + size_of_val(self.unit.as_slice());
         let field = size_of_val(self.mid.as_slice());
         let coef = size_of_val(self.coef.as_slice());
         let n = self.mid.len();
