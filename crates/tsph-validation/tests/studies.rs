@@ -208,6 +208,8 @@ fn every_shipped_study_runs_at_its_quick_set() {
         .collect();
     files.sort();
     assert!(files.len() >= 5, "{files:?}");
+    // the 2D column's errors, which its 3D twin must reproduce
+    let (mut column_2d, mut column_3d) = (Vec::new(), Vec::new());
     for f in &files {
         let name = f.file_stem().expect("stem").to_string_lossy().into_owned();
         let out = dir.path().join(&name);
@@ -297,6 +299,21 @@ fn every_shipped_study_runs_at_its_quick_set() {
             let e: Vec<f64> = r.rows.iter().filter_map(|row| row.error).collect();
             assert_eq!(e.len(), 4, "{name}");
             assert!(e[0] < e[2] && e[1] < e[3], "{e:?}");
+            column_2d = e;
+        }
+        if name == "extremes-column-3d" {
+            // the same rows in 3D. With the tensor-product kernel every row
+            // of the 3D operators is the 1D stencil, so the 3D column's e is
+            // the 2D column's to round-off (measured 0.074416063111025 and
+            // 0.101047236439378 against the 2D 0.074416063110950 and
+            // 0.101047236439370: 7.6e-14 apart; a 3D operator, boundary
+            // plan or elastic law that differs from the 2D one by more
+            // than round-off fails the 1e-9). The radial kernel is a 3D
+            // stencil (e 0.0605 and 0.0813) and converges
+            let e: Vec<f64> = r.rows.iter().filter_map(|row| row.error).collect();
+            assert_eq!(e.len(), 4, "{name}");
+            assert!(e[1] < e[3], "{e:?}");
+            column_3d = e;
         }
         if name == "cantilever" {
             let e: Vec<f64> = r.rows.iter().filter_map(|row| row.error).collect();
@@ -306,6 +323,13 @@ fn every_shipped_study_runs_at_its_quick_set() {
                 "{e:?}"
             );
         }
+    }
+    assert!(column_2d.len() == 4 && column_3d.len() == 4);
+    for k in [0, 2] {
+        assert!(
+            (column_3d[k] - column_2d[k]).abs() < 1e-9,
+            "3D {column_3d:?} against 2D {column_2d:?}"
+        );
     }
 }
 
