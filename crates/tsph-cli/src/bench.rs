@@ -66,6 +66,10 @@ pub struct BenchArgs {
     /// Replace an existing `--out` file.
     #[arg(long)]
     pub force: bool,
+    /// The zlib level of the timed frame, as `tsph run --frame-compression`
+    /// (0 stored … 9 smallest; default 6).
+    #[arg(long, value_name = "0-9", value_parser = clap::value_parser!(u32).range(0..=9))]
+    pub frame_compression: Option<u32>,
 }
 
 /// The built-in problem of `dimension` (a scene document).
@@ -317,7 +321,8 @@ fn bench_size<T: Real, const D: usize>(
             "time_over_bound": med / bound,
         }));
     }
-    let frame = pools[last].1.install(|| time_frame(&solver, sc))?;
+    let level = crate::frame_level(args.frame_compression);
+    let frame = pools[last].1.install(|| time_frame(&solver, sc, level))?;
     let rss1 = tsph_io::run::resident_bytes();
     let peak = tsph_io::run::peak_resident_bytes();
     let per = |b: Option<f64>| b.map_or(Value::Null, |b| json!(b / nr as f64));
@@ -361,12 +366,13 @@ fn bench_size<T: Real, const D: usize>(
 fn time_frame<T: Real, const D: usize>(
     solver: &tsph_core::Solver<T, D>,
     sc: &tsph_io::Scene,
+    level: tsph_io::vtu::Level,
 ) -> anyhow::Result<Value> {
     use std::io::Write;
     let path = std::env::temp_dir().join(format!("tsph-bench-frame-{}.vtu", std::process::id()));
     let (mut model, mut encode, mut write, mut total) = (vec![], vec![], vec![], vec![]);
     let mut size = 0;
-    let mut writer = tsph_io::vtu::FrameWriter::default();
+    let mut writer = tsph_io::vtu::FrameWriter::new(level);
     let mut first = 0.0;
     for k in 0..4 {
         let t0 = Instant::now();
@@ -396,6 +402,7 @@ fn time_frame<T: Real, const D: usize>(
     let med = median(&mut total);
     Ok(json!({
         "samples": 3,
+        "zlib_level": level.get(),
         "first_s": first,
         "total_s": med,
         "model_s": median(&mut model),

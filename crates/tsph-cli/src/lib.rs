@@ -38,6 +38,11 @@ pub struct Running {
     /// always writes one).
     #[arg(long, value_name = "STEPS|TIME")]
     pub checkpoint_every: Option<tsph_io::resume::CheckpointEvery>,
+    /// The zlib level of the VTK frames: 0 (stored, the fastest to write
+    /// and the largest) to 9 (the smallest and the slowest); default 6.
+    /// ParaView reads every level, and the data are the same.
+    #[arg(long, value_name = "0-9", value_parser = clap::value_parser!(u32).range(0..=9))]
+    pub frame_compression: Option<u32>,
 }
 
 /// Subcommands.
@@ -238,6 +243,12 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
+/// The frames' zlib level of `--frame-compression` (clap has checked the
+/// range), the default without it.
+pub(crate) fn frame_level(n: Option<u32>) -> tsph_io::vtu::Level {
+    n.and_then(tsph_io::vtu::Level::new).unwrap_or_default()
+}
+
 /// Runs a scene into `out` (or resumes the run there) with a progress
 /// bar, and prints the one-line report.
 fn execute(
@@ -255,6 +266,7 @@ fn execute(
         checkpoint_every: running.checkpoint_every,
         resume,
         exchange: exchange(),
+        frame_compression: frame_level(running.frame_compression),
     };
     // rank 0 of a distributed run reports for all
     let quiet = running.quiet || world().0 > 0;

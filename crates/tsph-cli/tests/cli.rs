@@ -490,6 +490,72 @@ fn values(v: &serde_json::Value, name: &str) -> Vec<f64> {
         .collect()
 }
 
+/// `--frame-compression` trades a frame's bytes against its writing time
+/// and nothing else: VTK reads the same points, cells and arrays from the
+/// frames of a shear-band run stored (level 0), at the default (6) and at
+/// 9, the stored frame is the largest and level 9's the smallest; a level
+/// outside 0..=9 is refused with the flag and the range named, before the
+/// output folder is touched.
+#[test]
+fn every_frame_compression_level_reads_back_the_same_frame() {
+    let Some(python) = python_with_vtk() else {
+        return;
+    };
+    let dir = tempfile::tempdir().expect("tempdir");
+    let sc = scene("shear-band.json");
+    let mut reads = Vec::new();
+    let mut sizes = Vec::new();
+    for level in [None, Some("0"), Some("9")] {
+        let out = dir
+            .path()
+            .join(format!("level-{}", level.unwrap_or("default")));
+        let mut args = vec![
+            "run",
+            sc.to_str().expect("utf8"),
+            "--out",
+            out.to_str().expect("utf8"),
+            "-q",
+            "--set",
+            "time.end=0.002",
+            "--set",
+            "time.frames=2",
+        ];
+        if let Some(l) = level {
+            args.extend(["--frame-compression", l]);
+        }
+        let o = run(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let v = read_with_vtk(&python, &out);
+        let last = v["files"].as_array().expect("files").last().cloned();
+        let file = out.join(
+            last.and_then(|f| f.as_str().map(String::from))
+                .expect("frame"),
+        );
+        sizes.push(std::fs::metadata(&file).expect("frame").len());
+        reads.push(v);
+    }
+    assert!(reads[0]["points"].as_u64() > Some(800));
+    assert_eq!(reads[0], reads[1], "stored frames read back the default's");
+    assert_eq!(reads[0], reads[2], "level 9 reads back the default's");
+    assert!(sizes[1] > sizes[0] && sizes[0] > sizes[2], "{sizes:?}");
+    let bad = dir.path().join("bad");
+    let o = run(&[
+        "run",
+        sc.to_str().expect("utf8"),
+        "--out",
+        bad.to_str().expect("utf8"),
+        "--frame-compression",
+        "10",
+    ]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(
+        e.contains("--frame-compression") && e.contains("0..=9"),
+        "{e}"
+    );
+    assert!(!bad.exists(), "a refused option touches no folder");
+}
+
 /// The `.vtu` frames and the `.pvd` collection read by Python's `vtk`
 /// (`vtkXMLUnstructuredGridReader`), compared with the solver's own state,
 /// for the 1D bar and a 2D viscoplastic shear-band run.

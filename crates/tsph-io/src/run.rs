@@ -434,6 +434,10 @@ pub struct RunOptions {
     /// Continue the run whose checkpoint is in the output folder instead
     /// of starting afresh (the scene must be the same).
     pub resume: bool,
+    /// The zlib level of the frames (default 6; 0 stores them uncompressed,
+    /// the fastest to write). The data read back are the same at every
+    /// level; a resumed run may take another.
+    pub frame_compression: crate::vtu::Level,
     /// Run as one rank of a distributed run ([`tsph_core::Solver::distribute`]):
     /// the transport this rank's solver gets. Rank 0 writes every output,
     /// the same files as a run on one rank; the others write nothing.
@@ -705,14 +709,16 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
         for_output(&mut solver, None);
     }
     let mut w = if root {
-        Some(Outputs::open(
+        let mut w = Outputs::open(
             out,
             scene,
             &scene_value,
             opts.resume,
             &mut solver,
             &mut probes,
-        )?)
+        )?;
+        w.vtu = crate::vtu::FrameWriter::new(opts.frame_compression);
+        Some(w)
     } else {
         if opts.resume {
             restore_from::<T, D>(out, &scene_value, &mut solver)?;

@@ -23,12 +23,37 @@ use vtkio::model::{Attribute, CellType, DataSet, ElementType, IOBuffer, VertexNu
 /// Bytes of data per compressed block (VTK's default).
 const BLOCK: usize = 32 * 1024;
 
-/// zlib level of the frames (vtkio's default, as before). Level 1 was
-/// measured against it on the same state, a 707 × 1414 shear band's three
-/// frames over 14 steps: 1.6 × the bytes (26.8–31.3 against 16.4–20.3 MB a
-/// frame) for about 0.8 s less a frame (the run's wall time 10.0 against
-/// 12.4 s), the data read back equal.
-const LEVEL: u32 = 6;
+/// The zlib level of a run's frames, 0 (stored, no compression) to 9
+/// (smallest). Every level writes standard zlib streams that VTK and
+/// ParaView read; the level trades a frame's bytes against its encoding
+/// time (`tsph bench --frame-compression`, README "Performance").
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Level(u32);
+
+impl Level {
+    /// The default, 6 (vtkio's, as before). Level 1 was measured against
+    /// it on the same state, a 707 × 1414 shear band's three frames over
+    /// 14 steps: 1.6 × the bytes (26.8–31.3 against 16.4–20.3 MB a frame)
+    /// for about 0.8 s less a frame (the run's wall time 10.0 against
+    /// 12.4 s), the data read back equal.
+    pub const DEFAULT: Self = Self(6);
+
+    /// The level `n`, `None` unless `n ≤ 9`.
+    pub fn new(n: u32) -> Option<Self> {
+        (n <= 9).then_some(Self(n))
+    }
+
+    /// The zlib level (0…9).
+    pub fn get(self) -> u32 {
+        self.0
+    }
+}
+
+impl Default for Level {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
+}
 
 /// Why a model cannot be written.
 #[derive(Debug, thiserror::Error)]
@@ -55,18 +80,18 @@ fn le_bytes<T: Copy>(values: &[T], to: impl Fn(T) -> [u8; 8]) -> Vec<u8> {
 /// `data` as VTK's compressed binary: the base64 of the header
 /// `[blocks, block size, last partial size, compressed size of each]`
 /// (`UInt64`) followed by the base64 of the compressed blocks.
-fn compressed(data: &[u8]) -> Result<String, VtuError> {
+fn compressed(data: &[u8], level: Level) -> Result<String, VtuError> {
     let blocks: Vec<&[u8]> = data.chunks(BLOCK).collect();
     // a small array on this thread; a large one's blocks in parallel
     let packed: Vec<Vec<u8>> = if blocks.len() < 4 {
         blocks
             .iter()
-            .map(|b| deflate(b))
+            .map(|b| deflate(b, level))
             .collect::<Result<_, _>>()?
     } else {
         blocks
             .par_iter()
-            .map(|b| deflate(b))
+            .map(|b| deflate(b, level))
             .collect::<Result<_, _>>()?
     };
     let mut header: Vec<u64> = vec![
@@ -81,15 +106,27 @@ fn compressed(data: &[u8]) -> Result<String, VtuError> {
 }
 
 thread_local! {
-    /// This thread's zlib stream, reset for every block: setting one up
-    /// zeroes a few hundred KiB, which is what made vtkio's writer slow.
-    static ZLIB: std::cell::RefCell<flate2::Compress> =
-        std::cell::RefCell::new(flate2::Compress::new(flate2::Compression::new(LEVEL), true));
+    /// This thread's zlib stream and its level, reset for every block:
+    /// setting one up zeroes a few hundred KiB, which is what made vtkio's
+    /// writer slow. A block at another level replaces it.
+    static ZLIB: std::cell::RefCell<Option<(Level, flate2::Compress)>> =
+        const { std::cell::RefCell::new(None) };
 }
 
-/// One block as a complete zlib stream (what a fresh encoder writes).
-fn deflate(block: &[u8]) -> Result<Vec<u8>, VtuError> {
-    ZLIB.with(|z| deflate_with(&mut z.borrow_mut(), block))
+/// One block as a complete zlib stream at `level` (what a fresh encoder
+/// writes).
+fn deflate(block: &[u8], level: Level) -> Result<Vec<u8>, VtuError> {
+    ZLIB.with(|z| {
+        let mut z = z.borrow_mut();
+        let stream = match &mut *z {
+            Some((l, stream)) if *l == level => stream,
+            slot => {
+                let fresh = flate2::Compress::new(flate2::Compression::new(level.get()), true);
+                &mut slot.insert((level, fresh)).1
+            }
+        };
+        deflate_with(stream, block)
+    })
 }
 
 /// [`deflate`] with the encoder `z` (at any level).
@@ -122,6 +159,7 @@ fn array(
     name: &str,
     components: usize,
     bytes: &[u8],
+    level: Level,
 ) -> Result<(), VtuError> {
     let comps = if components > 1 {
         format!(" NumberOfComponents=\"{components}\"")
@@ -131,7 +169,7 @@ fn array(
     out.push_str(&format!(
         "{indent}<DataArray type=\"{kind}\" Name=\"{name}\"{comps} format=\"binary\">"
     ));
-    out.push_str(&compressed(bytes)?);
+    out.push_str(&compressed(bytes, level)?);
     out.push_str("</DataArray>\n");
     Ok(())
 }
@@ -166,13 +204,25 @@ pub fn write(vtk: &Vtk) -> Result<Vec<u8>, VtuError> {
 pub struct FrameWriter {
     /// (length, CRC-32) of the raw points and cells, and their XML.
     geometry: Option<(usize, u32, String)>,
+    /// The zlib level of every array.
+    level: Level,
 }
 
 impl FrameWriter {
-    /// Serialises `vtk` as [`write()`] does, reusing the encoded points and
-    /// cells of the previous frame when they are unchanged.
+    /// A writer at the zlib level `level` ([`FrameWriter::default`] is at
+    /// [`Level::DEFAULT`], the bytes of [`write()`]).
+    pub fn new(level: Level) -> Self {
+        Self {
+            geometry: None,
+            level,
+        }
+    }
+
+    /// Serialises `vtk` as [`write()`] does (at this writer's level),
+    /// reusing the encoded points and cells of the previous frame when
+    /// they are unchanged.
     pub fn write(&mut self, vtk: &Vtk) -> Result<Vec<u8>, VtuError> {
-        write_with(vtk, &mut self.geometry)
+        write_with(vtk, &mut self.geometry, self.level)
     }
 }
 
@@ -183,18 +233,23 @@ fn geometry_xml(
     conn: &[u8],
     offsets: &[u8],
     types: &[u8],
+    level: Level,
 ) -> Result<String, VtuError> {
     let mut s = String::from("      <Points>\n");
-    array(&mut s, "        ", "Float64", "Points", 3, points)?;
+    array(&mut s, "        ", "Float64", "Points", 3, points, level)?;
     s.push_str("      </Points>\n      <Cells>\n");
-    array(&mut s, "        ", "UInt64", "connectivity", 1, conn)?;
-    array(&mut s, "        ", "UInt64", "offsets", 1, offsets)?;
-    array(&mut s, "        ", "UInt8", "types", 1, types)?;
+    array(&mut s, "        ", "UInt64", "connectivity", 1, conn, level)?;
+    array(&mut s, "        ", "UInt64", "offsets", 1, offsets, level)?;
+    array(&mut s, "        ", "UInt8", "types", 1, types, level)?;
     s.push_str("      </Cells>\n");
     Ok(s)
 }
 
-fn write_with(vtk: &Vtk, cache: &mut Option<(usize, u32, String)>) -> Result<Vec<u8>, VtuError> {
+fn write_with(
+    vtk: &Vtk,
+    cache: &mut Option<(usize, u32, String)>,
+    level: Level,
+) -> Result<Vec<u8>, VtuError> {
     let DataSet::UnstructuredGrid { pieces, .. } = &vtk.data else {
         return Err(VtuError::Unsupported("not an unstructured grid"));
     };
@@ -234,6 +289,7 @@ fn write_with(vtk: &Vtk, cache: &mut Option<(usize, u32, String)>) -> Result<Vec
             &d.name,
             components,
             &f64_bytes(&d.data)?,
+            level,
         )?;
     }
     s.push_str("      </PointData>\n");
@@ -256,7 +312,7 @@ fn write_with(vtk: &Vtk, cache: &mut Option<(usize, u32, String)>) -> Result<Vec
     match cache {
         Some((l, c, xml)) if *l == len && *c == crc => s.push_str(xml),
         _ => {
-            let xml = geometry_xml(&raw[0], &raw[1], &raw[2], &raw[3])?;
+            let xml = geometry_xml(&raw[0], &raw[1], &raw[2], &raw[3], level)?;
             s.push_str(&xml);
             *cache = Some((len, crc, xml));
         }
@@ -326,10 +382,13 @@ mod tests {
     #[test]
     fn arrays_of_several_blocks_decode_to_their_bytes() {
         let data: Vec<u8> = (0..3 * BLOCK + 123).map(|i| (i * 7 % 251) as u8).collect();
-        let text = compressed(&data).expect("compress");
+        let text = compressed(&data, Level::DEFAULT).expect("compress");
         assert_eq!(decode(&text, 4), data);
         let exact: Vec<u8> = vec![5; 2 * BLOCK];
-        assert_eq!(decode(&compressed(&exact).expect("compress"), 2), exact);
+        assert_eq!(
+            decode(&compressed(&exact, Level::DEFAULT).expect("compress"), 2),
+            exact
+        );
     }
 
     #[test]
@@ -345,8 +404,11 @@ mod tests {
                 (x >> 56) as u8
             })
             .collect();
-        assert_eq!(decode(&compressed(&data).expect("compress"), 5), data);
-        for level in [1, 6, 9] {
+        assert_eq!(
+            decode(&compressed(&data, Level::DEFAULT).expect("compress"), 5),
+            data
+        );
+        for level in [0, 1, 6, 9] {
             let mut z = flate2::Compress::new(flate2::Compression::new(level), true);
             for block in data.chunks(BLOCK) {
                 let packed = deflate_with(&mut z, block).expect("deflate");
