@@ -14,7 +14,10 @@ particle). Then:
   count), the same;
 - an unstable scene stops every rank with the diagnosis of one rank (exit
   code 3, the same summary.json), and an output folder that is refused
-  stops every rank; no mpirun may outlast its timeout (no rank hangs).
+  stops every rank;
+- a write only rank 0 makes that fails (a file-size limit) stops every
+  rank with the file named and the earlier frames whole;
+no mpirun may outlast its timeout (no rank hangs).
 
 Environment: TSPH_MPI_BIN, a tsph binary built with `--features mpi`.
 """
@@ -218,6 +221,59 @@ def refused(tmp):
     print("a refused output folder: every rank stops, the message told")
 
 
+def write_failure(tmp):
+    """A write only rank 0 makes fails (a file-size limit, `ulimit -f`,
+    between the largest frame and the first checkpoint, with SIGXFSZ
+    ignored so that the write returns EFBIG): every rank stops (rank 0
+    aborts the others, which wait in the next exchange), the file is named,
+    and what was written before is whole; one process meets the same."""
+    scene = "scenes/shear-band.json"
+    args = ["run", scene, "--quiet", "--checkpoint-every", "100",
+            "--set", "time.end=0.01"]
+    ref = tmp / "limit-serial"
+    run(args + ["--out", str(ref)])
+    frames = sorted(ref.glob("frame_*.vtu"))
+    largest = max(f.stat().st_size for f in frames)
+    checkpoint = (ref / "checkpoint.json").stat().st_size
+    if not largest < checkpoint:
+        sys.exit(f"FAIL: the test needs a checkpoint ({checkpoint} B) larger than "
+                 f"every frame ({largest} B)")
+    kib = (largest + checkpoint) // 2 // 1024
+    # the limit on the process of rank 0 only (the writer): on mpirun it
+    # would also cut the launcher's own shared-memory files; and no
+    # shared-memory transport between the ranks (OpenMPI's, which sizes its
+    # segment with ftruncate under the limit), TCP on this host instead
+    limited = (f"rank=${{OMPI_COMM_WORLD_RANK:-${{PMI_RANK:-0}}}}; "
+               f"if [ \"$rank\" = 0 ]; then trap '' XFSZ; ulimit -f {kib}; fi; "
+               "exec \"$@\"")
+    for ranks in [None, 3]:
+        d = tmp / f"limit-{ranks or 1}"
+        wrapped = ["bash", "-c", limited, "bash", BIN] + args + ["--out", str(d)]
+        cmd = wrapped if ranks is None else mpirun_prefix(ranks) + wrapped
+        env = {**os.environ, "OMPI_MCA_btl": "self,tcp"}
+        try:
+            p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True,
+                               timeout=120, env=env)
+        except subprocess.TimeoutExpired:
+            sys.exit(f"FAIL: a failed write on {ranks or 1} rank(s) hung")
+        what = f"a failed write on {ranks or 1} rank(s)"
+        if p.returncode == 0:
+            sys.exit(f"FAIL: {what} exited 0")
+        if "checkpoint" not in p.stderr or "tsph: error:" not in p.stderr:
+            sys.exit(f"FAIL: {what} did not name the file:\n{p.stderr[-2000:]}")
+        left = [f.name for f in d.glob("checkpoint*")]
+        if left:
+            sys.exit(f"FAIL: {what} left {left}")
+        written = sorted(d.glob("frame_*.vtu"))
+        if not written:
+            sys.exit(f"FAIL: {what}: no frame before the failure")
+        for f in written:
+            if f.read_bytes() != (ref / f.name).read_bytes():
+                sys.exit(f"FAIL: {what}: {f.name} is not the whole frame")
+        print(f"{what}: exit {p.returncode}, the file named, {len(written)} earlier "
+              "frames whole")
+
+
 PARTS = {
     "outputs": same_outputs,
     "interrupted": interrupted,
@@ -225,6 +281,7 @@ PARTS = {
     "rounds": gathered_in_rounds,
     "unstable": unstable,
     "refused": refused,
+    "write_failure": write_failure,
 }
 
 

@@ -34,12 +34,19 @@ fn replace(path: &Path, bytes: &[u8], sync: bool, keep: Option<&Path>) -> std::i
         "{}.tmp",
         path.extension().and_then(|e| e.to_str()).unwrap_or("")
     ));
-    {
+    let written = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
         if sync {
             f.sync_data()?;
         }
+        Ok(())
+    })();
+    if let Err(e) = written {
+        // a full disk or a file-size limit: the cut temporary file is not
+        // left beside the outputs (best effort; the error is what matters)
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e);
     }
     if let Some(previous) = keep
         && path.is_file()
