@@ -175,10 +175,12 @@ impl<T: Real> Perzyna<T> {
     /// softening that outruns the elastic relaxation (`k + H ≤ 0`), are
     /// solved by bisection to 1e-14 relative (60 halvings; at the bracket end
     /// the root is the end itself), [`Perzyna::bisected_increment`]. The two
-    /// agree to 1e-12 relative wherever both apply (tested), and the closed
-    /// form is about ten times cheaper: the bisection's 47 dependent
-    /// halvings, each with a division, were most of a yielding particle's
-    /// step.
+    /// agree to 1e-12 relative, or to the bisection's resolution, wherever
+    /// both apply (tested). The closed form costs 9.4 ns a stress point
+    /// against the bisection's 1.04 µs (criterion, `cargo bench -p
+    /// tsph-benches --bench step -- return`, the shear band's material):
+    /// the bisection's dependent halvings, each with a division, cost a
+    /// yielding particle four times a whole step of an elastic one.
     pub fn flow_implicit(&self, sigma: &Sym3<T>, eq_strain: T, dt: T, k: T) -> Flow<T> {
         let f = von_mises(sigma);
         let f0 = self.current_yield(eq_strain);
