@@ -179,8 +179,9 @@ impl<T: Real> Perzyna<T> {
     /// both apply (tested). The closed form costs 9.4 ns a stress point
     /// against the bisection's 1.04 µs (criterion, `cargo bench -p
     /// tsph-benches --bench step -- return`, the shear band's material):
-    /// the bisection's dependent halvings, each with a division, cost a
-    /// yielding particle four times a whole step of an elastic one.
+    /// the bisection's dependent halvings, each with a division, twice per
+    /// yielding particle and step, cost more than ten elastic
+    /// particle-steps (about 0.16 µs each on one thread).
     pub fn flow_implicit(&self, sigma: &Sym3<T>, eq_strain: T, dt: T, k: T) -> Flow<T> {
         let f = von_mises(sigma);
         let f0 = self.current_yield(eq_strain);
