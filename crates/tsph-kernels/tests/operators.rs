@@ -91,9 +91,24 @@ fn check_exact_stretched<const D: usize>(
             "gradient of a constant at target {i}: {}",
             gc[i]
         );
+        // the gradient is the sum Σ_J g_IJ f_J, whose terms are 1/Δx
+        // larger than the result: its round-off is bounded by ε Σ_J |g_IJ
+        // f_J| times the amplification of the weights' own round-off by the
+        // correction, measured at up to 90 (an end target of a jittered
+        // lattice at h/Δx 0.9, two sources left in its support: error
+        // 1.5e-11 against |b| 0.81, in the shrinking of the case in
+        // operators.proptest-regressions); the bound takes 1e3, the
+        // inversion's own pivot tolerance, and never less than 1e-12 of the
+        // field's scale. An operator that misses the linear term is off by
+        // O(|b|), 1e8 times more
+        let row = op.row(i);
+        let terms: f64 = (0..row.len())
+            .map(|k| row.gradients[k].norm() * f[row.source(k)].abs())
+            .sum();
+        let tol = (1e-12 * scale).max(1e3 * f64::EPSILON * terms);
         prop_assert!(
-            (gi[i] - b).norm() <= 1e-12 * scale,
-            "gradient of a linear field at target {i} {x:?} ({kernel:?}): {} vs {b}",
+            (gi[i] - b).norm() <= tol,
+            "gradient of a linear field at target {i} {x:?} ({kernel:?}): {} vs {b} (bound {tol:e})",
             gi[i]
         );
         let _ = fi[i];
