@@ -27,6 +27,13 @@ fn stderr(o: &Output) -> String {
 /// Runs `sc` into `out` quietly with `--set` overrides and asserts that it
 /// succeeded.
 fn run_ok(sc: &Path, out: &Path, sets: &[&str]) {
+    let o = run(&run_args(sc, out, sets));
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+/// The arguments of a quiet `tsph run` of `sc` into `out` with `--set`
+/// overrides.
+fn run_args<'a>(sc: &'a Path, out: &'a Path, sets: &[&'a str]) -> Vec<&'a str> {
     let mut args = vec![
         "run",
         sc.to_str().expect("utf8"),
@@ -37,8 +44,7 @@ fn run_ok(sc: &Path, out: &Path, sets: &[&str]) {
     for s in sets {
         args.extend(["--set", s]);
     }
-    let o = run(&args);
-    assert!(o.status.success(), "{}", stderr(&o));
+    args
 }
 
 /// Asserts a clean failure: non-zero exit that is not a panic (101), and a
@@ -509,17 +515,7 @@ fn every_frame_compression_level_reads_back_the_same_frame() {
         let out = dir
             .path()
             .join(format!("level-{}", level.unwrap_or("default")));
-        let mut args = vec![
-            "run",
-            sc.to_str().expect("utf8"),
-            "--out",
-            out.to_str().expect("utf8"),
-            "-q",
-            "--set",
-            "time.end=0.002",
-            "--set",
-            "time.frames=2",
-        ];
+        let mut args = run_args(&sc, &out, &["time.end=0.002", "time.frames=2"]);
         if let Some(l) = level {
             args.extend(["--frame-compression", l]);
         }
@@ -539,14 +535,9 @@ fn every_frame_compression_level_reads_back_the_same_frame() {
     assert_eq!(reads[0], reads[2], "level 9 reads back the default's");
     assert!(sizes[1] > sizes[0] && sizes[0] > sizes[2], "{sizes:?}");
     let bad = dir.path().join("bad");
-    let o = run(&[
-        "run",
-        sc.to_str().expect("utf8"),
-        "--out",
-        bad.to_str().expect("utf8"),
-        "--frame-compression",
-        "10",
-    ]);
+    let mut args = run_args(&sc, &bad, &[]);
+    args.extend(["--frame-compression", "10"]);
+    let o = run(&args);
     assert!(!o.status.success());
     let e = stderr(&o);
     assert!(
