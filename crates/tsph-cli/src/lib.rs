@@ -38,9 +38,10 @@ pub struct Running {
     /// always writes one).
     #[arg(long, value_name = "STEPS|TIME")]
     pub checkpoint_every: Option<tsph_io::resume::CheckpointEvery>,
-    /// The zlib level of the VTK frames: 0 (stored, the fastest to write
-    /// and the largest) to 9 (the smallest and the slowest); default 6.
-    /// ParaView reads every level, and the data are the same.
+    /// The zlib level of the VTK frames, 0 (stored) to 9 (the smallest);
+    /// default 6. Level 1 writes fastest; stored frames are 10-15 times
+    /// larger and slower to write. ParaView reads every level, and the
+    /// data are the same.
     #[arg(long, value_name = "0-9", value_parser = clap::value_parser!(u32).range(0..=9))]
     pub frame_compression: Option<u32>,
 }

@@ -434,9 +434,10 @@ pub struct RunOptions {
     /// Continue the run whose checkpoint is in the output folder instead
     /// of starting afresh (the scene must be the same).
     pub resume: bool,
-    /// The zlib level of the frames (default 6; 0 stores them uncompressed,
-    /// the fastest to write). The data read back are the same at every
-    /// level; a resumed run may take another.
+    /// The zlib level of the frames (default 6; 0 stores them
+    /// uncompressed, 1 writes fastest: README, "Performance"). The data
+    /// read back are the same at every level; a resumed run may take
+    /// another.
     pub frame_compression: crate::vtu::Level,
     /// Run as one rank of a distributed run ([`tsph_core::Solver::distribute`]):
     /// the transport this rank's solver gets. Rank 0 writes every output,
