@@ -499,7 +499,8 @@ fn values(v: &serde_json::Value, name: &str) -> Vec<f64> {
 /// `--frame-compression` trades a frame's bytes against its writing time
 /// and nothing else: VTK reads the same points, cells and arrays from the
 /// frames of a shear-band run stored (level 0), at the default (6) and at
-/// 9, the stored frame is the largest and level 9's the smallest; a level
+/// 9, every stored frame (the first included) is the largest and level
+/// 9's the smallest; a level
 /// outside 0..=9 is refused with the flag and the range named, before the
 /// output folder is touched.
 #[test]
@@ -522,18 +523,26 @@ fn every_frame_compression_level_reads_back_the_same_frame() {
         let o = run(&args);
         assert!(o.status.success(), "{}", stderr(&o));
         let v = read_with_vtk(&python, &out);
-        let last = v["files"].as_array().expect("files").last().cloned();
-        let file = out.join(
-            last.and_then(|f| f.as_str().map(String::from))
-                .expect("frame"),
-        );
-        sizes.push(std::fs::metadata(&file).expect("frame").len());
+        // every frame's size, the first (written as the outputs open) too
+        let files = v["files"].as_array().expect("files");
+        let frame_sizes: Vec<u64> = files
+            .iter()
+            .map(|f| {
+                let f = out.join(f.as_str().expect("file name"));
+                std::fs::metadata(&f).expect("frame").len()
+            })
+            .collect();
+        assert_eq!(frame_sizes.len(), 3, "t = 0 and 2 intervals");
+        sizes.push(frame_sizes);
         reads.push(v);
     }
     assert!(reads[0]["points"].as_u64() > Some(800));
     assert_eq!(reads[0], reads[1], "stored frames read back the default's");
     assert_eq!(reads[0], reads[2], "level 9 reads back the default's");
-    assert!(sizes[1] > sizes[0] && sizes[0] > sizes[2], "{sizes:?}");
+    for k in 0..3 {
+        let (default, stored, nine) = (sizes[0][k], sizes[1][k], sizes[2][k]);
+        assert!(stored > default && default > nine, "frame {k}: {sizes:?}");
+    }
     let bad = dir.path().join("bad");
     let mut args = run_args(&sc, &bad, &[]);
     args.extend(["--frame-compression", "10"]);

@@ -710,16 +710,15 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
         for_output(&mut solver, None);
     }
     let mut w = if root {
-        let mut w = Outputs::open(
+        Some(Outputs::open(
             out,
             scene,
             &scene_value,
             opts.resume,
+            opts.frame_compression,
             &mut solver,
             &mut probes,
-        )?;
-        w.vtu = crate::vtu::FrameWriter::new(opts.frame_compression);
-        Some(w)
+        )?)
     } else {
         if opts.resume {
             restore_from::<T, D>(out, &scene_value, &mut solver)?;
@@ -1047,24 +1046,29 @@ impl<'a> Outputs<'a> {
 
     /// The outputs of a fresh run with its first row and frame, or, with
     /// `resume`, those of the run whose checkpoint is in `out` with the
-    /// solver restored from it.
+    /// solver restored from it; every frame, the first included, at the
+    /// zlib level `level`.
     fn open<T: Real + for<'de> serde::Deserialize<'de>, const D: usize>(
         out: &'a Path,
         scene: &'a Scene,
         scene_value: &serde_json::Value,
         resume: bool,
+        level: crate::vtu::Level,
         solver: &mut Solver<T, D>,
         probes: &mut Probes<T, D>,
     ) -> Result<Self, RunError> {
-        if resume {
+        let mut w = if resume {
             let (rows, frames) = restore_from(out, scene_value, solver)?;
-            Self::reopen(out, scene, rows, frames)
+            Self::reopen(out, scene, rows, frames)?
         } else {
-            let mut w = Self::create(out, scene, probes)?;
+            Self::create(out, scene, probes)?
+        };
+        w.vtu = crate::vtu::FrameWriter::new(level);
+        if !resume {
             w.record(solver, probes)?;
             w.frame(solver)?;
-            Ok(w)
         }
+        Ok(w)
     }
 
     /// Opens the outputs of a run to resume: partial (`.tmp`) files
