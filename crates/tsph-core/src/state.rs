@@ -151,12 +151,7 @@ impl<T: Real, const D: usize> StressArray<T, D> {
     /// particle and component name where a tensor has a non-zero component
     /// the dimension does not carry.
     pub fn from_tensors(t: &[Sym3<T>]) -> Result<Self, (usize, &'static str)> {
-        let mut f = Self::zeros(t.len());
-        for (i, s) in t.iter().enumerate() {
-            f.check(i, s)?;
-            f.set(i, s);
-        }
-        Ok(f)
+        Self::collect_in(StressLayout::WIDEST, t.len(), t.iter().copied())
     }
 
     /// The same tensors in `layout`, or the first particle and component
@@ -165,22 +160,25 @@ impl<T: Real, const D: usize> StressArray<T, D> {
         if layout == self.layout {
             return Ok(self);
         }
-        let mut f = Self::zeros_in(self.len(), layout);
-        for (i, s) in self.iter().enumerate() {
-            f.check(i, &s)?;
+        Self::collect_in(layout, self.len(), self.iter())
+    }
+
+    /// The `n` tensors `t` in `layout`, or the first particle and component
+    /// name where a tensor has a non-zero component `layout` does not store.
+    fn collect_in(
+        layout: StressLayout<D>,
+        n: usize,
+        t: impl Iterator<Item = Sym3<T>>,
+    ) -> Result<Self, (usize, &'static str)> {
+        let mut f = Self::zeros_in(n, layout);
+        let stored = layout.stored();
+        for (i, s) in t.enumerate() {
+            if let Some(k) = (0..6).find(|k| !stored.contains(k) && s[*k] != T::zero()) {
+                return Err((i, VOIGT_NAMES[k]));
+            }
             f.set(i, &s);
         }
         Ok(f)
-    }
-
-    /// `Err` with particle `i` and the first component of `s` this array's
-    /// layout does not store and that is not zero.
-    fn check(&self, i: usize, s: &Sym3<T>) -> Result<(), (usize, &'static str)> {
-        let stored = self.layout.stored();
-        match (0..6).find(|k| !stored.contains(k) && s[*k] != T::zero()) {
-            Some(k) => Err((i, VOIGT_NAMES[k])),
-            None => Ok(()),
-        }
     }
 
     /// The layout: which components are stored.
