@@ -102,48 +102,34 @@ fn gather<T: Real, const D: usize>(
     state: &State<T, D>,
     images: &Ghosts<T, D>,
 ) -> (SVector<T, D>, Sym3<T>, SMatrix<T, D, D>, SVector<T, D>) {
-    let mut v = SVector::<T, D>::zeros();
-    let mut s = Sym3::<T>::zeros();
-    let mut l = SMatrix::<T, D, D>::zeros();
-    let mut div = SVector::<T, D>::zeros();
+    let (vel, sig) = (&state.velocity, &state.stress);
     if row.last() < nr {
         // a row of particles only (the interior): no image test per source,
-        // and the stress layout fixed for the row
-        return if state.stress.layout().plane_stress() {
-            gather_interior::<T, D, true>(row, state)
+        // and the stress layout fixed for the row ([`StressArray::get_fixed`])
+        return if sig.layout().plane_stress() {
+            gather_with(row, |j| (vel[j], sig.get_fixed::<true>(j)))
         } else {
-            gather_interior::<T, D, false>(row, state)
+            gather_with(row, |j| (vel[j], sig.get_fixed::<false>(j)))
         };
     }
-    for k in 0..row.len() {
-        let j = row.source(k);
-        let w = row.weights[k];
-        let g = &row.gradients[k];
-        let (vj, sj) = source(j, nr, &state.velocity, &state.stress, images);
-        v += vj * w;
-        StressArray::<T, D>::add_scaled(&mut s, &sj, w);
-        l += vj * g.transpose();
-        div += stress_dot(&sj, g);
-    }
-    (v, s, l, div)
+    gather_with(row, |j| source(j, nr, vel, sig, images))
 }
 
-/// [`gather`] of a row of particles only, the stress layout fixed
-/// ([`StressArray::get_fixed`]).
+/// [`gather`] with each source's velocity and stress from `source_of`
+/// (its index in, the values out): the one sum of the interior and the
+/// boundary rows.
 #[inline(always)]
-fn gather_interior<T: Real, const D: usize, const PLANE_STRESS: bool>(
+fn gather_with<T: Real, const D: usize>(
     row: &Row<'_, T, D>,
-    state: &State<T, D>,
+    source_of: impl Fn(usize) -> (SVector<T, D>, Sym3<T>),
 ) -> (SVector<T, D>, Sym3<T>, SMatrix<T, D, D>, SVector<T, D>) {
     let mut v = SVector::<T, D>::zeros();
     let mut s = Sym3::<T>::zeros();
     let mut l = SMatrix::<T, D, D>::zeros();
     let mut div = SVector::<T, D>::zeros();
-    let (vel, sig) = (&state.velocity, &state.stress);
     for k in 0..row.len() {
-        let j = row.source(k);
         let (w, g) = (row.weights[k], &row.gradients[k]);
-        let (vj, sj) = (vel[j], sig.get_fixed::<PLANE_STRESS>(j));
+        let (vj, sj) = source_of(row.source(k));
         v += vj * w;
         StressArray::<T, D>::add_scaled(&mut s, &sj, w);
         l += vj * g.transpose();

@@ -166,42 +166,34 @@ fn gather<T: Real, const D: usize>(
     half: &Half<T, D>,
     images: &Ghosts<T, D>,
 ) -> (SMatrix<T, D, D>, SVector<T, D>) {
+    let (vel, sig) = (&half.velocity, &half.stress);
     if row.last() < n_virt {
         // a row of particles only (the interior): no image test per source,
-        // and the stress layout fixed for the row
-        return if half.stress.layout().plane_stress() {
-            gather_interior::<T, D, true>(row, half)
+        // and the stress layout fixed for the row ([`StressArray::get_fixed`])
+        return if sig.layout().plane_stress() {
+            gather_with(row, |j| (vel[j], sig.get_fixed::<true>(j)))
         } else {
-            gather_interior::<T, D, false>(row, half)
+            gather_with(row, |j| (vel[j], sig.get_fixed::<false>(j)))
         };
     }
-    let mut l = SMatrix::<T, D, D>::zeros();
-    let mut div = SVector::<T, D>::zeros();
-    for k in 0..row.len() {
-        let j = row.source(k);
-        let g = &row.gradients[k];
-        let (vj, sj) = source(j, n_virt, &half.velocity, &half.stress, images);
-        l += vj * g.transpose();
-        div += stress_dot(&sj, g);
-    }
-    (l, div)
+    gather_with(row, |j| source(j, n_virt, vel, sig, images))
 }
 
-/// [`gather`] of a row of virtual particles only, the stress layout fixed
-/// ([`StressArray::get_fixed`]).
+/// [`gather`] with each source's velocity and stress from `source_of`
+/// (its index in, the values out): the one sum of the interior and the
+/// boundary rows.
 #[inline(always)]
-fn gather_interior<T: Real, const D: usize, const PLANE_STRESS: bool>(
+fn gather_with<T: Real, const D: usize>(
     row: &Row<'_, T, D>,
-    half: &Half<T, D>,
+    source_of: impl Fn(usize) -> (SVector<T, D>, Sym3<T>),
 ) -> (SMatrix<T, D, D>, SVector<T, D>) {
     let mut l = SMatrix::<T, D, D>::zeros();
     let mut div = SVector::<T, D>::zeros();
-    let (vel, sig) = (&half.velocity, &half.stress);
     for k in 0..row.len() {
-        let j = row.source(k);
         let g = &row.gradients[k];
-        l += vel[j] * g.transpose();
-        div += stress_dot(&sig.get_fixed::<PLANE_STRESS>(j), g);
+        let (vj, sj) = source_of(row.source(k));
+        l += vj * g.transpose();
+        div += stress_dot(&sj, g);
     }
     (l, div)
 }
