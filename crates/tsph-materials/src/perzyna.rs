@@ -228,29 +228,16 @@ impl<T: Real> Perzyna<T> {
         // where the softened yield stress meets the floor (never, hardening)
         let floor_at = (h < T::zero()).then(|| (a - c) / -h);
         let before_floor = |de: T| floor_at.is_none_or(|x| de <= x);
-        let de = if a <= c {
-            // already on the floor
-            if n1 {
-                gdt * (f - c) / (c + gdt * k)
-            } else {
-                gdt.min((f - c) / k)
-            }
-        } else if n1 {
+        // the root while the yield stress softens or hardens, when it is
+        // reached before the floor (`a ≤ c`: on the floor already)
+        let off_floor = |root: T| (a > c && before_floor(root)).then_some(root);
+        let de = if n1 {
             let b = a + gdt * (k + h);
-            let de =
+            let root =
                 T::of(2.0) * gdt * (f - a) / (b + (b * b + T::of(4.0) * h * gdt * (f - a)).sqrt());
-            if before_floor(de) {
-                de
-            } else {
-                gdt * (f - c) / (c + gdt * k)
-            }
+            off_floor(root).unwrap_or_else(|| gdt * (f - c) / (c + gdt * k))
         } else {
-            let to_surface = (f - a) / (k + h);
-            let to_surface = if before_floor(to_surface) {
-                to_surface
-            } else {
-                (f - c) / k
-            };
+            let to_surface = off_floor((f - a) / (k + h)).unwrap_or_else(|| (f - c) / k);
             gdt.min(to_surface)
         };
         // the closed forms hold where their assumptions do; anything else
