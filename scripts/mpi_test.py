@@ -17,9 +17,13 @@ particle). Then:
   stops every rank;
 - a write only rank 0 makes that fails (a file-size limit) stops every
   rank with the file named and the earlier frames whole;
+- frames in pieces (`--pieces`) on 1-4 ranks read by VTK's parallel
+  reader show one process's frames, also after an interruption on 2
+  ranks resumed on 3, and a piece rank 1 cannot write stops every rank;
 no mpirun may outlast its timeout (no rank hangs).
 
-Environment: TSPH_MPI_BIN, a tsph binary built with `--features mpi`.
+Environment: TSPH_MPI_BIN, a tsph binary built with `--features mpi`;
+TSPH_PYTHON, a Python with vtk and numpy (for the frames in pieces).
 """
 
 import json
@@ -33,6 +37,8 @@ import time
 from pathlib import Path
 
 BIN = os.environ["TSPH_MPI_BIN"]
+# a Python with vtk, for the frames in pieces (scripts/mpi-test sets it)
+PYTHON = os.environ.get("TSPH_PYTHON", sys.executable)
 ROOT = Path(__file__).resolve().parent.parent
 TIMEOUT = 600
 VOLATILE = {
@@ -274,6 +280,106 @@ def write_failure(tmp):
               "frames whole")
 
 
+def frames_equal(a, b, what):
+    """The frames of `a` and `b` the same as ParaView reads them
+    (scripts/frames_equal.py, with the Python of TSPH_PYTHON: vtk)."""
+    p = subprocess.run([PYTHON, str(ROOT / "scripts/frames_equal.py"), str(a), str(b)],
+                       capture_output=True, text=True, timeout=TIMEOUT)
+    if p.returncode != 0:
+        sys.exit(f"FAIL: {what}: {p.stdout}{p.stderr[-2000:]}")
+    return p.stdout.strip()
+
+
+def same_histories(a, b, what):
+    for f in ["probes.csv", "energy.csv"]:
+        if (a / f).read_bytes() != (b / f).read_bytes():
+            sys.exit(f"FAIL: {what}: {f} differs")
+
+
+def pieces(tmp):
+    """Frames and checkpoints in pieces (`--pieces`): on 1-4 ranks each
+    rank writes its piece of every frame and its part of every checkpoint,
+    rank 0 the .pvtu and the checkpoint's head naming them; VTK's parallel
+    reader shows the frames of one process (every point, field and cell),
+    and the histories are the same bytes. Then a run in pieces interrupted
+    on 2 ranks and resumed from its parts on 3, the same; and a piece that
+    a rank other than 0 cannot write stops every rank with that file
+    named."""
+    for name in ["shear-band", "confined-column-3d"]:
+        scene = f"scenes/{name}.json"
+        ref = tmp / f"{name}-serial"
+        if not ref.exists():
+            run(["run", scene, "--out", str(ref), "--quiet", "--checkpoint-every", "20"])
+        for n in [1, 2, 3, 4]:
+            d = tmp / f"{name}-pieces-{n}"
+            run(["run", scene, "--out", str(d), "--quiet", "--checkpoint-every", "20",
+                 "--pieces"], ranks=n)
+            what = f"{name} in pieces on {n} ranks"
+            said = frames_equal(ref, d, what)
+            same_histories(ref, d, what)
+            pvtus = sorted(d.glob("frame_*.pvtu"))
+            got = sorted(f.name for f in d.glob("frame_*_*.vtu"))
+            want = sorted(f"{p.stem}_{r}.vtu" for p in pvtus for r in range(n))
+            if not pvtus or got != want:
+                sys.exit(f"FAIL: {what}: pieces {got[:6]}... against {want[:6]}...")
+            head = json.loads((d / "checkpoint.json").read_text())["checkpoint"]
+            parts = [f"checkpoint_{r}.json" for r in range(n)]
+            if head.get("pieces") != n or not all((d / f).is_file() for f in parts):
+                sys.exit(f"FAIL: {what}: the checkpoint is not in {n} parts")
+            print(f"{what}: {said} as one process's, {len(got)} pieces")
+    # interrupted on 2 ranks, resumed on 3
+    scene = "scenes/shear-band.json"
+    every = ["--checkpoint-every", "25", "--set", "geometry.lattice.real_counts=[41,81]"]
+    ref = tmp / "band-serial"
+    if not ref.exists():
+        run(["run", scene, "--out", str(ref), "--quiet"] + every)
+    d = tmp / "band-pieces-interrupted"
+    cmd = mpirun_prefix(2) + [BIN, "run", scene, "--out", str(d), "--quiet",
+                              "--pieces"] + every
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+    deadline = time.time() + TIMEOUT
+    while time.time() < deadline and p.poll() is None:
+        if (d / "frame_00003.pvtu").exists():
+            p.send_signal(signal.SIGTERM)
+            break
+        time.sleep(0.02)
+    try:
+        p.wait(timeout=TIMEOUT)
+    except subprocess.TimeoutExpired:
+        sys.exit("FAIL: the interrupted mpirun in pieces hung")
+    status = summary(d)[1]["status"]
+    if status != "interrupted":
+        sys.exit(f"FAIL: the run in pieces to interrupt ended {status}")
+    run(["resume", str(d), "--quiet", "--checkpoint-every", "25"], ranks=3)
+    what = "in pieces, interrupted on 2 ranks, resumed on 3"
+    said = frames_equal(ref, d, what)
+    same_histories(ref, d, what)
+    print(f"shear band 41 x 81 {what}: {said} as one process's")
+    # a piece rank 1 cannot write (a file-size limit of 1 KiB on its
+    # process only, SIGXFSZ ignored; TCP between the ranks, as in
+    # write_failure)
+    limited = ("rank=${OMPI_COMM_WORLD_RANK:-${PMI_RANK:-0}}; "
+               "if [ \"$rank\" = 1 ]; then trap '' XFSZ; ulimit -f 1; fi; "
+               "exec \"$@\"")
+    d = tmp / "pieces-limit"
+    cmd = mpirun_prefix(3) + ["bash", "-c", limited, "bash", BIN, "run", scene,
+                              "--out", str(d), "--quiet", "--pieces"]
+    env = {**os.environ, "OMPI_MCA_btl": "self,tcp"}
+    try:
+        p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True,
+                           timeout=120, env=env)
+    except subprocess.TimeoutExpired:
+        sys.exit("FAIL: a piece rank 1 could not write hung the run")
+    if p.returncode == 0 or "frame_00000_1.vtu" not in p.stderr:
+        sys.exit(f"FAIL: a piece rank 1 could not write: exit {p.returncode}:\n"
+                 f"{p.stderr[-2000:]}")
+    if list(d.glob("frame_*.pvtu")):
+        sys.exit("FAIL: a frame whose piece failed is listed")
+    print(f"a piece rank 1 cannot write: exit {p.returncode}, the file named, "
+          "no frame listed")
+
+
 PARTS = {
     "outputs": same_outputs,
     "interrupted": interrupted,
@@ -282,6 +388,7 @@ PARTS = {
     "unstable": unstable,
     "refused": refused,
     "write_failure": write_failure,
+    "pieces": pieces,
 }
 
 

@@ -76,6 +76,16 @@ pub enum Command {
         /// as those of an uninterrupted run.
         #[arg(long, conflicts_with = "force")]
         resume: bool,
+        /// Write frames and checkpoints in pieces, one per rank of a
+        /// distributed run: `frame_k_r.vtu` holds rank r's particles and
+        /// cells, and `frame_k.pvtu` (what the .pvd lists) names them;
+        /// `checkpoint_r.json` holds rank r's part of the state, and
+        /// `checkpoint.json` the rest. No output is gathered on one rank.
+        /// ParaView opens the whole body with the same points and fields;
+        /// the parts resume on any rank count. A resumed run keeps the
+        /// layout of the run it continues.
+        #[arg(long, conflicts_with = "resume")]
+        pieces: bool,
     },
     /// Continue the run whose `checkpoint.json` is in DIR, with the scene
     /// (and --set values) it was started with: the histories and frames
@@ -212,13 +222,24 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             force,
             running,
             resume,
+            pieces,
         } => {
             let sc = tsph_io::load(&scene, &overrides)?;
-            execute(&sc, &scene, &out, force, resume, &running)
+            let how = How {
+                force,
+                resume,
+                pieces,
+            };
+            execute(&sc, &scene, &out, how, &running)
         }
         Command::Resume { dir, running } => {
             let (sc, scene) = tsph_io::resume::scene_of(&dir)?;
-            execute(&sc, &scene, &dir, false, true, &running)
+            let how = How {
+                force: false,
+                resume: true,
+                pieces: false,
+            };
+            execute(&sc, &scene, &dir, how, &running)
         }
         Command::Check {
             scene,
@@ -250,24 +271,32 @@ pub(crate) fn frame_level(n: Option<u32>) -> tsph_io::vtu::Level {
     n.and_then(tsph_io::vtu::Level::new).unwrap_or_default()
 }
 
+/// How `execute` treats the output folder: `run`'s `--force`, `--resume`
+/// and `--pieces` (`resume` is `run --resume`).
+struct How {
+    force: bool,
+    resume: bool,
+    pieces: bool,
+}
+
 /// Runs a scene into `out` (or resumes the run there) with a progress
 /// bar, and prints the one-line report.
 fn execute(
     sc: &tsph_io::Scene,
     scene: &std::path::Path,
     out: &std::path::Path,
-    force: bool,
-    resume: bool,
+    how: How,
     running: &Running,
 ) -> anyhow::Result<()> {
     threads(running.threads)?;
     let opts = &tsph_io::RunOptions {
-        force,
+        force: how.force,
         interrupt: Some(interrupt_flag()?),
         checkpoint_every: running.checkpoint_every,
-        resume,
+        resume: how.resume,
         exchange: exchange(),
         frame_compression: frame_level(running.frame_compression),
+        pieces: how.pieces,
     };
     // rank 0 of a distributed run reports for all
     let quiet = running.quiet || world().0 > 0;
@@ -498,8 +527,9 @@ pub fn report(e: &anyhow::Error) -> i32 {
         msg.push_str(": ");
         msg.push_str(&cause.to_string());
     }
-    // the ranks of a distributed run meet the same errors: rank 0 tells
-    if world().0 == 0 {
+    // the ranks of a distributed run meet the same errors: rank 0 tells,
+    // and a rank whose own write failed tells its own
+    if world().0 == 0 || !met_by_every_rank(e) {
         eprintln!("tsph: error: {msg}");
     }
     match e.downcast_ref::<tsph_io::RunError>() {
@@ -514,8 +544,9 @@ pub fn report(e: &anyhow::Error) -> i32 {
 /// point, so that each can finalise MPI and exit with its code: the scene
 /// and setup errors (every rank reads the same scene), a refused output
 /// folder (agreed), an instability, a suspect account, an interruption
-/// (decided on reduced or agreed values). A write that failed is rank 0's
-/// alone (it writes every output): the others, waiting in the next
+/// (decided on reduced or agreed values). A write that failed is one
+/// rank's alone (rank 0 writes every output but the pieces of frames in
+/// pieces, which each rank writes): the others, waiting in the next
 /// exchange, are stopped with `MPI_Abort` instead.
 pub fn met_by_every_rank(e: &anyhow::Error) -> bool {
     !matches!(

@@ -556,6 +556,45 @@ fn every_frame_compression_level_reads_back_the_same_frame() {
     assert!(!bad.exists(), "a refused option touches no folder");
 }
 
+/// `--pieces` on one process: VTK's parallel reader
+/// (`vtkXMLPUnstructuredGridReader`, ParaView's) reads from the `.pvtu`
+/// of the last frame, and its one piece, the points, cells and arrays of
+/// the whole frame of the same run, at the same times; `--pieces` with
+/// `--resume` is refused (a resumed run keeps its run's layout).
+/// `scripts/mpi-test` reads frames in pieces of 1-4 MPI ranks the same
+/// way.
+#[test]
+fn a_frame_in_pieces_reads_back_the_whole_frame() {
+    let Some(python) = python_with_vtk() else {
+        return;
+    };
+    let dir = tempfile::tempdir().expect("tempdir");
+    let sc = scene("shear-band.json");
+    let mut reads = Vec::new();
+    for pieces in [false, true] {
+        let out = dir.path().join(format!("pieces-{pieces}"));
+        let mut args = run_args(&sc, &out, &["time.end=0.002", "time.frames=2"]);
+        if pieces {
+            args.push("--pieces");
+        }
+        let o = run(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        reads.push(read_with_vtk(&python, &out));
+    }
+    let [mut whole, mut parts] = [reads[0].take(), reads[1].take()];
+    assert_eq!(whole["files"][2], "frame_00002.vtu");
+    assert_eq!(parts["files"][2], "frame_00002.pvtu");
+    assert!(dir.path().join("pieces-true/frame_00002_0.vtu").is_file());
+    whole["files"].take();
+    parts["files"].take();
+    assert!(whole["points"].as_u64() > Some(800));
+    assert_eq!(whole, parts, "the frame in pieces reads back the whole one");
+    let sc = sc.to_string_lossy();
+    let o = run(&["run", &sc, "--out", "x", "--resume", "--pieces"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("--pieces"), "{}", stderr(&o));
+}
+
 /// The `.vtu` frames and the `.pvd` collection read by Python's `vtk`
 /// (`vtkXMLUnstructuredGridReader`), compared with the solver's own state,
 /// for the 1D bar and a 2D viscoplastic shear-band run.

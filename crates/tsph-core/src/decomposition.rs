@@ -343,6 +343,75 @@ pub trait Reads {
     fn targets(&self) -> usize;
 }
 
+/// What each rank sends, from what every rank receives: `recv[k][s]` is
+/// this rank's `k`-th receive list from rank `s`; returns, per `k`, this
+/// rank's list for each rank `s` (what `s` receives from it; empty for
+/// itself). A collective: every rank gives its lists to the others in two
+/// all-gathers, once at setup.
+pub fn send_lists<const K: usize>(
+    exchange: &dyn Exchange,
+    recv: [&Vec<Vec<u32>>; K],
+) -> [Vec<Vec<u32>>; K] {
+    let (rank, ranks) = (exchange.rank(), exchange.ranks());
+    // this rank's lists: per rank s, each of the K lists as its length
+    // and its indices
+    let mut mine = Vec::new();
+    for s in 0..ranks {
+        for lists in recv {
+            let list = lists.get(s).map_or(&[][..], Vec::as_slice);
+            mine.push(list.len() as f64);
+            mine.extend(list.iter().map(|&j| f64::from(j)));
+        }
+    }
+    let counts = exchange.all_gather(&[mine.len() as f64], &vec![1; ranks]);
+    let counts: Vec<usize> = counts.iter().map(|&c| c as usize).collect();
+    let all = exchange.all_gather(&mine, &counts);
+    let mut send: [Vec<Vec<u32>>; K] = std::array::from_fn(|_| vec![Vec::new(); ranks]);
+    let mut at = 0;
+    for (s, &n) in counts.iter().enumerate() {
+        let theirs = &all[at..at + n];
+        at += n;
+        let mut k = 0;
+        let mut take = || {
+            let len = theirs[k] as usize;
+            let list: Vec<u32> = theirs[k + 1..k + 1 + len]
+                .iter()
+                .map(|&x| x as u32)
+                .collect();
+            k += 1 + len;
+            list
+        };
+        for r in 0..ranks {
+            for out in send.iter_mut() {
+                let list = take();
+                if r == rank && s != rank {
+                    out[s] = list;
+                }
+            }
+        }
+    }
+    send
+}
+
+/// Real particles one rank reads from their owners outside the step's
+/// halos, planned once: the corners of the lattice cells its piece of a
+/// frame draws that other ranks own ([`crate::Solver::plan_fetch`],
+/// [`crate::Solver::fetch`]).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Fetch {
+    /// The particles this rank receives, increasing, by owner.
+    pub recv: Vec<Vec<u32>>,
+    /// This rank's particles each other rank receives.
+    pub send: Vec<Vec<u32>>,
+}
+
+impl Fetch {
+    /// The particles this rank receives.
+    pub fn received(&self) -> usize {
+        self.recv.iter().map(Vec::len).sum()
+    }
+}
+
 impl DomainPlan {
     /// What `rank` receives in a run split into `real_blocks` and
     /// `virt_blocks` (one per rank, e.g. [`slabs`]): `r2v` gives the real
@@ -412,41 +481,8 @@ impl DomainPlan {
     /// Fills the send lists from every rank's receive lists, which each
     /// rank gives the others (a collective: every rank calls it).
     pub fn link(&mut self, exchange: &dyn Exchange) {
-        let ranks = self.real_blocks.len();
-        // this rank's lists: per rank s, the real then the virtual list,
-        // each as its length and its indices
-        let mut mine = Vec::new();
-        for s in 0..ranks {
-            for list in [&self.real_recv[s], &self.virt_recv[s]] {
-                mine.push(list.len() as f64);
-                mine.extend(list.iter().map(|&j| f64::from(j)));
-            }
-        }
-        let counts = exchange.all_gather(&[mine.len() as f64], &vec![1; ranks]);
-        let counts: Vec<usize> = counts.iter().map(|&c| c as usize).collect();
-        let all = exchange.all_gather(&mine, &counts);
-        let mut at = 0;
-        for (s, &n) in counts.iter().enumerate() {
-            let theirs = &all[at..at + n];
-            at += n;
-            let mut k = 0;
-            let mut take = || {
-                let len = theirs[k] as usize;
-                let list: Vec<u32> = theirs[k + 1..k + 1 + len]
-                    .iter()
-                    .map(|&x| x as u32)
-                    .collect();
-                k += 1 + len;
-                list
-            };
-            for r in 0..ranks {
-                let (real, virt) = (take(), take());
-                if r == self.rank && s != self.rank {
-                    self.real_send[s] = real;
-                    self.virt_send[s] = virt;
-                }
-            }
-        }
+        let [real, virt] = send_lists(exchange, [&self.real_recv, &self.virt_recv]);
+        (self.real_send, self.virt_send) = (real, virt);
     }
 
     /// This rank's real particles.

@@ -495,6 +495,15 @@ impl<T: Real, const D: usize> Solver<T, D> {
             .map_or(value, |d| d.exchange.agree(value))
     }
 
+    /// Waits until every rank has called it (a collective; nothing on one
+    /// rank): what one rank writes after it may name what each wrote
+    /// before it (the `.pvtu` of a frame names every rank's piece).
+    pub fn barrier(&self) {
+        if let Some(d) = &self.domain {
+            d.exchange.sum(&mut [0]);
+        }
+    }
+
     /// Brings every rank's own particles' state to every rank (a
     /// collective), so that [`Solver::state`] is the whole body's on each:
     /// what outputs, probes and checkpoints read. Nothing to do on one rank.
@@ -555,6 +564,63 @@ impl<T: Real, const D: usize> Solver<T, D> {
         unpack_state(&mut self.state, &parts.concat(), &all);
     }
 
+    /// The real particles whose state this rank computes: its block of a
+    /// distributed run, all of them on one rank.
+    pub fn own_real(&self) -> Runs {
+        self.owned()
+    }
+
+    /// Plans what [`Solver::fetch`] brings to this rank: the real
+    /// particles of `wanted` (increasing) that other ranks own, by owner,
+    /// and what this rank sends them of its own. The rank's real halo is
+    /// received after every step, so it is current between steps and not
+    /// fetched again (a piece's cell corners across a cut usually are in
+    /// it). A collective in a distributed run (every rank calls it, each
+    /// with its own list, once at setup); empty on one rank.
+    pub fn plan_fetch(&self, wanted: &[u32]) -> crate::decomposition::Fetch {
+        let Some(d) = &self.domain else {
+            return crate::decomposition::Fetch::default();
+        };
+        let n = self.particles.real.len();
+        let blocks = &d.plan.real_blocks;
+        let owner = crate::decomposition::owners(blocks, n);
+        let mut current = vec![false; n];
+        d.real_halo.iter().for_each(|&j| current[j as usize] = true);
+        let mut recv = vec![Vec::new(); blocks.len()];
+        for &j in wanted.iter().filter(|&&j| !current[j as usize]) {
+            let r = owner[j as usize] as usize;
+            if r != d.plan.rank {
+                recv[r].push(j);
+            }
+        }
+        let [send] = crate::decomposition::send_lists(d.exchange.as_ref(), [&recv]);
+        crate::decomposition::Fetch { recv, send }
+    }
+
+    /// Brings the current state of the particles `fetch` plans from their
+    /// owners (point to point, a collective: every rank calls it with its
+    /// own plan), so that this rank holds its own particles and those:
+    /// what a rank's piece of a frame reads. Nothing to do on one rank or
+    /// when the state is whole.
+    pub fn fetch(&mut self, fetch: &crate::decomposition::Fetch) {
+        let Some(d) = &mut self.domain else {
+            return;
+        };
+        if self.whole {
+            return;
+        }
+        let width = state_width(&self.state);
+        swap_lists(
+            d.exchange.as_ref(),
+            (&mut d.send, &mut d.recv),
+            (&fetch.send, &fetch.recv),
+            &mut self.state,
+            width,
+            pack_state,
+            unpack_state,
+        );
+    }
+
     /// The real particles this rank steps (all of them on one rank).
     fn owned(&self) -> Runs {
         self.domain
@@ -612,6 +678,24 @@ impl<T: Real, const D: usize> Solver<T, D> {
             steps: self.steps,
             state: self.state.clone(),
             // the account as read, its hourglass energy included
+            ledger: {
+                let mut l = self.ledger;
+                l.account = self.energy();
+                l
+            },
+        }
+    }
+
+    /// [`Solver::checkpoint`] with the state of the real particles `part`
+    /// only, in increasing order ([`State::part`]): a rank's part of the
+    /// checkpoint of a distributed run, which needs only the rank's own
+    /// particles to be current; with an empty `part`, the time, the step
+    /// count and the energy ledger alone. Reads the energy, a collective.
+    pub fn checkpoint_part(&self, part: &Runs) -> Checkpoint<T, D> {
+        Checkpoint {
+            time: self.time,
+            steps: self.steps,
+            state: self.state.part(part),
             ledger: {
                 let mut l = self.ledger;
                 l.account = self.energy();
@@ -1090,21 +1174,44 @@ impl Domain {
         unpack: fn(&mut X, &[u32], &[f64]),
     ) {
         let p = &self.plan;
-        let (to, from) = if real {
+        let lists: (&[Vec<u32>], &[Vec<u32>]) = if real {
             (&p.real_send, &p.real_recv)
         } else {
             (&p.virt_send, &p.virt_recv)
         };
-        for (s, list) in to.iter().enumerate() {
-            pack(data, list, &mut self.send[s]);
-        }
-        for (s, list) in from.iter().enumerate() {
-            self.recv[s].resize(list.len() * width, 0.0);
-        }
-        self.exchange.swap(&self.send, &mut self.recv);
-        for (s, list) in from.iter().enumerate() {
-            unpack(data, list, &self.recv[s]);
-        }
+        swap_lists(
+            self.exchange.as_ref(),
+            (&mut self.send, &mut self.recv),
+            lists,
+            data,
+            width,
+            pack,
+            unpack,
+        );
+    }
+}
+
+/// Sends each rank `s` the values of `data` at `to[s]` (packed by `pack`)
+/// and unpacks those this rank receives at `from[s]` (`width` values per
+/// particle) into `data`, through the message buffers `(send, recv)`.
+fn swap_lists<X>(
+    exchange: &dyn Exchange,
+    (send, recv): (&mut [Vec<f64>], &mut [Vec<f64>]),
+    (to, from): (&[Vec<u32>], &[Vec<u32>]),
+    data: &mut X,
+    width: usize,
+    pack: fn(&X, &[u32], &mut Vec<f64>),
+    unpack: fn(&mut X, &[u32], &[f64]),
+) {
+    for (s, list) in to.iter().enumerate() {
+        pack(data, list, &mut send[s]);
+    }
+    for (s, list) in from.iter().enumerate() {
+        recv[s].resize(list.len() * width, 0.0);
+    }
+    exchange.swap(send, recv);
+    for (s, list) in from.iter().enumerate() {
+        unpack(data, list, &recv[s]);
     }
 }
 

@@ -409,6 +409,42 @@ impl<T: Real, const D: usize> State<T, D> {
     pub fn is_empty(&self) -> bool {
         self.velocity.is_empty()
     }
+
+    /// The state of the particles `part` only, in increasing order, in
+    /// this state's layout (a rank's part of a checkpoint).
+    pub fn part(&self, part: &crate::Runs) -> Self {
+        let mut p = Self::for_material(
+            part.len(),
+            !self.eq_vp_strain.is_empty(),
+            self.stress.layout(),
+        );
+        p.put(part, self, false);
+        p
+    }
+
+    /// Puts `values`, the state of the particles `part` in increasing
+    /// order (as [`State::part`] gives it), into those particles: the
+    /// inverse of [`State::part`], whatever the two layouts. `ε̄vp` is put
+    /// where both states carry it.
+    pub fn put_part(&mut self, part: &crate::Runs, values: &Self) {
+        self.put(part, values, true);
+    }
+
+    /// Copies between the particles `part` of `self` and the places
+    /// `0..part.len()` of `other`: from `other` into `self` when `into`,
+    /// else from `other`'s particles `part` into `self`'s places.
+    fn put(&mut self, part: &crate::Runs, other: &Self, into: bool) {
+        let vp = !self.eq_vp_strain.is_empty() && !other.eq_vp_strain.is_empty();
+        for (k, i) in part.iter().enumerate() {
+            let (to, from) = if into { (i, k) } else { (k, i) };
+            self.velocity[to] = other.velocity[from];
+            self.displacement[to] = other.displacement[from];
+            self.stress.set(to, &other.stress.get(from));
+            if vp {
+                self.eq_vp_strain[to] = other.eq_vp_strain[from];
+            }
+        }
+    }
 }
 
 #[cfg(test)]

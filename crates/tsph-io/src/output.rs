@@ -165,23 +165,46 @@ pub fn frame_model<T: Real, const D: usize>(
     title: &str,
     cells: FrameCells,
 ) -> Vtk {
+    let n = solver.particles().real.len();
+    model_of(solver, title, None, cell_list(cells, n))
+}
+
+/// The model of one rank's piece of a frame ([`Piece`]): the fields of
+/// [`frame_model`] at the piece's points, with its cells.
+pub fn piece_model<T: Real, const D: usize>(
+    solver: &Solver<T, D>,
+    title: &str,
+    piece: &Piece,
+) -> Vtk {
+    model_of(solver, title, Some(&piece.points), piece.cells.clone())
+}
+
+/// The model of the real particles `points` (all of them for `None`) with
+/// the cells `cells` (over the points' places in `points`).
+fn model_of<T: Real, const D: usize>(
+    solver: &Solver<T, D>,
+    title: &str,
+    points: Option<&[u32]>,
+    cells: (Vec<u64>, Vec<u64>, Vec<CellType>),
+) -> Vtk {
     let p = solver.particles();
     let st: &State<T, D> = solver.state();
-    let n = p.real.len();
-    let points: Vec<f64> = p
-        .real
-        .positions
-        .iter()
-        .flat_map(|x| pad3(x.as_slice()))
-        .collect();
-    let vec3 = |f: &dyn Fn(usize) -> [f64; 3]| -> Vec<f64> { (0..n).flat_map(f).collect() };
+    let ids: Vec<usize> = match points {
+        Some(list) => list.iter().map(|&j| j as usize).collect(),
+        None => (0..p.real.len()).collect(),
+    };
+    let each = |f: &dyn Fn(usize) -> f64| -> Vec<f64> { ids.iter().map(|&i| f(i)).collect() };
+    let vec3 =
+        |f: &dyn Fn(usize) -> [f64; 3]| -> Vec<f64> { ids.iter().flat_map(|&i| f(i)).collect() };
+    let positions = vec3(&|i| pad3(p.real.positions[i].as_slice()));
     let velocity = vec3(&|i| pad3(st.velocity[i].as_slice()));
     let displacement = vec3(&|i| pad3(st.displacement[i].as_slice()));
-    let mut tensor = Vec::with_capacity(9 * n);
-    for s in st.stress.iter() {
-        for i in 0..3 {
-            for j in 0..3 {
-                tensor.push(s[voigt_index(i, j)].to_f64());
+    let mut tensor = Vec::with_capacity(9 * ids.len());
+    for &i in &ids {
+        let s = st.stress.get(i);
+        for a in 0..3 {
+            for b in 0..3 {
+                tensor.push(s[voigt_index(a, b)].to_f64());
             }
         }
     }
@@ -203,29 +226,100 @@ pub fn frame_model<T: Real, const D: usize>(
         }),
     ];
     for k in stress_components(D) {
-        let v: Vec<f64> = st.stress.iter().map(|s| s[k].to_f64()).collect();
+        let v = each(&|i| st.stress.component(i, k).to_f64());
         attrs.push(scalar_array(&format!("stress_{}", VOIGT_NAMES[k]), v));
     }
-    let scalars: [(&str, Vec<f64>); 3] = [
-        (
-            "von_mises_stress",
-            st.stress.iter().map(|s| von_mises(&s).to_f64()).collect(),
-        ),
-        (
-            "eq_vp_strain",
-            st.eq_vp_strain.iter().map(|x| x.to_f64()).collect(),
-        ),
-        (
-            "volume",
-            p.real.volumes.iter().map(|x| x.to_f64()).collect(),
-        ),
-    ];
+    attrs.push(scalar_array(
+        "von_mises_stress",
+        each(&|i| von_mises(&st.stress.get(i)).to_f64()),
+    ));
     // an elastic state carries no ε̄vp: its frames have no such field
-    for (name, v) in scalars.into_iter().filter(|(_, v)| v.len() == n) {
-        attrs.push(scalar_array(name, v));
+    if !st.eq_vp_strain.is_empty() {
+        attrs.push(scalar_array(
+            "eq_vp_strain",
+            each(&|i| st.eq_vp_strain[i].to_f64()),
+        ));
     }
-    let (connectivity, offsets, types) = cell_list(cells, n);
-    unstructured_grid(title, points, (connectivity, offsets, types), attrs)
+    attrs.push(scalar_array(
+        "volume",
+        each(&|i| p.real.volumes[i].to_f64()),
+    ));
+    unstructured_grid(title, positions, cells, attrs)
+}
+
+/// One rank's piece of a frame written in pieces (`--pieces`): its own
+/// real particles and the cells each of whose first corner it owns (a
+/// lattice cell is in exactly one piece), with the corners of those cells
+/// that other ranks own ([`Piece::extra`], brought before each frame by
+/// [`Solver::fetch`]). A point set's piece is its own particles, one
+/// vertex cell each.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Piece {
+    /// The real particles of the piece, increasing.
+    pub points: Vec<u32>,
+    /// The cells (connectivity over the places in `points`, offsets,
+    /// types).
+    pub cells: (Vec<u64>, Vec<u64>, Vec<CellType>),
+    /// The particles of `points` this rank does not own, increasing.
+    pub extra: Vec<u32>,
+}
+
+impl Piece {
+    /// The piece of the rank owning `own` of the `n` real particles, with
+    /// the frame's cells `cells`.
+    pub fn of(cells: FrameCells, n: usize, own: &tsph_core::Runs) -> Self {
+        let (conn, offsets, types) = cell_list(cells, n);
+        let mut keep = vec![false; n];
+        own.iter().for_each(|i| keep[i] = true);
+        let owned = keep.clone();
+        // the cells whose first corner is this rank's, and their corners
+        let mut mine = Vec::new();
+        let mut start = 0usize;
+        for (c, &end) in offsets.iter().enumerate() {
+            let corners = &conn[start..end as usize];
+            if owned[corners[0] as usize] {
+                mine.push(c);
+                corners.iter().for_each(|&j| keep[j as usize] = true);
+            }
+            start = end as usize;
+        }
+        let points: Vec<u32> = (0..n as u32).filter(|&j| keep[j as usize]).collect();
+        let extra: Vec<u32> = points
+            .iter()
+            .copied()
+            .filter(|&j| !owned[j as usize])
+            .collect();
+        let mut place = vec![u64::MAX; n];
+        for (k, &j) in points.iter().enumerate() {
+            place[j as usize] = k as u64;
+        }
+        let (mut c2, mut o2, mut t2) = (Vec::new(), Vec::new(), Vec::new());
+        for &c in &mine {
+            let from = if c == 0 { 0 } else { offsets[c - 1] as usize };
+            c2.extend(
+                conn[from..offsets[c] as usize]
+                    .iter()
+                    .map(|&j| place[j as usize]),
+            );
+            o2.push(c2.len() as u64);
+            t2.push(types[c]);
+        }
+        Self {
+            points,
+            cells: (c2, o2, t2),
+            extra,
+        }
+    }
+}
+
+/// The file of rank `rank`'s piece of frame `k`.
+pub fn piece_name(k: usize, rank: usize) -> String {
+    format!("frame_{k:05}_{rank}.vtu")
+}
+
+/// The file of frame `k` written in pieces: the `.pvtu` listing them.
+pub fn pvtu_name(k: usize) -> String {
+    format!("frame_{k:05}.pvtu")
 }
 
 /// A one-component point field named `name`.
@@ -395,8 +489,9 @@ pub fn is_run_output(name: &str) -> bool {
         || name == MANIFEST
         || name == crate::resume::CHECKPOINT
         || name == crate::resume::PREVIOUS
+        || crate::resume::part_of(name).is_some()
         || name.ends_with(".pvd")
-        || (name.starts_with("frame_") && name.ends_with(".vtu"))
+        || (name.starts_with("frame_") && (name.ends_with(".vtu") || name.ends_with(".pvtu")))
         || name.ends_with(".tmp")
 }
 
@@ -423,6 +518,12 @@ pub struct Manifest {
     pub files: Vec<String>,
     /// Frames `0..frames` (a frame is counted before it is written).
     pub frames: usize,
+    /// With frames in pieces (`--pieces`), the most ranks that wrote them:
+    /// frame `k` is `frame_k.pvtu` and its pieces `frame_k_r.vtu`, and the
+    /// checkpoint's parts `checkpoint_r.json` (and `.previous.json`), for
+    /// `r` below this; 0 for whole frames (and then not written, so that the
+    /// manifest of a run without pieces is what it was before them).
+    pub pieces: usize,
 }
 
 /// `dir`'s manifest; `None` when there is none (or it cannot be read).
@@ -436,7 +537,15 @@ pub fn read_manifest(dir: &Path) -> Option<Manifest> {
         .map(|f| f.as_str().map(str::to_string))
         .collect::<Option<Vec<String>>>()?;
     let frames = usize::try_from(v.get("frames")?.as_u64()?).ok()?;
-    Some(Manifest { files, frames })
+    let pieces = match v.get("pieces") {
+        Some(p) => usize::try_from(p.as_u64()?).ok()?,
+        None => 0,
+    };
+    Some(Manifest {
+        files,
+        frames,
+        pieces,
+    })
 }
 
 /// Writes `dir`'s manifest by temporary file and rename, not forced to the
@@ -444,22 +553,44 @@ pub fn read_manifest(dir: &Path) -> Option<Manifest> {
 /// loss only makes `--force` refuse the folder (what the manifest does not
 /// name is never removed).
 pub fn write_manifest(dir: &Path, m: &Manifest) -> std::io::Result<()> {
-    let v = serde_json::json!({ "written_by": "tsph", "files": m.files, "frames": m.frames });
+    let mut v = serde_json::json!({ "written_by": "tsph", "files": m.files, "frames": m.frames });
+    if m.pieces > 0 {
+        v["pieces"] = m.pieces.into();
+    }
     let text = serde_json::to_string_pretty(&v).map_err(std::io::Error::other)?;
     replace(&dir.join(MANIFEST), text.as_bytes(), false, None)
 }
 
 /// True when `name` is accounted for by `manifest`: listed, one of its
-/// frames, the manifest itself, the lock, or the temporary file of one of
-/// those (a write a kill interrupted).
+/// frames (or of their pieces), the manifest itself, the lock, or the
+/// temporary file of one of those (a write a kill interrupted).
 pub fn accounted(name: &str, manifest: &Manifest) -> bool {
     let base = name.strip_suffix(".tmp").unwrap_or(name);
-    let frame = base
-        .strip_prefix("frame_")
-        .and_then(|r| r.strip_suffix(".vtu"))
-        .and_then(|k| k.parse::<usize>().ok())
-        .is_some_and(|k| k < manifest.frames && frame_name(k) == base);
-    frame || base == MANIFEST || base == LOCK || manifest.files.iter().any(|m| m == base)
+    frame_of(base, manifest.pieces).is_some_and(|k| k < manifest.frames)
+        || crate::resume::part_of(base).is_some_and(|r| r < manifest.pieces)
+        || base == MANIFEST
+        || base == LOCK
+        || manifest.files.iter().any(|m| m == base)
+}
+
+/// The frame a frame file `name` belongs to: `frame_k.vtu`, or with
+/// frames in pieces written by up to `pieces` ranks `frame_k.pvtu` and
+/// `frame_k_r.vtu` (`r < pieces`), exactly as this tsph names them.
+pub fn frame_of(name: &str, pieces: usize) -> Option<usize> {
+    let rest = name.strip_prefix("frame_")?;
+    let number = |t: &str| t.parse::<usize>().ok();
+    if let Some(t) = rest.strip_suffix(".pvtu") {
+        let k = number(t)?;
+        return (pieces > 0 && pvtu_name(k) == name).then_some(k);
+    }
+    let t = rest.strip_suffix(".vtu")?;
+    match t.split_once('_') {
+        Some((k, r)) => {
+            let (k, r) = (number(k)?, number(r)?);
+            (r < pieces && piece_name(k, r) == name).then_some(k)
+        }
+        None => number(t).filter(|&k| frame_name(k) == name),
+    }
 }
 
 /// The process id holding `dir`'s lock, if the lock exists and that process
@@ -519,6 +650,85 @@ mod tests {
         assert_eq!((o, t), (vec![8], vec![CellType::Hexahedron]));
         let (_, o, _) = cell_list(FrameCells::Lattice(&[4, 3, 5]), 60);
         assert_eq!(o.len(), 3 * 2 * 4);
+    }
+
+    /// Pieces of a lattice split in any way hold every cell exactly once,
+    /// with the corners it needs, and no point they do not draw.
+    #[test]
+    fn pieces_cover_every_cell_once() {
+        let counts = [5usize, 4, 3];
+        let n: usize = counts.iter().product();
+        let (conn, offsets, _) = cell_list(FrameCells::Lattice(&counts), n);
+        let corners = |c: &[u64], o: &[u64], k: usize| -> Vec<u64> {
+            let from = if k == 0 { 0 } else { o[k - 1] as usize };
+            c[from..o[k] as usize].to_vec()
+        };
+        let whole: Vec<Vec<u64>> = (0..offsets.len())
+            .map(|k| corners(&conn, &offsets, k))
+            .collect();
+        // three ranks owning every third particle (the worst cut), and
+        // slabs along z
+        for owner in [
+            (0..n).map(|i| (i % 3) as u32).collect::<Vec<u32>>(),
+            (0..n).map(|i| (i / 20) as u32).collect(),
+        ] {
+            let mut seen = Vec::new();
+            for own in tsph_core::Runs::partition(&owner, 3) {
+                let p = Piece::of(FrameCells::Lattice(&counts), n, &own);
+                let (c, o, t) = &p.cells;
+                assert_eq!(t.len(), o.len());
+                for k in 0..o.len() {
+                    let global: Vec<u64> = corners(c, o, k)
+                        .iter()
+                        .map(|&l| u64::from(p.points[l as usize]))
+                        .collect();
+                    assert!(own.contains(global[0] as usize), "a cell of another rank");
+                    seen.push(global);
+                }
+                for &j in &p.points {
+                    let drawn = seen.iter().flatten().any(|&x| x == u64::from(j));
+                    assert!(own.contains(j as usize) || drawn, "{j} not drawn");
+                }
+                assert!(p.extra.iter().all(|&j| !own.contains(j as usize)));
+            }
+            seen.sort();
+            let mut all = whole.clone();
+            all.sort();
+            assert_eq!(seen, all, "every cell once");
+        }
+        // a point set: each piece its own particles, as vertices
+        let own = tsph_core::Runs::partition(&[0, 1, 1, 0, 1], 2).remove(1);
+        let p = Piece::of(FrameCells::Vertices, 5, &own);
+        assert_eq!(p.points, vec![1, 2, 4]);
+        assert_eq!(p.cells.0, vec![0, 1, 2]);
+        assert!(p.extra.is_empty());
+    }
+
+    #[test]
+    fn frame_files_are_told_apart_by_their_names() {
+        assert_eq!(frame_of("frame_00012.vtu", 0), Some(12));
+        assert_eq!(frame_of("frame_00012.pvtu", 0), None, "no pieces");
+        assert_eq!(frame_of("frame_00012.pvtu", 2), Some(12));
+        assert_eq!(frame_of("frame_00012_1.vtu", 2), Some(12));
+        assert_eq!(frame_of("frame_00012_2.vtu", 2), None, "a third rank");
+        assert_eq!(frame_of("frame_12.vtu", 2), None, "not this tsph's name");
+        assert_eq!(frame_of("frame_00012_01.vtu", 2), None);
+        assert_eq!(frame_of("frames.vtu", 2), None);
+        let m = Manifest {
+            files: vec!["probes.csv".into()],
+            frames: 3,
+            pieces: 2,
+        };
+        assert!(accounted("frame_00002_1.vtu.tmp", &m));
+        assert!(!accounted("frame_00003.pvtu", &m));
+        assert!(accounted("frame_00000.vtu", &m));
+        // the parts of a checkpoint in pieces
+        assert!(accounted("checkpoint_1.json", &m));
+        assert!(accounted("checkpoint_0.previous.json.tmp", &m));
+        assert!(!accounted("checkpoint_2.json", &m), "a third rank");
+        assert!(!accounted("checkpoint_01.json", &m));
+        assert!(is_run_output("checkpoint_7.previous.json"));
+        assert!(!is_run_output("checkpoint_x.json"));
     }
 
     #[test]

@@ -14,6 +14,15 @@
 //! `{"format": 1, "crc32": …, "checkpoint": {…}}`: a checkpoint of another
 //! format version, or one whose text no longer matches its CRC-32
 //! (crc32fast) is refused, as is one written for another scene.
+//!
+//! A run in pieces ([`crate::RunOptions::pieces`]) writes its checkpoint
+//! in parts: each rank its own particles' state ([`part_name`], keeping
+//! the part before as [`part_previous`]), then, once every part is on the
+//! disk, rank 0 the head, [`CHECKPOINT`], with the rest and the number of
+//! parts (`pieces`). A resume reads every part at the head's step, the
+//! last or the one before (a kill between the parts and the head leaves
+//! them one checkpoint ahead), and assembles the whole state, so any rank
+//! count resumes it. Every rank reads every part: P² reads on P ranks.
 
 use crate::run::RunError;
 use serde::{Deserialize, Serialize};
@@ -106,8 +115,58 @@ pub(crate) struct RunCheckpoint<T, const D: usize> {
     pub rows: u64,
     /// The frames listed in the collection: `(time, file)`.
     pub frames: Vec<(f64, String)>,
-    /// The solver's state.
+    /// The solver's state: the whole body's, or with `pieces` the time,
+    /// the step count and the ledger only (no particle: each rank's part
+    /// is in its own file, [`part_name`]).
     pub solver: Checkpoint<T, D>,
+    /// The ranks whose parts hold the state (a run in pieces,
+    /// `--pieces`); 0, and not written, for a whole checkpoint.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub pieces: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
+}
+
+/// One rank's part of the checkpoint of a run in pieces: its own real
+/// particles' state (the runs `runs`, in increasing order) at the step of
+/// the checkpoint, in [`part_name`]`(rank)`.
+#[derive(Serialize, Deserialize)]
+#[serde(bound(
+    serialize = "T: Real + Serialize",
+    deserialize = "T: Real + Deserialize<'de>"
+))]
+pub(crate) struct PartCheckpoint<T, const D: usize> {
+    /// The rank and the ranks of the run that wrote it.
+    pub rank: usize,
+    pub ranks: usize,
+    /// The particles, as `[start, end)` runs.
+    pub runs: Vec<[usize; 2]>,
+    /// The time, step and ledger of the checkpoint, and the state of
+    /// those particles.
+    pub solver: Checkpoint<T, D>,
+}
+
+/// The file of rank `rank`'s part of a checkpoint in pieces.
+pub fn part_name(rank: usize) -> String {
+    format!("checkpoint_{rank}.json")
+}
+
+/// The part before it (kept as [`PREVIOUS`] keeps the checkpoint before).
+pub fn part_previous(rank: usize) -> String {
+    format!("checkpoint_{rank}.previous.json")
+}
+
+/// The rank of a checkpoint part's file name ([`part_name`] or
+/// [`part_previous`]), exactly as this tsph names them.
+pub fn part_of(name: &str) -> Option<usize> {
+    let r = name.strip_prefix("checkpoint_")?;
+    let r = r
+        .strip_suffix(".previous.json")
+        .or_else(|| r.strip_suffix(".json"))?;
+    let rank = r.parse::<usize>().ok()?;
+    (part_name(rank) == name || part_previous(rank) == name).then_some(rank)
 }
 
 fn err(path: &Path, message: impl Into<String>) -> RunError {
@@ -129,16 +188,30 @@ pub(crate) fn write<T: Real + Serialize, const D: usize>(
     out: &Path,
     c: &RunCheckpoint<T, D>,
 ) -> Result<(), RunError> {
-    let path = out.join(CHECKPOINT);
-    let body = serde_json::to_string(c).map_err(|e| err(&path, e.to_string()))?;
+    seal(&out.join(CHECKPOINT), &out.join(PREVIOUS), c)
+}
+
+/// Writes rank `c.rank`'s part of a checkpoint in pieces into `out`.
+pub(crate) fn write_part<T: Real + Serialize, const D: usize>(
+    out: &Path,
+    c: &PartCheckpoint<T, D>,
+) -> Result<(), RunError> {
+    let (path, previous) = (out.join(part_name(c.rank)), out.join(part_previous(c.rank)));
+    seal(&path, &previous, c)
+}
+
+/// Writes `c` to `path` in its envelope (format, CRC-32), keeping the
+/// file it replaces as `previous`.
+fn seal(path: &Path, previous: &Path, c: &impl Serialize) -> Result<(), RunError> {
+    let body = serde_json::to_string(c).map_err(|e| err(path, e.to_string()))?;
     let text = format!(
         "{{\"format\":{FORMAT},\"crc32\":{},\"checkpoint\":{body}}}",
         crc32fast::hash(body.as_bytes())
     );
     // the last checkpoint is kept, and moved aside only once the new one
     // is complete on the disk
-    crate::output::write_atomic_keeping(&path, text.as_bytes(), &out.join(PREVIOUS))
-        .map_err(|e| err(&path, e.to_string()))
+    crate::output::write_atomic_keeping(path, text.as_bytes(), previous)
+        .map_err(|e| err(path, e.to_string()))
 }
 
 /// The text of the checkpoint in `out`, its envelope checked: the last
@@ -207,7 +280,82 @@ pub(crate) fn read<T: Real + for<'de> Deserialize<'de>, const D: usize>(
             "it was taken with another scene (its file or --set values changed): resume with the same scene, or start again with --force",
         ));
     }
+    let mut c = c;
+    if c.pieces > 0 {
+        c.solver.state = parts(out, &c)?;
+    }
     Ok(c)
+}
+
+/// The whole state of the checkpoint in pieces `head`, from its ranks'
+/// parts: each rank's part at the head's step, the last one or the one
+/// before it (a kill between the parts and the head, which is written
+/// once every part is, leaves the parts one checkpoint ahead), their runs
+/// covering every particle once. Any rank count reads it.
+fn parts<T: Real + for<'de> Deserialize<'de>, const D: usize>(
+    out: &Path,
+    head: &RunCheckpoint<T, D>,
+) -> Result<tsph_core::State<T, D>, RunError> {
+    let steps = head.solver.steps;
+    let mut found = Vec::with_capacity(head.pieces);
+    for r in 0..head.pieces {
+        let path = out.join(part_name(r));
+        let read = |p: &Path| -> Result<PartCheckpoint<T, D>, RunError> {
+            let c: PartCheckpoint<T, D> = serde_json::from_str(&body_of(p)?)
+                .map_err(|e| refuse(p, format!("not a readable checkpoint part: {e}")))?;
+            if c.solver.steps != steps || c.rank != r || c.ranks != head.pieces {
+                return Err(refuse(
+                    p,
+                    format!(
+                        "it is part {} of {} at step {}, the checkpoint needs part {r} of {} at step {steps}",
+                        c.rank, c.ranks, c.solver.steps, head.pieces
+                    ),
+                ));
+            }
+            Ok(c)
+        };
+        let part =
+            read(&path).or_else(|last| read(&out.join(part_previous(r))).map_err(|_| last))?;
+        found.push(part);
+    }
+    let n: usize = found
+        .iter()
+        .flat_map(|p| p.runs.iter().map(|[a, b]| b.saturating_sub(*a)))
+        .sum();
+    let vp = found
+        .iter()
+        .any(|p| !p.solver.state.eq_vp_strain.is_empty());
+    let mut whole = tsph_core::State::for_material(n, vp, tsph_core::StressLayout::WIDEST);
+    let mut covered = vec![false; n];
+    for (r, p) in found.iter().enumerate() {
+        let path = out.join(part_name(r));
+        let mut mask = vec![false; n];
+        for &[a, b] in &p.runs {
+            if a >= b || b > n || covered[a..b].iter().any(|&c| c) {
+                return Err(refuse(
+                    &path,
+                    format!(
+                        "its particles {a}..{b} are not its own (the parts overlap or leave a gap)"
+                    ),
+                ));
+            }
+            covered[a..b].fill(true);
+            mask[a..b].fill(true);
+        }
+        let runs = tsph_core::Runs::from_mask(&mask);
+        if p.solver.state.len() != runs.len() {
+            return Err(refuse(
+                &path,
+                format!(
+                    "it holds {} particles, its runs {}",
+                    p.solver.state.len(),
+                    runs.len()
+                ),
+            ));
+        }
+        whole.put_part(&runs, &p.solver.state);
+    }
+    Ok(whole)
 }
 
 /// Cuts `path` back to its first `lines` lines (the header and the rows

@@ -443,6 +443,17 @@ pub struct RunOptions {
     /// the transport this rank's solver gets. Rank 0 writes every output,
     /// the same files as a run on one rank; the others write nothing.
     pub exchange: Option<ExchangeFactory>,
+    /// Write each frame and each checkpoint in pieces, one per rank
+    /// (`--pieces`): rank `r` writes `frame_k_r.vtu` with its own
+    /// particles and cells and `checkpoint_r.json` with its own particles'
+    /// state, and rank 0 `frame_k.pvtu`, which lists the pieces and which
+    /// the `.pvd` lists, and the checkpoint's head (`checkpoint.json`:
+    /// time, step, ledger, rows, frames), so that no output is gathered on
+    /// one rank ([`crate::output::Piece`], [`crate::resume`]). ParaView
+    /// reads the same points and fields as from a whole frame; the parts
+    /// resume on any rank count. A resumed run keeps the layout of the run
+    /// it continues, whatever this says.
+    pub pieces: bool,
 }
 
 /// Makes the transport of a distributed run's rank (e.g. over MPI, in
@@ -709,6 +720,8 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
         // the first row and frame
         for_output(&mut solver, None);
     }
+    // the frames listed so far: `(time, file)`
+    let mut listed = Vec::new();
     let mut w = if root {
         Some(Outputs::open(
             out,
@@ -721,10 +734,32 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
         )?)
     } else {
         if opts.resume {
-            restore_from::<T, D>(out, &scene_value, &mut solver)?;
+            listed = restore_from::<T, D>(out, &scene_value, &mut solver)?.1;
         }
         None
     };
+    if let Some(w) = &w {
+        listed = w.pvd.collection().entries().to_vec();
+    }
+    // a resumed run keeps the layout of the frames of the run it continues
+    let in_pieces = match opts.resume {
+        true => listed.first().is_some_and(|(_, f)| f.ends_with(".pvtu")),
+        false => opts.pieces,
+    };
+    let mut pieces = in_pieces.then(|| {
+        Pieces::new(
+            &solver,
+            FrameCells::of(scene),
+            listed.len(),
+            opts.frame_compression,
+        )
+    });
+    if let (Some(p), Some(w)) = (&pieces, &mut w) {
+        w.take_pieces(p.ranks, listed.len())?;
+    }
+    if !opts.resume {
+        write_frame(&mut w, &mut pieces, &mut solver, out, &scene.name)?;
+    }
     let probe_reads = probes.reads();
     let frame_dt = end_time / frames as f64;
     // the first frame time after t (the frames due up to t are written)
@@ -738,20 +773,43 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
     let mut interrupted = false;
     // every output reads the whole state: each rank's part gathered first
     // (on one rank nothing to do), rank 0 writing
-    let checkpoint = |w: &mut Option<Outputs>, solver: &mut Solver<T, D>| {
-        for_output(solver, None);
-        match w {
-            Some(w) => {
-                w.flush()?;
-                w.checkpoint(&scene_value, file, solver)
+    // whole: the state gathered and rank 0 writing; in pieces: each rank
+    // its part, then rank 0 the head naming them once every part is on
+    // the disk (so that the last complete head's parts are always there,
+    // this checkpoint's or the one before)
+    let checkpoint =
+        |w: &mut Option<Outputs>, pieces: &Option<Pieces>, solver: &mut Solver<T, D>| {
+            let Some(p) = pieces else {
+                for_output(solver, None);
+                return match w {
+                    Some(w) => {
+                        w.flush()?;
+                        w.checkpoint(&scene_value, file, solver, 0)
+                    }
+                    None => Ok(()),
+                };
+            };
+            let _ = solver.energy();
+            let own = solver.own_real();
+            let part = resume::PartCheckpoint {
+                rank: p.rank,
+                ranks: p.ranks,
+                runs: own.runs().iter().map(|r| [r.start, r.end]).collect(),
+                solver: solver.checkpoint_part(&own),
+            };
+            resume::write_part(out, &part)?;
+            solver.barrier();
+            match w {
+                Some(w) => {
+                    w.flush()?;
+                    w.checkpoint(&scene_value, file, solver, p.ranks)
+                }
+                None => Ok(()),
             }
-            None => Ok(()),
-        }
-    };
-    let (mut recorded, mut framed) = match &w {
-        Some(w) => (w.recorded, w.framed),
-        None => (None, None),
-    };
+        };
+    let mut recorded = w.as_ref().and_then(|w| w.recorded);
+    // the step of the last frame, on every rank
+    let mut framed = (!opts.resume).then_some(solver.steps());
     progress(solver.steps(), total);
     for k in (solver.steps() + 1)..=total {
         if let Err(e) = solver.step() {
@@ -773,9 +831,8 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
         }
         let due = solver.time() >= next_frame as f64 * frame_dt - eps;
         if due || last {
-            for_output(&mut solver, None);
+            write_frame(&mut w, &mut pieces, &mut solver, out, &scene.name)?;
             if let Some(w) = &mut w {
-                w.frame(&solver)?;
                 w.flush()?;
             }
             framed = Some(solver.steps());
@@ -795,7 +852,7 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
             interrupted = true;
             // before the extra row and frame of the interruption, which an
             // uninterrupted run does not write
-            checkpoint(&mut w, &mut solver)?;
+            checkpoint(&mut w, &pieces, &mut solver)?;
             break;
         }
         let due = match opts.checkpoint_every {
@@ -806,7 +863,7 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
             None => false,
         };
         if due && !last {
-            checkpoint(&mut w, &mut solver)?;
+            checkpoint(&mut w, &pieces, &mut solver)?;
             last_checkpoint = Instant::now();
         }
     }
@@ -819,10 +876,8 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
         {
             w.record(&solver, &mut probes)?;
         }
-        if framed != Some(solver.steps())
-            && let Some(w) = &mut w
-        {
-            w.frame(&solver)?;
+        if framed != Some(solver.steps()) {
+            write_frame(&mut w, &mut pieces, &mut solver, out, &scene.name)?;
         }
     }
     for_output(&mut solver, None);
@@ -857,6 +912,94 @@ fn restore_from<T: Real + for<'de> serde::Deserialize<'de>, const D: usize>(
         message: e.to_string(),
     })?;
     Ok((c.rows, c.frames))
+}
+
+/// This rank's part of the frames of a run written in pieces
+/// ([`RunOptions::pieces`]).
+struct Pieces {
+    /// Its particles and cells.
+    piece: Piece,
+    /// The corners of its cells other ranks own, brought before each frame.
+    fetch: tsph_core::decomposition::Fetch,
+    /// The writer of its pieces (their points and cells encoded once).
+    vtu: crate::vtu::FrameWriter,
+    /// The frames listed so far: the next one's number.
+    listed: usize,
+    rank: usize,
+    ranks: usize,
+}
+
+impl Pieces {
+    /// The piece of `solver`'s rank, its fetch planned (a collective:
+    /// every rank makes its own), after `listed` frames.
+    fn new<T: Real, const D: usize>(
+        solver: &Solver<T, D>,
+        cells: FrameCells,
+        listed: usize,
+        level: crate::vtu::Level,
+    ) -> Self {
+        let n = solver.particles().real.len();
+        let piece = Piece::of(cells, n, &solver.own_real());
+        let fetch = solver.plan_fetch(&piece.extra);
+        Self {
+            piece,
+            fetch,
+            vtu: crate::vtu::FrameWriter::new(level),
+            listed,
+            rank: solver.rank(),
+            ranks: solver.domain_plan().map_or(1, |p| p.real_blocks.len()),
+        }
+    }
+}
+
+/// Writes a frame of the current state on every rank of a run (a
+/// collective). Whole ([`Outputs::frame`]): the state gathered and rank 0
+/// writing. In pieces: the corners each rank's cells read brought from
+/// their owners, rank 0 counting the frame in the manifest, every rank
+/// writing its piece once it has, and rank 0 writing the `.pvtu` and
+/// listing it once every piece is on the disk, so that no listed frame
+/// names a missing piece and no piece is left unlisted by a kill.
+fn write_frame<T: Real, const D: usize>(
+    w: &mut Option<Outputs>,
+    pieces: &mut Option<Pieces>,
+    solver: &mut Solver<T, D>,
+    out: &Path,
+    title: &str,
+) -> Result<(), RunError> {
+    let Some(p) = pieces else {
+        for_output(solver, None);
+        return match w {
+            Some(w) => w.frame(solver),
+            None => Ok(()),
+        };
+    };
+    solver.fetch(&p.fetch);
+    if let Some(w) = w {
+        w.count_frame()?;
+    }
+    solver.agree(true);
+    let k = p.listed;
+    let path = out.join(piece_name(k, p.rank));
+    let model = piece_model(solver, title, &p.piece);
+    let bytes = p.vtu.write(&model).map_err(|e| RunError::Output {
+        path: path.clone(),
+        message: e.to_string(),
+    })?;
+    write_atomic(&path, &bytes).map_err(out_err(&path))?;
+    solver.barrier();
+    if let Some(w) = w {
+        let name = pvtu_name(k);
+        let path = out.join(&name);
+        let sources: Vec<String> = (0..p.ranks).map(|r| piece_name(k, r)).collect();
+        let xml = crate::vtu::pvtu(&model, &sources).map_err(|e| RunError::Output {
+            path: path.clone(),
+            message: e.to_string(),
+        })?;
+        write_atomic(&path, xml.as_bytes()).map_err(out_err(&path))?;
+        w.list_frame(solver, name)?;
+    }
+    p.listed += 1;
+    Ok(())
 }
 
 /// Readies the solver for an output on every rank of a distributed run:
@@ -977,9 +1120,8 @@ struct Outputs<'a> {
     values: Vec<f64>,
     /// History rows written.
     rows: u64,
-    /// The step of the last history row and of the last frame.
+    /// The step of the last history row.
     recorded: Option<u64>,
-    framed: Option<u64>,
 }
 
 impl<'a> Outputs<'a> {
@@ -1020,6 +1162,7 @@ impl<'a> Outputs<'a> {
                 pvd.clone(),
             ],
             frames: 0,
+            pieces: 0,
         };
         write_manifest(out, &written).map_err(out_err(&out.join(MANIFEST)))?;
         let pvd_path = out.join(pvd);
@@ -1040,14 +1183,13 @@ impl<'a> Outputs<'a> {
             values: Vec::with_capacity(header.len()),
             rows: 0,
             recorded: None,
-            framed: None,
         })
     }
 
-    /// The outputs of a fresh run with its first row and frame, or, with
-    /// `resume`, those of the run whose checkpoint is in `out` with the
-    /// solver restored from it; every frame, the first included, at the
-    /// zlib level `level`.
+    /// The outputs of a fresh run with its first row (its first frame is
+    /// [`write_frame`]'s), or, with `resume`, those of the run whose
+    /// checkpoint is in `out` with the solver restored from it; every
+    /// frame at the zlib level `level`.
     fn open<T: Real + for<'de> serde::Deserialize<'de>, const D: usize>(
         out: &'a Path,
         scene: &'a Scene,
@@ -1066,7 +1208,6 @@ impl<'a> Outputs<'a> {
         w.vtu = crate::vtu::FrameWriter::new(level);
         if !resume {
             w.record(solver, probes)?;
-            w.frame(solver)?;
         }
         Ok(w)
     }
@@ -1136,17 +1277,19 @@ impl<'a> Outputs<'a> {
             values: Vec::new(),
             rows,
             recorded: None,
-            framed: None,
         })
     }
 
     /// Writes the checkpoint of `solver` (after the rows and frames of its
-    /// step), listing it in the manifest first.
+    /// step), listing it in the manifest first: the whole state, or with
+    /// `pieces` ranks the head of a checkpoint in pieces, whose state is
+    /// in the ranks' parts, written before it.
     fn checkpoint<T: Real + serde::Serialize, const D: usize>(
         &mut self,
         scene: &serde_json::Value,
         file: &Path,
         solver: &Solver<T, D>,
+        pieces: usize,
     ) -> Result<(), RunError> {
         if !self.written.files.iter().any(|x| x == resume::CHECKPOINT) {
             self.written.files.push(resume::CHECKPOINT.to_string());
@@ -1162,7 +1305,11 @@ impl<'a> Outputs<'a> {
             scene_file: std::fs::canonicalize(file).unwrap_or_else(|_| file.to_path_buf()),
             rows: self.rows,
             frames: self.pvd.collection().entries().to_vec(),
-            solver: solver.checkpoint(),
+            solver: match pieces {
+                0 => solver.checkpoint(),
+                _ => solver.checkpoint_part(&tsph_core::Runs::default()),
+            },
+            pieces,
         };
         resume::write(self.out, &c)
     }
@@ -1204,18 +1351,53 @@ impl<'a> Outputs<'a> {
     fn frame<T: Real, const D: usize>(&mut self, solver: &Solver<T, D>) -> Result<(), RunError> {
         let name = frame_name(self.pvd.collection().len());
         let path = self.out.join(&name);
-        // listed before it is written, so that a kill leaves no unlisted
-        // file; a resumed run writes again the frames its interrupted run
-        // wrote after the checkpoint, already counted
-        self.written.frames = self.written.frames.max(self.pvd.collection().len() + 1);
-        write_manifest(self.out, &self.written).map_err(out_err(&self.out.join(MANIFEST)))?;
+        self.count_frame()?;
         let model = frame_model(solver, self.scene, self.cells);
         let bytes = self.vtu.write(&model).map_err(|e| RunError::Output {
             path: path.clone(),
             message: e.to_string(),
         })?;
         write_atomic(&path, &bytes).map_err(out_err(&path))?;
-        self.framed = Some(solver.steps());
+        self.list_frame(solver, name)
+    }
+
+    /// Readies the folder for frames in pieces of `ranks` ranks after
+    /// `listed` frames: the manifest accounts for the pieces of every
+    /// rank count that wrote here, and the pieces of a run on more ranks
+    /// than this one, of frames after the checkpoint this run continues
+    /// from, are removed (this run writes those frames again, with fewer
+    /// pieces, and its `.pvtu` would not name them).
+    fn take_pieces(&mut self, ranks: usize, listed: usize) -> Result<(), RunError> {
+        for k in listed..self.written.frames {
+            for r in ranks..self.written.pieces {
+                let path = self.out.join(piece_name(k, r));
+                match std::fs::remove_file(&path) {
+                    Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                        return Err(out_err(&path)(e));
+                    }
+                    _ => {}
+                }
+            }
+        }
+        self.written.pieces = self.written.pieces.max(ranks);
+        write_manifest(self.out, &self.written).map_err(out_err(&self.out.join(MANIFEST)))
+    }
+
+    /// Counts the next frame in the manifest, before any of its files is
+    /// written, so that a kill leaves no unlisted file; a resumed run
+    /// writes again the frames its interrupted run wrote after the
+    /// checkpoint, already counted.
+    fn count_frame(&mut self) -> Result<(), RunError> {
+        self.written.frames = self.written.frames.max(self.pvd.collection().len() + 1);
+        write_manifest(self.out, &self.written).map_err(out_err(&self.out.join(MANIFEST)))
+    }
+
+    /// Lists the frame `name`, written, in the collection.
+    fn list_frame<T: Real, const D: usize>(
+        &mut self,
+        solver: &Solver<T, D>,
+        name: String,
+    ) -> Result<(), RunError> {
         self.pvd
             .push(solver.time(), name)
             .map_err(out_err(&self.pvd_path))

@@ -192,6 +192,56 @@ pub fn write(vtk: &Vtk) -> Result<Vec<u8>, VtuError> {
     FrameWriter::default().write(vtk)
 }
 
+/// The components of a point array of kind `elem`.
+fn components(elem: &ElementType) -> Result<usize, VtuError> {
+    Ok(match elem {
+        ElementType::Scalars { num_comp, .. } => *num_comp as usize,
+        ElementType::Vectors => 3,
+        ElementType::Tensors => 9,
+        ElementType::Generic(c) => *c as usize,
+        _ => return Err(VtuError::Unsupported("an attribute kind")),
+    })
+}
+
+/// The `.pvtu` of a frame in pieces: the point arrays of `vtk` (one
+/// piece's model, as [`crate::output::piece_model`] builds it; every piece
+/// has the same arrays), each piece's file in `sources` (relative to the
+/// `.pvtu`), and no ghost levels (a cell is in one piece only; points on a
+/// cut are in each piece that has a cell there, with the same values).
+/// ParaView and VTK read it with `vtkXMLPUnstructuredGridReader`.
+pub fn pvtu(vtk: &Vtk, sources: &[String]) -> Result<String, VtuError> {
+    let DataSet::UnstructuredGrid { pieces, .. } = &vtk.data else {
+        return Err(VtuError::Unsupported("not an unstructured grid"));
+    };
+    let [vtkio::model::Piece::Inline(piece)] = pieces.as_slice() else {
+        return Err(VtuError::Unsupported("not one inline piece"));
+    };
+    let mut s = String::from(
+        "<?xml version=\"1.0\"?>\n<VTKFile type=\"PUnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\">\n  <PUnstructuredGrid GhostLevel=\"0\">\n    <PPointData>\n",
+    );
+    for a in &piece.data.point {
+        let Attribute::DataArray(d) = a else {
+            return Err(VtuError::Unsupported("a field attribute"));
+        };
+        let components = components(&d.elem)?;
+        let comps = if components > 1 {
+            format!(" NumberOfComponents=\"{components}\"")
+        } else {
+            String::new()
+        };
+        s.push_str(&format!(
+            "      <PDataArray type=\"Float64\" Name=\"{}\"{comps}/>\n",
+            d.name
+        ));
+    }
+    s.push_str("    </PPointData>\n    <PPoints>\n      <PDataArray type=\"Float64\" Name=\"Points\" NumberOfComponents=\"3\"/>\n    </PPoints>\n");
+    for f in sources {
+        s.push_str(&format!("    <Piece Source=\"{f}\"/>\n"));
+    }
+    s.push_str("  </PUnstructuredGrid>\n</VTKFile>\n");
+    Ok(s)
+}
+
 /// The writer of one run's frames. The points and the cells are the
 /// reference configuration and the lattice's cells, the same in every
 /// frame of a Lagrangian run, and a third of a frame's bytes (in 3D the
@@ -275,13 +325,7 @@ fn write_with(
         let Attribute::DataArray(d) = a else {
             return Err(VtuError::Unsupported("a field attribute"));
         };
-        let components = match &d.elem {
-            ElementType::Scalars { num_comp, .. } => *num_comp as usize,
-            ElementType::Vectors => 3,
-            ElementType::Tensors => 9,
-            ElementType::Generic(c) => *c as usize,
-            _ => return Err(VtuError::Unsupported("an attribute kind")),
-        };
+        let components = components(&d.elem)?;
         array(
             &mut s,
             "        ",

@@ -92,6 +92,70 @@ fn the_three_dimensional_column_is_the_same_on_two_three_and_four_ranks() {
     same_bits::<3>("confined-column-3d.json", 30);
 }
 
+/// [`Solver::fetch`] brings a rank the current state of particles far
+/// outside its halo (every fifth real particle of the body, wherever it
+/// is), bit for bit that of one rank, and leaves the rest of what the
+/// rank does not own unknown (NaN outside its halo); particles of its
+/// halo are current between steps and are not fetched.
+#[test]
+fn a_fetch_brings_the_current_state_of_any_particles() {
+    let steps = 40;
+    let one = &serial::<2>("shear-band.json", steps).0;
+    let handles = Threads::new(3);
+    std::thread::scope(|scope| {
+        let runs: Vec<_> = handles
+            .into_iter()
+            .map(|h| {
+                scope.spawn(move || {
+                    let mut s = solver::<2>("shear-band.json");
+                    s.distribute(Box::new(h));
+                    let n = s.particles().real.len();
+                    let wanted: Vec<u32> = (0..n as u32).step_by(5).collect();
+                    let fetch = s.plan_fetch(&wanted);
+                    let plan = s.domain_plan().expect("distributed").clone();
+                    let halo: Vec<u32> = plan.real_recv.concat();
+                    assert!(
+                        fetch.recv.iter().flatten().all(|j| !halo.contains(j)),
+                        "a halo particle fetched"
+                    );
+                    assert!(fetch.received() > 0, "nothing to fetch");
+                    for _ in 0..steps {
+                        s.step().expect("stable");
+                    }
+                    s.fetch(&fetch);
+                    let own = s.own_real();
+                    let st = s.state();
+                    let mut stale = 0;
+                    for j in 0..n {
+                        let at = format!("rank {} particle {j}", plan.rank);
+                        let (a, b) = (st.velocity[j], one.velocity[j]);
+                        let current = own.contains(j)
+                            || wanted.binary_search(&(j as u32)).is_ok()
+                            || halo.contains(&(j as u32));
+                        if current {
+                            assert!(a == b, "{at}: velocity {a:?} against {b:?}");
+                            assert!(st.stress.get(j) == one.stress.get(j), "{at}: stress");
+                            assert!(
+                                st.eq_vp_strain[j].to_bits() == one.eq_vp_strain[j].to_bits(),
+                                "{at}: eq_vp_strain"
+                            );
+                            assert!(st.displacement[j] == one.displacement[j], "{at}");
+                        } else if a[0].is_nan() {
+                            stale += 1;
+                        }
+                    }
+                    // not a whole gather: what was not wanted stays unknown
+                    // (but where a constraint sets it on every rank)
+                    assert!(stale > n / 10, "rank {}: {stale} unknown", plan.rank);
+                })
+            })
+            .collect();
+        for r in runs {
+            r.join().expect("rank");
+        }
+    });
+}
+
 /// Each rank's (neighbours, real halo, virtual halo) for the shear band at
 /// `rows` lattice rows on 4 ranks.
 fn halos(rows: usize) -> Vec<(usize, usize, usize)> {

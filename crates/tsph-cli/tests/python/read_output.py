@@ -1,7 +1,8 @@
 """Reads a tsph output folder with real VTK readers and prints what it found
 as JSON: the .pvd collection (times and files, parsed as XML) and the last
-frame read by vtkXMLUnstructuredGridReader (point count, coordinates, every
-point array). Used by tests/cli.rs."""
+frame read by vtkXMLUnstructuredGridReader, or vtkXMLPUnstructuredGridReader
+for a frame in pieces (.pvtu), as ParaView reads them (point count,
+coordinates, every point array). Used by tests/cli.rs."""
 import json
 import sys
 import xml.etree.ElementTree as ET
@@ -17,7 +18,10 @@ root = ET.parse(pvds[0]).getroot()
 sets = root.find("Collection").findall("DataSet")
 times = [float(d.get("timestep")) for d in sets]
 files = [d.get("file") for d in sets]
-reader = vtk.vtkXMLUnstructuredGridReader()
+if files[-1].endswith(".pvtu"):
+    reader = vtk.vtkXMLPUnstructuredGridReader()
+else:
+    reader = vtk.vtkXMLUnstructuredGridReader()
 reader.SetFileName(str(out / files[-1]))
 reader.Update()
 grid = reader.GetOutput()
