@@ -20,10 +20,11 @@ Assumptions (stated in the report):
   overlapped with the work; one reduction of the energy account (9 exact
   sums, 9 x 69 x 8 B) and one broadcast (rank 0's interrupt/clock
   decision) over a binary tree, 2 log2 P and log2 P messages;
-- slabs (built): two neighbours, a cut of n^2 particles, valid while a
-  slab is at least the halo depth thick (n/P >= depth); RCB (recursive
-  coordinate bisection, modelled, not built): cubes of side n/P^(1/3),
-  six faces of halo and 26 neighbours;
+- slabs (built, the default): two neighbours, a cut of n^2 particles,
+  valid while a slab is at least the halo depth thick (n/P >= depth); RCB
+  (recursive coordinate bisection, built as `--decomposition rcb`, here
+  modelled): cubes of side n/P^(1/3), six faces of halo and 26
+  neighbours;
 - memory: the model counts the traffic of a rank that stores only its
   block and halo. The runs built today keep every array of the whole body
   on every rank (the setup is replicated), so a rank needs the whole
@@ -148,7 +149,7 @@ def main():
         "|---|---|" + "---|" * len(ranks),
     ]
     for r in rows:
-        name = "slabs (built)" if r["layout"] == "slabs" else "RCB (modelled only)"
+        name = "slabs (built)" if r["layout"] == "slabs" else "RCB (model)"
         lines.append(f"| {r['particles']} | {name} | "
                      + " | ".join(fmt(e) for e in r["efficiency"]) + " |")
     lines += ["", "— : the layout cannot split the body that far (a slab or a",

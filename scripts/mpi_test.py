@@ -17,6 +17,8 @@ particle). Then:
   stops every rank;
 - a write only rank 0 makes that fails (a file-size limit) stops every
   rank with the file named and the earlier frames whole;
+- the blocks of recursive coordinate bisection (`--decomposition rcb`),
+  the same bytes;
 - frames in pieces (`--pieces`) on 1-4 ranks read by VTK's parallel
   reader show one process's frames, also after an interruption on 2
   ranks resumed on 3, and a piece rank 1 cannot write stops every rank;
@@ -380,6 +382,30 @@ def pieces(tmp):
           "no frame listed")
 
 
+def bisected(tmp):
+    """Recursive coordinate bisection (`--decomposition rcb`): the shear
+    band in quadrants on 4 ranks and on 3, the 3D column on 4, every
+    output file the same bytes as one process; and a 3-rank run in pieces
+    with bisected blocks, its frames those of one process."""
+    for name, n in [("shear-band", 4), ("shear-band", 3), ("confined-column-3d", 4)]:
+        scene = f"scenes/{name}.json"
+        ref = tmp / f"{name}-serial"
+        if not ref.exists():
+            run(["run", scene, "--out", str(ref), "--quiet", "--checkpoint-every", "20"])
+        d = tmp / f"{name}-rcb-{n}"
+        run(["run", scene, "--out", str(d), "--quiet", "--checkpoint-every", "20",
+             "--decomposition", "rcb"], ranks=n)
+        k = compare(ref, d, f"{name} bisected on {n} ranks")
+        print(f"{name}: bisected on {n} ranks: {k} files the same as one process")
+    scene = "scenes/shear-band.json"
+    d = tmp / "shear-band-rcb-pieces"
+    run(["run", scene, "--out", str(d), "--quiet", "--checkpoint-every", "20",
+         "--decomposition", "rcb", "--pieces"], ranks=3)
+    said = frames_equal(tmp / "shear-band-serial", d, "bisected in pieces")
+    same_histories(tmp / "shear-band-serial", d, "bisected in pieces")
+    print(f"shear-band: bisected on 3 ranks in pieces: {said} as one process's")
+
+
 PARTS = {
     "outputs": same_outputs,
     "interrupted": interrupted,
@@ -389,6 +415,7 @@ PARTS = {
     "refused": refused,
     "write_failure": write_failure,
     "pieces": pieces,
+    "rcb": bisected,
 }
 
 

@@ -44,6 +44,12 @@ pub struct Running {
     /// data are the same.
     #[arg(long, value_name = "0-9", value_parser = clap::value_parser!(u32).range(0..=9))]
     pub frame_compression: Option<u32>,
+    /// How a distributed run splits its particles among the ranks: `slabs`
+    /// along the body's longest axis (the default) or `rcb`, recursive
+    /// coordinate bisection (compact blocks, smaller halos on many
+    /// ranks). The results are the same bits either way.
+    #[arg(long, value_name = "slabs|rcb", default_value = "slabs")]
+    pub decomposition: tsph_core::decomposition::Decomposition,
 }
 
 /// Subcommands.
@@ -118,6 +124,14 @@ pub enum Command {
         /// step, as `mpirun -n RANKS tsph run` would plan them.
         #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096))]
         ranks: Option<u32>,
+        /// The blocks `--ranks` reports: `slabs` (the default) or `rcb`.
+        #[arg(
+            long,
+            value_name = "slabs|rcb",
+            default_value = "slabs",
+            requires = "ranks"
+        )]
+        decomposition: tsph_core::decomposition::Decomposition,
     },
     /// Measure the time step's throughput (real-particle-steps per second,
     /// median of repeated samples after a warm-up) at chosen sizes and
@@ -246,9 +260,10 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             overrides,
             stability,
             ranks,
+            decomposition,
         } => {
             let sc = tsph_io::load(&scene, &overrides)?;
-            let ranks = ranks.map(|r| r as usize);
+            let ranks = ranks.map(|r| (r as usize, decomposition));
             let report = match sc.dimension {
                 1 => check::<1>(&sc, &scene, stability, ranks)?,
                 2 => check::<2>(&sc, &scene, stability, ranks)?,
@@ -297,6 +312,7 @@ fn execute(
         exchange: exchange(),
         frame_compression: frame_level(running.frame_compression),
         pieces: how.pieces,
+        decomposition: running.decomposition,
     };
     // rank 0 of a distributed run reports for all
     let quiet = running.quiet || world().0 > 0;
@@ -447,7 +463,7 @@ fn check<const D: usize>(
     sc: &tsph_io::Scene,
     file: &std::path::Path,
     with_stability: bool,
-    ranks: Option<usize>,
+    ranks: Option<(usize, tsph_core::decomposition::Decomposition)>,
 ) -> anyhow::Result<serde_json::Value> {
     let built = tsph_io::build::<f64, D>(sc, file)?;
     let solver = tsph_io::run::prepare_solver(built.setup, file)?;
@@ -472,21 +488,22 @@ fn check<const D: usize>(
     if with_stability {
         report["stability"] = stability(sc, file, &solver)?;
     }
-    if let Some(ranks) = ranks {
-        report["decomposition"] = decomposition(&solver, ranks);
+    if let Some((ranks, how)) = ranks {
+        report["decomposition"] = decomposition(&solver, ranks, how);
     }
     Ok(report)
 }
 
-/// `tsph check --ranks N`: each rank's block, halo and the bytes of its
+/// `tsph check --ranks N [--decomposition slabs|rcb]`: each rank's block, halo and the bytes of its
 /// two halo messages per step (8-byte values), as a distributed run plans
 /// them ([`tsph_core::Solver::partition`]).
 fn decomposition<const D: usize>(
     solver: &tsph_core::Solver<f64, D>,
     ranks: usize,
+    how: tsph_core::decomposition::Decomposition,
 ) -> serde_json::Value {
     let (wr, wv) = solver.halo_widths();
-    let plans = solver.partition(ranks);
+    let plans = solver.partition_as(ranks, how);
     let per_rank: Vec<serde_json::Value> = plans
         .iter()
         .map(|p| {
@@ -508,10 +525,13 @@ fn decomposition<const D: usize>(
         .collect();
     serde_json::json!({
         "ranks": ranks,
-        "blocks": format!(
-            "slabs along {} (the longest axis), each set balanced by particle count",
-            ["x", "y", "z"][solver.cut_axis()]
-        ),
+        "blocks": match how {
+            tsph_core::decomposition::Decomposition::Slabs => format!(
+                "slabs along {} (the longest axis), each set balanced by particle count",
+                ["x", "y", "z"][solver.cut_axis()]
+            ),
+            tsph_core::decomposition::Decomposition::Rcb => "recursive coordinate bisection (each block halved along its longest axis), each set balanced by particle count".to_string(),
+        },
         "values_per_real_halo_particle": wr,
         "values_per_virtual_halo_particle": wv,
         "per_rank": per_rank,

@@ -1380,3 +1380,61 @@ fn bench_reports_throughput_traffic_and_memory_per_size() {
         assert!(stderr(&r).contains(says), "{}", stderr(&r));
     }
 }
+
+/// `tsph check --ranks N [--decomposition slabs|rcb]`: every rank's block
+/// of both sets, together the whole body once; bisection cuts the shear
+/// band (21 × 41) into quadrants, so an interior corner rank has three
+/// neighbours where a slab has at most two, and a smaller largest halo;
+/// another name is refused with the choices named, and the flag needs
+/// `--ranks`.
+#[test]
+fn check_reports_the_blocks_of_either_decomposition() {
+    let sc = scene("shear-band.json");
+    let sc = sc.to_str().expect("utf8");
+    let report = |how: &str| -> serde_json::Value {
+        let o = tsph()
+            .args(["check", sc, "--ranks", "4", "--decomposition", how])
+            .output()
+            .expect("tsph");
+        assert!(o.status.success(), "{}", stderr(&o));
+        serde_json::from_slice(&o.stdout).expect("json")
+    };
+    let (slabs, rcb) = (report("slabs"), report("rcb"));
+    for r in [&slabs, &rcb] {
+        let per: &Vec<serde_json::Value> =
+            r["decomposition"]["per_rank"].as_array().expect("ranks");
+        let sum = |k: &str| per.iter().map(|p| p[k].as_u64().expect(k)).sum::<u64>();
+        assert_eq!(Some(sum("real_particles")), r["real_particles"].as_u64());
+        assert_eq!(
+            Some(sum("virtual_particles")),
+            r["virtual_particles"].as_u64()
+        );
+    }
+    let most = |r: &serde_json::Value, k: &str| {
+        (r["decomposition"]["per_rank"]
+            .as_array()
+            .expect("ranks")
+            .iter())
+        .map(|p| p[k].as_u64().expect(k))
+        .max()
+    };
+    assert_eq!(most(&slabs, "neighbours"), Some(2));
+    assert_eq!(most(&rcb, "neighbours"), Some(3));
+    assert!(most(&rcb, "real_halo") < most(&slabs, "real_halo"));
+    assert!(
+        rcb["decomposition"]["blocks"]
+            .as_str()
+            .is_some_and(|b| b.contains("bisection"))
+    );
+    let o = tsph()
+        .args(["check", sc, "--ranks", "4", "--decomposition", "strips"])
+        .output()
+        .expect("tsph");
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("`slabs` or `rcb`"), "{}", stderr(&o));
+    let o = tsph()
+        .args(["check", sc, "--decomposition", "rcb"])
+        .output()
+        .expect("tsph");
+    assert!(!o.status.success(), "--decomposition without --ranks");
+}

@@ -277,6 +277,121 @@ pub fn slabs(keys: &[f64], ranks: usize) -> Vec<Runs> {
     Runs::partition(&owner, ranks)
 }
 
+/// How a distributed run splits its particles into one block per rank.
+/// Results do not depend on it (every sum runs in each target's fixed
+/// order, every reduction is exact); the halos, and so the messages, do.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Decomposition {
+    /// Slabs along the real set's longest axis ([`slabs`]): one cut
+    /// direction, a halo of one section per cut whatever the rank count.
+    #[default]
+    Slabs,
+    /// Recursive coordinate bisection ([`rcb`]): each block halved along
+    /// its own longest axis, so that blocks stay compact and a halo
+    /// shrinks with the block (the section of a block, not of the body).
+    Rcb,
+}
+
+impl std::str::FromStr for Decomposition {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "slabs" => Ok(Self::Slabs),
+            "rcb" => Ok(Self::Rcb),
+            _ => Err(format!("`{s}`: give `slabs` or `rcb`")),
+        }
+    }
+}
+
+/// Both particle sets, `real` and `virt` (their positions), in `ranks`
+/// blocks by recursive coordinate bisection: a group of `q` ranks cuts
+/// its real particles along their longest axis (the first of equals)
+/// into a lower part for `⌊q/2⌋` ranks and an upper part for the rest,
+/// balanced by count (sorted by the coordinate, ties by index, as
+/// [`slabs`]), its virtual particles along the same axis likewise, and
+/// each part is cut again until one rank is left. Every rank's share of
+/// each set is within one particle per level of its proportion.
+/// O(N log N log P).
+pub fn rcb<const D: usize>(
+    real: &[[f64; D]],
+    virt: &[[f64; D]],
+    ranks: usize,
+) -> (Vec<Runs>, Vec<Runs>) {
+    let ranks = ranks.max(1);
+    let mut owner_r = vec![0u32; real.len()];
+    let mut owner_v = vec![0u32; virt.len()];
+    let mut ir: Vec<u32> = (0..real.len() as u32).collect();
+    let mut iv: Vec<u32> = (0..virt.len() as u32).collect();
+    bisect(
+        real,
+        virt,
+        &mut ir,
+        &mut iv,
+        0,
+        ranks,
+        &mut owner_r,
+        &mut owner_v,
+    );
+    (
+        Runs::partition(&owner_r, ranks),
+        Runs::partition(&owner_v, ranks),
+    )
+}
+
+/// One level of [`rcb`]: the items `ir` of `real` and `iv` of `virt` to
+/// ranks `first..first + ranks`.
+#[allow(clippy::too_many_arguments)]
+fn bisect<const D: usize>(
+    real: &[[f64; D]],
+    virt: &[[f64; D]],
+    ir: &mut [u32],
+    iv: &mut [u32],
+    first: usize,
+    ranks: usize,
+    owner_r: &mut [u32],
+    owner_v: &mut [u32],
+) {
+    if ranks == 1 {
+        ir.iter().for_each(|&i| owner_r[i as usize] = first as u32);
+        iv.iter().for_each(|&i| owner_v[i as usize] = first as u32);
+        return;
+    }
+    // the axis of the real part's extent (of the virtual part's when it
+    // holds no real particle)
+    let of = |points: &[[f64; D]], ids: &[u32]| -> Vec<[f64; D]> {
+        ids.iter().map(|&i| points[i as usize]).collect()
+    };
+    let axis = if ir.is_empty() {
+        longest_axis(&of(virt, iv))
+    } else {
+        longest_axis(&of(real, ir))
+    };
+    let lower = ranks / 2;
+    let sort = |points: &[[f64; D]], ids: &mut [u32]| {
+        ids.sort_by(|&a, &b| {
+            points[a as usize][axis]
+                .total_cmp(&points[b as usize][axis])
+                .then(a.cmp(&b))
+        });
+    };
+    sort(real, ir);
+    sort(virt, iv);
+    let (cr, cv) = (ir.len() * lower / ranks, iv.len() * lower / ranks);
+    let (rl, rh) = ir.split_at_mut(cr);
+    let (vl, vh) = iv.split_at_mut(cv);
+    bisect(real, virt, rl, vl, first, lower, owner_r, owner_v);
+    bisect(
+        real,
+        virt,
+        rh,
+        vh,
+        first + lower,
+        ranks - lower,
+        owner_r,
+        owner_v,
+    );
+}
+
 /// The rank of every item of a partition into `blocks`.
 pub fn owners(blocks: &[Runs], n: usize) -> Vec<u32> {
     let mut owner = vec![u32::MAX; n];
@@ -598,6 +713,51 @@ mod tests {
         assert_eq!(s, split(7, 3));
         let owner = owners(&s, 7);
         assert!(owner.iter().all(|&o| o < 3));
+    }
+
+    /// Recursive bisection gives each rank its share of each set (within
+    /// one particle per level), every particle once, and compact blocks:
+    /// on a square lattice 4 ranks get its quadrants, where slabs would
+    /// give strips.
+    #[test]
+    fn bisection_gives_balanced_compact_blocks() {
+        let grid = |n: usize, off: f64| -> Vec<[f64; 2]> {
+            (0..n * n)
+                .map(|i| [(i % n) as f64 + off, (i / n) as f64 + off])
+                .collect()
+        };
+        let (real, virt) = (grid(40, 0.0), grid(41, -0.5));
+        for ranks in [1, 2, 3, 4, 5, 7, 8, 16] {
+            let (br, bv) = rcb(&real, &virt, ranks);
+            for (blocks, n) in [(&br, real.len()), (&bv, virt.len())] {
+                assert_eq!(blocks.len(), ranks);
+                let owner = owners(blocks, n);
+                assert!(
+                    owner.iter().all(|&o| (o as usize) < ranks),
+                    "{ranks}: every one"
+                );
+                let levels = (ranks as f64).log2().ceil() as usize;
+                for b in blocks.iter() {
+                    let share = n as f64 / ranks as f64;
+                    assert!(
+                        (b.len() as f64 - share).abs() <= levels as f64 + 1.0,
+                        "{ranks} ranks: {} of {n}",
+                        b.len()
+                    );
+                }
+            }
+        }
+        let (br, _) = rcb(&real, &virt, 4);
+        for b in &br {
+            let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
+            for i in b.iter() {
+                for d in 0..2 {
+                    lo[d] = lo[d].min(real[i][d]);
+                    hi[d] = hi[d].max(real[i][d]);
+                }
+            }
+            assert_eq!((hi[0] - lo[0], hi[1] - lo[1]), (19.0, 19.0), "a quadrant");
+        }
     }
 
     #[test]

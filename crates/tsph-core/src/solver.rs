@@ -4,7 +4,7 @@
 
 use crate::boundary::BoundaryPlan;
 use crate::checkpoint::{Checkpoint, RestoreError};
-use crate::decomposition::{DomainPlan, Exchange, Reads, reduce_sums};
+use crate::decomposition::{Decomposition, DomainPlan, Exchange, Reads, reduce_sums};
 use crate::energy::{
     EnergyAccount, EnergyLedger, StepEnergy, face_flux_over, kinetic_elastic, kinetic_elastic_over,
     kinetic_over, total_over, traction_work_over,
@@ -354,9 +354,15 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// between steps only the rank's own particles and its halo are
     /// current until [`Solver::gather`].
     pub fn distribute(&mut self, exchange: Box<dyn Exchange>) {
+        self.distribute_as(exchange, Decomposition::Slabs);
+    }
+
+    /// [`Solver::distribute`] with the blocks of `how` (slabs or
+    /// recursive coordinate bisection): the same results, other halos.
+    pub fn distribute_as(&mut self, exchange: Box<dyn Exchange>, how: Decomposition) {
         let (nr, nv) = (self.particles.real.len(), self.particles.virt.len());
         let (rank, ranks) = (exchange.rank(), exchange.ranks());
-        let mut plan = self.plan_of(rank, self.blocks(ranks));
+        let mut plan = self.plan_of(rank, self.blocks(ranks, how));
         plan.link(exchange.as_ref());
         let real_halo = plan.real_recv.concat();
         // what the rank neither owns nor receives is NaN from here on, so
@@ -429,10 +435,20 @@ impl<T: Real, const D: usize> Solver<T, D> {
         DomainPlan::new(rank, real_blocks, virt_blocks, &r2v, &v2r, pairs_dyn)
     }
 
-    /// Both particle sets in `ranks` slabs along the longest axis of the
-    /// real set, each balanced by its particle count
-    /// ([`crate::decomposition::slabs`]).
-    fn blocks(&self, ranks: usize) -> (Vec<Runs>, Vec<Runs>) {
+    /// Both particle sets in `ranks` blocks: slabs along the longest axis
+    /// of the real set, each balanced by its particle count
+    /// ([`crate::decomposition::slabs`]), or by recursive coordinate
+    /// bisection ([`crate::decomposition::rcb`]).
+    fn blocks(&self, ranks: usize, how: Decomposition) -> (Vec<Runs>, Vec<Runs>) {
+        if how == Decomposition::Rcb {
+            let points = |set: &crate::geometry::ParticleSet<T, D>| -> Vec<[f64; D]> {
+                (set.positions.iter())
+                    .map(|p| std::array::from_fn(|d| p[d].to_f64()))
+                    .collect()
+            };
+            let (real, virt) = (points(&self.particles.real), points(&self.particles.virt));
+            return crate::decomposition::rcb(&real, &virt, ranks);
+        }
         let axis = self.cut_axis();
         let keys = |set: &crate::geometry::ParticleSet<T, D>| -> Vec<f64> {
             set.positions.iter().map(|p| p[axis].to_f64()).collect()
@@ -456,7 +472,12 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// lists included, computed here without running it (what
     /// `tsph check --ranks` reports): O(N) per rank.
     pub fn partition(&self, ranks: usize) -> Vec<DomainPlan> {
-        let blocks = self.blocks(ranks);
+        self.partition_as(ranks, Decomposition::Slabs)
+    }
+
+    /// [`Solver::partition`] with the blocks of `how`.
+    pub fn partition_as(&self, ranks: usize, how: Decomposition) -> Vec<DomainPlan> {
+        let blocks = self.blocks(ranks, how);
         let mut plans: Vec<DomainPlan> = (0..ranks)
             .map(|r| self.plan_of(r, blocks.clone()))
             .collect();

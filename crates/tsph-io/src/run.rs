@@ -454,6 +454,10 @@ pub struct RunOptions {
     /// resume on any rank count. A resumed run keeps the layout of the run
     /// it continues, whatever this says.
     pub pieces: bool,
+    /// How a distributed run splits its particles into blocks (slabs, the
+    /// default, or recursive coordinate bisection): the same results,
+    /// other halos ([`tsph_core::decomposition::Decomposition`]).
+    pub decomposition: tsph_core::decomposition::Decomposition,
 }
 
 /// Makes the transport of a distributed run's rank (e.g. over MPI, in
@@ -691,7 +695,7 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
     let total = crate::build::step_count(&solver, end_time, max_steps, file)?;
     let scene_value = serde_json::to_value(scene).map_err(|e| setup_err(e.to_string()))?;
     if let Some(f) = &opts.exchange {
-        solver.distribute((f.0)());
+        solver.distribute_as((f.0)(), opts.decomposition);
     }
     // rank 0 owns the output folder; the others learn whether it could
     // take it, so that a refused folder stops every rank

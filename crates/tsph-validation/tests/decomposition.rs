@@ -7,7 +7,7 @@
 //! non-finite instead of silently stale; the states, the energy accounts
 //! and the step counts are compared bit for bit after the gather.
 
-use tsph_core::decomposition::{Exchange, Threads};
+use tsph_core::decomposition::{Decomposition, Exchange, Threads};
 use tsph_core::{EnergyAccount, Solver, State};
 use tsph_io::{build, load};
 use tsph_validation::scene;
@@ -31,6 +31,16 @@ fn serial<const D: usize>(name: &str, steps: usize) -> Outcome<D> {
 
 /// Every rank's outcome after `steps`, from `ranks` threads.
 fn distributed<const D: usize>(name: &str, steps: usize, ranks: usize) -> Vec<Outcome<D>> {
+    distributed_as::<D>(name, steps, ranks, Decomposition::Slabs)
+}
+
+/// [`distributed`] with the blocks of `how`.
+fn distributed_as<const D: usize>(
+    name: &str,
+    steps: usize,
+    ranks: usize,
+    how: Decomposition,
+) -> Vec<Outcome<D>> {
     let handles = Threads::new(ranks);
     std::thread::scope(|scope| {
         let runs: Vec<_> = handles
@@ -39,7 +49,7 @@ fn distributed<const D: usize>(name: &str, steps: usize, ranks: usize) -> Vec<Ou
                 scope.spawn(move || {
                     let mut s = solver::<D>(name);
                     let rank = h.rank();
-                    s.distribute(Box::new(h));
+                    s.distribute_as(Box::new(h), how);
                     let plan = s.domain_plan().expect("distributed");
                     assert_eq!(plan.rank, rank);
                     for _ in 0..steps {
@@ -154,6 +164,35 @@ fn a_fetch_brings_the_current_state_of_any_particles() {
             r.join().expect("rank");
         }
     });
+}
+
+/// Recursive coordinate bisection gives the same bits as one rank: the
+/// shear band (quadrants on 4 ranks: corners where three and four blocks
+/// meet, the hourglass pairs across them) and the 3D column, on 3 and 4
+/// ranks.
+#[test]
+fn bisected_blocks_give_the_same_bits_as_one_rank() {
+    let one = serial::<2>("shear-band.json", 120);
+    for ranks in [3, 4] {
+        for (rank, r) in distributed_as::<2>("shear-band.json", 120, ranks, Decomposition::Rcb)
+            .iter()
+            .enumerate()
+        {
+            assert!(
+                r.0 == one.0,
+                "shear band, rcb, rank {rank} of {ranks}: states"
+            );
+            assert_eq!(r.1, one.1, "shear band, rcb, rank {rank} of {ranks}");
+        }
+    }
+    let one = serial::<3>("confined-column-3d.json", 30);
+    for (rank, r) in distributed_as::<3>("confined-column-3d.json", 30, 4, Decomposition::Rcb)
+        .iter()
+        .enumerate()
+    {
+        assert!(r.0 == one.0, "3D column, rcb, rank {rank} of 4: states");
+        assert_eq!(r.1, one.1, "3D column, rcb, rank {rank} of 4");
+    }
 }
 
 /// Each rank's (neighbours, real halo, virtual halo) for the shear band at
