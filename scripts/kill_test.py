@@ -12,7 +12,14 @@ wall time, a run is started and SIGKILLed. The killed folder must hold:
 The folder is then resumed (`--resume`, or `tsph resume DIR` every other
 time) when it holds a checkpoint, else restarted with `--force`, and its
 histories, frames and collection must equal the reference's byte for
-byte, with no .tmp left. Exit status 1 on the first failure."""
+byte, with no .tmp left. Exit status 1 on the first failure.
+
+The shear band runs a second time with frames and checkpoints in pieces
+(`--pieces`, one process: `frame_k.pvtu` and its piece `frame_k_0.vtu`,
+`checkpoint_0.json` beside the head): every listed .pvtu is read by
+vtkXMLPUnstructuredGridReader, no .pvtu but the one in flight is
+unlisted, no piece belongs to a frame after it, and the resumed folder is
+the reference's byte for byte."""
 import argparse
 import json
 import os
@@ -32,10 +39,12 @@ from vtk.util.numpy_support import vtk_to_numpy
 ROOT = Path(__file__).resolve().parent.parent
 # the binary scripts/kill-test built (target/release/tsph by default)
 TSPH = Path(os.environ.get("TSPH_BIN", ROOT / "target" / "release" / "tsph"))
+# (name, scene, --set values, frames and checkpoints in pieces)
 CASES = [
-    ("shear-band", ROOT / "scenes" / "shear-band.json", []),
+    ("shear-band", ROOT / "scenes" / "shear-band.json", [], False),
     ("long bar", ROOT / "scenes" / "bar-1d.json",
-     ["geometry.lattice.real_counts=[400]", "time.end=0.02"]),
+     ["geometry.lattice.real_counts=[400]", "time.end=0.02"], False),
+    ("shear-band in pieces", ROOT / "scenes" / "shear-band.json", [], True),
 ]
 
 
@@ -48,11 +57,13 @@ def args_of(sets):
 
 def outputs(d):
     return {p.name: p.read_bytes() for p in sorted(Path(d).iterdir())
-            if p.suffix in (".csv", ".vtu", ".pvd")}
+            if p.suffix in (".csv", ".vtu", ".pvtu", ".pvd")}
 
 
 def read_frame(path):
-    r = vtk.vtkXMLUnstructuredGridReader()
+    # a frame in pieces (.pvtu) as ParaView reads it: its pieces appended
+    r = (vtk.vtkXMLPUnstructuredGridReader() if path.suffix == ".pvtu"
+         else vtk.vtkXMLUnstructuredGridReader())
     r.SetFileName(str(path))
     r.Update()
     g = r.GetOutput()
@@ -78,13 +89,19 @@ def inspect(out, points):
     for f in listed:
         if read_frame(out / f) != points:
             raise ValueError(f"{f}: wrong point count")
-    on_disk = sorted(p.name for p in out.glob("frame_*.vtu"))
+    pieces = list(out.glob("frame_*_*.vtu"))
+    kind = ".pvtu" if pieces or list(out.glob("frame_*.pvtu")) else ".vtu"
+    on_disk = sorted(p.name for p in out.glob("frame_*" + kind) if p not in pieces)
     unlisted = [f for f in on_disk if f not in listed]
-    in_flight = f"frame_{len(listed):05d}.vtu"
+    in_flight = f"frame_{len(listed):05d}{kind}"
     if unlisted and unlisted != [in_flight]:
         raise ValueError(f"unlisted frames {unlisted} (listed {len(listed)})")
     if unlisted:
         read_frame(out / in_flight)
+    # a piece is of a listed frame, or of the one being written
+    for p in pieces:
+        if int(p.name[6:11]) > len(listed):
+            raise ValueError(f"{p.name}: a piece of no frame (listed {len(listed)})")
     rows = []
     for csv in ("probes.csv", "energy.csv"):
         p = out / csv
@@ -106,19 +123,22 @@ def main():
     rng = random.Random(opt.seed)
     report = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for name, scene, sets in CASES:
+        for name, scene, sets, in_pieces in CASES:
             whole = Path(tmp) / f"{name}-whole"
+            # a run in pieces says so when it starts; a resumed one keeps it
+            start = args_of(sets) + (["--pieces"] if in_pieces else [])
             t0 = time.monotonic()
-            subprocess.run([TSPH, "run", scene, "--out", whole] + args_of(sets), check=True)
+            subprocess.run([TSPH, "run", scene, "--out", whole] + start, check=True)
             wall = time.monotonic() - t0
             reference = outputs(whole)
-            points = read_frame(whole / "frame_00000.vtu")
+            first = "frame_00000.pvtu" if in_pieces else "frame_00000.vtu"
+            points = read_frame(whole / first)
             tally = {"kills": 0, "resumed": 0, "restarted": 0, "frame_in_flight": 0,
                      "frames_listed_at_kill": [], "wall_s": round(wall, 3)}
             for k in range(opt.moments):
                 out = Path(tmp) / f"{name}-{k}"
                 at = rng.uniform(0.0, wall)
-                child = subprocess.Popen([TSPH, "run", scene, "--out", out] + args_of(sets))
+                child = subprocess.Popen([TSPH, "run", scene, "--out", out] + start)
                 time.sleep(at)
                 child.send_signal(signal.SIGKILL)
                 child.wait()
@@ -136,7 +156,7 @@ def main():
                            [TSPH, "run", scene, "--out", out, "--resume"] + args_of(sets))
                 else:
                     tally["restarted"] += 1
-                    cmd = [TSPH, "run", scene, "--out", out, "--force"] + args_of(sets)
+                    cmd = [TSPH, "run", scene, "--out", out, "--force"] + start
                 r = subprocess.run(cmd, capture_output=True, text=True)
                 if r.returncode != 0:
                     print(f"FAIL {name}, kill {k}: {cmd[1]} exited {r.returncode}: {r.stderr}")
