@@ -147,6 +147,29 @@ def gathered_in_rounds(tmp):
     print(f"shear band: 3 ranks, every gather in rounds of 1000 values: {k} files the same")
 
 
+def interrupt_and_resume(scene, d, args, mark):
+    """Runs `scene` into `d` on 2 ranks, SIGTERMs mpirun once the file
+    `mark` is written (a few frames in), checks that the run says it was
+    interrupted, and resumes it on 3 ranks (`--checkpoint-every 25`)."""
+    cmd = mpirun_prefix(2) + [BIN, "run", scene, "--out", str(d), "--quiet"] + args
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+    deadline = time.time() + TIMEOUT
+    while time.time() < deadline and p.poll() is None:
+        if (d / mark).exists():
+            p.send_signal(signal.SIGTERM)
+            break
+        time.sleep(0.02)
+    try:
+        p.wait(timeout=TIMEOUT)
+    except subprocess.TimeoutExpired:
+        sys.exit(f"FAIL: the interrupted mpirun ({' '.join(args)}) hung")
+    status = summary(d)[1]["status"]
+    if status != "interrupted":
+        sys.exit(f"FAIL: the run to interrupt ({' '.join(args)}) ended {status}")
+    run(["resume", str(d), "--quiet", "--checkpoint-every", "25"], ranks=3)
+
+
 def interrupted(tmp):
     """Interrupted on 2 ranks, resumed on 3."""
     # (the shear band at 41 x 81, some 10 s; checkpoints every 25 steps in
@@ -157,24 +180,7 @@ def interrupted(tmp):
     ref = tmp / "band-serial"
     run(["run", scene, "--out", str(ref), "--quiet"] + every)
     d = tmp / "band-interrupted"
-    cmd = mpirun_prefix(2) + [BIN, "run", scene, "--out", str(d), "--quiet"] + every
-    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL,
-                         stderr=subprocess.DEVNULL)
-    # the moment: once the run has written a few frames
-    deadline = time.time() + TIMEOUT
-    while time.time() < deadline and p.poll() is None:
-        if (d / "frame_00003.vtu").exists():
-            p.send_signal(signal.SIGTERM)
-            break
-        time.sleep(0.02)
-    try:
-        p.wait(timeout=TIMEOUT)
-    except subprocess.TimeoutExpired:
-        sys.exit("FAIL: the interrupted mpirun hung")
-    status = summary(d)[1]["status"]
-    if status != "interrupted":
-        sys.exit(f"FAIL: the run to interrupt ended {status}")
-    run(["resume", str(d), "--quiet", "--checkpoint-every", "25"], ranks=3)
+    interrupt_and_resume(scene, d, every, "frame_00003.vtu")
     # a resumed run names its scene file by its absolute path
     k = compare(ref, d, "interrupted on 2 ranks, resumed on 3", also={"scene_file"})
     print(f"shear band 41 x 81: interrupted on 2 ranks, resumed on 3: {k} files the same "
@@ -336,24 +342,7 @@ def pieces(tmp):
     if not ref.exists():
         run(["run", scene, "--out", str(ref), "--quiet"] + every)
     d = tmp / "band-pieces-interrupted"
-    cmd = mpirun_prefix(2) + [BIN, "run", scene, "--out", str(d), "--quiet",
-                              "--pieces"] + every
-    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL,
-                         stderr=subprocess.DEVNULL)
-    deadline = time.time() + TIMEOUT
-    while time.time() < deadline and p.poll() is None:
-        if (d / "frame_00003.pvtu").exists():
-            p.send_signal(signal.SIGTERM)
-            break
-        time.sleep(0.02)
-    try:
-        p.wait(timeout=TIMEOUT)
-    except subprocess.TimeoutExpired:
-        sys.exit("FAIL: the interrupted mpirun in pieces hung")
-    status = summary(d)[1]["status"]
-    if status != "interrupted":
-        sys.exit(f"FAIL: the run in pieces to interrupt ended {status}")
-    run(["resume", str(d), "--quiet", "--checkpoint-every", "25"], ranks=3)
+    interrupt_and_resume(scene, d, every + ["--pieces"], "frame_00003.pvtu")
     what = "in pieces, interrupted on 2 ranks, resumed on 3"
     said = frames_equal(ref, d, what)
     same_histories(ref, d, what)

@@ -24,6 +24,6 @@ pub mod vtu;
 pub use build::{Built, build, parse_quantity};
 pub use run::{
     EnergySummary, ExchangeFactory, OutputLock, RunError, RunOptions, Summary, prepare_output, run,
-    run_scene,
+    run_on_threads, run_scene,
 };
 pub use scene::{Scene, SceneError, apply_override, load, parse};

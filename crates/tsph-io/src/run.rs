@@ -602,6 +602,47 @@ pub fn run_scene(
     }
 }
 
+/// Runs a scene on `ranks` ranks that are threads of this process (the
+/// [`tsph_core::decomposition::Threads`] transport): a distributed run,
+/// its files and its results, checked without MPI (what the test suites
+/// compare with one rank's). Each rank runs [`run_scene`] with `opts` and
+/// its own transport (`opts.exchange` is replaced); returns each rank's
+/// result, in rank order. With `ranks` 1, one [`run_scene`].
+pub fn run_on_threads(
+    scene: &Scene,
+    file: &Path,
+    out: &Path,
+    opts: &RunOptions,
+    ranks: usize,
+) -> Vec<Result<Summary, RunError>> {
+    if ranks <= 1 {
+        return vec![run_scene(scene, file, out, opts, &mut |_, _| {})];
+    }
+    std::thread::scope(|scope| {
+        let runs: Vec<_> = tsph_core::decomposition::Threads::new(ranks)
+            .into_iter()
+            .map(|h| {
+                let cell = std::sync::Mutex::new(Some(h));
+                let factory = ExchangeFactory(std::sync::Arc::new(move || {
+                    let h = cell.lock().unwrap_or_else(|e| e.into_inner()).take();
+                    Box::new(h.expect("one transport per rank")) as Box<dyn Exchange>
+                }));
+                let o = RunOptions {
+                    exchange: Some(factory),
+                    ..opts.clone()
+                };
+                scope.spawn(move || run_scene(scene, file, out, &o, &mut |_, _| {}))
+            })
+            .collect();
+        runs.into_iter()
+            .map(|r| match r.join() {
+                Ok(result) => result,
+                Err(panic) => std::panic::resume_unwind(panic),
+            })
+            .collect()
+    })
+}
+
 /// Builds the solver (operators included) for a checked setup.
 pub fn prepare_solver<T: Real, const D: usize>(
     setup: tsph_core::Setup<T, D>,

@@ -9,7 +9,6 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use tsph_core::decomposition::{Exchange, Threads};
 use tsph_io::{RunOptions, load, run_scene};
 use vtkio::model::{Attribute, DataSet, IOBuffer, Piece, VertexNumbers, Vtk};
 
@@ -24,31 +23,12 @@ fn run_on(name: &str, set: &[&str], ranks: usize, out: &Path, opts: RunOptions) 
     let path = scene(name);
     let set: Vec<String> = set.iter().map(|s| s.to_string()).collect();
     let sc = load(&path, &set).expect("scene");
-    if ranks == 1 {
-        run_scene(&sc, &path, out, &opts, &mut |_, _| {}).expect("run");
-        return;
+    for (r, result) in tsph_io::run_on_threads(&sc, &path, out, &opts, ranks)
+        .into_iter()
+        .enumerate()
+    {
+        result.unwrap_or_else(|e| panic!("{name}, rank {r} of {ranks}: {e}"));
     }
-    std::thread::scope(|scope| {
-        let runs: Vec<_> = Threads::new(ranks)
-            .into_iter()
-            .map(|h| {
-                let (sc, path) = (&sc, &path);
-                let cell = std::sync::Mutex::new(Some(h));
-                let factory = tsph_io::ExchangeFactory(std::sync::Arc::new(move || {
-                    let h = cell.lock().expect("handle").take().expect("one transport");
-                    Box::new(h) as Box<dyn Exchange>
-                }));
-                let o = RunOptions {
-                    exchange: Some(factory),
-                    ..opts.clone()
-                };
-                scope.spawn(move || run_scene(sc, path, out, &o, &mut |_, _| {}).expect("rank run"))
-            })
-            .collect();
-        for r in runs {
-            r.join().expect("rank");
-        }
-    });
 }
 
 fn f64s(b: &IOBuffer) -> Vec<f64> {

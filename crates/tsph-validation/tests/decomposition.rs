@@ -276,41 +276,20 @@ fn outputs(dir: &std::path::Path) -> std::collections::BTreeMap<String, Vec<u8>>
 }
 
 /// A whole run of `name` (with `set` overrides) on `ranks` thread-ranks
-/// into `out`, through the command line's path (`tsph_io::run`): rank 0
-/// writes, the others only step and exchange.
-fn run_on<const D: usize>(name: &str, set: &[&str], ranks: usize, out: &std::path::Path) {
+/// into `out`, through the command line's path (`tsph_io::run_on_threads`,
+/// each rank `tsph_io::run_scene`): rank 0 writes, the others only step
+/// and exchange.
+fn run_on(name: &str, set: &[&str], ranks: usize, out: &std::path::Path) {
     let path = scene(name);
     let set: Vec<String> = set.iter().map(|s| s.to_string()).collect();
     let sc = load(&path, &set).expect("scene");
-    let opts = |exchange| tsph_io::RunOptions {
+    let opts = tsph_io::RunOptions {
         checkpoint_every: Some(tsph_io::resume::CheckpointEvery::Steps(7)),
-        exchange,
         ..Default::default()
     };
-    if ranks == 1 {
-        tsph_io::run::<f64, D>(&sc, &path, out, &opts(None), &mut |_, _| {}).expect("run");
-        return;
+    for result in tsph_io::run_on_threads(&sc, &path, out, &opts, ranks) {
+        result.expect("rank run");
     }
-    std::thread::scope(|scope| {
-        let runs: Vec<_> = Threads::new(ranks)
-            .into_iter()
-            .map(|h| {
-                let (sc, path) = (&sc, &path);
-                let cell = std::sync::Mutex::new(Some(h));
-                let factory = tsph_io::ExchangeFactory(std::sync::Arc::new(move || {
-                    let h = cell.lock().expect("handle").take().expect("one transport");
-                    Box::new(h) as Box<dyn Exchange>
-                }));
-                let o = opts(Some(factory));
-                scope.spawn(move || {
-                    tsph_io::run::<f64, D>(sc, path, out, &o, &mut |_, _| {}).expect("rank run")
-                })
-            })
-            .collect();
-        for r in runs {
-            r.join().expect("rank");
-        }
-    });
 }
 
 #[test]
@@ -330,13 +309,8 @@ fn a_distributed_run_writes_the_same_files_as_one_rank() {
             tempfile::tempdir().expect("tmp"),
             tempfile::tempdir().expect("tmp"),
         );
-        if name.contains("bar") {
-            run_on::<1>(name, &set, 1, one.path());
-            run_on::<1>(name, &set, ranks, many.path());
-        } else {
-            run_on::<2>(name, &set, 1, one.path());
-            run_on::<2>(name, &set, ranks, many.path());
-        }
+        run_on(name, &set, 1, one.path());
+        run_on(name, &set, ranks, many.path());
         let (a, b) = (outputs(one.path()), outputs(many.path()));
         assert_eq!(
             a.keys().collect::<Vec<_>>(),
