@@ -441,7 +441,9 @@ pub struct RunOptions {
     pub frame_compression: crate::vtu::Level,
     /// Run as one rank of a distributed run ([`tsph_core::Solver::distribute`]):
     /// the transport this rank's solver gets. Rank 0 writes every output,
-    /// the same files as a run on one rank; the others write nothing.
+    /// the same files as a run on one rank, and the others nothing; with
+    /// [`RunOptions::pieces`], every rank writes its own piece of each
+    /// frame and its own part of each checkpoint.
     pub exchange: Option<ExchangeFactory>,
     /// Write each frame and each checkpoint in pieces, one per rank
     /// (`--pieces`): rank `r` writes `frame_k_r.vtu` with its own
