@@ -34,6 +34,24 @@ impl Runs {
         Self(runs.into())
     }
 
+    /// The set of `ranges` given in increasing order, adjacent ones
+    /// merged (what [`Runs::runs`] gives, read back, e.g. from a
+    /// checkpoint part); `None` when a range is empty or starts before the
+    /// one before it ends.
+    pub fn from_sorted(ranges: impl IntoIterator<Item = Range<usize>>) -> Option<Self> {
+        let mut runs: Vec<Range<usize>> = Vec::new();
+        for r in ranges {
+            if r.is_empty() || runs.last().is_some_and(|l| r.start < l.end) {
+                return None;
+            }
+            match runs.last_mut() {
+                Some(l) if l.end == r.start => l.end = r.end,
+                _ => runs.push(r),
+            }
+        }
+        Some(Self(runs.into()))
+    }
+
     /// The sets `0..parts` of a partition given by each index's part
     /// (`part[i] < parts`): O(N).
     pub fn partition(part: &[u32], parts: usize) -> Vec<Self> {
@@ -129,6 +147,20 @@ impl From<Range<usize>> for Runs {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sorted_ranges_become_their_runs_and_others_are_refused() {
+        let r = Runs::from_sorted([0..3, 3..5, 7..9]).expect("sorted");
+        assert_eq!(r.runs(), &[0..5, 7..9]);
+        assert_eq!(
+            Runs::from_sorted(Runs::from_mask(&[true, false, true]).runs().iter().cloned()),
+            Some(Runs::from_mask(&[true, false, true]))
+        );
+        assert_eq!(Runs::from_sorted([0..3, 2..5]), None, "overlap");
+        assert_eq!(Runs::from_sorted([4..6, 0..2]), None, "order");
+        assert_eq!(Runs::from_sorted([0..2, 3..3]), None, "empty");
+        assert_eq!(Runs::from_sorted([]), Some(Runs::default()));
+    }
 
     #[test]
     fn a_mask_becomes_its_runs_and_membership_matches_it() {

@@ -694,17 +694,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// The state between steps ([`Checkpoint`]): a solver built from the
     /// same setup and [`Solver::restore`]d from it continues bit-identically.
     pub fn checkpoint(&self) -> Checkpoint<T, D> {
-        Checkpoint {
-            time: self.time,
-            steps: self.steps,
-            state: self.state.clone(),
-            // the account as read, its hourglass energy included
-            ledger: {
-                let mut l = self.ledger;
-                l.account = self.energy();
-                l
-            },
-        }
+        self.checkpoint_with(self.state.clone())
     }
 
     /// [`Solver::checkpoint`] with the state of the real particles `part`
@@ -713,10 +703,17 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// particles to be current; with an empty `part`, the time, the step
     /// count and the energy ledger alone. Reads the energy, a collective.
     pub fn checkpoint_part(&self, part: &Runs) -> Checkpoint<T, D> {
+        self.checkpoint_with(self.state.part(part))
+    }
+
+    /// The checkpoint of this solver's time, step count and ledger with
+    /// `state`.
+    fn checkpoint_with(&self, state: State<T, D>) -> Checkpoint<T, D> {
         Checkpoint {
             time: self.time,
             steps: self.steps,
-            state: self.state.part(part),
+            state,
+            // the account as read, its hourglass energy included
             ledger: {
                 let mut l = self.ledger;
                 l.account = self.energy();

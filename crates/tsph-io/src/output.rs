@@ -273,15 +273,18 @@ impl Piece {
         own.iter().for_each(|i| keep[i] = true);
         let owned = keep.clone();
         // the cells whose first corner is this rank's, and their corners
-        let mut mine = Vec::new();
+        // (by particle, then by place in the piece)
+        let (mut c2, mut o2, mut t2) = (Vec::new(), Vec::new(), Vec::new());
         let mut start = 0usize;
-        for (c, &end) in offsets.iter().enumerate() {
+        for (&end, &kind) in offsets.iter().zip(&types) {
             let corners = &conn[start..end as usize];
-            if owned[corners[0] as usize] {
-                mine.push(c);
-                corners.iter().for_each(|&j| keep[j as usize] = true);
-            }
             start = end as usize;
+            if owned[corners[0] as usize] {
+                corners.iter().for_each(|&j| keep[j as usize] = true);
+                c2.extend_from_slice(corners);
+                o2.push(c2.len() as u64);
+                t2.push(kind);
+            }
         }
         let points: Vec<u32> = (0..n as u32).filter(|&j| keep[j as usize]).collect();
         let extra: Vec<u32> = points
@@ -293,17 +296,7 @@ impl Piece {
         for (k, &j) in points.iter().enumerate() {
             place[j as usize] = k as u64;
         }
-        let (mut c2, mut o2, mut t2) = (Vec::new(), Vec::new(), Vec::new());
-        for &c in &mine {
-            let from = if c == 0 { 0 } else { offsets[c - 1] as usize };
-            c2.extend(
-                conn[from..offsets[c] as usize]
-                    .iter()
-                    .map(|&j| place[j as usize]),
-            );
-            o2.push(c2.len() as u64);
-            t2.push(types[c]);
-        }
+        c2.iter_mut().for_each(|j| *j = place[*j as usize]);
         Self {
             points,
             cells: (c2, o2, t2),

@@ -272,7 +272,7 @@ pub(crate) fn read<T: Real + for<'de> Deserialize<'de>, const D: usize>(
     scene: &serde_json::Value,
 ) -> Result<RunCheckpoint<T, D>, RunError> {
     let path = out.join(CHECKPOINT);
-    let c: RunCheckpoint<T, D> = serde_json::from_str(&body(out)?)
+    let mut c: RunCheckpoint<T, D> = serde_json::from_str(&body(out)?)
         .map_err(|e| refuse(&path, format!("not a readable checkpoint: {e}")))?;
     if &c.scene != scene {
         return Err(refuse(
@@ -280,7 +280,6 @@ pub(crate) fn read<T: Real + for<'de> Deserialize<'de>, const D: usize>(
             "it was taken with another scene (its file or --set values changed): resume with the same scene, or start again with --force",
         ));
     }
-    let mut c = c;
     if c.pieces > 0 {
         c.solver.state = parts(out, &c)?;
     }
@@ -329,20 +328,23 @@ fn parts<T: Real + for<'de> Deserialize<'de>, const D: usize>(
     let mut covered = vec![false; n];
     for (r, p) in found.iter().enumerate() {
         let path = out.join(part_name(r));
-        let mut mask = vec![false; n];
+        let gap = |a: usize, b: usize| {
+            refuse(
+                &path,
+                format!(
+                    "its particles {a}..{b} are not its own (the parts overlap or leave a gap)"
+                ),
+            )
+        };
         for &[a, b] in &p.runs {
             if a >= b || b > n || covered[a..b].iter().any(|&c| c) {
-                return Err(refuse(
-                    &path,
-                    format!(
-                        "its particles {a}..{b} are not its own (the parts overlap or leave a gap)"
-                    ),
-                ));
+                return Err(gap(a, b));
             }
             covered[a..b].fill(true);
-            mask[a..b].fill(true);
         }
-        let runs = tsph_core::Runs::from_mask(&mask);
+        // increasing and disjoint, as a rank's runs are written
+        let runs = tsph_core::Runs::from_sorted(p.runs.iter().map(|&[a, b]| a..b))
+            .ok_or_else(|| gap(p.runs[0][0], p.runs[p.runs.len() - 1][1]))?;
         if p.solver.state.len() != runs.len() {
             return Err(refuse(
                 &path,

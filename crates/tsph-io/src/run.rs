@@ -476,7 +476,7 @@ impl std::fmt::Debug for ExchangeFactory {
 /// Receives progress: `(steps done, steps in total)`.
 pub type ProgressFn<'a> = dyn FnMut(u64, u64) + 'a;
 
-fn out_err(path: &Path) -> impl Fn(std::io::Error) -> RunError + '_ {
+fn out_err<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> RunError + '_ {
     move |e| RunError::Output {
         path: path.to_path_buf(),
         message: e.to_string(),
@@ -818,8 +818,6 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
     let mut failure = None;
     let mut stopped_at_rest = false;
     let mut interrupted = false;
-    // every output reads the whole state: each rank's part gathered first
-    // (on one rank nothing to do), rank 0 writing
     // whole: the state gathered and rank 0 writing; in pieces: each rank
     // its part, then rank 0 the head naming them once every part is on
     // the disk (so that the last complete head's parts are always there,
@@ -836,7 +834,6 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
                     None => Ok(()),
                 };
             };
-            let _ = solver.energy();
             let own = solver.own_real();
             let part = resume::PartCheckpoint {
                 rank: p.rank,
@@ -1026,27 +1023,30 @@ fn write_frame<T: Real, const D: usize>(
     }
     solver.agree(true);
     let k = p.listed;
-    let path = out.join(piece_name(k, p.rank));
     let model = piece_model(solver, title, &p.piece);
-    let bytes = p.vtu.write(&model).map_err(|e| RunError::Output {
-        path: path.clone(),
-        message: e.to_string(),
-    })?;
-    write_atomic(&path, &bytes).map_err(out_err(&path))?;
+    write_vtu(&mut p.vtu, &model, &out.join(piece_name(k, p.rank)))?;
     solver.barrier();
     if let Some(w) = w {
         let name = pvtu_name(k);
         let path = out.join(&name);
         let sources: Vec<String> = (0..p.ranks).map(|r| piece_name(k, r)).collect();
-        let xml = crate::vtu::pvtu(&model, &sources).map_err(|e| RunError::Output {
-            path: path.clone(),
-            message: e.to_string(),
-        })?;
+        let xml = crate::vtu::pvtu(&model, &sources).map_err(out_err(&path))?;
         write_atomic(&path, xml.as_bytes()).map_err(out_err(&path))?;
         w.list_frame(solver, name)?;
     }
     p.listed += 1;
     Ok(())
+}
+
+/// Encodes `model` with `vtu` and writes it to `path` atomically: a
+/// whole frame or a rank's piece.
+fn write_vtu(
+    vtu: &mut crate::vtu::FrameWriter,
+    model: &vtkio::model::Vtk,
+    path: &Path,
+) -> Result<(), RunError> {
+    let bytes = vtu.write(model).map_err(out_err(path))?;
+    write_atomic(path, &bytes).map_err(out_err(path))
 }
 
 /// Readies the solver for an output on every rank of a distributed run:
@@ -1122,10 +1122,7 @@ fn conclude<T: Real, const D: usize>(
     summary.frames = frames;
     if let Some(out) = out {
         let sp = out.join("summary.json");
-        let text = serde_json::to_string_pretty(&summary).map_err(|e| RunError::Output {
-            path: sp.clone(),
-            message: e.to_string(),
-        })?;
+        let text = serde_json::to_string_pretty(&summary).map_err(out_err(&sp))?;
         write_atomic(&sp, text.as_bytes()).map_err(out_err(&sp))?;
     }
     let out = out.unwrap_or(Path::new(""));
@@ -1397,14 +1394,9 @@ impl<'a> Outputs<'a> {
     /// A frame, written atomically, and the collection listing it.
     fn frame<T: Real, const D: usize>(&mut self, solver: &Solver<T, D>) -> Result<(), RunError> {
         let name = frame_name(self.pvd.collection().len());
-        let path = self.out.join(&name);
         self.count_frame()?;
         let model = frame_model(solver, self.scene, self.cells);
-        let bytes = self.vtu.write(&model).map_err(|e| RunError::Output {
-            path: path.clone(),
-            message: e.to_string(),
-        })?;
-        write_atomic(&path, &bytes).map_err(out_err(&path))?;
+        write_vtu(&mut self.vtu, &model, &self.out.join(&name))?;
         self.list_frame(solver, name)
     }
 
