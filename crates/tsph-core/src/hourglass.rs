@@ -83,6 +83,49 @@ fn pair_basis<T: Real, const D: usize>(unit: &[SVector<T, D>], i: usize, j: usiz
     basis::<T, D>(&(unit[j] - unit[i]))
 }
 
+/// The neighbour search of the control's fit: the positions divided by
+/// the stretch, the kernel of smoothing length `1.5 h` (support 3h: a
+/// corner particle of a lattice at h = Δx then has 8 neighbours in 2D,
+/// enough for the 5 terms of the fit) and a cell list of that reach.
+struct Search<T: Real, const D: usize> {
+    /// The fit's smoothing length `1.5 h` (m).
+    h: T,
+    kernel: CubicBSpline<T, D>,
+    scaled: Vec<SVector<T, D>>,
+    radius: T,
+    grid: CellList<T, D>,
+}
+
+impl<T: Real, const D: usize> Search<T, D> {
+    fn new(positions: &[SVector<T, D>], h: T, stretch: &SVector<T, D>) -> Self {
+        let h = h * T::of(1.5);
+        let kernel = CubicBSpline::<T, D>::new(h);
+        let scaled: Vec<SVector<T, D>> =
+            positions.iter().map(|x| x.component_div(stretch)).collect();
+        let radius = T::of(2.0) * h;
+        let grid = CellList::new(&scaled, radius);
+        Self {
+            h,
+            kernel,
+            scaled,
+            radius,
+            grid,
+        }
+    }
+
+    /// The particles `i` pairs with, increasing: those of non-zero weight
+    /// other than itself.
+    fn pairs(&self, i: usize) -> Vec<u32> {
+        let (scaled, xi) = (&self.scaled, &self.scaled[i]);
+        let mut nb = Vec::new();
+        self.grid.within(xi, self.radius, &mut nb);
+        nb.retain(|&j| {
+            j as usize != i && self.kernel.value((scaled[j as usize] - xi).norm()) > T::zero()
+        });
+        nb
+    }
+}
+
 /// The hourglass penalty on the real particles, built once from the
 /// reference configuration.
 #[derive(Clone, Debug)]
@@ -99,8 +142,13 @@ pub struct Hourglass<T, const D: usize> {
     /// control's traffic and 1.6 GB at 10⁶ particles in 2D; recomputed from
     /// the same operands in the same order they are the same bits.
     unit: Vec<SVector<T, D>>,
-    /// `(Σ_J w_IJ φ φᵀ)⁻¹` per particle (`q × q`, row-major).
+    /// `(Σ_J w_IJ φ φᵀ)⁻¹` per built row (`q × q`, row-major), that of
+    /// particle `i` at `slot[i]`.
     moment_inverse: Vec<T>,
+    /// Per particle: the index of its moment inverse, `u32::MAX` for a
+    /// row [`Hourglass::build_rows`] did not build (all of them are built
+    /// on one rank; a rank of a distributed run builds its fit's).
+    slot: Vec<u32>,
     /// Scratch: the fitted coefficients per particle (`q × D`).
     coef: Vec<T>,
     /// Scratch: the mid-step displacement.
@@ -123,26 +171,44 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         h: T,
         stretch: &SVector<T, D>,
     ) -> Option<Self> {
+        Self::build_rows(positions, volumes, youngs_modulus, alpha, h, stretch, None)
+    }
+
+    /// [`Hourglass::build`] of the rows `rows` only (`rows[i]` for
+    /// particle `i`; every row with `None`): the other particles have no
+    /// pairs and no moments, and each built row is [`Hourglass::build`]'s,
+    /// bit for bit. A rank of a distributed run builds the rows of its fit
+    /// ([`Hourglass::partners`] of its own particles), the rows its step
+    /// reads. `None` when a built row has too few neighbours for the fit.
+    ///
+    /// # Panics
+    /// When `rows` is not one flag per particle.
+    pub fn build_rows(
+        positions: &[SVector<T, D>],
+        volumes: &[T],
+        youngs_modulus: T,
+        alpha: T,
+        h: T,
+        stretch: &SVector<T, D>,
+        rows: Option<&[bool]>,
+    ) -> Option<Self> {
+        if let Some(r) = rows {
+            assert_eq!(r.len(), positions.len(), "one flag per particle");
+        }
         let q = Self::Q;
-        // a support of 3h: a corner particle of a lattice at h = Δx then
-        // has 8 neighbours in 2D, enough for the 5 terms of the fit
-        let h = h * T::of(1.5);
-        let kernel = CubicBSpline::<T, D>::new(h);
-        let scaled: Vec<SVector<T, D>> =
-            positions.iter().map(|x| x.component_div(stretch)).collect();
-        let radius = T::of(2.0) * h;
-        let grid = CellList::new(&scaled, radius);
+        let search = Search::new(positions, h, stretch);
+        let (kernel, scaled) = (&search.kernel, &search.scaled);
+        let h = search.h;
         let unit: Vec<SVector<T, D>> = scaled.iter().map(|x| x / h).collect();
         type Row<T> = (Vec<u32>, Vec<T>, Vec<T>);
         let rows: Vec<Option<Row<T>>> = scaled
             .par_iter()
             .enumerate()
             .map(|(i, xi)| {
-                let mut nb = Vec::new();
-                grid.within(xi, radius, &mut nb);
-                nb.retain(|&j| {
-                    j as usize != i && kernel.value((scaled[j as usize] - xi).norm()) > T::zero()
-                });
+                if rows.is_some_and(|r| !r[i]) {
+                    return Some((Vec::new(), Vec::new(), Vec::new()));
+                }
+                let nb = search.pairs(i);
                 let mut w = Vec::with_capacity(nb.len());
                 let mut m = vec![T::zero(); q * q];
                 for &j in &nb {
@@ -167,17 +233,24 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                 Some((nb, w, minv))
             })
             .collect();
+        let built = (rows.iter().flatten()).filter(|r| !r.2.is_empty()).count();
         let mut out = Self {
             offsets: vec![0],
             neighbours: Vec::new(),
             weights: Vec::new(),
             unit: Vec::new(),
-            moment_inverse: Vec::with_capacity(positions.len() * q * q),
+            moment_inverse: Vec::with_capacity(built * q * q),
+            slot: Vec::with_capacity(positions.len()),
             coef: vec![T::zero(); positions.len() * q * D],
             mid: vec![SVector::zeros(); positions.len()],
         };
         for r in rows {
             let (nb, w, minv) = r?;
+            out.slot.push(if minv.is_empty() {
+                u32::MAX
+            } else {
+                (out.moment_inverse.len() / (q * q)) as u32
+            });
             out.neighbours.extend_from_slice(&nb);
             out.weights.extend_from_slice(&w);
             out.moment_inverse.extend_from_slice(&minv);
@@ -185,6 +258,26 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         }
         out.unit = unit;
         Some(out)
+    }
+
+    /// The particles `rows` and every particle one of them pairs with
+    /// (one flag per particle): the fit a rank computes for its own
+    /// particles `rows`, by the neighbour test [`Hourglass::build`]
+    /// applies, without building a row.
+    pub fn partners(
+        positions: &[SVector<T, D>],
+        h: T,
+        stretch: &SVector<T, D>,
+        rows: &[bool],
+    ) -> Vec<bool> {
+        let search = Search::new(positions, h, stretch);
+        let mut out = rows.to_vec();
+        for i in (0..rows.len()).filter(|&i| rows[i]) {
+            for j in search.pairs(i) {
+                out[j as usize] = true;
+            }
+        }
+        out
     }
 
     /// `φ(ξ_IJ)` of the pair of particles `i` and `j` ([`pair_basis`], as
@@ -210,8 +303,9 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             .skip(range.span().start)
             .take(range.span().len())
             .with_min_len(256)
-            .filter(|(i, _)| range.contains(*i))
+            .filter(|(i, _)| range.contains(*i) && self.slot[*i] != u32::MAX)
             .for_each(|(i, c)| {
+                let m = self.slot[i] as usize * q * q;
                 let mut b = [T::zero(); 27];
                 for k in off[i]..off[i + 1] {
                     let j = nb[k] as usize;
@@ -228,7 +322,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                     for d in 0..D {
                         let mut s = T::zero();
                         for r in 0..q {
-                            s += minv[i * q * q + a * q + r] * b[r * D + d];
+                            s += minv[m + a * q + r] * b[r * D + d];
                         }
                         c[a * D + d] = s;
                     }
@@ -312,13 +406,25 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         self.mid = mid;
     }
 
-    /// The particles `i` pairs with (its fit's neighbours), increasing.
+    /// The particles `i` pairs with (its fit's neighbours), increasing;
+    /// none for a row [`Hourglass::build_rows`] did not build.
     pub fn pairs_of(&self, i: usize) -> &[u32] {
         &self.neighbours[self.offsets[i]..self.offsets[i + 1]]
     }
 
+    /// The pairs stored over all built rows (each pair once per row).
+    pub fn n_pairs(&self) -> usize {
+        self.neighbours.len()
+    }
+
+    /// The rows built (every particle's on one rank).
+    pub fn n_rows(&self) -> usize {
+        self.moment_inverse.len() / (Self::Q * Self::Q)
+    }
+
     /// The bytes (read, written) of one [`Hourglass::accelerate`]: it fits
-    /// the coefficients (pairs, moment inverses, the displacement and the
+    /// the coefficients (pairs, moment inverses and their slots, the
+    /// displacement and the
     /// scaled positions the basis is recomputed from; coefficients written)
     /// and sweeps the pairs again; it also writes the mid-step displacement
     /// from `u` and `v` and updates the velocity in place, reading the
@@ -332,7 +438,10 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         let field = size_of_val(self.mid.as_slice());
         let coef = size_of_val(self.coef.as_slice());
         let n = self.mid.len();
-        let fit_read = pairs + size_of_val(self.moment_inverse.as_slice()) + field;
+        let fit_read = pairs
+            + size_of_val(self.moment_inverse.as_slice())
+            + size_of_val(self.slot.as_slice())
+            + field;
         let sweep_read = pairs + coef + field;
         (
             2 * field + fit_read + sweep_read + field + n * std::mem::size_of::<T>(),

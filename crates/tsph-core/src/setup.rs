@@ -5,6 +5,7 @@ use crate::boundary::{BoundaryError, BoundaryGroup, BoundaryPlan, PlanError};
 use crate::geometry::Particles;
 use crate::hourglass::Hourglass;
 use crate::loads::Load;
+use crate::runs::Runs;
 use crate::settings::{Settings, SettingsError, show};
 use tsph_kernels::nalgebra::SVector;
 use tsph_kernels::{Operator, OperatorError, OperatorSettings, Real};
@@ -234,46 +235,93 @@ pub(crate) fn operator_settings<T: Real, const D: usize>(
 }
 
 /// The two operators of the scheme, each over its sources extended by
-/// their images (see [`crate::ImagePlan::extended`]).
+/// their images (see [`crate::ImagePlan::extended`]). With `own` (a
+/// rank's real and virtual block) only the rows a rank reads are built
+/// ([`Operator::build_rows`]): those of its own targets, and those of
+/// every target reading a prescribed-traction image, which
+/// [`BoundaryPlan::normalise_tractions`] sums over in target order (so its
+/// sums keep their terms and their order, and their bits).
 pub(crate) fn build_operators<T: Real, const D: usize>(
     particles: &Particles<T, D>,
     plan: &BoundaryPlan<T, D>,
     os: &OperatorSettings<T>,
+    own: Option<(&Runs, &Runs)>,
 ) -> Result<(Operator<T, D>, Operator<T, D>), SetupError> {
     let (rp, rv) = plan.real.extended(&particles.real, &plan.sides, plan.tol);
     let (vp, vv) = plan.virt.extended(&particles.virt, &plan.sides, plan.tol);
-    let r2v = Operator::build(&rp, &rv, &particles.virt.positions, os).map_err(|source| {
-        SetupError::Operator {
+    let (nr, nv) = (particles.real.len(), particles.virt.len());
+    let rows = own.map(|(real, virt)| {
+        (
+            rank_rows(&rp, nr, &particles.virt.positions, &plan.real, virt, os),
+            rank_rows(&vp, nv, &particles.real.positions, &plan.virt, real, os),
+        )
+    });
+    let (r2v_rows, v2r_rows) = match &rows {
+        Some((a, b)) => (Some(a.as_slice()), Some(b.as_slice())),
+        None => (None, None),
+    };
+    let r2v = Operator::build_rows(&rp, &rv, &particles.virt.positions, os, r2v_rows).map_err(
+        |source| SetupError::Operator {
             which: "real→virtual",
             source,
-        }
-    })?;
-    let v2r = Operator::build(&vp, &vv, &particles.real.positions, os).map_err(|source| {
-        SetupError::Operator {
+        },
+    )?;
+    let v2r = Operator::build_rows(&vp, &vv, &particles.real.positions, os, v2r_rows).map_err(
+        |source| SetupError::Operator {
             which: "virtual→real",
             source,
-        }
-    })?;
+        },
+    )?;
     Ok((r2v, v2r))
 }
 
-/// The hourglass control of a setup, when `settings.hourglass > 0`.
+/// The rows of one operator a rank builds: its own targets `block` and
+/// the targets reading a prescribed-traction image of `images` (the
+/// images follow the `n` particles among the `sources`).
+fn rank_rows<T: Real, const D: usize>(
+    sources: &[SVector<T, D>],
+    n: usize,
+    targets: &[SVector<T, D>],
+    images: &crate::boundary::ImagePlan<T, D>,
+    block: &Runs,
+    os: &OperatorSettings<T>,
+) -> Vec<bool> {
+    let traction: Vec<usize> = (images.traction.iter())
+        .map(|t| n + t.image as usize)
+        .collect();
+    let mut rows = Operator::readers(sources, targets, os, &traction);
+    block.iter().for_each(|i| rows[i] = true);
+    rows
+}
+
+/// The hourglass control of a setup, when `settings.hourglass > 0`. With
+/// `own` (a rank's real block) only the rows of its fit are built: its
+/// own particles and their partners ([`Hourglass::partners`]).
 pub(crate) fn build_hourglass<T: Real, const D: usize>(
     particles: &Particles<T, D>,
     material: &Material<T>,
     settings: &Settings<T>,
     os: &OperatorSettings<T>,
+    own: Option<&Runs>,
 ) -> Result<Option<Hourglass<T, D>>, SetupError> {
     if settings.hourglass <= T::zero() {
         return Ok(None);
     }
-    Hourglass::build(
-        &particles.real.positions,
+    let (x, h) = (&particles.real.positions, os.smoothing_length);
+    let stretch = SVector::from_fn(|d, _| os.stretch[d]);
+    let fit = own.map(|own| {
+        let mut rows = vec![false; x.len()];
+        own.iter().for_each(|i| rows[i] = true);
+        Hourglass::partners(x, h, &stretch, &rows)
+    });
+    Hourglass::build_rows(
+        x,
         &particles.real.volumes,
         material.elastic.youngs_modulus(),
         settings.hourglass,
-        os.smoothing_length,
-        &SVector::from_fn(|d, _| os.stretch[d]),
+        h,
+        &stretch,
+        fit.as_deref(),
     )
     .map(Some)
     .ok_or(SetupError::Parameter {

@@ -81,6 +81,47 @@ struct Domain {
     recv: Vec<Vec<f64>>,
 }
 
+/// Both particle sets of `particles` in `ranks` blocks of `how`
+/// ([`Solver::blocks`]).
+fn blocks_of<T: Real, const D: usize>(
+    particles: &Particles<T, D>,
+    ranks: usize,
+    how: Decomposition,
+) -> (Vec<Runs>, Vec<Runs>) {
+    if how == Decomposition::Rcb {
+        let points = |set: &crate::geometry::ParticleSet<T, D>| -> Vec<[f64; D]> {
+            (set.positions.iter())
+                .map(|p| std::array::from_fn(|d| p[d].to_f64()))
+                .collect()
+        };
+        let (real, virt) = (points(&particles.real), points(&particles.virt));
+        return crate::decomposition::rcb(&real, &virt, ranks);
+    }
+    let axis = cut_axis_of(particles);
+    let keys = |set: &crate::geometry::ParticleSet<T, D>| -> Vec<f64> {
+        set.positions.iter().map(|p| p[axis].to_f64()).collect()
+    };
+    (
+        crate::decomposition::slabs(&keys(&particles.real), ranks),
+        crate::decomposition::slabs(&keys(&particles.virt), ranks),
+    )
+}
+
+/// [`Solver::cut_axis`] of `particles`.
+fn cut_axis_of<T: Real, const D: usize>(particles: &Particles<T, D>) -> usize {
+    let points: Vec<[f64; D]> = (particles.real.positions.iter())
+        .map(|p| std::array::from_fn(|d| p[d].to_f64()))
+        .collect();
+    crate::decomposition::longest_axis(&points)
+}
+
+/// Whether `failed` holds on any rank (a collective: an exact sum).
+fn any_failed(exchange: &dyn Exchange, failed: bool) -> bool {
+    let mut n = [i64::from(failed)];
+    exchange.sum(&mut n);
+    n[0] > 0
+}
+
 /// The sources an operator's target reads in the other set: an image
 /// source stands for its parent and its anchors.
 struct OperatorReads<'a, T, const D: usize> {
@@ -116,6 +157,35 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// Checks the setup, compiles the boundary plan and the loads, builds
     /// the two operators and allocates every buffer.
     pub fn new(setup: Setup<T, D>) -> Result<Self, SetupError> {
+        Self::build(setup, None)
+    }
+
+    /// [`Solver::new`] for rank `exchange.rank()` of a distributed run of
+    /// `exchange.ranks()`, split into the blocks of `how`: the solver
+    /// [`Solver::distribute_as`] makes, bit for bit in every result, but
+    /// built for its block. It builds only the operator rows of its own
+    /// targets (and of the targets reading a prescribed-traction image,
+    /// whose sums normalise the tractions) and the hourglass rows of its
+    /// fit, so the operators and the control, most of a solver's memory,
+    /// take memory in proportion to the block; the particles, the state
+    /// and the step's scratch stay one entry per particle of the body. A
+    /// collective: every rank calls it with the same setup. A setup error
+    /// is every rank's: when a row fails on any rank, every rank builds
+    /// the whole operators to meet the error one rank meets, the first
+    /// in target order.
+    pub fn new_rank(
+        setup: Setup<T, D>,
+        exchange: Box<dyn Exchange>,
+        how: Decomposition,
+    ) -> Result<Self, SetupError> {
+        Self::build(setup, Some((exchange, how)))
+    }
+
+    /// [`Solver::new`], or [`Solver::new_rank`] with `rank`.
+    fn build(
+        setup: Setup<T, D>,
+        rank: Option<(Box<dyn Exchange>, Decomposition)>,
+    ) -> Result<Self, SetupError> {
         let Setup {
             particles,
             material,
@@ -153,9 +223,24 @@ impl<T: Real, const D: usize> Solver<T, D> {
         }
         let mut plan = BoundaryPlan::compile(&boundaries, &particles, &settings, &reach)?;
         let loads = LoadPlan::compile(&loads, &particles).map_err(SetupError::Load)?;
-        let (r2v, v2r) = build_operators(&particles, &plan, &os)?;
+        let blocks = (rank.as_ref()).map(|(e, how)| blocks_of(&particles, e.ranks(), *how));
+        let own = (rank.as_ref().zip(blocks.as_ref()))
+            .map(|((e, _), (real, virt))| (&real[e.rank()], &virt[e.rank()]));
+        // a row that fails on one rank fails every rank, with the whole
+        // build's error
+        let failed = |ok: bool| rank.as_ref().is_some_and(|(e, _)| any_failed(&**e, !ok));
+        let mut operators = build_operators(&particles, &plan, &os, own);
+        if failed(operators.is_ok()) {
+            operators = build_operators(&particles, &plan, &os, None);
+        }
+        let (r2v, v2r) = operators?;
         plan.normalise_tractions(&particles, &r2v, &v2r);
-        let hourglass = build_hourglass(&particles, &material, &settings, &os)?;
+        let mut hourglass =
+            build_hourglass(&particles, &material, &settings, &os, own.map(|o| o.0));
+        if failed(hourglass.is_ok()) {
+            hourglass = build_hourglass(&particles, &material, &settings, &os, None);
+        }
+        let hourglass = hourglass?;
         let (nr, nv) = (particles.real.len(), particles.virt.len());
         let coefficients = Coefficients::new(
             time_step.dt,
@@ -194,9 +279,16 @@ impl<T: Real, const D: usize> Solver<T, D> {
             whole: true,
             all: (Runs::all(nr), Runs::all(nv)),
         };
+        if let (Some((exchange, _)), Some(blocks)) = (rank, blocks) {
+            s.attach(exchange, blocks);
+        }
+        // the state is whole until the foreign entries are marked
         s.reset_energy();
         let a = s.ledger.account;
         check_initial(&s.state, &a, &s.diagnostics())?;
+        if s.domain.is_some() {
+            s.mark_foreign();
+        }
         Ok(s)
     }
 
@@ -244,11 +336,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
         let (k, e) = kinetic_elastic(&self.material, &self.particles.real.volumes, &self.state);
         // the value the next read of the account gives too
         self.hourglass_energy = std::sync::OnceLock::new();
-        let hg = self.hourglass.as_ref().map_or(0.0, |h| {
-            *self
-                .hourglass_energy
-                .get_or_init(|| h.energy(&self.state.displacement))
-        });
+        let hg = self.stored_energy();
         let power = self.face_power(&self.state, &self.all.0).value();
         self.ledger = EnergyLedger::start(k, e, hg, power);
     }
@@ -332,15 +420,25 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// its stored energy is evaluated here, once per state, not in the step.
     pub fn energy(&self) -> EnergyAccount {
         let mut a = self.ledger.account;
-        if let Some(h) = &self.hourglass {
-            a.hourglass = *self.hourglass_energy.get_or_init(|| {
+        if self.hourglass.is_some() {
+            a.hourglass = self.stored_energy();
+        }
+        a
+    }
+
+    /// The hourglass control's stored energy `Φ(u)` at the current state
+    /// (0 without the control), evaluated once per state: each rank's terms
+    /// over its own particles, reduced exactly (a collective in a
+    /// distributed run).
+    fn stored_energy(&self) -> f64 {
+        self.hourglass.as_ref().map_or(0.0, |h| {
+            *self.hourglass_energy.get_or_init(|| {
                 let u = &self.state.displacement;
                 let (fit, own) = (self.fit_range(), self.owned());
                 let part = crate::numerics::on_pool(|| h.energy_of(u, &fit, &own));
                 self.reduce(&[part])[0]
-            });
-        }
-        a
+            })
+        })
     }
 
     /// Makes this solver rank `exchange.rank()` of a distributed run of
@@ -360,11 +458,37 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// [`Solver::distribute`] with the blocks of `how` (slabs or
     /// recursive coordinate bisection): the same results, other halos.
     pub fn distribute_as(&mut self, exchange: Box<dyn Exchange>, how: Decomposition) {
-        let (nr, nv) = (self.particles.real.len(), self.particles.virt.len());
-        let (rank, ranks) = (exchange.rank(), exchange.ranks());
-        let mut plan = self.plan_of(rank, self.blocks(ranks, how));
+        let blocks = self.blocks(exchange.ranks(), how);
+        self.attach(exchange, blocks);
+        self.mark_foreign();
+    }
+
+    /// Makes this solver the rank `exchange.rank()` of the split `blocks`:
+    /// its plan from its operators' rows, linked with the other ranks' (a
+    /// collective).
+    fn attach(&mut self, exchange: Box<dyn Exchange>, blocks: (Vec<Runs>, Vec<Runs>)) {
+        let ranks = exchange.ranks();
+        let mut plan = self.plan_of(exchange.rank(), blocks);
         plan.link(exchange.as_ref());
         let real_halo = plan.real_recv.concat();
+        self.domain = Some(Domain {
+            plan,
+            exchange,
+            real_halo,
+            send: vec![Vec::new(); ranks],
+            recv: vec![Vec::new(); ranks],
+        });
+    }
+
+    /// Sets what this rank neither owns nor receives to NaN.
+    fn mark_foreign(&mut self) {
+        let (nr, nv) = (self.particles.real.len(), self.particles.virt.len());
+        let Some(Domain {
+            plan, real_halo, ..
+        }) = &self.domain
+        else {
+            return;
+        };
         // what the rank neither owns nor receives is NaN from here on, so
         // that a read of it shows as a non-finite result (the tests compare
         // bits) instead of a silently stale value
@@ -396,13 +520,6 @@ impl<T: Real, const D: usize> Solver<T, D> {
         }
         // the foreign entries are NaN: the state is whole again at a gather
         self.whole = false;
-        self.domain = Some(Domain {
-            plan,
-            exchange,
-            real_halo,
-            send: vec![Vec::new(); ranks],
-            recv: vec![Vec::new(); ranks],
-        });
     }
 
     /// The receive lists of `rank` in the split `blocks` ([`DomainPlan::new`]
@@ -440,32 +557,13 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// ([`crate::decomposition::slabs`]), or by recursive coordinate
     /// bisection ([`crate::decomposition::rcb`]).
     fn blocks(&self, ranks: usize, how: Decomposition) -> (Vec<Runs>, Vec<Runs>) {
-        if how == Decomposition::Rcb {
-            let points = |set: &crate::geometry::ParticleSet<T, D>| -> Vec<[f64; D]> {
-                (set.positions.iter())
-                    .map(|p| std::array::from_fn(|d| p[d].to_f64()))
-                    .collect()
-            };
-            let (real, virt) = (points(&self.particles.real), points(&self.particles.virt));
-            return crate::decomposition::rcb(&real, &virt, ranks);
-        }
-        let axis = self.cut_axis();
-        let keys = |set: &crate::geometry::ParticleSet<T, D>| -> Vec<f64> {
-            set.positions.iter().map(|p| p[axis].to_f64()).collect()
-        };
-        (
-            crate::decomposition::slabs(&keys(&self.particles.real), ranks),
-            crate::decomposition::slabs(&keys(&self.particles.virt), ranks),
-        )
+        blocks_of(&self.particles, ranks, how)
     }
 
     /// The axis a distributed run cuts its slabs along: that of the real
     /// set's largest extent (the first of equals).
     pub fn cut_axis(&self) -> usize {
-        let points: Vec<[f64; D]> = (self.particles.real.positions.iter())
-            .map(|p| std::array::from_fn(|d| p[d].to_f64()))
-            .collect();
-        crate::decomposition::longest_axis(&points)
+        cut_axis_of(&self.particles)
     }
 
     /// Every rank's plan of a run of this scene on `ranks` ranks, send
@@ -681,6 +779,11 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// scene's step does not use are empty).
     pub fn workspace(&self) -> &Workspace<T, D> {
         &self.workspace
+    }
+    /// The hourglass control (`None` without it): its rows are those of
+    /// this rank's fit in a solver of [`Solver::new_rank`].
+    pub fn hourglass(&self) -> Option<&Hourglass<T, D>> {
+        self.hourglass.as_ref()
     }
     /// The virtual→real operator (second step).
     pub fn virtual_to_real(&self) -> &Operator<T, D> {

@@ -84,12 +84,14 @@ pub struct MemoryPerParticle {
     /// Both operators as stored (`Operator::bytes`): per target a pattern
     /// index and a first source (`u32` each), and per distinct row pattern
     /// its relative sources (`u32`), weights and `D`-vector gradients in the
-    /// run's float type (rows bitwise equal share one pattern).
+    /// run's float type (rows bitwise equal share one pattern). In a
+    /// distributed run, rank 0's, which builds the rows of its block
+    /// (`tsph_core::Solver::new_rank`), over the body's real particles.
     pub operators: f64,
     /// The process's peak resident memory (Linux `VmHWM`) over the real
     /// particles: everything, the program's own few megabytes included, so
     /// only large runs read as the per-particle cost; absent where it cannot
-    /// be read.
+    /// be read. In a distributed run, rank 0's process.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub peak_resident: Option<f64>,
 }
@@ -650,8 +652,23 @@ pub fn prepare_solver<T: Real, const D: usize>(
     setup: tsph_core::Setup<T, D>,
     file: &Path,
 ) -> Result<Solver<T, D>, RunError> {
+    prepare_rank_solver(setup, file, None)
+}
+
+/// [`prepare_solver`], or with `rank` (the transport and the blocks) the
+/// solver of one rank of a distributed run, built for its block
+/// ([`Solver::new_rank`]; a collective).
+pub fn prepare_rank_solver<T: Real, const D: usize>(
+    setup: tsph_core::Setup<T, D>,
+    file: &Path,
+    rank: Option<(Box<dyn Exchange>, tsph_core::decomposition::Decomposition)>,
+) -> Result<Solver<T, D>, RunError> {
     let groups: Vec<String> = setup.boundaries.iter().map(|g| g.name.clone()).collect();
-    Solver::new(setup).map_err(|source| RunError::Setup {
+    let solver = match rank {
+        Some((exchange, how)) => Solver::new_rank(setup, exchange, how),
+        None => Solver::new(setup),
+    };
+    solver.map_err(|source| RunError::Setup {
         file: file.to_path_buf(),
         field: setup_message(&source, &groups),
         source: Box::new(source),
@@ -733,13 +750,12 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
         file: file.to_path_buf(),
         message,
     };
-    let mut solver = prepare_solver(setup, file)?;
+    // a rank of a distributed run builds the operators of its block only
+    let rank = (opts.exchange.as_ref()).map(|f| ((f.0)(), opts.decomposition));
+    let mut solver = prepare_rank_solver(setup, file, rank)?;
     let mut probes = Probes::new(probes, &solver).map_err(|e| setup_err(e.to_string()))?;
     let total = crate::build::step_count(&solver, end_time, max_steps, file)?;
     let scene_value = serde_json::to_value(scene).map_err(|e| setup_err(e.to_string()))?;
-    if let Some(f) = &opts.exchange {
-        solver.distribute_as((f.0)(), opts.decomposition);
-    }
     // rank 0 owns the output folder; the others learn whether it could
     // take it, so that a refused folder stops every rank
     let root = solver.rank() == 0;

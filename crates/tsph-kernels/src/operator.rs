@@ -192,7 +192,8 @@ impl<T, const D: usize> Row<'_, T, D> {
         self.relative.len()
     }
 
-    /// True for a row without sources (an operator never has one).
+    /// True for a row without sources: only a row that
+    /// [`Operator::build_rows`] did not build.
     #[inline(always)]
     pub fn is_empty(&self) -> bool {
         self.relative.is_empty()
@@ -350,6 +351,35 @@ impl<T: Real, const D: usize> Operator<T, D> {
         target_positions: &[SVector<T, D>],
         settings: &OperatorSettings<T>,
     ) -> Result<Self, OperatorError> {
+        Self::build_rows(
+            source_positions,
+            source_volumes,
+            target_positions,
+            settings,
+            None,
+        )
+    }
+
+    /// [`Operator::build`] of the rows `rows` only (`rows[i]` for target
+    /// `i`; every row with `None`): the other rows are empty, and each
+    /// built row is the row [`Operator::build`] computes, bit for bit (a
+    /// row depends only on the positions, the volumes and the settings).
+    /// What one rank of a distributed run builds: the rows of its own
+    /// targets, so that its operators take memory in proportion to its
+    /// block. An error is the first among the built rows.
+    ///
+    /// # Panics
+    /// When `rows` is not one flag per target.
+    pub fn build_rows(
+        source_positions: &[SVector<T, D>],
+        source_volumes: &[T],
+        target_positions: &[SVector<T, D>],
+        settings: &OperatorSettings<T>,
+        rows: Option<&[bool]>,
+    ) -> Result<Self, OperatorError> {
+        if let Some(r) = rows {
+            assert_eq!(r.len(), target_positions.len(), "one flag per target");
+        }
         if source_positions.len() != source_volumes.len() {
             return Err(OperatorError::LengthMismatch {
                 positions: source_positions.len(),
@@ -370,7 +400,7 @@ impl<T: Real, const D: usize> Operator<T, D> {
                 stretch: [T::one(); 3],
                 ..*settings
             };
-            let mut op = Self::build(&sp, &sv, &tp, &iso).map_err(|e| match e {
+            let mut op = Self::build_rows(&sp, &sv, &tp, &iso, rows).map_err(|e| match e {
                 OperatorError::NoNeighbours { target, radius, .. } => OperatorError::NoNeighbours {
                     target,
                     position: target_positions[target]
@@ -405,6 +435,9 @@ impl<T: Real, const D: usize> Operator<T, D> {
             .par_iter()
             .enumerate()
             .map(|(i, x)| {
+                if rows.is_some_and(|r| !r[i]) {
+                    return Ok((Vec::new(), Vec::new(), Vec::new()));
+                }
                 let mut nb = Vec::new();
                 grid.within(x, radius, &mut nb);
                 // A source exactly at the support edge has zero weight: drop it.
@@ -495,6 +528,50 @@ impl<T: Real, const D: usize> Operator<T, D> {
             weights: patterns.weights,
             gradients: patterns.gradients,
         })
+    }
+
+    /// The targets whose rows read any of the sources `of` (one flag per
+    /// target): those within the kernel's support of one of them, by the
+    /// test [`Operator::build`] applies to each source–target pair, so
+    /// that building these rows gives every row that reads `of`. O(|of| ·
+    /// neighbours) after an O(N_t) cell list of the targets.
+    pub fn readers(
+        source_positions: &[SVector<T, D>],
+        target_positions: &[SVector<T, D>],
+        settings: &OperatorSettings<T>,
+        of: &[usize],
+    ) -> Vec<bool> {
+        let a: SVector<T, D> = SVector::from_fn(|d, _| settings.stretch[d]);
+        if a.iter().any(|&s| s != T::one()) {
+            // the scaled points of `build`
+            let scale = |x: &SVector<T, D>| x.component_div(&a);
+            let sp: Vec<SVector<T, D>> = source_positions.iter().map(scale).collect();
+            let tp: Vec<SVector<T, D>> = target_positions.iter().map(scale).collect();
+            let iso = OperatorSettings {
+                stretch: [T::one(); 3],
+                ..*settings
+            };
+            return Self::readers(&sp, &tp, &iso, of);
+        }
+        let kernel = Kernel::<T, D>::new(settings.kernel, settings.smoothing_length);
+        let kappa = settings.support_factor;
+        let radius = kernel.search_radius(kappa);
+        let grid = CellList::new(target_positions, radius);
+        let mut out = vec![false; target_positions.len()];
+        let mut nb = Vec::new();
+        for &j in of {
+            nb.clear();
+            // the distance test is symmetric: |x_I − x_J|² in either order
+            grid.within(&source_positions[j], radius, &mut nb);
+            for &i in &nb {
+                // the separation `build` tests, the same operands and order
+                let d = source_positions[j] - target_positions[i as usize];
+                if kernel.within(&d, kappa) && kernel.value(&d) > T::zero() {
+                    out[i as usize] = true;
+                }
+            }
+        }
+        out
     }
 
     /// Number of target particles (rows).

@@ -387,3 +387,71 @@ fn shared_row_patterns_are_the_computed_rows_bit_for_bit() {
         }
     }
 }
+
+/// The rows a rank builds ([`Operator::build_rows`]) are the whole
+/// operator's rows bit for bit, the others are empty and hold no pairs,
+/// and [`Operator::readers`] of a few sources marks exactly the rows that
+/// read one of them (compared with the whole operator's rows), on a
+/// stretched jittered lattice for both kernel shapes. Mutation: readers
+/// that ignore the stretch mark other rows and fail the comparison.
+#[test]
+fn rows_built_alone_are_the_whole_operators_rows() {
+    let (nx, ny) = (31usize, 17usize);
+    let (dx, dy) = (1.0 / (nx - 1) as f64, 0.4 / (ny - 1) as f64);
+    let src: Vec<SVector<f64, 2>> = (0..ny)
+        .flat_map(|j| {
+            (0..nx).map(move |i| {
+                let w = 0.2 * ((5 * i + 3 * j) % 7) as f64 / 7.0;
+                SVector::from([(i as f64 + w) * dx, (j as f64 - w) * dy])
+            })
+        })
+        .collect();
+    let vol = vec![dx * dy; src.len()];
+    let tgt: Vec<SVector<f64, 2>> = (0..ny - 1)
+        .flat_map(|j| {
+            (0..nx - 1).map(move |i| SVector::from([(i as f64 + 0.5) * dx, (j as f64 + 0.5) * dy]))
+        })
+        .collect();
+    for kernel in [KernelShape::Radial, KernelShape::TensorProduct] {
+        let settings = OperatorSettings {
+            stretch: [1.0, dy / dx, 1.0],
+            kernel,
+            ..OperatorSettings::isotropic(1.2 * dx)
+        };
+        let whole = Operator::build(&src, &vol, &tgt, &settings).expect("builds");
+        let wanted: Vec<bool> = (0..tgt.len()).map(|i| i % 3 == 1 || i < 40).collect();
+        let some =
+            Operator::build_rows(&src, &vol, &tgt, &settings, Some(&wanted)).expect("builds");
+        assert_eq!(some.n_targets(), whole.n_targets());
+        let mut pairs = 0;
+        for (i, &w) in wanted.iter().enumerate() {
+            let (a, b) = (some.row(i), whole.row(i));
+            if !w {
+                assert!(a.is_empty(), "row {i} was not asked for");
+                continue;
+            }
+            pairs += b.len();
+            assert_eq!(a.len(), b.len());
+            for k in 0..a.len() {
+                assert_eq!(a.source(k), b.source(k));
+                assert_eq!(a.weights[k].to_bits(), b.weights[k].to_bits());
+                for d in 0..2 {
+                    assert_eq!(a.gradients[k][d].to_bits(), b.gradients[k][d].to_bits());
+                }
+            }
+        }
+        assert_eq!(some.n_pairs(), pairs);
+        assert!(some.bytes() < whole.bytes());
+        // a corner, an edge and an interior source
+        let of = [0, nx / 2, (ny / 2) * nx + nx / 2];
+        let readers = Operator::readers(&src, &tgt, &settings, &of);
+        let expected: Vec<bool> = (0..tgt.len())
+            .map(|i| {
+                let r = whole.row(i);
+                (0..r.len()).any(|k| of.contains(&r.source(k)))
+            })
+            .collect();
+        assert_eq!(readers, expected, "{kernel:?}");
+        assert!(readers.iter().filter(|&&r| r).count() >= 3);
+    }
+}

@@ -12,21 +12,46 @@ use tsph_core::{EnergyAccount, Solver, State};
 use tsph_io::{build, load};
 use tsph_validation::scene;
 
-fn solver<const D: usize>(name: &str) -> Solver<f64, D> {
-    let path = scene(name);
-    let sc = load(&path, &[]).expect("scene");
-    Solver::new(build::<f64, D>(&sc, &path).expect("build").setup).expect("solver")
+fn setup<const D: usize>(name: &str) -> tsph_core::Setup<f64, D> {
+    setup_with::<D>(name, &[])
 }
 
-type Outcome<const D: usize> = (State<f64, D>, EnergyAccount, u64, f64);
+/// The setup of scene `name` with the overrides `set`.
+fn setup_with<const D: usize>(name: &str, set: &[&str]) -> tsph_core::Setup<f64, D> {
+    let path = scene(name);
+    let set: Vec<String> = set.iter().map(|s| s.to_string()).collect();
+    let sc = load(&path, &set).expect("scene");
+    build::<f64, D>(&sc, &path).expect("build").setup
+}
+
+fn solver<const D: usize>(name: &str) -> Solver<f64, D> {
+    Solver::new(setup::<D>(name)).expect("solver")
+}
+
+/// The state, the energy account, the steps, the motion energy, and the
+/// pairs the solver stores (both operators and the hourglass control).
+type Outcome<const D: usize> = (State<f64, D>, EnergyAccount, u64, f64, usize);
+
+/// The pairs `s` stores over its operators and its hourglass control.
+fn stored_pairs<const D: usize>(s: &Solver<f64, D>) -> usize {
+    s.real_to_virtual().n_pairs()
+        + s.virtual_to_real().n_pairs()
+        + s.hourglass().map_or(0, |h| h.n_pairs())
+}
 
 fn serial<const D: usize>(name: &str, steps: usize) -> Outcome<D> {
-    let mut s = solver::<D>(name);
+    serial_with::<D>(name, &[], steps)
+}
+
+/// [`serial`] with the overrides `set`.
+fn serial_with<const D: usize>(name: &str, set: &[&str], steps: usize) -> Outcome<D> {
+    let mut s = Solver::new(setup_with::<D>(name, set)).expect("solver");
     for _ in 0..steps {
         s.step().expect("stable");
     }
     let e = s.energy();
-    (s.state().clone(), e, s.steps(), s.motion_energy())
+    let pairs = stored_pairs(&s);
+    (s.state().clone(), e, s.steps(), s.motion_energy(), pairs)
 }
 
 /// Every rank's outcome after `steps`, from `ranks` threads.
@@ -34,9 +59,21 @@ fn distributed<const D: usize>(name: &str, steps: usize, ranks: usize) -> Vec<Ou
     distributed_as::<D>(name, steps, ranks, Decomposition::Slabs)
 }
 
-/// [`distributed`] with the blocks of `how`.
+/// [`distributed`] with the blocks of `how`, each rank's solver built for
+/// its block ([`Solver::new_rank`], what a distributed run builds).
 fn distributed_as<const D: usize>(
     name: &str,
+    steps: usize,
+    ranks: usize,
+    how: Decomposition,
+) -> Vec<Outcome<D>> {
+    distributed_with::<D>(name, &[], steps, ranks, how)
+}
+
+/// [`distributed_as`] with the overrides `set`.
+fn distributed_with<const D: usize>(
+    name: &str,
+    set: &[&str],
     steps: usize,
     ranks: usize,
     how: Decomposition,
@@ -47,9 +84,9 @@ fn distributed_as<const D: usize>(
             .into_iter()
             .map(|h| {
                 scope.spawn(move || {
-                    let mut s = solver::<D>(name);
                     let rank = h.rank();
-                    s.distribute_as(Box::new(h), how);
+                    let mut s = Solver::new_rank(setup_with::<D>(name, set), Box::new(h), how)
+                        .expect("solver");
                     let plan = s.domain_plan().expect("distributed");
                     assert_eq!(plan.rank, rank);
                     for _ in 0..steps {
@@ -59,7 +96,8 @@ fn distributed_as<const D: usize>(
                     let e = s.energy();
                     let m = s.motion_energy();
                     s.gather();
-                    (s.state().clone(), e, s.steps(), m)
+                    let pairs = stored_pairs(&s);
+                    (s.state().clone(), e, s.steps(), m, pairs)
                 })
             })
             .collect();
@@ -80,6 +118,10 @@ fn same_bits<const D: usize>(name: &str, steps: usize) {
             assert_eq!(r.1, one.1, "{at}: the energy accounts differ");
             assert_eq!(r.2, one.2, "{at}");
             assert_eq!(r.3.to_bits(), one.3.to_bits(), "{at}: motion energy");
+            // a rank stores the rows of its block, its halo's share aside
+            let share = r.4 as f64 / one.4 as f64;
+            eprintln!("{at}: {share:.3} of the pairs");
+            assert!(share < 1.0 / ranks as f64 + 0.2, "{at}: {share}");
         }
     }
 }
@@ -95,6 +137,38 @@ fn the_two_dimensional_scenes_are_the_same_on_two_three_and_four_ranks() {
     same_bits::<2>("shear-band.json", 120);
     same_bits::<2>("cantilever.json", 150);
     same_bits::<2>("confined-column-2d.json", 100);
+}
+
+/// A prescribed traction on a face the cuts cross: the cantilever loaded
+/// on its top instead of its tip, in slabs along its length. A traction's
+/// images are normalised by one sum over every target reading them
+/// (`BoundaryPlan::normalise_tractions`); a rank built for its block
+/// builds those targets' rows as well as its own, so every rank finds the
+/// one-rank factor, and the bits. Mutation: building a rank's own rows
+/// only gives partial sums and fails this test.
+#[test]
+fn a_traction_across_the_cuts_is_the_same_on_two_three_and_four_ranks() {
+    let set = [
+        r#"boundaries.1.conditions=[{"traction": {"component": "y", "value": {"constant": -4000.0}}}]"#,
+        r#"boundaries.3.conditions=[{"traction_free": {}}]"#,
+        "geometry.lattice.real_counts=[41,5]",
+    ];
+    let one = serial_with::<2>("cantilever.json", &set, 150);
+    assert!(
+        one.0.velocity.iter().any(|v| v.norm() > 0.0),
+        "nothing moved"
+    );
+    for ranks in [2, 3, 4] {
+        for (rank, r) in
+            distributed_with::<2>("cantilever.json", &set, 150, ranks, Decomposition::Slabs)
+                .iter()
+                .enumerate()
+        {
+            let at = format!("top-loaded cantilever, rank {rank} of {ranks}");
+            assert!(r.0 == one.0, "{at}: the states differ");
+            assert_eq!(r.1, one.1, "{at}: the energy accounts differ");
+        }
+    }
 }
 
 #[test]
@@ -321,5 +395,47 @@ fn a_distributed_run_writes_the_same_files_as_one_rank() {
         for (file, bytes) in &a {
             assert!(bytes == &b[file], "{name} on {ranks} ranks: {file} differs");
         }
+    }
+}
+
+/// A setup that fails in a row of the operators fails every rank of a
+/// distributed build with one rank's error: the shear band at a smoothing
+/// length of a hundredth of its spacing, where no target finds a source.
+/// One rank meets it at target 0; each rank built for its block meets it
+/// first at its own first target, and then every rank builds the whole
+/// operators and reports target 0. Mutation: returning a rank's own error
+/// names other targets and fails this test.
+#[test]
+fn an_operator_that_fails_on_one_rank_fails_every_rank_alike() {
+    let set = ["discretisation.smoothing_length=1e-6"];
+    let one = Solver::new(setup_with::<2>("shear-band.json", &set))
+        .expect_err("no neighbours")
+        .to_string();
+    let source = |e: &tsph_core::SetupError| {
+        std::error::Error::source(e).map_or(String::new(), |s| s.to_string())
+    };
+    let whole = source(&Solver::new(setup_with::<2>("shear-band.json", &set)).unwrap_err());
+    assert!(whole.contains("target particle 0 "), "{whole}");
+    let handles = Threads::new(3);
+    let errors: Vec<(String, String)> = std::thread::scope(|scope| {
+        let runs: Vec<_> = handles
+            .into_iter()
+            .map(|h| {
+                let set = &set;
+                scope.spawn(move || {
+                    let e = Solver::new_rank(
+                        setup_with::<2>("shear-band.json", set),
+                        Box::new(h),
+                        Decomposition::Slabs,
+                    )
+                    .expect_err("no neighbours");
+                    (e.to_string(), source(&e))
+                })
+            })
+            .collect();
+        runs.into_iter().map(|r| r.join().expect("rank")).collect()
+    });
+    for (rank, (e, s)) in errors.iter().enumerate() {
+        assert_eq!((e, s), (&one, &whole), "rank {rank}");
     }
 }

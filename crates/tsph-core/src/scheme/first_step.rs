@@ -187,7 +187,7 @@ pub(crate) mod tests {
         let os = operator_settings(&s, &p);
         let reach = SVector::from([os.support_factor * os.smoothing_length]);
         let plan = BoundaryPlan::compile(&[], &p, &s, &reach).expect("plan");
-        let (r2v, v2r) = build_operators(&p, &plan, &os).expect("operators");
+        let (r2v, v2r) = build_operators(&p, &plan, &os, None).expect("operators");
         let m = Material {
             density: 2000.0,
             elastic: IsotropicElastic::new(1e8, 0.0).expect("elastic"),
