@@ -201,61 +201,72 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         let h = search.h;
         let unit: Vec<SVector<T, D>> = scaled.iter().map(|x| x / h).collect();
         type Row<T> = (Vec<u32>, Vec<T>, Vec<T>);
-        let rows: Vec<Option<Row<T>>> = scaled
-            .par_iter()
-            .enumerate()
-            .map(|(i, xi)| {
-                if rows.is_some_and(|r| !r[i]) {
-                    return Some((Vec::new(), Vec::new(), Vec::new()));
-                }
-                let nb = search.pairs(i);
-                let mut w = Vec::with_capacity(nb.len());
-                let mut m = vec![T::zero(); q * q];
-                for &j in &nb {
-                    let x = positions[j as usize] - positions[i];
-                    let wij = alpha
-                        * youngs_modulus
-                        * volumes[i]
-                        * volumes[j as usize]
-                        * kernel.value((scaled[j as usize] - xi).norm())
-                        / x.norm_squared();
-                    // the step recomputes the same values (`Self::phi`)
-                    let f = pair_basis(&unit, i, j as usize);
-                    for a in 0..q {
-                        for b in 0..q {
-                            m[a * q + b] += wij * f[a] * f[b];
-                        }
+        let wanted = rows;
+        let row = |i: usize, xi: &SVector<T, D>| -> Option<Row<T>> {
+            if wanted.is_some_and(|r| !r[i]) {
+                return Some((Vec::new(), Vec::new(), Vec::new()));
+            }
+            let nb = search.pairs(i);
+            let mut w = Vec::with_capacity(nb.len());
+            let mut m = vec![T::zero(); q * q];
+            for &j in &nb {
+                let x = positions[j as usize] - positions[i];
+                let wij = alpha
+                    * youngs_modulus
+                    * volumes[i]
+                    * volumes[j as usize]
+                    * kernel.value((scaled[j as usize] - xi).norm())
+                    / x.norm_squared();
+                // the step recomputes the same values (`Self::phi`)
+                let f = pair_basis(&unit, i, j as usize);
+                for a in 0..q {
+                    for b in 0..q {
+                        m[a * q + b] += wij * f[a] * f[b];
                     }
-                    w.push(wij);
                 }
-                let mut minv = vec![T::zero(); q * q];
-                tsph_kernels::invert(&mut m, &mut minv, q).then_some(())?;
-                Some((nb, w, minv))
-            })
-            .collect();
-        let built = (rows.iter().flatten()).filter(|r| !r.2.is_empty()).count();
+                w.push(wij);
+            }
+            let mut minv = vec![T::zero(); q * q];
+            tsph_kernels::invert(&mut m, &mut minv, q).then_some(())?;
+            Some((nb, w, minv))
+        };
+        let n = positions.len();
+        let built = wanted.map_or(n, |r| r.iter().filter(|&&b| b).count());
         let mut out = Self {
-            offsets: vec![0],
+            offsets: Vec::with_capacity(n + 1),
             neighbours: Vec::new(),
             weights: Vec::new(),
             unit: Vec::new(),
             moment_inverse: Vec::with_capacity(built * q * q),
-            slot: Vec::with_capacity(positions.len()),
-            coef: vec![T::zero(); positions.len() * q * D],
-            mid: vec![SVector::zeros(); positions.len()],
+            slot: Vec::with_capacity(n),
+            coef: vec![T::zero(); n * q * D],
+            mid: vec![SVector::zeros(); n],
         };
-        for r in rows {
-            let (nb, w, minv) = r?;
-            out.slot.push(if minv.is_empty() {
-                u32::MAX
-            } else {
-                (out.moment_inverse.len() / (q * q)) as u32
-            });
-            out.neighbours.extend_from_slice(&nb);
-            out.weights.extend_from_slice(&w);
-            out.moment_inverse.extend_from_slice(&minv);
-            out.offsets.push(out.neighbours.len());
+        out.offsets.push(0);
+        // a block of rows at a time, as the operators are built
+        // (`tsph_kernels::BUILD_BLOCK`): the whole body's rows in flight
+        // were the build's peak
+        let block = tsph_kernels::BUILD_BLOCK;
+        for (b, chunk) in scaled.chunks(block).enumerate() {
+            let rows: Vec<Option<Row<T>>> = (chunk.par_iter().enumerate())
+                .map(|(k, xi)| row(b * block + k, xi))
+                .collect();
+            for r in rows {
+                let (nb, w, minv) = r?;
+                out.slot.push(if minv.is_empty() {
+                    u32::MAX
+                } else {
+                    (out.moment_inverse.len() / (q * q)) as u32
+                });
+                out.neighbours.extend_from_slice(&nb);
+                out.weights.extend_from_slice(&w);
+                out.moment_inverse.extend_from_slice(&minv);
+                out.offsets.push(out.neighbours.len());
+            }
         }
+        // the pair arrays grew by doubling
+        out.neighbours.shrink_to_fit();
+        out.weights.shrink_to_fit();
         out.unit = unit;
         Some(out)
     }

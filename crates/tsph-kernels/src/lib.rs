@@ -26,7 +26,7 @@ mod real;
 pub use kernel::{CubicBSpline, Kernel, KernelShape};
 pub use neighbours::CellList;
 pub use operator::{
-    Correction, Operator, OperatorError, OperatorSettings, PIVOT_TOLERANCE_EPSILONS, Row, invert,
-    try_inverse,
+    BUILD_BLOCK, Correction, Operator, OperatorError, OperatorSettings, PIVOT_TOLERANCE_EPSILONS,
+    Row, invert, try_inverse,
 };
 pub use real::Real;

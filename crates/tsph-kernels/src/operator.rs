@@ -200,6 +200,12 @@ impl<T, const D: usize> Row<'_, T, D> {
     }
 }
 
+/// The targets whose rows an operator build computes at a time
+/// ([`Operator::build_rows`]; also the hourglass control's): enough work
+/// per block for every thread, few enough rows in flight that they cost
+/// no more than a few megabytes.
+pub const BUILD_BLOCK: usize = 8192;
+
 /// Rows stored once per distinct pattern, in target order (see
 /// [`Operator`]). Hand-written: a hash of the pattern's bits picks the
 /// candidates, which are then compared bit for bit.
@@ -220,6 +226,15 @@ impl<T: Real, const D: usize> Patterns<T, D> {
             weights: Vec::new(),
             gradients: Vec::new(),
         }
+    }
+
+    /// Frees the arrays' spare capacity (they grow by doubling).
+    fn shrink(&mut self) {
+        self.index = std::collections::HashMap::new();
+        self.starts.shrink_to_fit();
+        self.relative.shrink_to_fit();
+        self.weights.shrink_to_fit();
+        self.gradients.shrink_to_fit();
     }
 
     /// The pattern of a row with `relative` sources, weights `w` and
@@ -431,93 +446,98 @@ impl<T: Real, const D: usize> Operator<T, D> {
         let radius = kernel.search_radius(kappa);
         let grid = CellList::new(source_positions, radius);
         type RowData<T, const D: usize> = (Vec<u32>, Vec<T>, Vec<SVector<T, D>>);
-        let rows: Vec<Result<RowData<T, D>, OperatorError>> = target_positions
-            .par_iter()
-            .enumerate()
-            .map(|(i, x)| {
-                if rows.is_some_and(|r| !r[i]) {
-                    return Ok((Vec::new(), Vec::new(), Vec::new()));
-                }
-                let mut nb = Vec::new();
-                grid.within(x, radius, &mut nb);
-                // A source exactly at the support edge has zero weight: drop it.
-                nb.retain(|&j| {
-                    let d = source_positions[j as usize] - x;
-                    kernel.within(&d, kappa) && kernel.value(&d) > T::zero()
+        let row = |i: usize, x: &SVector<T, D>| -> Result<RowData<T, D>, OperatorError> {
+            if rows.is_some_and(|r| !r[i]) {
+                return Ok((Vec::new(), Vec::new(), Vec::new()));
+            }
+            let mut nb = Vec::new();
+            grid.within(x, radius, &mut nb);
+            // A source exactly at the support edge has zero weight: drop it.
+            nb.retain(|&j| {
+                let d = source_positions[j as usize] - x;
+                kernel.within(&d, kappa) && kernel.value(&d) > T::zero()
+            });
+            let pos = || x.iter().map(|v| v.to_f64()).collect::<Vec<_>>();
+            if nb.is_empty() {
+                return Err(OperatorError::NoNeighbours {
+                    target: i,
+                    position: pos(),
+                    radius: radius.to_f64(),
                 });
-                let pos = || x.iter().map(|v| v.to_f64()).collect::<Vec<_>>();
-                if nb.is_empty() {
-                    return Err(OperatorError::NoNeighbours {
+            }
+            let w: Vec<T> = nb
+                .iter()
+                .map(|&j| kernel.value(&(source_positions[j as usize] - x)))
+                .collect();
+            let dw: Vec<SVector<T, D>> = nb
+                .iter()
+                .map(|&j| kernel.gradient(&(x - source_positions[j as usize])))
+                .collect();
+            let vol: Vec<T> = nb.iter().map(|&j| source_volumes[j as usize]).collect();
+            let shep: T = w.iter().zip(&vol).fold(T::zero(), |s, (w, v)| s + *w * *v);
+            let mut weights = Vec::with_capacity(nb.len());
+            let mut grads = Vec::with_capacity(nb.len());
+            match settings.correction {
+                Correction::None => {
+                    for k in 0..nb.len() {
+                        weights.push(w[k] * vol[k]);
+                        grads.push(dw[k] * vol[k]);
+                    }
+                }
+                Correction::Complete | Correction::GradientMatrixOnly => {
+                    let dsum = dw
+                        .iter()
+                        .zip(&vol)
+                        .fold(SVector::<T, D>::zeros(), |s, (g, v)| s + g * *v);
+                    let a: Vec<SVector<T, D>> = if settings.correction == Correction::Complete {
+                        (0..nb.len())
+                            .map(|k| dw[k] - dsum * (w[k] / shep))
+                            .collect()
+                    } else {
+                        dw.clone()
+                    };
+                    let mut m = SMatrix::<T, D, D>::zeros();
+                    for k in 0..nb.len() {
+                        let dx = source_positions[nb[k] as usize] - x;
+                        m += a[k] * dx.transpose() * vol[k];
+                    }
+                    let l = try_inverse(&m).ok_or_else(|| OperatorError::SingularCorrection {
                         target: i,
                         position: pos(),
-                        radius: radius.to_f64(),
-                    });
-                }
-                let w: Vec<T> = nb
-                    .iter()
-                    .map(|&j| kernel.value(&(source_positions[j as usize] - x)))
-                    .collect();
-                let dw: Vec<SVector<T, D>> = nb
-                    .iter()
-                    .map(|&j| kernel.gradient(&(x - source_positions[j as usize])))
-                    .collect();
-                let vol: Vec<T> = nb.iter().map(|&j| source_volumes[j as usize]).collect();
-                let shep: T = w.iter().zip(&vol).fold(T::zero(), |s, (w, v)| s + *w * *v);
-                let mut weights = Vec::with_capacity(nb.len());
-                let mut grads = Vec::with_capacity(nb.len());
-                match settings.correction {
-                    Correction::None => {
-                        for k in 0..nb.len() {
-                            weights.push(w[k] * vol[k]);
-                            grads.push(dw[k] * vol[k]);
-                        }
-                    }
-                    Correction::Complete | Correction::GradientMatrixOnly => {
-                        let dsum = dw
-                            .iter()
-                            .zip(&vol)
-                            .fold(SVector::<T, D>::zeros(), |s, (g, v)| s + g * *v);
-                        let a: Vec<SVector<T, D>> = if settings.correction == Correction::Complete {
-                            (0..nb.len())
-                                .map(|k| dw[k] - dsum * (w[k] / shep))
-                                .collect()
-                        } else {
-                            dw.clone()
-                        };
-                        let mut m = SMatrix::<T, D, D>::zeros();
-                        for k in 0..nb.len() {
-                            let dx = source_positions[nb[k] as usize] - x;
-                            m += a[k] * dx.transpose() * vol[k];
-                        }
-                        let l =
-                            try_inverse(&m).ok_or_else(|| OperatorError::SingularCorrection {
-                                target: i,
-                                position: pos(),
-                                neighbours: nb.len(),
-                            })?;
-                        for k in 0..nb.len() {
-                            weights.push(w[k] * vol[k] / shep);
-                            grads.push(l * a[k] * vol[k]);
-                        }
+                        neighbours: nb.len(),
+                    })?;
+                    for k in 0..nb.len() {
+                        weights.push(w[k] * vol[k] / shep);
+                        grads.push(l * a[k] * vol[k]);
                     }
                 }
-                Ok((nb, weights, grads))
-            })
-            .collect();
+            }
+            Ok((nb, weights, grads))
+        };
         let n = target_positions.len();
         let (mut pattern, mut first) = (Vec::with_capacity(n), Vec::with_capacity(n));
         let mut patterns = Patterns::new();
         let mut n_pairs = 0;
         let mut relative = Vec::new();
-        for r in rows {
-            let (nb, w, g) = r?;
-            let lo = nb.iter().copied().min().unwrap_or(0);
-            relative.clear();
-            relative.extend(nb.iter().map(|&j| j - lo));
-            pattern.push(patterns.insert(&relative, &w, &g));
-            first.push(lo);
-            n_pairs += nb.len();
+        // rows are computed in parallel a block of targets at a time and
+        // stored before the next block: the rows in flight, each a few
+        // hundred bytes in their own allocations, were the whole body's
+        // (the build's peak, and heap the allocator kept resident after it)
+        for (b, block) in target_positions.chunks(BUILD_BLOCK).enumerate() {
+            let rows: Vec<Result<RowData<T, D>, OperatorError>> = (block.par_iter().enumerate())
+                .map(|(k, x)| row(b * BUILD_BLOCK + k, x))
+                .collect();
+            for r in rows {
+                let (nb, w, g) = r?;
+                let lo = nb.iter().copied().min().unwrap_or(0);
+                relative.clear();
+                relative.extend(nb.iter().map(|&j| j - lo));
+                pattern.push(patterns.insert(&relative, &w, &g));
+                first.push(lo);
+                n_pairs += nb.len();
+            }
         }
+        patterns.shrink();
         Ok(Self {
             n_sources: source_positions.len(),
             n_pairs,
