@@ -834,10 +834,31 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// (checkpoints written before the elastic state stopped carrying it).
     /// A checkpoint stores six stress components per particle whatever the
     /// layout; they are put into the solver's.
-    pub fn restore(&mut self, mut c: Checkpoint<T, D>) -> Result<(), RestoreError> {
+    pub fn restore(&mut self, c: Checkpoint<T, D>) -> Result<(), RestoreError> {
+        self.restore_with(c, None)
+    }
+
+    /// [`Solver::restore`] from a checkpoint whose state is known for the
+    /// real particles `held` only (the others NaN, unchecked): what a rank
+    /// of a distributed run reads of a checkpoint in parts, its own
+    /// particles and its halo ([`Solver::held`]), which is all its steps
+    /// read. The state is then not whole until [`Solver::gather`].
+    pub fn restore_part(&mut self, c: Checkpoint<T, D>, held: &Runs) -> Result<(), RestoreError> {
+        self.restore_with(c, Some(held))
+    }
+
+    /// [`Solver::restore`], the values checked over `held` (every particle
+    /// with `None`).
+    fn restore_with(
+        &mut self,
+        mut c: Checkpoint<T, D>,
+        held: Option<&Runs>,
+    ) -> Result<(), RestoreError> {
         let n = self.state.len();
+        let all = Runs::all(n);
+        let held = held.unwrap_or(&all);
         if self.material.viscoplastic.is_none() && c.state.eq_vp_strain.len() == n {
-            if c.state.eq_vp_strain.iter().any(|x| *x != T::zero()) {
+            if held.iter().any(|i| c.state.eq_vp_strain[i] != T::zero()) {
                 return Err(RestoreError::PlasticStrain);
             }
             c.state.eq_vp_strain = Vec::new();
@@ -866,14 +887,26 @@ impl<T: Real, const D: usize> Solver<T, D> {
             }
         }
         let finite = |x: &T| x.is_finite();
+        let stride = st.stress.stride();
+        let stress = st.stress.as_slice();
         for (field, ok) in [
-            ("velocity", st.velocity.iter().all(|v| v.iter().all(finite))),
-            ("stress", st.stress.iter().all(|s| s.iter().all(finite))),
+            (
+                "velocity",
+                held.iter().all(|i| st.velocity[i].iter().all(finite)),
+            ),
+            (
+                "stress",
+                held.iter()
+                    .all(|i| stress[i * stride..(i + 1) * stride].iter().all(finite)),
+            ),
             (
                 "displacement",
-                st.displacement.iter().all(|u| u.iter().all(finite)),
+                held.iter().all(|i| st.displacement[i].iter().all(finite)),
             ),
-            ("eq_vp_strain", st.eq_vp_strain.iter().all(finite)),
+            (
+                "eq_vp_strain",
+                st.eq_vp_strain.is_empty() || held.iter().all(|i| st.eq_vp_strain[i].is_finite()),
+            ),
             ("ledger", c.ledger.is_finite()),
         ] {
             if !ok {
@@ -891,9 +924,31 @@ impl<T: Real, const D: usize> Solver<T, D> {
         }
         (self.time, self.steps, self.ledger) = (c.time, c.steps, c.ledger);
         self.state = c.state;
-        self.whole = true;
+        self.whole = held.len() == n;
         self.hourglass_energy = std::sync::OnceLock::new();
         Ok(())
+    }
+
+    /// The real particles whose state this rank holds current between
+    /// steps: its own and its real halo (every particle on one rank).
+    pub fn held(&self) -> Runs {
+        match &self.domain {
+            Some(d) => {
+                let mut held = vec![false; self.particles.real.len()];
+                d.plan.real().iter().for_each(|i| held[i] = true);
+                d.real_halo.iter().for_each(|&j| held[j as usize] = true);
+                Runs::from_mask(&held)
+            }
+            None => self.all.0.clone(),
+        }
+    }
+
+    /// Whether `value` holds on any rank (a collective: an exact sum;
+    /// `value` itself on one rank).
+    pub fn any(&self, value: bool) -> bool {
+        self.domain
+            .as_ref()
+            .map_or(value, |d| any_failed(d.exchange.as_ref(), value))
     }
 
     /// The number of steps of size `Δt` needed to reach `end_time` (s): the

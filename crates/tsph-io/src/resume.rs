@@ -123,6 +123,16 @@ pub(crate) struct RunCheckpoint<T, const D: usize> {
     /// `--pieces`); 0, and not written, for a whole checkpoint.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub pieces: usize,
+    /// Per part, the `[first, last + 1)` span of its particles' runs, so
+    /// that a rank reads only the parts holding the particles it needs
+    /// ([`read`]); absent (every part read) in a checkpoint written
+    /// without it.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub spans: Vec<[usize; 2]>,
+    /// The particles whose state [`read`] read, when it read only some
+    /// (the others are NaN); not part of the file.
+    #[serde(skip)]
+    pub held: Option<tsph_core::Runs>,
 }
 
 fn is_zero(n: &usize) -> bool {
@@ -266,10 +276,16 @@ pub fn scene_of(out: &Path) -> Result<(crate::Scene, std::path::PathBuf), RunErr
     Ok((scene, head.scene_file))
 }
 
-/// Reads the checkpoint in `out` and checks that it was taken with `scene`.
+/// Reads the checkpoint in `out` of a body of `particles` real particles
+/// and checks that it was taken with `scene`. A checkpoint in pieces is
+/// assembled from its parts; with `held` (a rank's own particles and
+/// halo) only the parts whose spans meet it are read, the particles of
+/// the others are NaN and [`RunCheckpoint::held`] says which are read.
 pub(crate) fn read<T: Real + for<'de> Deserialize<'de>, const D: usize>(
     out: &Path,
     scene: &serde_json::Value,
+    particles: usize,
+    held: Option<&tsph_core::Runs>,
 ) -> Result<RunCheckpoint<T, D>, RunError> {
     let path = out.join(CHECKPOINT);
     let mut c: RunCheckpoint<T, D> = serde_json::from_str(&body(out)?)
@@ -281,23 +297,36 @@ pub(crate) fn read<T: Real + for<'de> Deserialize<'de>, const D: usize>(
         ));
     }
     if c.pieces > 0 {
-        c.solver.state = parts(out, &c)?;
+        (c.solver.state, c.held) = parts(out, &c, particles, held)?;
     }
     Ok(c)
 }
 
-/// The whole state of the checkpoint in pieces `head`, from its ranks'
-/// parts: each rank's part at the head's step, the last one or the one
-/// before it (a kill between the parts and the head, which is written
-/// once every part is, leaves the parts one checkpoint ahead), their runs
-/// covering every particle once. Any rank count reads it.
+/// The state of the `n` particles of the checkpoint in pieces `head`,
+/// from its ranks' parts: each rank's part at the head's step, the last
+/// one or the one before it (a kill between the parts and the head, which
+/// is written once every part is, leaves the parts one checkpoint ahead),
+/// their runs disjoint and covering every particle, or with `held` the
+/// parts whose spans meet it, covering it (the particles read, returned,
+/// the others NaN). Any rank count reads it.
 fn parts<T: Real + for<'de> Deserialize<'de>, const D: usize>(
     out: &Path,
     head: &RunCheckpoint<T, D>,
-) -> Result<tsph_core::State<T, D>, RunError> {
+    n: usize,
+    held: Option<&tsph_core::Runs>,
+) -> Result<(tsph_core::State<T, D>, Option<tsph_core::Runs>), RunError> {
     let steps = head.solver.steps;
+    // a part is read when its span meets a run of `held`
+    let spans = (head.spans.len() == head.pieces).then_some(&head.spans);
+    let needed = |r: usize| match (held, spans) {
+        (Some(h), Some(spans)) => {
+            let [a, b] = spans[r];
+            (h.runs().iter()).any(|run| run.start < b && a < run.end)
+        }
+        _ => true,
+    };
     let mut found = Vec::with_capacity(head.pieces);
-    for r in 0..head.pieces {
+    for r in (0..head.pieces).filter(|&r| needed(r)) {
         let path = out.join(part_name(r));
         let read = |p: &Path| -> Result<PartCheckpoint<T, D>, RunError> {
             let c: PartCheckpoint<T, D> = serde_json::from_str(&body_of(p)?)
@@ -315,19 +344,15 @@ fn parts<T: Real + for<'de> Deserialize<'de>, const D: usize>(
         };
         let part =
             read(&path).or_else(|last| read(&out.join(part_previous(r))).map_err(|_| last))?;
-        found.push(part);
+        found.push((r, part));
     }
-    let n: usize = found
-        .iter()
-        .flat_map(|p| p.runs.iter().map(|[a, b]| b.saturating_sub(*a)))
-        .sum();
     let vp = found
         .iter()
-        .any(|p| !p.solver.state.eq_vp_strain.is_empty());
+        .any(|(_, p)| !p.solver.state.eq_vp_strain.is_empty());
     let mut whole = tsph_core::State::for_material(n, vp, tsph_core::StressLayout::WIDEST);
     let mut covered = vec![false; n];
-    for (r, p) in found.iter().enumerate() {
-        let path = out.join(part_name(r));
+    for (r, p) in &found {
+        let path = out.join(part_name(*r));
         let gap = |a: usize, b: usize| {
             refuse(
                 &path,
@@ -357,7 +382,32 @@ fn parts<T: Real + for<'de> Deserialize<'de>, const D: usize>(
         }
         whole.put_part(&runs, &p.solver.state);
     }
-    Ok(whole)
+    let all = tsph_core::Runs::all(n);
+    for run in held.unwrap_or(&all).runs() {
+        if let Some(i) = run.clone().find(|&i| i >= n || !covered[i]) {
+            return Err(refuse(
+                &out.join(CHECKPOINT),
+                format!(
+                    "its parts leave real particle {i} of {n} without a state (the parts of another body, or missing)"
+                ),
+            ));
+        }
+    }
+    if covered.iter().all(|&c| c) {
+        return Ok((whole, None));
+    }
+    // what no part read is NaN, so that a read of it shows
+    let nan = T::of(f64::NAN);
+    let stride = whole.stress.stride();
+    for i in (0..n).filter(|&i| !covered[i]) {
+        whole.velocity[i].fill(nan);
+        whole.displacement[i].fill(nan);
+        whole.stress.as_mut_slice()[i * stride..(i + 1) * stride].fill(nan);
+        if let Some(e) = whole.eq_vp_strain.get_mut(i) {
+            *e = nan;
+        }
+    }
+    Ok((whole, Some(tsph_core::Runs::from_mask(&covered))))
 }
 
 /// Cuts `path` back to its first `lines` lines (the header and the rows
@@ -395,4 +445,62 @@ pub(crate) fn truncate_lines(path: &Path, lines: u64) -> Result<(), RunError> {
         }
     };
     f.set_len(end as u64).map_err(e)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// With the particles it needs, a rank reads only the parts whose
+    /// spans hold them: the shear band in pieces on 3 thread-ranks, its
+    /// third part removed. The first ten particles are read from the
+    /// first part alone, bit for bit the whole read's, and every particle
+    /// no part read is NaN; a read of every part is refused, the missing
+    /// part named. Mutation: reading every part whatever `held` says
+    /// fails the first read.
+    #[test]
+    fn a_rank_reads_only_the_parts_that_hold_its_particles() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenes/shear-band.json");
+        let set = ["time.end=0.001", "time.frames=2"].map(String::from);
+        let sc = crate::load(&path, &set).expect("scene");
+        let dir = tempfile::tempdir().expect("tmp");
+        let opts = crate::RunOptions {
+            pieces: true,
+            checkpoint_every: Some(CheckpointEvery::Steps(5)),
+            ..Default::default()
+        };
+        for r in crate::run_on_threads(&sc, &path, dir.path(), &opts, 3) {
+            r.expect("rank");
+        }
+        let scene = serde_json::to_value(&sc).expect("scene value");
+        let out = dir.path();
+        let built = crate::build::<f64, 2>(&sc, &path).expect("build");
+        let n = built.setup.particles.real.len();
+        let whole = read::<f64, 2>(out, &scene, n, None).expect("every part");
+        assert!(whole.held.is_none());
+        assert_eq!(whole.spans.len(), 3);
+        assert_eq!(whole.spans[0][0], 0);
+        for f in [part_name(2), part_previous(2)] {
+            std::fs::remove_file(out.join(f)).expect("remove");
+        }
+        let first = tsph_core::Runs::all(10);
+        let some = read::<f64, 2>(out, &scene, n, Some(&first)).expect("the first part");
+        let held = some.held.expect("some parts");
+        let [_, end] = whole.spans[0];
+        assert_eq!(held, tsph_core::Runs::all(end));
+        let (a, b) = (&whole.solver.state, &some.solver.state);
+        for i in 0..n {
+            let (u, v) = (a.velocity[i], b.velocity[i]);
+            if i < end {
+                assert_eq!(u.map(f64::to_bits), v.map(f64::to_bits), "particle {i}");
+            } else {
+                assert!(v.iter().all(|x| x.is_nan()), "particle {i}");
+            }
+        }
+        let missing = read::<f64, 2>(out, &scene, n, None)
+            .err()
+            .expect("a part missing")
+            .to_string();
+        assert!(missing.contains("checkpoint_2.json"), "{missing}");
+    }
 }

@@ -966,12 +966,30 @@ fn restore_from<T: Real + for<'de> serde::Deserialize<'de>, const D: usize>(
     scene_value: &serde_json::Value,
     solver: &mut Solver<T, D>,
 ) -> Result<(u64, Vec<(f64, String)>), RunError> {
-    let c = resume::read::<T, D>(out, scene_value)?;
-    solver.restore(c.solver).map_err(|e| RunError::Resume {
-        path: out.join(resume::CHECKPOINT),
-        message: e.to_string(),
-    })?;
-    Ok((c.rows, c.frames))
+    let n = solver.particles().real.len();
+    let restore = |solver: &mut Solver<T, D>, c: resume::RunCheckpoint<T, D>| {
+        let r = match &c.held {
+            Some(held) => solver.restore_part(c.solver, held),
+            None => solver.restore(c.solver),
+        };
+        r.map_err(|e| RunError::Resume {
+            path: out.join(resume::CHECKPOINT),
+            message: e.to_string(),
+        })?;
+        Ok::<_, RunError>((c.rows, c.frames))
+    };
+    // a rank of a distributed run reads the parts of its own particles
+    // and halo only (not every rank every part: P² reads on P ranks)
+    let held = (solver.domain_plan().is_some()).then(|| solver.held());
+    let read = resume::read::<T, D>(out, scene_value, n, held.as_ref());
+    let mine = read.and_then(|c| restore(solver, c));
+    // a part one rank could not read is every rank's error: each then
+    // reads every part and meets the error one process meets
+    if held.is_some() && solver.any(mine.is_err()) {
+        let c = resume::read::<T, D>(out, scene_value, n, None)?;
+        return restore(solver, c);
+    }
+    mine
 }
 
 /// This rank's part of the frames of a run written in pieces
@@ -1370,6 +1388,14 @@ impl<'a> Outputs<'a> {
                 _ => solver.checkpoint_part(&tsph_core::Runs::default()),
             },
             pieces,
+            // the particles of each part, for a resume that reads some
+            spans: match (pieces, solver.domain_plan()) {
+                (0, _) | (_, None) => Vec::new(),
+                (_, Some(plan)) => (plan.real_blocks.iter())
+                    .map(|b| [b.span().start, b.span().end])
+                    .collect(),
+            },
+            held: None,
         };
         resume::write(self.out, &c)
     }

@@ -292,6 +292,31 @@ fn a_run_in_pieces_resumes_on_another_rank_count_to_the_same_frames() {
     let refused = run_scene(&sc, &path, damaged.path(), &resume, &mut |_, _| {});
     let msg = refused.expect_err("a damaged part").to_string();
     assert!(msg.contains("checkpoint_1.json"), "{msg}");
+    // on 3 ranks each rank reads only the parts of its own particles and
+    // halo, so the first rank does not read the last part: a last part
+    // damaged is still every rank's error, the same one (a part one rank
+    // cannot read makes every rank read every part)
+    let last = tempfile::tempdir().expect("tmp");
+    for e in std::fs::read_dir(cut.path()).expect("folder") {
+        let e = e.expect("entry");
+        std::fs::copy(e.path(), last.path().join(e.file_name())).expect("copy");
+    }
+    for f in ["checkpoint_2.json", "checkpoint_2.previous.json"] {
+        let mut b = bytes(last.path(), f);
+        let at = b.len() / 2;
+        b[at] ^= 1;
+        std::fs::write(last.path().join(f), b).expect("damage");
+    }
+    let spans = checkpoint(cut.path())["spans"].clone();
+    assert_eq!(spans.as_array().map(Vec::len), Some(3), "{spans}");
+    let errors: Vec<String> = tsph_io::run_on_threads(&sc, &path, last.path(), &resume, 3)
+        .into_iter()
+        .map(|r| r.expect_err("a damaged part").to_string())
+        .collect();
+    for (r, e) in errors.iter().enumerate() {
+        assert!(e.contains("checkpoint_2.json"), "rank {r}: {e}");
+        assert_eq!(e, &errors[0], "rank {r}");
+    }
     run_on("shear-band.json", &set, 2, cut.path(), resume);
     let (a, b) = (listed(through.path()), listed(cut.path()));
     assert_eq!(a, b, "the frames listed");
