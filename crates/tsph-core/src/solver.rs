@@ -495,18 +495,12 @@ impl<T: Real, const D: usize> Solver<T, D> {
         let mut foreign = vec![true; nr];
         plan.real().iter().for_each(|i| foreign[i] = false);
         real_halo.iter().for_each(|&j| foreign[j as usize] = false);
-        let nan = T::of(f64::NAN);
-        let stride = self.state.stress.stride();
         for st in [&mut self.state, &mut self.next] {
-            for i in (0..nr).filter(|&i| foreign[i]) {
-                st.velocity[i].fill(nan);
-                st.displacement[i].fill(nan);
-                st.stress.as_mut_slice()[i * stride..(i + 1) * stride].fill(nan);
-                if let Some(e) = st.eq_vp_strain.get_mut(i) {
-                    *e = nan;
-                }
-            }
+            (0..nr)
+                .filter(|&i| foreign[i])
+                .for_each(|i| st.set_unknown(i));
         }
+        let (nan, stride) = (T::of(f64::NAN), self.state.stress.stride());
         let mut foreign_virt = vec![true; nv];
         plan.virt().iter().for_each(|i| foreign_virt[i] = false);
         plan.virt_recv

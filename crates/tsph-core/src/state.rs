@@ -410,6 +410,21 @@ impl<T: Real, const D: usize> State<T, D> {
         self.velocity.is_empty()
     }
 
+    /// Sets every value of particle `i` to NaN: a value no one computed
+    /// or read here (a distributed rank's particles outside its block and
+    /// halo), so that a read of it shows as a non-finite result instead of
+    /// a silently stale one.
+    pub fn set_unknown(&mut self, i: usize) {
+        let nan = T::of(f64::NAN);
+        let stride = self.stress.stride();
+        self.velocity[i].fill(nan);
+        self.displacement[i].fill(nan);
+        self.stress.as_mut_slice()[i * stride..(i + 1) * stride].fill(nan);
+        if let Some(e) = self.eq_vp_strain.get_mut(i) {
+            *e = nan;
+        }
+    }
+
     /// The state of the particles `part` only, in increasing order, in
     /// this state's layout (a rank's part of a checkpoint).
     pub fn part(&self, part: &crate::Runs) -> Self {

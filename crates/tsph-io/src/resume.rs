@@ -397,16 +397,9 @@ fn parts<T: Real + for<'de> Deserialize<'de>, const D: usize>(
         return Ok((whole, None));
     }
     // what no part read is NaN, so that a read of it shows
-    let nan = T::of(f64::NAN);
-    let stride = whole.stress.stride();
-    for i in (0..n).filter(|&i| !covered[i]) {
-        whole.velocity[i].fill(nan);
-        whole.displacement[i].fill(nan);
-        whole.stress.as_mut_slice()[i * stride..(i + 1) * stride].fill(nan);
-        if let Some(e) = whole.eq_vp_strain.get_mut(i) {
-            *e = nan;
-        }
-    }
+    (0..n)
+        .filter(|&i| !covered[i])
+        .for_each(|i| whole.set_unknown(i));
     Ok((whole, Some(tsph_core::Runs::from_mask(&covered))))
 }
 

@@ -249,6 +249,26 @@ fn frames_in_pieces_show_the_whole_frames_on_any_rank_count() {
     }
 }
 
+/// A copy of the folder `dir` with both copies of rank `r`'s checkpoint
+/// part damaged (a bit flipped in the middle).
+fn with_part_damaged(dir: &Path, r: usize) -> tempfile::TempDir {
+    let copy = tempfile::tempdir().expect("tmp");
+    for e in std::fs::read_dir(dir).expect("folder") {
+        let e = e.expect("entry");
+        std::fs::copy(e.path(), copy.path().join(e.file_name())).expect("copy");
+    }
+    for f in [
+        format!("checkpoint_{r}.json"),
+        format!("checkpoint_{r}.previous.json"),
+    ] {
+        let mut b = bytes(copy.path(), &f);
+        let at = b.len() / 2;
+        b[at] ^= 1;
+        std::fs::write(copy.path().join(f), b).expect("damage");
+    }
+    copy
+}
+
 #[test]
 fn a_run_in_pieces_resumes_on_another_rank_count_to_the_same_frames() {
     let set = ["time.end=0.003", "time.frames=6"];
@@ -276,17 +296,7 @@ fn a_run_in_pieces_resumes_on_another_rank_count_to_the_same_frames() {
         ..Default::default()
     };
     // a part that matches neither is refused, with the file named
-    let damaged = tempfile::tempdir().expect("tmp");
-    for e in std::fs::read_dir(cut.path()).expect("folder") {
-        let e = e.expect("entry");
-        std::fs::copy(e.path(), damaged.path().join(e.file_name())).expect("copy");
-    }
-    for f in ["checkpoint_1.json", "checkpoint_1.previous.json"] {
-        let mut b = bytes(damaged.path(), f);
-        let at = b.len() / 2;
-        b[at] ^= 1;
-        std::fs::write(damaged.path().join(f), b).expect("damage");
-    }
+    let damaged = with_part_damaged(cut.path(), 1);
     let path = scene("shear-band.json");
     let sc = load(&path, &set.map(String::from)).expect("scene");
     let refused = run_scene(&sc, &path, damaged.path(), &resume, &mut |_, _| {});
@@ -296,17 +306,7 @@ fn a_run_in_pieces_resumes_on_another_rank_count_to_the_same_frames() {
     // halo, so the first rank does not read the last part: a last part
     // damaged is still every rank's error, the same one (a part one rank
     // cannot read makes every rank read every part)
-    let last = tempfile::tempdir().expect("tmp");
-    for e in std::fs::read_dir(cut.path()).expect("folder") {
-        let e = e.expect("entry");
-        std::fs::copy(e.path(), last.path().join(e.file_name())).expect("copy");
-    }
-    for f in ["checkpoint_2.json", "checkpoint_2.previous.json"] {
-        let mut b = bytes(last.path(), f);
-        let at = b.len() / 2;
-        b[at] ^= 1;
-        std::fs::write(last.path().join(f), b).expect("damage");
-    }
+    let last = with_part_damaged(cut.path(), 2);
     let spans = checkpoint(cut.path())["spans"].clone();
     assert_eq!(spans.as_array().map(Vec::len), Some(3), "{spans}");
     let errors: Vec<String> = tsph_io::run_on_threads(&sc, &path, last.path(), &resume, 3)
