@@ -295,7 +295,9 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// Replaces the state (e.g. an initial velocity field); boundary
     /// conditions at the current time are imposed on it and the energy
     /// account restarts from it. Its stress is put into the solver's layout
-    /// ([`StressLayout::of`] the stress state).
+    /// ([`StressLayout::of`] the stress state). On a rank of a distributed
+    /// run a collective (the hourglass control's energy is reduced): every
+    /// rank calls it with the same whole state.
     ///
     /// # Panics
     /// When the state is not one value per real particle, carries a
@@ -443,7 +445,8 @@ impl<T: Real, const D: usize> Solver<T, D> {
 
     /// Makes this solver rank `exchange.rank()` of a distributed run of
     /// `exchange.ranks()`: it keeps every array of the whole body (the
-    /// setup is replicated, every rank built the same one) but steps only
+    /// setup is replicated, every rank built the same one; a solver of
+    /// [`Solver::new_rank`] is built for its block instead) but steps only
     /// its own block of each particle set ([`DomainPlan`]), receiving the
     /// halo it reads from the other ranks before each of the two steps,
     /// and reduces every sum exactly. The results are bit-identical to one
