@@ -550,8 +550,7 @@ impl DomainPlan {
         for i in virt_blocks[rank].iter() {
             r2v.reads(i, &mut |j| need[j] = true);
         }
-        let mut fitted = vec![false; nr];
-        own.iter().for_each(|i| fitted[i] = true);
+        let mut fitted = own.mask(nr);
         if let Some(pairs) = pairs {
             // the fit of a particle and of each of its partners, and the
             // neighbours of every fitted particle

@@ -113,6 +113,19 @@ impl<T: Real, const D: usize> Search<T, D> {
         }
     }
 
+    /// The particles `own` (one flag per particle) and every particle one
+    /// of them pairs with.
+    fn fit_of(&self, own: &[bool]) -> Vec<bool> {
+        assert_eq!(own.len(), self.scaled.len(), "one flag per particle");
+        let mut fit = own.to_vec();
+        for i in (0..own.len()).filter(|&i| own[i]) {
+            for j in self.pairs(i) {
+                fit[j as usize] = true;
+            }
+        }
+        fit
+    }
+
     /// The particles `i` pairs with, increasing: those of non-zero weight
     /// other than itself.
     fn pairs(&self, i: usize) -> Vec<u32> {
@@ -146,7 +159,7 @@ pub struct Hourglass<T, const D: usize> {
     /// particle `i` at `slot[i]`.
     moment_inverse: Vec<T>,
     /// Per particle: the index of its moment inverse, `u32::MAX` for a
-    /// row [`Hourglass::build_rows`] did not build (all of them are built
+    /// row [`Hourglass::build_for`] did not build (all of them are built
     /// on one rank; a rank of a distributed run builds its fit's).
     slot: Vec<u32>,
     /// Scratch: the fitted coefficients per particle (`q × D`).
@@ -171,37 +184,36 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         h: T,
         stretch: &SVector<T, D>,
     ) -> Option<Self> {
-        Self::build_rows(positions, volumes, youngs_modulus, alpha, h, stretch, None)
+        Self::build_for(positions, volumes, youngs_modulus, alpha, h, stretch, None)
     }
 
-    /// [`Hourglass::build`] of the rows `rows` only (`rows[i]` for
-    /// particle `i`; every row with `None`): the other particles have no
-    /// pairs and no moments, and each built row is [`Hourglass::build`]'s,
-    /// bit for bit. A rank of a distributed run builds the rows of its fit
-    /// ([`Hourglass::partners`] of its own particles), the rows its step
-    /// reads. `None` when a built row has too few neighbours for the fit.
+    /// [`Hourglass::build`] of the fit of the particles `own` only
+    /// (`own[i]` for particle `i`; every particle with `None`): the rows
+    /// of those particles and of every particle one of them pairs with,
+    /// the rows a rank of a distributed run owning `own` reads. The other
+    /// particles have no pairs and no moments, and each built row is
+    /// [`Hourglass::build`]'s, bit for bit. `None` when a built row has too
+    /// few neighbours for the fit.
     ///
     /// # Panics
-    /// When `rows` is not one flag per particle.
-    pub fn build_rows(
+    /// When `own` is not one flag per particle.
+    pub fn build_for(
         positions: &[SVector<T, D>],
         volumes: &[T],
         youngs_modulus: T,
         alpha: T,
         h: T,
         stretch: &SVector<T, D>,
-        rows: Option<&[bool]>,
+        own: Option<&[bool]>,
     ) -> Option<Self> {
-        if let Some(r) = rows {
-            assert_eq!(r.len(), positions.len(), "one flag per particle");
-        }
         let q = Self::Q;
         let search = Search::new(positions, h, stretch);
+        let fit = own.map(|own| search.fit_of(own));
         let (kernel, scaled) = (&search.kernel, &search.scaled);
         let h = search.h;
         let unit: Vec<SVector<T, D>> = scaled.iter().map(|x| x / h).collect();
         type Row<T> = (Vec<u32>, Vec<T>, Vec<T>);
-        let wanted = rows;
+        let wanted = fit.as_deref();
         let row = |i: usize, xi: &SVector<T, D>| -> Option<Row<T>> {
             if wanted.is_some_and(|r| !r[i]) {
                 return Some((Vec::new(), Vec::new(), Vec::new()));
@@ -269,26 +281,6 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         out.weights.shrink_to_fit();
         out.unit = unit;
         Some(out)
-    }
-
-    /// The particles `rows` and every particle one of them pairs with
-    /// (one flag per particle): the fit a rank computes for its own
-    /// particles `rows`, by the neighbour test [`Hourglass::build`]
-    /// applies, without building a row.
-    pub fn partners(
-        positions: &[SVector<T, D>],
-        h: T,
-        stretch: &SVector<T, D>,
-        rows: &[bool],
-    ) -> Vec<bool> {
-        let search = Search::new(positions, h, stretch);
-        let mut out = rows.to_vec();
-        for i in (0..rows.len()).filter(|&i| rows[i]) {
-            for j in search.pairs(i) {
-                out[j as usize] = true;
-            }
-        }
-        out
     }
 
     /// `φ(ξ_IJ)` of the pair of particles `i` and `j` ([`pair_basis`], as
@@ -418,7 +410,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     }
 
     /// The particles `i` pairs with (its fit's neighbours), increasing;
-    /// none for a row [`Hourglass::build_rows`] did not build.
+    /// none for a row [`Hourglass::build_for`] did not build.
     pub fn pairs_of(&self, i: usize) -> &[u32] {
         &self.neighbours[self.offsets[i]..self.offsets[i + 1]]
     }
@@ -426,11 +418,6 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     /// The pairs stored over all built rows (each pair once per row).
     pub fn n_pairs(&self) -> usize {
         self.neighbours.len()
-    }
-
-    /// The rows built (every particle's on one rank).
-    pub fn n_rows(&self) -> usize {
-        self.moment_inverse.len() / (Self::Q * Self::Q)
     }
 
     /// The bytes (read, written) of one [`Hourglass::accelerate`]: it fits

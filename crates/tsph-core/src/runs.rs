@@ -34,6 +34,19 @@ impl Runs {
         Self(runs.into())
     }
 
+    /// One flag per index of `0..n`, true for the members ([`Runs::from_mask`]
+    /// read back).
+    ///
+    /// # Panics
+    /// When a member is `n` or more.
+    pub fn mask(&self, n: usize) -> Vec<bool> {
+        let mut member = vec![false; n];
+        for r in self.runs() {
+            member[r.clone()].fill(true);
+        }
+        member
+    }
+
     /// The set of `ranges` given in increasing order, adjacent ones
     /// merged (what [`Runs::runs`] gives, read back, e.g. from a
     /// checkpoint part); `None` when a range is empty or starts before the

@@ -296,7 +296,7 @@ fn rank_rows<T: Real, const D: usize>(
 
 /// The hourglass control of a setup, when `settings.hourglass > 0`. With
 /// `own` (a rank's real block) only the rows of its fit are built: its
-/// own particles and their partners ([`Hourglass::partners`]).
+/// own particles and their partners ([`Hourglass::build_for`]).
 pub(crate) fn build_hourglass<T: Real, const D: usize>(
     particles: &Particles<T, D>,
     material: &Material<T>,
@@ -309,19 +309,15 @@ pub(crate) fn build_hourglass<T: Real, const D: usize>(
     }
     let (x, h) = (&particles.real.positions, os.smoothing_length);
     let stretch = SVector::from_fn(|d, _| os.stretch[d]);
-    let fit = own.map(|own| {
-        let mut rows = vec![false; x.len()];
-        own.iter().for_each(|i| rows[i] = true);
-        Hourglass::partners(x, h, &stretch, &rows)
-    });
-    Hourglass::build_rows(
+    let own = own.map(|own| own.mask(x.len()));
+    Hourglass::build_for(
         x,
         &particles.real.volumes,
         material.elastic.youngs_modulus(),
         settings.hourglass,
         h,
         &stretch,
-        fit.as_deref(),
+        own.as_deref(),
     )
     .map(Some)
     .ok_or(SetupError::Parameter {

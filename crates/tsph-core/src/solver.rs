@@ -931,8 +931,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
     pub fn held(&self) -> Runs {
         match &self.domain {
             Some(d) => {
-                let mut held = vec![false; self.particles.real.len()];
-                d.plan.real().iter().for_each(|i| held[i] = true);
+                let mut held = d.plan.real().mask(self.particles.real.len());
                 d.real_halo.iter().for_each(|&j| held[j as usize] = true);
                 Runs::from_mask(&held)
             }

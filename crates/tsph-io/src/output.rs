@@ -269,8 +269,7 @@ impl Piece {
     /// the frame's cells `cells`.
     pub fn of(cells: FrameCells, n: usize, own: &tsph_core::Runs) -> Self {
         let (conn, offsets, types) = cell_list(cells, n);
-        let mut keep = vec![false; n];
-        own.iter().for_each(|i| keep[i] = true);
+        let mut keep = own.mask(n);
         let owned = keep.clone();
         // the cells whose first corner is this rank's, and their corners
         // (by particle, then by place in the piece)

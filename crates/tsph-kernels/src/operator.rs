@@ -200,6 +200,32 @@ impl<T, const D: usize> Row<'_, T, D> {
     }
 }
 
+/// The stretch of `settings` per axis and the isotropic settings of a
+/// build on the scaled points `ξ = A⁻¹X`; `None` without a stretch.
+fn unstretched<T: Real, const D: usize>(
+    settings: &OperatorSettings<T>,
+) -> Option<(SVector<T, D>, OperatorSettings<T>)> {
+    let a: SVector<T, D> = SVector::from_fn(|d, _| settings.stretch[d]);
+    let iso = OperatorSettings {
+        stretch: [T::one(); 3],
+        ..*settings
+    };
+    a.iter().any(|&s| s != T::one()).then_some((a, iso))
+}
+
+/// Whether a source at separation `d` (source minus target) is one of
+/// the target's neighbours: inside the support truncated at `κh` with a
+/// non-zero weight (a source exactly at the support edge has zero
+/// weight). The one test of [`Operator::build_rows`] and
+/// [`Operator::readers`], so that the readers are exactly the rows.
+fn is_neighbour<T: Real, const D: usize>(
+    kernel: &Kernel<T, D>,
+    kappa: T,
+    d: &SVector<T, D>,
+) -> bool {
+    kernel.within(d, kappa) && kernel.value(d) > T::zero()
+}
+
 /// The targets whose rows an operator build computes at a time
 /// ([`Operator::build_rows`]; also the hourglass control's): enough work
 /// per block for every thread, few enough rows in flight that they cost
@@ -401,8 +427,7 @@ impl<T: Real, const D: usize> Operator<T, D> {
                 volumes: source_volumes.len(),
             });
         }
-        let a: SVector<T, D> = SVector::from_fn(|d, _| settings.stretch[d]);
-        if a.iter().any(|&s| s != T::one()) {
+        if let Some((a, iso)) = unstretched::<T, D>(settings) {
             // Build on the scaled points ξ = A⁻¹X with an isotropic kernel,
             // then map back: ∇_X = A⁻¹ ∇_ξ. Volumes scale by det A⁻¹ (this
             // cancels in the corrected operators).
@@ -411,10 +436,6 @@ impl<T: Real, const D: usize> Operator<T, D> {
             let sp: Vec<SVector<T, D>> = source_positions.iter().map(scale).collect();
             let sv: Vec<T> = source_volumes.iter().map(|&v| v / det).collect();
             let tp: Vec<SVector<T, D>> = target_positions.iter().map(scale).collect();
-            let iso = OperatorSettings {
-                stretch: [T::one(); 3],
-                ..*settings
-            };
             let mut op = Self::build_rows(&sp, &sv, &tp, &iso, rows).map_err(|e| match e {
                 OperatorError::NoNeighbours { target, radius, .. } => OperatorError::NoNeighbours {
                     target,
@@ -453,10 +474,7 @@ impl<T: Real, const D: usize> Operator<T, D> {
             let mut nb = Vec::new();
             grid.within(x, radius, &mut nb);
             // A source exactly at the support edge has zero weight: drop it.
-            nb.retain(|&j| {
-                let d = source_positions[j as usize] - x;
-                kernel.within(&d, kappa) && kernel.value(&d) > T::zero()
-            });
+            nb.retain(|&j| is_neighbour(&kernel, kappa, &(source_positions[j as usize] - x)));
             let pos = || x.iter().map(|v| v.to_f64()).collect::<Vec<_>>();
             if nb.is_empty() {
                 return Err(OperatorError::NoNeighbours {
@@ -561,16 +579,11 @@ impl<T: Real, const D: usize> Operator<T, D> {
         settings: &OperatorSettings<T>,
         of: &[usize],
     ) -> Vec<bool> {
-        let a: SVector<T, D> = SVector::from_fn(|d, _| settings.stretch[d]);
-        if a.iter().any(|&s| s != T::one()) {
+        if let Some((a, iso)) = unstretched::<T, D>(settings) {
             // the scaled points of `build`
             let scale = |x: &SVector<T, D>| x.component_div(&a);
             let sp: Vec<SVector<T, D>> = source_positions.iter().map(scale).collect();
             let tp: Vec<SVector<T, D>> = target_positions.iter().map(scale).collect();
-            let iso = OperatorSettings {
-                stretch: [T::one(); 3],
-                ..*settings
-            };
             return Self::readers(&sp, &tp, &iso, of);
         }
         let kernel = Kernel::<T, D>::new(settings.kernel, settings.smoothing_length);
@@ -586,7 +599,7 @@ impl<T: Real, const D: usize> Operator<T, D> {
             for &i in &nb {
                 // the separation `build` tests, the same operands and order
                 let d = source_positions[j] - target_positions[i as usize];
-                if kernel.within(&d, kappa) && kernel.value(&d) > T::zero() {
+                if is_neighbour(&kernel, kappa, &d) {
                     out[i as usize] = true;
                 }
             }
