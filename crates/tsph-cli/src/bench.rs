@@ -339,6 +339,7 @@ fn bench_size<T: Real, const D: usize>(
         "pairs_per_real_particle": pairs as f64 / nr as f64,
         "dt_s": solver.dt().to_f64(),
         "row_patterns": [solver.real_to_virtual().n_patterns(), solver.virtual_to_real().n_patterns()],
+        "hourglass_patterns": solver.hourglass().map(|h| h.n_patterns()),
         "setup_s": setup_s,
         "setup_s_per_real_particle": setup_s / nr as f64,
         "setup_threads": pools[last].0,

@@ -46,7 +46,7 @@
 
 use rayon::prelude::*;
 use tsph_kernels::nalgebra::SVector;
-use tsph_kernels::{CellList, CubicBSpline, Real};
+use tsph_kernels::{CellList, CubicBSpline, Real, same_bits};
 
 /// Size of the fitted basis: `D` linear and `D(D+1)/2` quadratic terms.
 const fn basis_len(d: usize) -> usize {
@@ -143,10 +143,27 @@ impl<T: Real, const D: usize> Search<T, D> {
 /// reference configuration.
 #[derive(Clone, Debug)]
 pub struct Hourglass<T, const D: usize> {
-    offsets: Vec<usize>,
-    neighbours: Vec<u32>,
+    /// Per particle: the index of its row's pattern, `u32::MAX` for a row
+    /// [`Hourglass::build_for`] did not build (all of them are built on
+    /// one rank; a rank of a distributed run builds its fit's).
+    pattern: Vec<u32>,
+    /// Per particle: its row's first (smallest) partner.
+    first: Vec<u32>,
+    /// Pattern `p` is entries `starts[p]..starts[p + 1]` of `relative`
+    /// and `weights`, and the `q × q` entries from `p q²` of
+    /// `moment_inverse`. Rows whose partners relative to the first, pair
+    /// weights and moment inverses are the same bits share one pattern
+    /// ([`tsph_kernels::RowInterner`]), as the operators' do: on a
+    /// lattice the interior rows come out bitwise equal, and the control's
+    /// rows were most of a viscoplastic run's memory (36 pairs of 12 B and
+    /// a 25-float inverse per particle in 2D, 632 B of 1161 at 10⁶).
+    starts: Vec<usize>,
+    /// Partners relative to the row's first.
+    relative: Vec<u32>,
     /// `w_IJ` (N/m per unit thickness in 2D, N/m in 3D).
     weights: Vec<T>,
+    /// `(Σ_J w_IJ φ φᵀ)⁻¹` per pattern (`q × q`, row-major).
+    moment_inverse: Vec<T>,
     /// The reference positions divided by the stretch per axis and by the
     /// fit's smoothing length `1.5 h` (dimensionless), from which each
     /// pair's `ξ_IJ` and `φ(ξ_IJ)` are recomputed where they are used
@@ -155,13 +172,6 @@ pub struct Hourglass<T, const D: usize> {
     /// control's traffic and 1.6 GB at 10⁶ particles in 2D; recomputed from
     /// the same operands in the same order they are the same bits.
     unit: Vec<SVector<T, D>>,
-    /// `(Σ_J w_IJ φ φᵀ)⁻¹` per built row (`q × q`, row-major), that of
-    /// particle `i` at `slot[i]`.
-    moment_inverse: Vec<T>,
-    /// Per particle: the index of its moment inverse, `u32::MAX` for a
-    /// row [`Hourglass::build_for`] did not build (all of them are built
-    /// on one rank; a rank of a distributed run builds its fit's).
-    slot: Vec<u32>,
     /// Scratch: the fitted coefficients per particle (`q × D`).
     coef: Vec<T>,
     /// Scratch: the mid-step displacement.
@@ -243,18 +253,19 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             Some((nb, w, minv))
         };
         let n = positions.len();
-        let built = wanted.map_or(n, |r| r.iter().filter(|&&b| b).count());
         let mut out = Self {
-            offsets: Vec::with_capacity(n + 1),
-            neighbours: Vec::new(),
+            pattern: Vec::with_capacity(n),
+            first: Vec::with_capacity(n),
+            starts: vec![0],
+            relative: Vec::new(),
             weights: Vec::new(),
+            moment_inverse: Vec::new(),
             unit: Vec::new(),
-            moment_inverse: Vec::with_capacity(built * q * q),
-            slot: Vec::with_capacity(n),
             coef: vec![T::zero(); n * q * D],
             mid: vec![SVector::zeros(); n],
         };
-        out.offsets.push(0);
+        let mut patterns = tsph_kernels::RowInterner::new();
+        let mut relative = Vec::new();
         // a block of rows at a time, as the operators are built
         // (`tsph_kernels::BUILD_BLOCK`): the whole body's rows in flight
         // were the build's peak
@@ -265,20 +276,49 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                 .collect();
             for r in rows {
                 let (nb, w, minv) = r?;
-                out.slot.push(if minv.is_empty() {
-                    u32::MAX
-                } else {
-                    (out.moment_inverse.len() / (q * q)) as u32
-                });
-                out.neighbours.extend_from_slice(&nb);
-                out.weights.extend_from_slice(&w);
-                out.moment_inverse.extend_from_slice(&minv);
-                out.offsets.push(out.neighbours.len());
+                if minv.is_empty() {
+                    out.pattern.push(u32::MAX);
+                    out.first.push(0);
+                    continue;
+                }
+                // a built row has partners: its moments were invertible
+                let lo = nb.iter().copied().min().unwrap_or(0);
+                relative.clear();
+                relative.extend(nb.iter().map(|&j| j - lo));
+                let values = w.iter().chain(&minv).copied();
+                let key = tsph_kernels::RowInterner::key(&relative, values);
+                let (starts, rel, weights, inverses) = (
+                    &out.starts,
+                    &out.relative,
+                    &out.weights,
+                    &out.moment_inverse,
+                );
+                let same = |p: u32| {
+                    let p = p as usize;
+                    let (a, b) = (starts[p], starts[p + 1]);
+                    rel[a..b] == *relative
+                        && same_bits(&weights[a..b], &w)
+                        && same_bits(&inverses[p * q * q..(p + 1) * q * q], &minv)
+                };
+                let p = match patterns.find_or_add(key, same) {
+                    Ok(p) => p,
+                    Err(p) => {
+                        out.relative.extend_from_slice(&relative);
+                        out.weights.extend_from_slice(&w);
+                        out.moment_inverse.extend_from_slice(&minv);
+                        out.starts.push(out.relative.len());
+                        p
+                    }
+                };
+                out.pattern.push(p);
+                out.first.push(lo);
             }
         }
-        // the pair arrays grew by doubling
-        out.neighbours.shrink_to_fit();
+        // the pattern arrays grew by doubling
+        out.starts.shrink_to_fit();
+        out.relative.shrink_to_fit();
         out.weights.shrink_to_fit();
+        out.moment_inverse.shrink_to_fit();
         out.unit = unit;
         Some(out)
     }
@@ -290,28 +330,42 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         pair_basis(&self.unit, i, j)
     }
 
+    /// Particle `i`'s row: its first partner, the range of its pattern's
+    /// entries in `relative` and `weights`, and its pattern (whose moment
+    /// inverse starts at `pattern · q²`); `None` for a row not built.
+    #[inline]
+    fn row(&self, i: usize) -> Option<(usize, std::ops::Range<usize>, usize)> {
+        let p = self.pattern[i];
+        (p != u32::MAX).then(|| {
+            let p = p as usize;
+            (
+                self.first[i] as usize,
+                self.starts[p]..self.starts[p + 1],
+                p,
+            )
+        })
+    }
+
     /// The fitted coefficients `C_I = M_I⁻¹ Σ_J w_IJ φ_IJ (u_J − u_I)ᵀ` of
     /// `u` into `coef` (`q × D` per particle), for the particles `range`
     /// (the others left as they are).
     fn fit_into(&self, u: &[SVector<T, D>], coef: &mut [T], range: &crate::runs::Runs) {
         let q = Self::Q;
-        let (off, nb, w, minv) = (
-            &self.offsets,
-            &self.neighbours,
-            &self.weights,
-            &self.moment_inverse,
-        );
+        let (rel, w, minv) = (&self.relative, &self.weights, &self.moment_inverse);
         coef.par_chunks_mut(q * D)
             .enumerate()
             .skip(range.span().start)
             .take(range.span().len())
             .with_min_len(256)
-            .filter(|(i, _)| range.contains(*i) && self.slot[*i] != u32::MAX)
+            .filter(|(i, _)| range.contains(*i))
             .for_each(|(i, c)| {
-                let m = self.slot[i] as usize * q * q;
+                let Some((first, entries, p)) = self.row(i) else {
+                    return;
+                };
+                let m = p * q * q;
                 let mut b = [T::zero(); 27];
-                for k in off[i]..off[i + 1] {
-                    let j = nb[k] as usize;
+                for k in entries {
+                    let j = first + rel[k] as usize;
                     let du = u[j] - u[i];
                     let phi = self.phi(i, j);
                     for a in 0..q {
@@ -395,8 +449,11 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             .filter(|(i, _)| targets.contains(*i))
             .for_each(|(i, vi)| {
                 let mut f = SVector::<T, D>::zeros();
-                for k in this.offsets[i]..this.offsets[i + 1] {
-                    let j = this.neighbours[k] as usize;
+                let Some((first, entries, _)) = this.row(i) else {
+                    return;
+                };
+                for k in entries {
+                    let j = first + this.relative[k] as usize;
                     let phi = this.phi(i, j);
                     let du = u[j] - u[i];
                     // e_IJ with I's fit at ξ_IJ, e_JI with J's fit at −ξ_IJ
@@ -411,17 +468,43 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
 
     /// The particles `i` pairs with (its fit's neighbours), increasing;
     /// none for a row [`Hourglass::build_for`] did not build.
-    pub fn pairs_of(&self, i: usize) -> &[u32] {
-        &self.neighbours[self.offsets[i]..self.offsets[i + 1]]
+    pub fn pairs_of(&self, i: usize) -> impl Iterator<Item = usize> + '_ {
+        let (first, entries, _) = self.row(i).unwrap_or((0, 0..0, 0));
+        self.relative[entries]
+            .iter()
+            .map(move |&r| first + r as usize)
     }
 
-    /// The pairs stored over all built rows (each pair once per row).
+    /// The pairs of all built rows (each pair once per row; a row's pairs
+    /// counted once per row that shares its pattern).
     pub fn n_pairs(&self) -> usize {
-        self.neighbours.len()
+        (0..self.pattern.len())
+            .filter_map(|i| self.row(i))
+            .map(|(_, entries, _)| entries.len())
+            .sum()
+    }
+
+    /// The number of distinct rows stored (at most one per particle).
+    pub fn n_patterns(&self) -> usize {
+        self.starts.len() - 1
+    }
+
+    /// The bytes the control stores for its rows: per particle a pattern
+    /// index and a first partner, per pattern its start, its relative
+    /// partners, weights and moment inverse (the scaled positions and the
+    /// step's scratch are not counted).
+    pub fn bytes(&self) -> usize {
+        use std::mem::size_of_val;
+        size_of_val(self.pattern.as_slice())
+            + size_of_val(self.first.as_slice())
+            + size_of_val(self.starts.as_slice())
+            + size_of_val(self.relative.as_slice())
+            + size_of_val(self.weights.as_slice())
+            + size_of_val(self.moment_inverse.as_slice())
     }
 
     /// The bytes (read, written) of one [`Hourglass::accelerate`]: it fits
-    /// the coefficients (pairs, moment inverses and their slots, the
+    /// the coefficients (its rows and their patterns' moment inverses, the
     /// displacement and the
     /// scaled positions the basis is recomputed from; coefficients written)
     /// and sweeps the pairs again; it also writes the mid-step displacement
@@ -429,17 +512,16 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     /// volumes. ([`Hourglass::energy`] is not part of the step.)
     pub fn traffic(&self) -> (usize, usize) {
         use std::mem::size_of_val;
-        let pairs = size_of_val(self.offsets.as_slice())
-            + size_of_val(self.neighbours.as_slice())
-            + size_of_val(self.weights.as_slice())
-            + size_of_val(self.unit.as_slice());
+        let rows = size_of_val(self.pattern.as_slice())
+            + size_of_val(self.first.as_slice())
+            + size_of_val(self.starts.as_slice())
+            + size_of_val(self.relative.as_slice())
+            + size_of_val(self.weights.as_slice());
+        let pairs = rows + size_of_val(self.unit.as_slice());
         let field = size_of_val(self.mid.as_slice());
         let coef = size_of_val(self.coef.as_slice());
         let n = self.mid.len();
-        let fit_read = pairs
-            + size_of_val(self.moment_inverse.as_slice())
-            + size_of_val(self.slot.as_slice())
-            + field;
+        let fit_read = pairs + size_of_val(self.moment_inverse.as_slice()) + field;
         let sweep_read = pairs + coef + field;
         (
             2 * field + fit_read + sweep_read + field + n * std::mem::size_of::<T>(),
@@ -469,8 +551,9 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         let (this, coef) = (self, &coef);
         crate::numerics::exact_over(targets, |i| {
             let mut e = T::zero();
-            for k in this.offsets[i]..this.offsets[i + 1] {
-                let j = this.neighbours[k] as usize;
+            let (first, entries, _) = this.row(i).unwrap_or((0, 0..0, 0));
+            for k in entries {
+                let j = first + this.relative[k] as usize;
                 let r = Self::residual_of(coef, i, &this.phi(i, j), T::one(), u[j] - u[i]);
                 e += this.weights[k] * r.norm_squared();
             }
@@ -592,6 +675,49 @@ mod tests {
                     -d
                 );
             }
+        }
+    }
+
+    #[test]
+    fn a_lattices_rows_share_patterns_and_keep_their_partners() {
+        // a 48 × 48 lattice in [1, 2]², where every coordinate has one
+        // exponent, as most of a large body's have
+        let n = 48;
+        let dx = 1.0 / (n - 1) as f64;
+        let p: Vec<SVector<f64, 2>> = (0..n * n)
+            .map(|k| SVector::<f64, 2>::new(1.0 + (k % n) as f64 * dx, 1.0 + (k / n) as f64 * dx))
+            .collect();
+        let vol = vec![dx * dx; p.len()];
+        let (h, stretch) = (1.2 * dx, SVector::repeat(1.0));
+        let hg = Hourglass::build(&p, &vol, 1e9, 0.1, h, &stretch).unwrap();
+        let search = Search::new(&p, h, &stretch);
+        let mut pairs = 0;
+        for i in 0..p.len() {
+            let want: Vec<usize> = search.pairs(i).iter().map(|&j| j as usize).collect();
+            assert_eq!(hg.pairs_of(i).collect::<Vec<_>>(), want, "particle {i}");
+            pairs += want.len();
+        }
+        assert_eq!(hg.n_pairs(), pairs);
+        // interior rows computed from the same rounded separations are
+        // bitwise equal and stored once: 1296 patterns for 2304 rows
+        // (the 540 rows near a side are each their own); a build that
+        // shares nothing keeps 2304
+        assert!(
+            hg.n_patterns() < p.len() * 3 / 4,
+            "{} of {}",
+            hg.n_patterns(),
+            p.len()
+        );
+        // a jittered lattice keeps about one pattern per row, with the
+        // same partners
+        let (p, vol) = lattice(24, 0.2);
+        let h = 1.2 / 23.0;
+        let hg = Hourglass::build(&p, &vol, 1e9, 0.1, h, &stretch).unwrap();
+        let search = Search::new(&p, h, &stretch);
+        assert!(hg.n_patterns() > p.len() * 9 / 10, "{}", hg.n_patterns());
+        for i in 0..p.len() {
+            let want: Vec<usize> = search.pairs(i).iter().map(|&j| j as usize).collect();
+            assert_eq!(hg.pairs_of(i).collect::<Vec<_>>(), want, "particle {i}");
         }
     }
 

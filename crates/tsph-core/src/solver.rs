@@ -537,8 +537,8 @@ impl<T: Real, const D: usize> Solver<T, D> {
         };
         let pairs = self.hourglass.as_ref().map(|h| {
             move |i: usize, f: &mut dyn FnMut(usize)| {
-                for &j in h.pairs_of(i) {
-                    f(j as usize)
+                for j in h.pairs_of(i) {
+                    f(j)
                 }
             }
         });

@@ -78,8 +78,8 @@ pub struct Summary {
 pub struct MemoryPerParticle {
     /// The real particles' state as stored: velocity (`D`), stress (the
     /// components the dimension carries, `tsph_core::StressArray`: 1 in 1D,
-    /// 4 in 2D, 6 in 3D), displacement (`D`) and `ε̄vp` (one, also for an
-    /// elastic material), in the run's float type.
+    /// 4 in 2D, 6 in 3D), displacement (`D`) and `ε̄vp` (one, for a
+    /// viscoplastic material only), in the run's float type.
     pub state: f64,
     /// Both operators as stored (`Operator::bytes`): per target a pattern
     /// index and a first source (`u32` each), and per distinct row pattern
@@ -88,6 +88,12 @@ pub struct MemoryPerParticle {
     /// distributed run, rank 0's, which builds the rows of its block
     /// (`tsph_core::Solver::new_rank`), over the body's real particles.
     pub operators: f64,
+    /// The hourglass control's rows as stored (`Hourglass::bytes`: per
+    /// real particle a pattern index and a first partner, per distinct row
+    /// its relative partners, pair weights and moment inverse); absent
+    /// without the control. In a distributed run, rank 0's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hourglass: Option<f64>,
     /// The process's peak resident memory (Linux `VmHWM`) over the real
     /// particles: everything, the program's own few megabytes included, so
     /// only large runs read as the per-particle cost; absent where it cannot
@@ -111,6 +117,7 @@ fn memory_per_particle<T: Real, const D: usize>(solver: &Solver<T, D>) -> Memory
     MemoryPerParticle {
         state: scalars as f64 * t / n,
         operators: bytes as f64 / n,
+        hourglass: solver.hourglass().map(|h| h.bytes() as f64 / n),
         peak_resident: peak.map(|b| b / n),
     }
 }

@@ -232,11 +232,79 @@ fn is_neighbour<T: Real, const D: usize>(
 /// no more than a few megabytes.
 pub const BUILD_BLOCK: usize = 8192;
 
-/// Rows stored once per distinct pattern, in target order (see
-/// [`Operator`]). Hand-written: a hash of the pattern's bits picks the
-/// candidates, which are then compared bit for bit.
-struct Patterns<T, const D: usize> {
+/// Finds a row already stored by the bits of its values: a hash of the
+/// row's relative sources and of its values' bits picks the candidates,
+/// which the caller compares bit for bit, so a row is shared only with a
+/// row that is the same to the last bit and results cannot change. The one
+/// deduplication of the operators' patterns ([`Operator`]) and of the
+/// hourglass control's rows. Hand-written: the standard library's
+/// `HashMap` keyed by the row itself would store every row twice, and
+/// floats are not `Hash`.
+#[derive(Debug, Default)]
+pub struct RowInterner {
     index: std::collections::HashMap<u64, Vec<u32>>,
+    len: u32,
+}
+
+impl RowInterner {
+    /// An empty interner.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The hash of a row with sources `relative` and values `values`
+    /// (their bits: `0.0` and `-0.0` differ, as they may in a result).
+    pub fn key<T: Real>(relative: &[u32], values: impl IntoIterator<Item = T>) -> u64 {
+        use std::hash::{Hash, Hasher};
+        let mut h = std::collections::hash_map::DefaultHasher::new();
+        relative.hash(&mut h);
+        for x in values {
+            x.to_f64().to_bits().hash(&mut h);
+        }
+        h.finish()
+    }
+
+    /// `Ok(p)` for the first stored row `p` of hash `key` for which
+    /// `same(p)` holds; else `Err(p)`, the index (the number of rows
+    /// stored so far) under which the caller must store the new row,
+    /// now registered under `key`.
+    pub fn find_or_add(&mut self, key: u64, same: impl Fn(u32) -> bool) -> Result<u32, u32> {
+        if let Some(&p) = self
+            .index
+            .get(&key)
+            .and_then(|c| c.iter().find(|&&p| same(p)))
+        {
+            return Ok(p);
+        }
+        let p = self.len;
+        self.len += 1;
+        self.index.entry(key).or_default().push(p);
+        Err(p)
+    }
+
+    /// The number of distinct rows stored.
+    pub fn len(&self) -> usize {
+        self.len as usize
+    }
+
+    /// True before the first row.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+}
+
+/// Whether `a` and `b` hold the same floats bit for bit.
+pub fn same_bits<T: Real>(a: &[T], b: &[T]) -> bool {
+    a.len() == b.len()
+        && a.iter()
+            .zip(b)
+            .all(|(x, y)| x.to_f64().to_bits() == y.to_f64().to_bits())
+}
+
+/// Rows stored once per distinct pattern, in target order (see
+/// [`Operator`]; the sharing is [`RowInterner`]'s).
+struct Patterns<T, const D: usize> {
+    index: RowInterner,
     starts: Vec<usize>,
     relative: Vec<u32>,
     weights: Vec<T>,
@@ -246,7 +314,7 @@ struct Patterns<T, const D: usize> {
 impl<T: Real, const D: usize> Patterns<T, D> {
     fn new() -> Self {
         Self {
-            index: std::collections::HashMap::new(),
+            index: RowInterner::new(),
             starts: vec![0],
             relative: Vec::new(),
             weights: Vec::new(),
@@ -256,7 +324,7 @@ impl<T: Real, const D: usize> Patterns<T, D> {
 
     /// Frees the arrays' spare capacity (they grow by doubling).
     fn shrink(&mut self) {
-        self.index = std::collections::HashMap::new();
+        self.index = RowInterner::new();
         self.starts.shrink_to_fit();
         self.relative.shrink_to_fit();
         self.weights.shrink_to_fit();
@@ -266,40 +334,27 @@ impl<T: Real, const D: usize> Patterns<T, D> {
     /// The pattern of a row with `relative` sources, weights `w` and
     /// gradients `g`: an existing one when bitwise equal, else a new one.
     fn insert(&mut self, relative: &[u32], w: &[T], g: &[SVector<T, D>]) -> u32 {
-        use std::hash::{Hash, Hasher};
-        let bits = |x: T| x.to_f64().to_bits();
-        let mut h = std::collections::hash_map::DefaultHasher::new();
-        relative.hash(&mut h);
-        for k in 0..relative.len() {
-            bits(w[k]).hash(&mut h);
-            for d in 0..D {
-                bits(g[k][d]).hash(&mut h);
+        let values = w.iter().chain(g.iter().flat_map(|x| x.iter())).copied();
+        let key = RowInterner::key(relative, values);
+        let (starts, rel, weights, gradients) =
+            (&self.starts, &self.relative, &self.weights, &self.gradients);
+        let same = |p: u32| {
+            let (a, b) = (starts[p as usize], starts[p as usize + 1]);
+            rel[a..b] == *relative
+                && same_bits(&weights[a..b], w)
+                && (gradients[a..b].iter().zip(g))
+                    .all(|(x, y)| same_bits(x.as_slice(), y.as_slice()))
+        };
+        match self.index.find_or_add(key, same) {
+            Ok(p) => p,
+            Err(p) => {
+                self.relative.extend_from_slice(relative);
+                self.weights.extend_from_slice(w);
+                self.gradients.extend_from_slice(g);
+                self.starts.push(self.relative.len());
+                p
             }
         }
-        let key = h.finish();
-        let same = |p: u32| {
-            let (a, b) = (self.starts[p as usize], self.starts[p as usize + 1]);
-            b - a == relative.len()
-                && self.relative[a..b] == *relative
-                && (0..relative.len()).all(|k| {
-                    bits(self.weights[a + k]) == bits(w[k])
-                        && (0..D).all(|d| bits(self.gradients[a + k][d]) == bits(g[k][d]))
-                })
-        };
-        if let Some(&p) = self
-            .index
-            .get(&key)
-            .and_then(|c| c.iter().find(|&&p| same(p)))
-        {
-            return p;
-        }
-        let p = (self.starts.len() - 1) as u32;
-        self.relative.extend_from_slice(relative);
-        self.weights.extend_from_slice(w);
-        self.gradients.extend_from_slice(g);
-        self.starts.push(self.relative.len());
-        self.index.entry(key).or_default().push(p);
-        p
     }
 }
 
