@@ -347,42 +347,54 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     }
 
     /// The fitted coefficients `C_I = M_I⁻¹ Σ_J w_IJ φ_IJ (u_J − u_I)ᵀ` of
-    /// `u` into `coef` (`q × D` per particle), for the particles `range`
-    /// (the others left as they are).
-    fn fit_into(&self, u: &[SVector<T, D>], coef: &mut [T], range: &crate::runs::Runs) {
+    /// particle `i`'s row for the displacement `u` (`q × D`, the first
+    /// `q D` entries); `None` for a row not built. The one fit of the step
+    /// ([`Self::fit_into`]) and of the stored energy.
+    #[inline]
+    fn fit_row(&self, u: &[SVector<T, D>], i: usize) -> Option<[T; 27]> {
         let q = Self::Q;
+        let (first, entries, p) = self.row(i)?;
         let (rel, w, minv) = (&self.relative, &self.weights, &self.moment_inverse);
-        coef.par_chunks_mut(q * D)
+        let m = p * q * q;
+        let mut b = [T::zero(); 27];
+        for k in entries {
+            let j = first + rel[k] as usize;
+            let du = u[j] - u[i];
+            let phi = self.phi(i, j);
+            for a in 0..q {
+                let f = w[k] * phi[a];
+                for d in 0..D {
+                    b[a * D + d] += f * du[d];
+                }
+            }
+        }
+        let mut c = [T::zero(); 27];
+        for a in 0..q {
+            for d in 0..D {
+                let mut s = T::zero();
+                for r in 0..q {
+                    s += minv[m + a * q + r] * b[r * D + d];
+                }
+                c[a * D + d] = s;
+            }
+        }
+        Some(c)
+    }
+
+    /// The fitted coefficients of `u` ([`Self::fit_row`]) into `coef`
+    /// (`q × D` per particle), for the particles `range` (the others left
+    /// as they are).
+    fn fit_into(&self, u: &[SVector<T, D>], coef: &mut [T], range: &crate::runs::Runs) {
+        let n = Self::Q * D;
+        coef.par_chunks_mut(n)
             .enumerate()
             .skip(range.span().start)
             .take(range.span().len())
             .with_min_len(256)
             .filter(|(i, _)| range.contains(*i))
             .for_each(|(i, c)| {
-                let Some((first, entries, p)) = self.row(i) else {
-                    return;
-                };
-                let m = p * q * q;
-                let mut b = [T::zero(); 27];
-                for k in entries {
-                    let j = first + rel[k] as usize;
-                    let du = u[j] - u[i];
-                    let phi = self.phi(i, j);
-                    for a in 0..q {
-                        let f = w[k] * phi[a];
-                        for d in 0..D {
-                            b[a * D + d] += f * du[d];
-                        }
-                    }
-                }
-                for a in 0..q {
-                    for d in 0..D {
-                        let mut s = T::zero();
-                        for r in 0..q {
-                            s += minv[m + a * q + r] * b[r * D + d];
-                        }
-                        c[a * D + d] = s;
-                    }
+                if let Some(f) = self.fit_row(u, i) {
+                    c.copy_from_slice(&f[..n]);
                 }
             });
     }
@@ -392,14 +404,14 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     /// at `−ξ` (for `e_JI` from the pair stored under `I`).
     #[inline]
     fn residual(&self, i: usize, phi: &[T], sign: T, du: SVector<T, D>) -> SVector<T, D> {
-        Self::residual_of(&self.coef, i, phi, sign, du)
+        let n = Self::Q * D;
+        Self::residual_of(&self.coef[i * n..(i + 1) * n], phi, sign, du)
     }
 
-    /// [`Self::residual`] with the coefficients `coef`.
+    /// [`Self::residual`] with a particle's coefficients `c` (`q × D`).
     #[inline]
-    fn residual_of(coef: &[T], i: usize, phi: &[T], sign: T, du: SVector<T, D>) -> SVector<T, D> {
+    fn residual_of(c: &[T], phi: &[T], sign: T, du: SVector<T, D>) -> SVector<T, D> {
         let q = Self::Q;
-        let c = &coef[i * q * D..(i + 1) * q * D];
         let mut e = du;
         for a in 0..q {
             // linear terms change sign with ξ, quadratic ones do not
@@ -530,32 +542,31 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     }
 
     /// The stored energy `Φ(u)` (J per unit thickness in 2D). Not part of
-    /// the step: the solver evaluates it when its energy account is read
-    /// (it allocates its own coefficients, `q × D` floats per particle).
+    /// the step: the solver evaluates it when its energy account is read.
     pub fn energy(&self, u: &[SVector<T, D>]) -> f64 {
-        let all = crate::runs::Runs::all(u.len());
-        self.energy_of(u, &all, &all).value()
+        self.energy_of(u, &crate::runs::Runs::all(u.len())).value()
     }
 
-    /// The terms of [`Hourglass::energy`] of the particles `targets`, the
-    /// fit computed over `fit` (which must hold the targets): a rank's part
-    /// of the stored energy.
+    /// The terms of [`Hourglass::energy`] of the particles `targets`: a
+    /// rank's part of the stored energy. Each target's fit
+    /// ([`Self::fit_row`]) is made where its terms are summed, so nothing
+    /// is stored or allocated (the step's own coefficients are at the
+    /// mid-step displacement, not at `u`).
     pub fn energy_of(
         &self,
         u: &[SVector<T, D>],
-        fit: &crate::runs::Runs,
         targets: &crate::runs::Runs,
     ) -> crate::exact::ExactSum {
-        let mut coef = vec![T::zero(); self.coef.len()];
-        self.fit_into(u, &mut coef, fit);
-        let (this, coef) = (self, &coef);
         crate::numerics::exact_over(targets, |i| {
+            let Some(c) = self.fit_row(u, i) else {
+                return 0.0;
+            };
             let mut e = T::zero();
-            let (first, entries, _) = this.row(i).unwrap_or((0, 0..0, 0));
+            let (first, entries, _) = self.row(i).unwrap_or((0, 0..0, 0));
             for k in entries {
-                let j = first + this.relative[k] as usize;
-                let r = Self::residual_of(coef, i, &this.phi(i, j), T::one(), u[j] - u[i]);
-                e += this.weights[k] * r.norm_squared();
+                let j = first + self.relative[k] as usize;
+                let r = Self::residual_of(&c, &self.phi(i, j), T::one(), u[j] - u[i]);
+                e += self.weights[k] * r.norm_squared();
             }
             (T::of(0.5) * e).to_f64()
         })

@@ -436,8 +436,8 @@ impl<T: Real, const D: usize> Solver<T, D> {
         self.hourglass.as_ref().map_or(0.0, |h| {
             *self.hourglass_energy.get_or_init(|| {
                 let u = &self.state.displacement;
-                let (fit, own) = (self.fit_range(), self.owned());
-                let part = crate::numerics::on_pool(|| h.energy_of(u, &fit, &own));
+                let own = self.owned();
+                let part = crate::numerics::on_pool(|| h.energy_of(u, &own));
                 self.reduce(&[part])[0]
             })
         })
