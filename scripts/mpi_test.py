@@ -25,7 +25,10 @@ particle). Then:
 no mpirun may outlast its timeout (no rank hangs).
 
 Environment: TSPH_MPI_BIN, a tsph binary built with `--features mpi`;
-TSPH_PYTHON, a Python with vtk and numpy (for the frames in pieces).
+TSPH_PYTHON, a Python with vtk and numpy (for the frames in pieces);
+TSPH_MPIRUN, the launcher of the MPI the binary was built against
+(default `mpirun`; e.g. `mpirun.mpich` for Debian's MPICH beside its
+Open MPI).
 """
 
 import json
@@ -43,6 +46,12 @@ BIN = os.environ["TSPH_MPI_BIN"]
 PYTHON = os.environ.get("TSPH_PYTHON", sys.executable)
 ROOT = Path(__file__).resolve().parent.parent
 TIMEOUT = 600
+# the launcher of the MPI the binary was built against
+MPIRUN = os.environ.get("TSPH_MPIRUN", "mpirun")
+# no shared-memory transport between the ranks, TCP on this host: Open
+# MPI's byte transfer layers, MPICH's UCX transports and its own
+# intra-node path (for the tests that limit a rank's file sizes)
+TCP_ONLY = {"OMPI_MCA_btl": "self,tcp", "UCX_TLS": "tcp,self", "MPIR_CVAR_NOLOCAL": "1"}
 VOLATILE = {
     "wall_time_s",
     "particle_steps_per_s",
@@ -54,9 +63,9 @@ VOLATILE = {
 
 def mpirun_prefix(n):
     version = subprocess.run(
-        ["mpirun", "--version"], capture_output=True, text=True
+        [MPIRUN, "--version"], capture_output=True, text=True
     ).stdout
-    args = ["mpirun", "-n", str(n)]
+    args = [MPIRUN, "-n", str(n)]
     if "Open MPI" in version or "OpenRTE" in version:
         args += ["--oversubscribe"]
         if os.geteuid() == 0:
@@ -256,7 +265,8 @@ def write_failure(tmp):
     # the limit on the process of rank 0 only (the writer): on mpirun it
     # would also cut the launcher's own shared-memory files; and no
     # shared-memory transport between the ranks (OpenMPI's, which sizes its
-    # segment with ftruncate under the limit), TCP on this host instead
+    # segment with ftruncate under the limit; MPICH's UCX, whose worker
+    # then fails to start), TCP on this host instead
     limited = (f"rank=${{OMPI_COMM_WORLD_RANK:-${{PMI_RANK:-0}}}}; "
                f"if [ \"$rank\" = 0 ]; then trap '' XFSZ; ulimit -f {kib}; fi; "
                "exec \"$@\"")
@@ -264,7 +274,7 @@ def write_failure(tmp):
         d = tmp / f"limit-{ranks or 1}"
         wrapped = ["bash", "-c", limited, "bash", BIN] + args + ["--out", str(d)]
         cmd = wrapped if ranks is None else mpirun_prefix(ranks) + wrapped
-        env = {**os.environ, "OMPI_MCA_btl": "self,tcp"}
+        env = {**os.environ, **TCP_ONLY}
         try:
             p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True,
                                timeout=120, env=env)
@@ -356,7 +366,7 @@ def pieces(tmp):
     d = tmp / "pieces-limit"
     cmd = mpirun_prefix(3) + ["bash", "-c", limited, "bash", BIN, "run", scene,
                               "--out", str(d), "--quiet", "--pieces"]
-    env = {**os.environ, "OMPI_MCA_btl": "self,tcp"}
+    env = {**os.environ, **TCP_ONLY}
     try:
         p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True,
                            timeout=120, env=env)
