@@ -245,14 +245,19 @@ fn build<T: Real, const D: usize>(sc: &tsph_io::Scene, file: &Path) -> anyhow::R
     })
 }
 
+/// The seconds per step of each stage over a bench's samples
+/// (`tsph_core::StageTimes::per_step`).
+type StageSeconds = Vec<(&'static str, f64)>;
+
 /// Times steps of `solver` on the current pool: warm-up, then `samples`
 /// samples of as many steps as fill `sample_time`. Per-step seconds of
-/// every sample.
+/// every sample, the steps per sample and the mean seconds per step of
+/// each stage over the samples.
 fn time_steps<T: Real, const D: usize>(
     solver: &mut tsph_core::Solver<T, D>,
     samples: usize,
     sample_time: f64,
-) -> anyhow::Result<(Vec<f64>, u64)> {
+) -> anyhow::Result<(Vec<f64>, u64, StageSeconds)> {
     let step = |s: &mut tsph_core::Solver<T, D>| -> anyhow::Result<()> {
         s.step().map_err(|e| {
             anyhow::anyhow!("the bench problem went unstable at step {}: {e}", s.steps())
@@ -268,6 +273,7 @@ fn time_steps<T: Real, const D: usize>(
     let per = t.elapsed().as_secs_f64() / warm as f64;
     let k = ((sample_time / per).ceil() as u64).clamp(1, 1_000_000);
     let mut out = Vec::with_capacity(samples);
+    solver.time_stages(true);
     for _ in 0..samples {
         let t = Instant::now();
         for _ in 0..k {
@@ -275,7 +281,12 @@ fn time_steps<T: Real, const D: usize>(
         }
         out.push(t.elapsed().as_secs_f64() / k as f64);
     }
-    Ok((out, k))
+    let stages = solver
+        .stage_times()
+        .map(|t| t.per_step())
+        .unwrap_or_default();
+    solver.time_stages(false);
+    Ok((out, k, stages))
 }
 
 fn bench_size<T: Real, const D: usize>(
@@ -301,8 +312,18 @@ fn bench_size<T: Real, const D: usize>(
     let mut per_thread = Vec::new();
     let mut medians = Vec::new();
     for (k, (n, pool)) in pools.iter().enumerate() {
-        let (mut t, steps_per_sample) =
+        let (mut t, steps_per_sample, stage_s) =
             pool.install(|| time_steps(&mut solver, args.samples, args.sample_time))?;
+        // each stage in the step's order: its time per real particle and
+        // its bytes (`Solver::step_traffic`) over that time
+        let by_stage: Vec<Value> = stage_s
+            .iter()
+            .map(|&(name, s)| {
+                let b = traffic.stage(name) as f64;
+                let rate = if s > 0.0 && b > 0.0 { json!(b / s) } else { Value::Null };
+                json!({"stage": name, "ns_per_real_particle": s / nr as f64 * 1e9, "bytes_per_s": rate})
+            })
+            .collect();
         let (lo, hi) = (
             t.iter().cloned().fold(f64::INFINITY, f64::min),
             t.iter().cloned().fold(0.0, f64::max),
@@ -319,6 +340,7 @@ fn bench_size<T: Real, const D: usize>(
             "triad_bytes_per_s": triads[k],
             "bandwidth_bound_s": bound,
             "time_over_bound": med / bound,
+            "by_stage": by_stage,
         }));
     }
     let level = crate::frame_level(args.frame_compression);
@@ -588,6 +610,24 @@ fn table_row(row: &Value) -> String {
             t["threads"],
             t["real_particle_steps_per_s"].as_f64().unwrap_or(f64::NAN) / 1e6,
             t["time_over_bound"].as_f64().unwrap_or(f64::NAN),
+        ));
+    }
+    // the stages of the last thread count, in ns per real particle
+    if let Some(stages) = row["threads"]
+        .as_array()
+        .and_then(|t| t.last())
+        .and_then(|t| t["by_stage"].as_array())
+    {
+        let parts: Vec<String> = stages
+            .iter()
+            .map(|v| {
+                let ns = v["ns_per_real_particle"].as_f64().unwrap_or(f64::NAN);
+                format!("{} {ns:.0}", v["stage"].as_str().unwrap_or("?"))
+            })
+            .collect();
+        s.push_str(&format!(
+            "\n          ns per particle-step: {}",
+            parts.join(", ")
         ));
     }
     s.push_str(&format!(

@@ -1333,6 +1333,30 @@ fn bench_reports_throughput_traffic_and_memory_per_size() {
             let med = t["step_s"]["median"].as_f64().expect("median");
             assert!(med > 0.0 && med >= t["step_s"]["min"].as_f64().expect("min"));
             assert!(t["time_over_bound"].as_f64().expect("bound") > 0.0);
+            // the stages in the step's order, their times most of a step
+            // and no more than the slowest sample's
+            let stages = t["by_stage"].as_array().expect("by_stage");
+            let names: Vec<&str> = stages
+                .iter()
+                .map(|v| v["stage"].as_str().expect("name"))
+                .collect();
+            let at = |n: &str| names.iter().position(|&m| m == n).unwrap_or(usize::MAX);
+            assert!(
+                at("first step") < at("second step") && at("second step") < at("energy account"),
+                "{names:?}"
+            );
+            let sum: f64 = stages
+                .iter()
+                .map(|v| v["ns_per_real_particle"].as_f64().expect("ns") * real * 1e-9)
+                .sum();
+            let (lo, hi) = (
+                t["step_s"]["min"].as_f64().expect("min"),
+                t["step_s"]["max"].as_f64().expect("max"),
+            );
+            assert!(
+                sum <= hi * (1.0 + 1e-9) && sum >= 0.5 * lo,
+                "stages {sum} s against a step of {lo}-{hi} s"
+            );
         }
         assert!(s["speedup"].as_f64().expect("speedup") > 0.0);
         // one frame timed as a run writes it: its parts within the whole

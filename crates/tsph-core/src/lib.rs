@@ -35,6 +35,7 @@ mod settings;
 mod setup;
 mod solver;
 pub mod stability;
+pub mod stage_times;
 mod state;
 mod time_function;
 pub mod traffic;
@@ -58,6 +59,7 @@ pub use settings::{
 };
 pub use setup::{MAX_COORDINATE, MAX_COURANT, Setup, SetupError};
 pub use solver::Solver;
+pub use stage_times::StageTimes;
 pub use state::{State, StressArray, StressLayout, stored_components};
 pub use time_function::TimeFunction;
 pub use traffic::{StepTraffic, Stream};

@@ -57,6 +57,9 @@ pub struct Solver<T, const D: usize> {
     /// the step nor its stability check needs, so a step costs no fit of
     /// it (cleared whenever the state changes).
     hourglass_energy: std::sync::OnceLock<f64>,
+    /// The wall time per stage of the steps since [`Solver::time_stages`]
+    /// switched it on (`None`: off, the step reads no clock).
+    stage_times: Option<crate::StageTimes>,
     /// The rank's part of a distributed run ([`Solver::distribute`]);
     /// `None` for one rank owning every particle.
     domain: Option<Domain>,
@@ -275,6 +278,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
             coefficients,
             ledger: EnergyLedger::default(),
             hourglass_energy: std::sync::OnceLock::new(),
+            stage_times: None,
             domain: None,
             whole: true,
             all: (Runs::all(nr), Runs::all(nv)),
@@ -999,12 +1003,15 @@ impl<T: Real, const D: usize> Solver<T, D> {
         let t_mid = self.time + 0.5 * c.dt.to_f64();
         let t_new = self.time + c.dt.to_f64();
         let (own, fit, virt) = (self.owned(), self.fit_range(), self.owned_virt());
+        let mut lap = crate::stage_times::Lap::new(self.stage_times.is_some());
         let ws = &mut self.workspace;
         self.loads.body_force(t_mid, &mut ws.body);
         self.plan.set_offsets(self.time, t_mid);
+        lap.mark("body force");
         let halo = self.domain.as_ref().map_or(&[][..], |d| &d.real_halo);
         let (src, rate) = (&mut ws.real_source, &mut ws.real_eq_rate);
         scheme::real_sources(&c, &self.state, src, rate, &own, halo);
+        lap.mark("real sources");
         let real = scheme::RealFields {
             state: &self.state,
             source: &ws.real_source,
@@ -1013,8 +1020,10 @@ impl<T: Real, const D: usize> Solver<T, D> {
         };
         let images = &self.plan.real.ghosts;
         scheme::first_step(&c, &self.r2v, images, real, &mut ws.half, &virt);
+        lap.mark("first step");
         if let Some(d) = &mut self.domain {
             d.exchange_half(&mut ws.half);
+            lap.mark("halo");
         }
         let input = scheme::SecondInputs {
             v2r: &self.v2r,
@@ -1033,15 +1042,18 @@ impl<T: Real, const D: usize> Solver<T, D> {
             mid_velocity: &mut ws.mid_velocity,
         };
         scheme::second_step(&c, input, &ws.half, out, &own);
+        lap.mark("second step");
         if let Some(hg) = &mut self.hourglass {
             let (st, vol) = (&self.state, &self.particles.real.volumes);
             let rho = self.material.density;
             let v = &mut self.next.velocity;
             let (u, v0) = (&st.displacement, &st.velocity);
             hg.accelerate(u, v0, vol, rho, c.dt, v, &fit, &own);
+            lap.mark("hourglass");
         }
         let (f, next) = (&mut ws.function_values, &mut self.next);
         self.plan.constraints.impose(f, next, t_new);
+        lap.mark("constraints");
         let (p, mid, rate) = (
             &self.plan.prescribed,
             &ws.mid_velocity,
@@ -1049,15 +1061,35 @@ impl<T: Real, const D: usize> Solver<T, D> {
         );
         let (st, next) = (&self.state, &mut self.next);
         scheme::update_displacement(&c, p, mid, st, next, rate, &own);
+        lap.mark("displacement");
         let load_work = self.load_work(c.half_dt, &own);
         std::mem::swap(&mut self.state, &mut self.next);
         self.time = t_new;
         self.steps += 1;
         self.account(&c, load_work, &own);
+        lap.mark("energy account");
         if let Some(d) = &mut self.domain {
             d.exchange_state(&mut self.state);
+            lap.mark("halo");
         }
-        self.check()
+        let checked = self.check();
+        lap.mark("check");
+        if let Some(t) = &mut self.stage_times {
+            t.add(&lap);
+        }
+        checked
+    }
+
+    /// Switches the timing of each stage of [`Solver::step`] on (from
+    /// zero) or off ([`crate::StageTimes`]; what `tsph bench` reports
+    /// beside each stage's bytes). It changes no result.
+    pub fn time_stages(&mut self, on: bool) {
+        self.stage_times = on.then(crate::StageTimes::default);
+    }
+
+    /// The stage times since [`Solver::time_stages`] switched them on.
+    pub fn stage_times(&self) -> Option<&crate::StageTimes> {
+        self.stage_times.as_ref()
     }
 
     /// The bytes one [`Solver::step`] moves, array by array, stage by stage
