@@ -548,8 +548,8 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     }
 
     /// The terms of [`Hourglass::energy`] of the particles `targets`: a
-    /// rank's part of the stored energy. Each target's fit
-    /// ([`Self::fit_row`]) is made where its terms are summed, so nothing
+    /// rank's part of the stored energy. Each target's fit (the step's,
+    /// at `u`) is made where its terms are summed, so nothing
     /// is stored or allocated (the step's own coefficients are at the
     /// mid-step displacement, not at `u`).
     pub fn energy_of(
