@@ -506,13 +506,18 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     /// partners, weights and moment inverse (the scaled positions and the
     /// step's scratch are not counted).
     pub fn bytes(&self) -> usize {
+        self.row_bytes() + std::mem::size_of_val(self.moment_inverse.as_slice())
+    }
+
+    /// [`Hourglass::bytes`] less the moment inverses: what a sweep over
+    /// the pairs reads of the rows.
+    fn row_bytes(&self) -> usize {
         use std::mem::size_of_val;
         size_of_val(self.pattern.as_slice())
             + size_of_val(self.first.as_slice())
             + size_of_val(self.starts.as_slice())
             + size_of_val(self.relative.as_slice())
             + size_of_val(self.weights.as_slice())
-            + size_of_val(self.moment_inverse.as_slice())
     }
 
     /// The bytes (read, written) of one [`Hourglass::accelerate`]: it fits
@@ -524,12 +529,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     /// volumes. ([`Hourglass::energy`] is not part of the step.)
     pub fn traffic(&self) -> (usize, usize) {
         use std::mem::size_of_val;
-        let rows = size_of_val(self.pattern.as_slice())
-            + size_of_val(self.first.as_slice())
-            + size_of_val(self.starts.as_slice())
-            + size_of_val(self.relative.as_slice())
-            + size_of_val(self.weights.as_slice());
-        let pairs = rows + size_of_val(self.unit.as_slice());
+        let pairs = self.row_bytes() + size_of_val(self.unit.as_slice());
         let field = size_of_val(self.mid.as_slice());
         let coef = size_of_val(self.coef.as_slice());
         let n = self.mid.len();
