@@ -1210,12 +1210,27 @@ struct Outputs<'a> {
 }
 
 impl<'a> Outputs<'a> {
-    /// Creates the CSV files with their headers.
+    /// Creates the CSV files with their headers, listed in the manifest
+    /// first: a kill between the two then leaves no file of this run that
+    /// the manifest does not name (`--force` removes only what it names,
+    /// and refuses a folder holding anything else).
     fn create<T: Real, const D: usize>(
         out: &'a Path,
         scene: &'a Scene,
         probes: &Probes<T, D>,
     ) -> Result<Self, RunError> {
+        let pvd = format!("{}.pvd", sanitize(&scene.name));
+        let written = Manifest {
+            files: vec![
+                "probes.csv".to_string(),
+                "energy.csv".to_string(),
+                "summary.json".to_string(),
+                pvd.clone(),
+            ],
+            frames: 0,
+            pieces: 0,
+        };
+        write_manifest(out, &written).map_err(out_err(&out.join(MANIFEST)))?;
         let probe_path = out.join("probes.csv");
         let energy_path = out.join("energy.csv");
         let mut probe_csv =
@@ -1238,18 +1253,6 @@ impl<'a> Outputs<'a> {
         // the headers reach the files before the first step
         probe_csv.flush().map_err(out_err(&probe_path))?;
         energy_csv.flush().map_err(out_err(&energy_path))?;
-        let pvd = format!("{}.pvd", sanitize(&scene.name));
-        let written = Manifest {
-            files: vec![
-                "probes.csv".to_string(),
-                "energy.csv".to_string(),
-                "summary.json".to_string(),
-                pvd.clone(),
-            ],
-            frames: 0,
-            pieces: 0,
-        };
-        write_manifest(out, &written).map_err(out_err(&out.join(MANIFEST)))?;
         let pvd_path = out.join(pvd);
         let pvd =
             CollectionFile::create(&pvd_path, Collection::default()).map_err(out_err(&pvd_path))?;
