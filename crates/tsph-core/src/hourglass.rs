@@ -347,13 +347,17 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     }
 
     /// The fitted coefficients `C_I = M_I⁻¹ Σ_J w_IJ φ_IJ (u_J − u_I)ᵀ` of
-    /// particle `i`'s row for the displacement `u` (`q × D`, the first
-    /// `q D` entries); `None` for a row not built. The one fit of the step
+    /// particle `i`'s built row `row` ([`Self::row`]) for the displacement
+    /// `u` (`q × D`, the first `q D` entries). The one fit of the step
     /// ([`Self::fit_into`]) and of the stored energy.
     #[inline]
-    fn fit_row(&self, u: &[SVector<T, D>], i: usize) -> Option<[T; 27]> {
+    fn fit_row(
+        &self,
+        u: &[SVector<T, D>],
+        i: usize,
+        (first, entries, p): (usize, std::ops::Range<usize>, usize),
+    ) -> [T; 27] {
         let q = Self::Q;
-        let (first, entries, p) = self.row(i)?;
         let (rel, w, minv) = (&self.relative, &self.weights, &self.moment_inverse);
         let m = p * q * q;
         let mut b = [T::zero(); 27];
@@ -378,7 +382,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                 c[a * D + d] = s;
             }
         }
-        Some(c)
+        c
     }
 
     /// The fitted coefficients of `u` ([`Self::fit_row`]) into `coef`
@@ -393,8 +397,8 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             .with_min_len(256)
             .filter(|(i, _)| range.contains(*i))
             .for_each(|(i, c)| {
-                if let Some(f) = self.fit_row(u, i) {
-                    c.copy_from_slice(&f[..n]);
+                if let Some(row) = self.row(i) {
+                    c.copy_from_slice(&self.fit_row(u, i, row)[..n]);
                 }
             });
     }
@@ -558,11 +562,12 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         targets: &crate::runs::Runs,
     ) -> crate::exact::ExactSum {
         crate::numerics::exact_over(targets, |i| {
-            let Some(c) = self.fit_row(u, i) else {
+            let Some(row) = self.row(i) else {
                 return 0.0;
             };
+            let (first, entries) = (row.0, row.1.clone());
+            let c = self.fit_row(u, i, row);
             let mut e = T::zero();
-            let (first, entries, _) = self.row(i).unwrap_or((0, 0..0, 0));
             for k in entries {
                 let j = first + self.relative[k] as usize;
                 let r = Self::residual_of(&c, &self.phi(i, j), T::one(), u[j] - u[i]);
