@@ -358,15 +358,19 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         (first, entries, p): (usize, std::ops::Range<usize>, usize),
     ) -> [T; 27] {
         let q = Self::Q;
-        let (rel, w, minv) = (&self.relative, &self.weights, &self.moment_inverse);
+        let minv = &self.moment_inverse;
         let m = p * q * q;
+        let (ui, xi) = (u[i], self.unit[i]);
         let mut b = [T::zero(); 27];
-        for k in entries {
-            let j = first + rel[k] as usize;
-            let du = u[j] - u[i];
-            let phi = self.phi(i, j);
+        // the row's partners and weights as one zipped walk (no bounds
+        // check per entry), `u_I` and `ξ_I` read once
+        let (rel, w) = (&self.relative[entries.clone()], &self.weights[entries]);
+        for (&r, &wk) in rel.iter().zip(w) {
+            let j = first + r as usize;
+            let du = u[j] - ui;
+            let phi = basis::<T, D>(&(self.unit[j] - xi));
             for a in 0..q {
-                let f = w[k] * phi[a];
+                let f = wk * phi[a];
                 for d in 0..D {
                     b[a * D + d] += f * du[d];
                 }
@@ -403,16 +407,34 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             });
     }
 
-    /// `du − C_iᵀ φ(sign · ξ)`: the residual of particle `i`'s fit for a
-    /// pair with basis values `phi` (of `+ξ`); `sign = −1` evaluates the fit
-    /// at `−ξ` (for `e_JI` from the pair stored under `I`).
+    /// `e_IJ − e_JI` of a pair with basis values `phi` (of `ξ_IJ`) and
+    /// `du = u_J − u_I`: `e_IJ` with `I`'s coefficients `ci` at `ξ_IJ`,
+    /// `e_JI` with `J`'s `cj` at `−ξ_IJ` (linear terms change sign,
+    /// quadratic ones do not). The two residuals are
+    /// [`Self::residual_of`]'s, operation for operation (`1 · φ = φ` and
+    /// `−1 · φ = −φ` exactly), so the same bits; updated side by side in one
+    /// loop they are one vector of `2D` lanes to the compiler, and `ci`
+    /// stays in registers over the target's pairs.
     #[inline]
-    fn residual(&self, i: usize, phi: &[T], sign: T, du: SVector<T, D>) -> SVector<T, D> {
-        let n = Self::Q * D;
-        Self::residual_of(&self.coef[i * n..(i + 1) * n], phi, sign, du)
+    fn pair_difference(ci: &[T; 27], cj: &[T], phi: &[T; 9], du: SVector<T, D>) -> SVector<T, D> {
+        let q = Self::Q;
+        let cj = &cj[..q * D];
+        let (mut eij, mut eji) = (du, -du);
+        for a in 0..q {
+            let f = phi[a];
+            let g = if a < D { -f } else { f };
+            for d in 0..D {
+                eij[d] -= ci[a * D + d] * f;
+                eji[d] -= cj[a * D + d] * g;
+            }
+        }
+        eij - eji
     }
 
-    /// [`Self::residual`] with a particle's coefficients `c` (`q × D`).
+    /// `du − C_iᵀ φ(sign · ξ)`: the residual of a particle's fit with
+    /// coefficients `c` (`q × D`) for a pair with basis values `phi` (of
+    /// `+ξ`); `sign = −1` evaluates the fit at `−ξ` (for `e_JI` from the
+    /// pair stored under `I`).
     #[inline]
     fn residual_of(c: &[T], phi: &[T], sign: T, du: SVector<T, D>) -> SVector<T, D> {
         let q = Self::Q;
@@ -464,18 +486,22 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             .with_min_len(256)
             .filter(|(i, _)| targets.contains(*i))
             .for_each(|(i, vi)| {
-                let mut f = SVector::<T, D>::zeros();
                 let Some((first, entries, _)) = this.row(i) else {
                     return;
                 };
-                for k in entries {
-                    let j = first + this.relative[k] as usize;
-                    let phi = this.phi(i, j);
-                    let du = u[j] - u[i];
-                    // e_IJ with I's fit at ξ_IJ, e_JI with J's fit at −ξ_IJ
-                    let eij = this.residual(i, &phi, T::one(), du);
-                    let eji = this.residual(j, &phi, -T::one(), -du);
-                    f += (eij - eji) * this.weights[k];
+                let n = Self::Q * D;
+                let coef = &this.coef;
+                let mut ci = [T::zero(); 27];
+                ci[..n].copy_from_slice(&coef[i * n..(i + 1) * n]);
+                let (ui, xi) = (u[i], this.unit[i]);
+                let (rel, w) = (&this.relative[entries.clone()], &this.weights[entries]);
+                let mut f = SVector::<T, D>::zeros();
+                for (&r, &wk) in rel.iter().zip(w) {
+                    let j = first + r as usize;
+                    let phi = basis::<T, D>(&(this.unit[j] - xi));
+                    let du = u[j] - ui;
+                    let cj = &coef[j * n..(j + 1) * n];
+                    f += Self::pair_difference(&ci, cj, &phi, du) * wk;
                 }
                 *vi += f * (dt / (density * volumes[i]));
             });
