@@ -56,7 +56,13 @@ pub fn first_step<T: Real, const D: usize>(
         .filter(|(i, _)| targets.contains(*i))
         .for_each(|(i, (hv, hs, hsrc, hr))| {
             let row = r2v.row(i);
-            let (v, s, l, mut div) = gather(&row, nr, real.state, images);
+            // `Ĩε̄vp` and `Ĩε̄̇vp` feed only the n+½ sources, which the local
+            // return does without
+            let (v, s, l, mut div, sources) = match (&c.material.viscoplastic, c.local_return()) {
+                (None, _) => gather::<T, D, false, false>(&row, nr, real, images),
+                (Some(_), true) => gather::<T, D, true, false>(&row, nr, real, images),
+                (Some(_), false) => gather::<T, D, true, true>(&row, nr, real, images),
+            };
             let mut sig = s + c
                 .stress_state
                 .stress_rate(&c.material.elastic, &strain_rate(&l))
@@ -70,7 +76,7 @@ pub fn first_step<T: Real, const D: usize>(
             }
             *hv = v + div * (c.rho_inv * c.half_dt);
             if let Some(vp) = &c.material.viscoplastic {
-                let (src, eq, eqr) = interpolate_sources(&row, nr, real, images);
+                let (src, eq, eqr) = sources;
                 sig += src * c.half_dt;
                 // the n+½ sources feed only the interpolated source of the
                 // second step, which the local return replaces
@@ -94,70 +100,92 @@ pub fn first_step<T: Real, const D: usize>(
         });
 }
 
-/// `Ĩv`, `Ĩσ`, `∇̃v` and `∇̃·σ` of one row.
-#[inline(always)]
-fn gather<T: Real, const D: usize>(
-    row: &Row<'_, T, D>,
-    nr: usize,
-    state: &State<T, D>,
-    images: &Ghosts<T, D>,
-) -> (SVector<T, D>, Sym3<T>, SMatrix<T, D, D>, SVector<T, D>) {
-    let (vel, sig) = (&state.velocity, &state.stress);
-    if row.last() < nr {
-        // a row of particles only (the interior): no image test per source,
-        // and the stress layout fixed for the row ([`StressArray::get_fixed`])
-        return if sig.layout().plane_stress() {
-            gather_with(row, |j| (vel[j], sig.get_fixed::<true>(j)))
-        } else {
-            gather_with(row, |j| (vel[j], sig.get_fixed::<false>(j)))
-        };
-    }
-    gather_with(row, |j| source(j, nr, vel, sig, images))
-}
+/// `ĨS`, `Ĩε̄vp` and `Ĩε̄̇vp` of one row (zero for an elastic material).
+type Sources<T> = (Sym3<T>, T, T);
 
-/// [`gather`] with each source's velocity and stress from `source_of`
-/// (its index in, the values out): the one sum of the interior and the
-/// boundary rows.
+/// `Ĩv`, `Ĩσ`, `∇̃v` and `∇̃·σ` of one row, and with `VP` (a viscoplastic
+/// material) its `ĨS` and with `EQ` its `Ĩε̄vp` and `Ĩε̄̇vp` ([`Sources`],
+/// zero where not asked for) in the same walk over the row: each sum adds
+/// its terms in the row's order, as a second walk over the row did, so the
+/// same bits, with the row's indices, weights and image tests read once.
 #[inline(always)]
-fn gather_with<T: Real, const D: usize>(
-    row: &Row<'_, T, D>,
-    source_of: impl Fn(usize) -> (SVector<T, D>, Sym3<T>),
-) -> (SVector<T, D>, Sym3<T>, SMatrix<T, D, D>, SVector<T, D>) {
-    let mut v = SVector::<T, D>::zeros();
-    let mut s = Sym3::<T>::zeros();
-    let mut l = SMatrix::<T, D, D>::zeros();
-    let mut div = SVector::<T, D>::zeros();
-    for k in 0..row.len() {
-        let (w, g) = (row.weights[k], &row.gradients[k]);
-        let (vj, sj) = source_of(row.source(k));
-        v += vj * w;
-        StressArray::<T, D>::add_scaled(&mut s, &sj, w);
-        l += vj * g.transpose();
-        div += stress_dot(&sj, g);
-    }
-    (v, s, l, div)
-}
-
-/// `ĨS`, `Ĩε̄vp` and `Ĩε̄̇vp` of one row.
-#[inline(always)]
-fn interpolate_sources<T: Real, const D: usize>(
+fn gather<T: Real, const D: usize, const VP: bool, const EQ: bool>(
     row: &Row<'_, T, D>,
     nr: usize,
     real: RealFields<'_, T, D>,
     images: &Ghosts<T, D>,
-) -> (Sym3<T>, T, T) {
-    let mut src = Sym3::<T>::zeros();
-    let mut eq = T::zero();
-    let mut eqr = T::zero();
-    for k in 0..row.len() {
-        let w = row.weights[k];
-        let (p, g) = image(row.source(k), nr, images);
-        let sp = g.map_or_else(|| real.source.get(p), |g| images.tensor(g, real.source));
-        StressArray::<T, D>::add_scaled(&mut src, &sp, w);
-        eq += real.state.eq_vp_strain[p] * w;
-        eqr += real.eq_rate[p] * w;
+) -> (
+    SVector<T, D>,
+    Sym3<T>,
+    SMatrix<T, D, D>,
+    SVector<T, D>,
+    Sources<T>,
+) {
+    let (vel, sig, src) = (&real.state.velocity, &real.state.stress, real.source);
+    let (eq, eqr) = (&real.state.eq_vp_strain, real.eq_rate);
+    let zero = || (Sym3::zeros(), T::zero(), T::zero());
+    let at = |f: &[T], j: usize| if EQ { f[j] } else { T::zero() };
+    if row.last() < nr && (!VP || src.layout() == sig.layout()) {
+        // a row of particles only (the interior): no image test per source,
+        // and the stress layout fixed for the row ([`StressArray::get_fixed`])
+        return if sig.layout().plane_stress() {
+            gather_with::<T, D, VP, EQ>(row, |j| {
+                let s = VP.then(|| (src.get_fixed::<true>(j), at(eq, j), at(eqr, j)));
+                (vel[j], sig.get_fixed::<true>(j), s.unwrap_or_else(zero))
+            })
+        } else {
+            gather_with::<T, D, VP, EQ>(row, |j| {
+                let s = VP.then(|| (src.get_fixed::<false>(j), at(eq, j), at(eqr, j)));
+                (vel[j], sig.get_fixed::<false>(j), s.unwrap_or_else(zero))
+            })
+        };
     }
-    (src, eq, eqr)
+    gather_with::<T, D, VP, EQ>(row, |j| {
+        let (v, s) = source(j, nr, vel, sig, images);
+        let sources = VP.then(|| {
+            let (p, g) = image(j, nr, images);
+            let sp = g.map_or_else(|| src.get(p), |g| images.tensor(g, src));
+            (sp, at(eq, p), at(eqr, p))
+        });
+        (v, s, sources.unwrap_or_else(zero))
+    })
+}
+
+/// [`gather`] with each source's velocity, stress and (with `VP`)
+/// [`Sources`] from `source_of` (its index in, the values out): the one
+/// sum of the interior and the boundary rows.
+#[inline(always)]
+fn gather_with<T: Real, const D: usize, const VP: bool, const EQ: bool>(
+    row: &Row<'_, T, D>,
+    source_of: impl Fn(usize) -> (SVector<T, D>, Sym3<T>, Sources<T>),
+) -> (
+    SVector<T, D>,
+    Sym3<T>,
+    SMatrix<T, D, D>,
+    SVector<T, D>,
+    Sources<T>,
+) {
+    let mut v = SVector::<T, D>::zeros();
+    let mut s = Sym3::<T>::zeros();
+    let mut l = SMatrix::<T, D, D>::zeros();
+    let mut div = SVector::<T, D>::zeros();
+    let (mut src, mut eq, mut eqr) = (Sym3::<T>::zeros(), T::zero(), T::zero());
+    for k in 0..row.len() {
+        let (w, g) = (row.weights[k], &row.gradients[k]);
+        let (vj, sj, (srcj, eqj, eqrj)) = source_of(row.source(k));
+        v += vj * w;
+        StressArray::<T, D>::add_scaled(&mut s, &sj, w);
+        l += vj * g.transpose();
+        div += stress_dot(&sj, g);
+        if VP {
+            StressArray::<T, D>::add_scaled(&mut src, &srcj, w);
+        }
+        if EQ {
+            eq += eqj * w;
+            eqr += eqrj * w;
+        }
+    }
+    (v, s, l, div, (src, eq, eqr))
 }
 
 #[cfg(test)]

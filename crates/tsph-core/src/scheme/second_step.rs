@@ -89,24 +89,19 @@ pub fn second_step<T: Real, const D: usize>(
         .for_each(|(i, (nv, ns, ne, nd, ndamp, ntf, nmid))| {
             let row = input.v2r.row(i);
             let gv = input.images;
-            let (l, div) = gather(&row, n_virt, half, gv);
-            if c.midpoint
-                && let Some(nmid) = nmid
-            {
-                // Ĩ v^{n+½} for the displacement (a second pass, so that the
-                // trapezoid update pays nothing for it)
-                let mut vmid = SVector::<T, D>::zeros();
-                for k in 0..row.len() {
-                    let j = row.source(k);
-                    let vj = if j < n_virt {
-                        half.velocity[j]
-                    } else {
-                        gv.velocity(j - n_virt, &half.velocity)
-                    };
-                    vmid += vj * row.weights[k];
+            // Ĩ v^{n+½} for the midpoint displacement, in the same walk
+            // over the row (the trapezoid update computes none)
+            let (l, div) = match (c.midpoint, nmid) {
+                (true, Some(nmid)) => {
+                    let (l, div, vmid) = gather::<T, D, true>(&row, n_virt, half, gv);
+                    *nmid = vmid;
+                    (l, div)
                 }
-                *nmid = vmid;
-            }
+                _ => {
+                    let (l, div, _) = gather::<T, D, false>(&row, n_virt, half, gv);
+                    (l, div)
+                }
+            };
             if input.has_tractions
                 && let Some(ntf) = ntf
             {
@@ -158,44 +153,51 @@ pub fn second_step<T: Real, const D: usize>(
         });
 }
 
-/// `∇̃v^{n+½}` and `∇̃·σ^{n+½}` of one row.
+/// `∇̃v^{n+½}` and `∇̃·σ^{n+½}` of one row, and with `MID` its
+/// `Ĩ v^{n+½}` in the same walk over the row (zero without): each sum adds
+/// its terms in the row's order, as a second walk over the row did, so the
+/// same bits.
 #[inline(always)]
-fn gather<T: Real, const D: usize>(
+fn gather<T: Real, const D: usize, const MID: bool>(
     row: &Row<'_, T, D>,
     n_virt: usize,
     half: &Half<T, D>,
     images: &Ghosts<T, D>,
-) -> (SMatrix<T, D, D>, SVector<T, D>) {
+) -> (SMatrix<T, D, D>, SVector<T, D>, SVector<T, D>) {
     let (vel, sig) = (&half.velocity, &half.stress);
     if row.last() < n_virt {
         // a row of particles only (the interior): no image test per source,
         // and the stress layout fixed for the row ([`StressArray::get_fixed`])
         return if sig.layout().plane_stress() {
-            gather_with(row, |j| (vel[j], sig.get_fixed::<true>(j)))
+            gather_with::<T, D, MID>(row, |j| (vel[j], sig.get_fixed::<true>(j)))
         } else {
-            gather_with(row, |j| (vel[j], sig.get_fixed::<false>(j)))
+            gather_with::<T, D, MID>(row, |j| (vel[j], sig.get_fixed::<false>(j)))
         };
     }
-    gather_with(row, |j| source(j, n_virt, vel, sig, images))
+    gather_with::<T, D, MID>(row, |j| source(j, n_virt, vel, sig, images))
 }
 
 /// [`gather`] with each source's velocity and stress from `source_of`
 /// (its index in, the values out): the one sum of the interior and the
 /// boundary rows.
 #[inline(always)]
-fn gather_with<T: Real, const D: usize>(
+fn gather_with<T: Real, const D: usize, const MID: bool>(
     row: &Row<'_, T, D>,
     source_of: impl Fn(usize) -> (SVector<T, D>, Sym3<T>),
-) -> (SMatrix<T, D, D>, SVector<T, D>) {
+) -> (SMatrix<T, D, D>, SVector<T, D>, SVector<T, D>) {
     let mut l = SMatrix::<T, D, D>::zeros();
     let mut div = SVector::<T, D>::zeros();
+    let mut vmid = SVector::<T, D>::zeros();
     for k in 0..row.len() {
         let g = &row.gradients[k];
         let (vj, sj) = source_of(row.source(k));
         l += vj * g.transpose();
         div += stress_dot(&sj, g);
+        if MID {
+            vmid += vj * row.weights[k];
+        }
     }
-    (l, div)
+    (l, div, vmid)
 }
 
 /// The viscoplastic part of the stress update of one real particle from the
