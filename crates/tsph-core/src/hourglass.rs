@@ -71,7 +71,7 @@ fn basis<T: Real, const D: usize>(xi: &SVector<T, D>) -> [T; 9] {
     out
 }
 
-/// `φ(ξ_IJ)`, `ξ_IJ = ξ_J − ξ_I` with `ξ = X̃ / h` the stretched reference
+/// `φ(ξ_IJ)` from `ξ_J` and `ξ_I`, `ξ_IJ = ξ_J − ξ_I` with `ξ = X̃ / h` the stretched reference
 /// positions in units of the fit's smoothing length (`unit`): the one
 /// expression of the moments' build and of the step, so that both get the
 /// same bits. The positions are divided by `h` once, at the build, not per
@@ -79,8 +79,8 @@ fn basis<T: Real, const D: usize>(xi: &SVector<T, D>) -> [T; 9] {
 /// (the fit and the sweep each recompute the basis), most of the control's
 /// time.
 #[inline]
-fn pair_basis<T: Real, const D: usize>(unit: &[SVector<T, D>], i: usize, j: usize) -> [T; 9] {
-    basis::<T, D>(&(unit[j] - unit[i]))
+fn pair_basis<T: Real, const D: usize>(xj: &SVector<T, D>, xi: &SVector<T, D>) -> [T; 9] {
+    basis::<T, D>(&(xj - xi))
 }
 
 /// The neighbour search of the control's fit: the positions divided by
@@ -167,7 +167,7 @@ pub struct Hourglass<T, const D: usize> {
     /// The reference positions divided by the stretch per axis and by the
     /// fit's smoothing length `1.5 h` (dimensionless), from which each
     /// pair's `ξ_IJ` and `φ(ξ_IJ)` are recomputed where they are used
-    /// ([`Self::phi`]): stored per pair they were `basis_len(D)` floats
+    /// ([`pair_basis`], with `ξ_I` read once per row): stored per pair they were `basis_len(D)` floats
     /// (40 B in 2D, 72 B in 3D) read twice a step, four fifths of the
     /// control's traffic and 1.6 GB at 10⁶ particles in 2D; recomputed from
     /// the same operands in the same order they are the same bits.
@@ -239,8 +239,8 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                     * volumes[j as usize]
                     * kernel.value((scaled[j as usize] - xi).norm())
                     / x.norm_squared();
-                // the step recomputes the same values (`Self::phi`)
-                let f = pair_basis(&unit, i, j as usize);
+                // the step recomputes the same values
+                let f = pair_basis(&unit[j as usize], &unit[i]);
                 for a in 0..q {
                     for b in 0..q {
                         m[a * q + b] += wij * f[a] * f[b];
@@ -323,13 +323,6 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         Some(out)
     }
 
-    /// `φ(ξ_IJ)` of the pair of particles `i` and `j` ([`pair_basis`], as
-    /// [`Self::build`] fitted the moments with).
-    #[inline]
-    fn phi(&self, i: usize, j: usize) -> [T; 9] {
-        pair_basis(&self.unit, i, j)
-    }
-
     /// Particle `i`'s row: its first partner, the range of its pattern's
     /// entries in `relative` and `weights`, and its pattern (whose moment
     /// inverse starts at `pattern · q²`); `None` for a row not built.
@@ -368,7 +361,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         for (&r, &wk) in rel.iter().zip(w) {
             let j = first + r as usize;
             let du = u[j] - ui;
-            let phi = basis::<T, D>(&(self.unit[j] - xi));
+            let phi = pair_basis(&self.unit[j], &xi);
             for a in 0..q {
                 let f = wk * phi[a];
                 for d in 0..D {
@@ -498,7 +491,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                 let mut f = SVector::<T, D>::zeros();
                 for (&r, &wk) in rel.iter().zip(w) {
                     let j = first + r as usize;
-                    let phi = basis::<T, D>(&(this.unit[j] - xi));
+                    let phi = pair_basis(&this.unit[j], &xi);
                     let du = u[j] - ui;
                     let cj = &coef[j * n..(j + 1) * n];
                     f += Self::pair_difference(&ci, cj, &phi, du) * wk;
@@ -593,11 +586,15 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             };
             let (first, entries) = (row.0, row.1.clone());
             let c = self.fit_row(u, i, row);
+            // the row walked as the step's sweep walks it ([`Self::fit_row`])
+            let (ui, xi) = (u[i], self.unit[i]);
+            let (rel, w) = (&self.relative[entries.clone()], &self.weights[entries]);
             let mut e = T::zero();
-            for k in entries {
-                let j = first + self.relative[k] as usize;
-                let r = Self::residual_of(&c, &self.phi(i, j), T::one(), u[j] - u[i]);
-                e += self.weights[k] * r.norm_squared();
+            for (&r, &wk) in rel.iter().zip(w) {
+                let j = first + r as usize;
+                let phi = pair_basis(&self.unit[j], &xi);
+                let r = Self::residual_of(&c, &phi, T::one(), u[j] - ui);
+                e += wk * r.norm_squared();
             }
             (T::of(0.5) * e).to_f64()
         })
