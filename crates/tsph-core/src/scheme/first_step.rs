@@ -103,6 +103,16 @@ pub fn first_step<T: Real, const D: usize>(
 /// `ĨS`, `Ĩε̄vp` and `Ĩε̄̇vp` of one row (zero for an elastic material).
 type Sources<T> = (Sym3<T>, T, T);
 
+/// What [`gather`] sums over one row: `Ĩv`, `Ĩσ`, `∇̃v`, `∇̃·σ` and the
+/// [`Sources`].
+type Gathered<T, const D: usize> = (
+    SVector<T, D>,
+    Sym3<T>,
+    SMatrix<T, D, D>,
+    SVector<T, D>,
+    Sources<T>,
+);
+
 /// `Ĩv`, `Ĩσ`, `∇̃v` and `∇̃·σ` of one row, and with `VP` (a viscoplastic
 /// material) its `ĨS` and with `EQ` its `Ĩε̄vp` and `Ĩε̄̇vp` ([`Sources`],
 /// zero where not asked for) in the same walk over the row: each sum adds
@@ -114,13 +124,7 @@ fn gather<T: Real, const D: usize, const VP: bool, const EQ: bool>(
     nr: usize,
     real: RealFields<'_, T, D>,
     images: &Ghosts<T, D>,
-) -> (
-    SVector<T, D>,
-    Sym3<T>,
-    SMatrix<T, D, D>,
-    SVector<T, D>,
-    Sources<T>,
-) {
+) -> Gathered<T, D> {
     let (vel, sig, src) = (&real.state.velocity, &real.state.stress, real.source);
     let (eq, eqr) = (&real.state.eq_vp_strain, real.eq_rate);
     let zero = || (Sym3::zeros(), T::zero(), T::zero());
@@ -158,13 +162,7 @@ fn gather<T: Real, const D: usize, const VP: bool, const EQ: bool>(
 fn gather_with<T: Real, const D: usize, const VP: bool, const EQ: bool>(
     row: &Row<'_, T, D>,
     source_of: impl Fn(usize) -> (SVector<T, D>, Sym3<T>, Sources<T>),
-) -> (
-    SVector<T, D>,
-    Sym3<T>,
-    SMatrix<T, D, D>,
-    SVector<T, D>,
-    Sources<T>,
-) {
+) -> Gathered<T, D> {
     let mut v = SVector::<T, D>::zeros();
     let mut s = Sym3::<T>::zeros();
     let mut l = SMatrix::<T, D, D>::zeros();
