@@ -403,9 +403,8 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     /// `e_IJ − e_JI` of a pair with basis values `phi` (of `ξ_IJ`) and
     /// `du = u_J − u_I`: `e_IJ` with `I`'s coefficients `ci` at `ξ_IJ`,
     /// `e_JI` with `J`'s `cj` at `−ξ_IJ` (linear terms change sign,
-    /// quadratic ones do not). The two residuals are
-    /// [`Self::residual_of`]'s, operation for operation (`1 · φ = φ` and
-    /// `−1 · φ = −φ` exactly), so the same bits; updated side by side in one
+    /// quadratic ones do not). `e_IJ` is [`Self::residual_of`]'s, operation
+    /// for operation, so the same bits; updated side by side in one
     /// loop they are one vector of `2D` lanes to the compiler, and `ci`
     /// stays in registers over the target's pairs.
     #[inline]
@@ -424,19 +423,16 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         eij - eji
     }
 
-    /// `du − C_iᵀ φ(sign · ξ)`: the residual of a particle's fit with
+    /// `e_IJ = du − C_Iᵀ φ(ξ_IJ)`: the residual of a particle's fit with
     /// coefficients `c` (`q × D`) for a pair with basis values `phi` (of
-    /// `+ξ`); `sign = −1` evaluates the fit at `−ξ` (for `e_JI` from the
-    /// pair stored under `I`).
+    /// `ξ_IJ`) and `du = u_J − u_I`, the stored energy's (the step's force
+    /// takes `e_IJ − e_JI` together, [`Self::pair_difference`]).
     #[inline]
-    fn residual_of(c: &[T], phi: &[T], sign: T, du: SVector<T, D>) -> SVector<T, D> {
-        let q = Self::Q;
+    fn residual_of(c: &[T], phi: &[T], du: SVector<T, D>) -> SVector<T, D> {
         let mut e = du;
-        for a in 0..q {
-            // linear terms change sign with ξ, quadratic ones do not
-            let f = if a < D { sign * phi[a] } else { phi[a] };
+        for a in 0..Self::Q {
             for d in 0..D {
-                e[d] -= c[a * D + d] * f;
+                e[d] -= c[a * D + d] * phi[a];
             }
         }
         e
@@ -593,7 +589,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             for (&r, &wk) in rel.iter().zip(w) {
                 let j = first + r as usize;
                 let phi = pair_basis(&self.unit[j], &xi);
-                let r = Self::residual_of(&c, &phi, T::one(), u[j] - ui);
+                let r = Self::residual_of(&c, &phi, u[j] - ui);
                 e += wk * r.norm_squared();
             }
             (T::of(0.5) * e).to_f64()
