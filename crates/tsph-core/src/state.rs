@@ -212,20 +212,6 @@ impl<T: Real, const D: usize> StressArray<T, D> {
         self.layout.load(&self.data[i * stride..])
     }
 
-    /// [`Self::get`] with the layout known at compile time: `PLANE_STRESS`
-    /// is [`StressLayout::plane_stress`] of [`Self::layout`]. The per-pair
-    /// loops of the step choose it once per row, so that the loads inside
-    /// have a constant stride and no branch.
-    #[inline(always)]
-    pub fn get_fixed<const PLANE_STRESS: bool>(&self, i: usize) -> Sym3<T> {
-        debug_assert_eq!(PLANE_STRESS, self.layout.plane_stress());
-        let layout = StressLayout::<D> {
-            without_zz: PLANE_STRESS,
-        };
-        let stride = layout.stride();
-        layout.load(&self.data[i * stride..])
-    }
-
     /// Stores the carried components of `s` as particle `i`'s tensor.
     #[inline(always)]
     pub fn set(&mut self, i: usize, s: &Sym3<T>) {
@@ -286,6 +272,21 @@ impl<T: Real, const D: usize> StressArray<T, D> {
     pub fn slots_mut(&mut self) -> std::slice::ChunksExactMut<'_, T> {
         let stride = self.stride();
         self.data.chunks_exact_mut(stride)
+    }
+
+    /// Each particle's stored components as an array of `S`, the layout's
+    /// [`StressLayout::stride`] (what the interior rows' sums index: one
+    /// bounds check per source, the components in registers). Panics when
+    /// `S` is not the stride.
+    #[inline(always)]
+    pub fn fixed<const S: usize>(&self) -> &[[T; S]] {
+        assert_eq!(
+            S,
+            self.stride(),
+            "{S} components per particle asked of a stride of {}",
+            self.stride()
+        );
+        self.data.as_chunks::<S>().0
     }
 
     /// The stored components, particle by particle (what a step streams).

@@ -1,7 +1,7 @@
 //! The first step: real → virtual particles (paper eq. 22).
 
 use super::coefficients::Coefficients;
-use super::gather::{image, source};
+use super::gather::{image, row_sums, source};
 use super::sources::plastic_source;
 use super::workspace::{Half, slots, stress_slots};
 use crate::boundary::mirror::Ghosts;
@@ -131,17 +131,12 @@ fn gather<T: Real, const D: usize, const VP: bool, const EQ: bool>(
     let at = |f: &[T], j: usize| if EQ { f[j] } else { T::zero() };
     if row.last() < nr && (!VP || src.layout() == sig.layout()) {
         // a row of particles only (the interior): no image test per source,
-        // and the stress layout fixed for the row ([`StressArray::get_fixed`])
-        return if sig.layout().plane_stress() {
-            gather_with::<T, D, VP, EQ>(row, |j| {
-                let s = VP.then(|| (src.get_fixed::<true>(j), at(eq, j), at(eqr, j)));
-                (vel[j], sig.get_fixed::<true>(j), s.unwrap_or_else(zero))
-            })
-        } else {
-            gather_with::<T, D, VP, EQ>(row, |j| {
-                let s = VP.then(|| (src.get_fixed::<false>(j), at(eq, j), at(eqr, j)));
-                (vel[j], sig.get_fixed::<false>(j), s.unwrap_or_else(zero))
-            })
+        // and the stress in its stored components ([`row_sums`])
+        return match (D, sig.layout().plane_stress()) {
+            (1, _) => interior::<T, D, 1, VP, EQ>(row, real),
+            (2, true) => interior::<T, D, 3, VP, EQ>(row, real),
+            (2, false) => interior::<T, D, 4, VP, EQ>(row, real),
+            _ => interior::<T, D, 6, VP, EQ>(row, real),
         };
     }
     gather_with::<T, D, VP, EQ>(row, |j| {
@@ -153,6 +148,37 @@ fn gather<T: Real, const D: usize, const VP: bool, const EQ: bool>(
         });
         (v, s, sources.unwrap_or_else(zero))
     })
+}
+
+/// [`gather`] of an interior row whose stress (and with `VP` stress
+/// source) stores `S` components per particle: [`row_sums`].
+#[inline(always)]
+fn interior<T: Real, const D: usize, const S: usize, const VP: bool, const EQ: bool>(
+    row: &Row<'_, T, D>,
+    real: RealFields<'_, T, D>,
+) -> Gathered<T, D> {
+    let stress = &real.state.stress;
+    let src = if VP { real.source.fixed::<S>() } else { &[] };
+    let (eq, eqr): (&[T], &[T]) = if EQ {
+        (&real.state.eq_vp_strain, real.eq_rate)
+    } else {
+        (&[], &[])
+    };
+    let r = row_sums::<T, D, S, true, true, VP, EQ>(
+        row,
+        &real.state.velocity,
+        stress.fixed::<S>(),
+        src,
+        eq,
+        eqr,
+    );
+    let layout = stress.layout();
+    let src = if VP {
+        layout.load(&r.src)
+    } else {
+        Sym3::zeros()
+    };
+    (r.v, layout.load(&r.s), r.l, r.div, (src, r.eq, r.eqr))
 }
 
 /// [`gather`] with each source's velocity, stress and (with `VP`)

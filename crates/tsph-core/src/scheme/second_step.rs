@@ -3,7 +3,7 @@
 //! measured traction force.
 
 use super::coefficients::Coefficients;
-use super::gather::{image, source};
+use super::gather::{image, row_sums, source};
 use super::sources::plastic_source;
 use super::workspace::{Half, slots};
 use crate::boundary::mirror::Ghosts;
@@ -167,14 +167,28 @@ fn gather<T: Real, const D: usize, const MID: bool>(
     let (vel, sig) = (&half.velocity, &half.stress);
     if row.last() < n_virt {
         // a row of particles only (the interior): no image test per source,
-        // and the stress layout fixed for the row ([`StressArray::get_fixed`])
-        return if sig.layout().plane_stress() {
-            gather_with::<T, D, MID>(row, |j| (vel[j], sig.get_fixed::<true>(j)))
-        } else {
-            gather_with::<T, D, MID>(row, |j| (vel[j], sig.get_fixed::<false>(j)))
+        // and the stress in its stored components ([`row_sums`])
+        return match (D, sig.layout().plane_stress()) {
+            (1, _) => interior::<T, D, 1, MID>(row, vel, sig),
+            (2, true) => interior::<T, D, 3, MID>(row, vel, sig),
+            (2, false) => interior::<T, D, 4, MID>(row, vel, sig),
+            _ => interior::<T, D, 6, MID>(row, vel, sig),
         };
     }
     gather_with::<T, D, MID>(row, |j| source(j, n_virt, vel, sig, images))
+}
+
+/// [`gather`] of an interior row whose stress stores `S` components per
+/// particle: [`row_sums`].
+#[inline(always)]
+fn interior<T: Real, const D: usize, const S: usize, const MID: bool>(
+    row: &Row<'_, T, D>,
+    vel: &[SVector<T, D>],
+    sig: &StressArray<T, D>,
+) -> (SMatrix<T, D, D>, SVector<T, D>, SVector<T, D>) {
+    let r =
+        row_sums::<T, D, S, MID, false, false, false>(row, vel, sig.fixed::<S>(), &[], &[], &[]);
+    (r.l, r.div, r.v)
 }
 
 /// [`gather`] with each source's velocity and stress from `source_of`
