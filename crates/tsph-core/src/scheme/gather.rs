@@ -100,7 +100,6 @@ const fn div_slots<const D: usize, const S: usize>() -> [[usize; D]; D] {
 /// the compiler then keeps the accumulators in registers (with `Sym3` it
 /// kept the interpolated stress in memory, a store and a load per source).
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 pub(super) fn row_sums<
     T: Real,
     const D: usize,
