@@ -160,3 +160,112 @@ pub(super) fn row_sums<
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::numerics::stress_dot;
+    use crate::state::StressLayout;
+    use proptest::prelude::*;
+    use tsph_materials::StressState;
+
+    /// The general walk's sums of a row (each step's `gather_with`, over
+    /// [`Sym3`] tensors): `Ĩv`, `Ĩσ`, `∇̃v`, `∇̃·σ`.
+    fn general<const D: usize>(
+        row: &Row<'_, f64, D>,
+        vel: &[SVector<f64, D>],
+        sig: &StressArray<f64, D>,
+    ) -> (
+        SVector<f64, D>,
+        Sym3<f64>,
+        SMatrix<f64, D, D>,
+        SVector<f64, D>,
+    ) {
+        let mut v = SVector::zeros();
+        let mut s = Sym3::zeros();
+        let mut l = SMatrix::zeros();
+        let mut div = SVector::zeros();
+        for k in 0..row.len() {
+            let (w, g) = (row.weights[k], &row.gradients[k]);
+            let (vj, sj) = (vel[row.source(k)], sig.get(row.source(k)));
+            v += vj * w;
+            StressArray::<f64, D>::add_scaled(&mut s, &sj, w);
+            l += vj * g.transpose();
+            div += stress_dot(&sj, g);
+        }
+        (v, s, l, div)
+    }
+
+    /// `row_sums` of a row of `n` sources from `first` against the general
+    /// walk, bit for bit, with the stress in the layout of `state`; values
+    /// drawn from `draw`, a quarter of them `±0` so that the `−0` terms the
+    /// general walk turns into `+0` occur.
+    fn same_bits_as_the_general_walk<const D: usize, const S: usize>(
+        state: StressState,
+        draw: &[f64],
+    ) {
+        let n = 12;
+        let total = n + 4;
+        let mut k = 0;
+        let mut next = || {
+            let x = draw[k % draw.len()];
+            k += 1;
+            match k % 8 {
+                0 => -0.0,
+                4 => 0.0,
+                _ => x,
+            }
+        };
+        let vel: Vec<SVector<f64, D>> = (0..total)
+            .map(|_| SVector::from_fn(|_, _| next()))
+            .collect();
+        let mut sig = StressArray::<f64, D>::zeros_in(total, StressLayout::of(state));
+        for j in 0..total {
+            let mut s = Sym3::zeros();
+            for &c in sig.layout().stored() {
+                s[c] = next();
+            }
+            sig.set(j, &s);
+        }
+        let relative: Vec<u32> = (0..n as u32).map(|r| r + r / 3).collect();
+        let weights: Vec<f64> = (0..n).map(|_| next()).collect();
+        let gradients: Vec<SVector<f64, D>> =
+            (0..n).map(|_| SVector::from_fn(|_, _| next())).collect();
+        let row = Row {
+            first: 1,
+            relative: &relative,
+            weights: &weights,
+            gradients: &gradients,
+        };
+        let r = row_sums::<f64, D, S, true, true, false, false>(
+            &row,
+            &vel,
+            sig.fixed::<S>(),
+            &[],
+            &[],
+            &[],
+        );
+        let (v, s, l, div) = general(&row, &vel, &sig);
+        let bits = |x: &[f64]| x.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(r.v.as_slice()), bits(v.as_slice()), "Ĩv");
+        assert_eq!(
+            bits(sig.layout().load(&r.s).as_slice()),
+            bits(s.as_slice()),
+            "Ĩσ"
+        );
+        assert_eq!(bits(r.l.as_slice()), bits(l.as_slice()), "∇̃v");
+        assert_eq!(bits(r.div.as_slice()), bits(div.as_slice()), "∇̃·σ");
+    }
+
+    proptest! {
+        #[test]
+        fn the_interior_sums_are_the_general_walks_bit_for_bit(
+            draw in proptest::collection::vec(-1e3f64..1e3, 64..65)
+        ) {
+            same_bits_as_the_general_walk::<1, 1>(StressState::UniaxialStress, &draw);
+            same_bits_as_the_general_walk::<2, 3>(StressState::PlaneStress, &draw);
+            same_bits_as_the_general_walk::<2, 4>(StressState::PlaneStrain, &draw);
+            same_bits_as_the_general_walk::<3, 6>(StressState::ThreeD, &draw);
+        }
+    }
+}
