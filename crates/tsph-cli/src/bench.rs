@@ -380,20 +380,20 @@ fn bench_size<T: Real, const D: usize>(
 }
 
 /// Times writing frames of `solver`'s state as a run writes them (the
-/// model of the point fields, the zlib-compressed `.vtu` bytes, the file
-/// written and synced to disk in the system's temporary folder, then
-/// removed) with one [`tsph_io::vtu::FrameWriter`], on the current pool:
-/// the first frame (which encodes the points and cells) on its own, then
-/// the median of each part and of the whole of three more (a run's every
-/// later frame), the file's size, and the whole per real particle.
+/// model of the point fields, then the zlib-compressed `.vtu` encoded
+/// into the file an array at a time, synced to disk and renamed in the
+/// system's temporary folder, then removed) with one
+/// [`tsph_io::vtu::FrameWriter`], on the current pool: the first frame
+/// (which encodes the points and cells) on its own, then the median of
+/// each part and of the whole of three more (a run's every later frame),
+/// the file's size, and the whole per real particle.
 fn time_frame<T: Real, const D: usize>(
     solver: &tsph_core::Solver<T, D>,
     sc: &tsph_io::Scene,
     level: tsph_io::vtu::Level,
 ) -> anyhow::Result<Value> {
-    use std::io::Write;
     let path = std::env::temp_dir().join(format!("tsph-bench-frame-{}.vtu", std::process::id()));
-    let (mut model, mut encode, mut write, mut total) = (vec![], vec![], vec![], vec![]);
+    let (mut model, mut write, mut total) = (vec![], vec![], vec![]);
     let mut size = 0;
     let mut writer = tsph_io::vtu::FrameWriter::new(level);
     let mut first = 0.0;
@@ -402,22 +402,16 @@ fn time_frame<T: Real, const D: usize>(
         let vtk =
             tsph_io::output::frame_model(solver, &sc.name, tsph_io::output::FrameCells::of(sc));
         let t1 = Instant::now();
-        let bytes = writer.write(&vtk)?;
+        writer.write_file(&vtk, &path)?;
         let t2 = Instant::now();
-        let mut f = std::fs::File::create(&path)?;
-        f.write_all(&bytes)?;
-        f.sync_all()?;
-        drop(f);
-        let t3 = Instant::now();
-        size = bytes.len();
+        size = std::fs::metadata(&path)?.len();
         if k == 0 {
-            first = (t3 - t0).as_secs_f64();
+            first = (t2 - t0).as_secs_f64();
             continue;
         }
         model.push((t1 - t0).as_secs_f64());
-        encode.push((t2 - t1).as_secs_f64());
-        write.push((t3 - t2).as_secs_f64());
-        total.push((t3 - t0).as_secs_f64());
+        write.push((t2 - t1).as_secs_f64());
+        total.push((t2 - t0).as_secs_f64());
     }
     // best effort: a left-over temporary file is harmless
     let _ = std::fs::remove_file(&path);
@@ -429,7 +423,6 @@ fn time_frame<T: Real, const D: usize>(
         "first_s": first,
         "total_s": med,
         "model_s": median(&mut model),
-        "encode_s": median(&mut encode),
         "write_s": median(&mut write),
         "bytes": size,
         "s_per_real_particle": med / nr,

@@ -1363,7 +1363,7 @@ fn bench_reports_throughput_traffic_and_memory_per_size() {
         let f = &s["frame"];
         let whole = f["total_s"].as_f64().expect("frame time");
         assert!(
-            whole > 0.0 && f["encode_s"].as_f64().expect("encode") <= whole,
+            whole > 0.0 && f["write_s"].as_f64().expect("write") <= whole,
             "{f}"
         );
         assert!(f["bytes"].as_f64().expect("bytes") > 1000.0, "{f}");

@@ -25,18 +25,47 @@ pub fn write_atomic_keeping(path: &Path, bytes: &[u8], previous: &Path) -> std::
     replace(path, bytes, true, Some(previous))
 }
 
+/// [`write_atomic_keeping`] of what `write` writes to the file, streamed.
+pub fn write_atomic_keeping_with(
+    path: &Path,
+    previous: &Path,
+    write: impl FnOnce(&mut std::fs::File) -> std::io::Result<()>,
+) -> std::io::Result<()> {
+    replace_with(path, true, Some(previous), write)
+}
+
+/// [`write_atomic`] of what `write` writes to the file, streamed (a
+/// frame is encoded into the file an array at a time, never whole in
+/// memory).
+pub fn write_atomic_with(
+    path: &Path,
+    write: impl FnOnce(&mut std::fs::File) -> std::io::Result<()>,
+) -> std::io::Result<()> {
+    replace_with(path, true, None, write)
+}
+
 /// Writes `bytes` to `path` by temporary file and rename, with or without
 /// forcing the data to the disk first. Without, the rename still protects
 /// against a killed process (the old or the new file, never a cut one);
 /// only a power loss can lose the new text.
 fn replace(path: &Path, bytes: &[u8], sync: bool, keep: Option<&Path>) -> std::io::Result<()> {
+    replace_with(path, sync, keep, |f| f.write_all(bytes))
+}
+
+/// [`replace`] with the file's content written by `write`.
+fn replace_with(
+    path: &Path,
+    sync: bool,
+    keep: Option<&Path>,
+    write: impl FnOnce(&mut std::fs::File) -> std::io::Result<()>,
+) -> std::io::Result<()> {
     let tmp = path.with_extension(format!(
         "{}.tmp",
         path.extension().and_then(|e| e.to_str()).unwrap_or("")
     ));
     let written = (|| {
         let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
+        write(&mut f)?;
         if sync {
             f.sync_data()?;
         }

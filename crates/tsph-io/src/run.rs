@@ -1086,8 +1086,7 @@ fn write_vtu(
     model: &vtkio::model::Vtk,
     path: &Path,
 ) -> Result<(), RunError> {
-    let bytes = vtu.write(model).map_err(out_err(path))?;
-    write_atomic(path, &bytes).map_err(out_err(path))
+    vtu.write_file(model, path).map_err(out_err(path))
 }
 
 /// Readies the solver for an output on every rank of a distributed run:

@@ -18,6 +18,7 @@
 use base64::Engine;
 use base64::engine::general_purpose::STANDARD;
 use rayon::prelude::*;
+use std::io::Write;
 use vtkio::model::{Attribute, CellType, DataSet, ElementType, IOBuffer, VertexNumbers, Vtk};
 
 /// Bytes of data per compressed block (VTK's default).
@@ -65,47 +66,116 @@ pub enum VtuError {
     /// zlib failed.
     #[error("compression: {0}")]
     Compress(String),
+    /// The file could not be written.
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
 }
 
-/// The bytes of `values` in little-endian order (8 bytes each), written
-/// into one buffer.
-fn le_bytes<T: Copy>(values: &[T], to: impl Fn(T) -> [u8; 8]) -> Vec<u8> {
-    let mut out = Vec::with_capacity(8 * values.len());
-    for &v in values {
-        out.extend_from_slice(&to(v));
+/// An array's bytes as the file stores them (little-endian), read a
+/// block at a time from the values they come from: a frame's arrays are
+/// encoded without a byte copy of any of them (before, each array's bytes,
+/// its compressed blocks concatenated and the whole frame's text were
+/// copies in memory at once: 530 B per point of heap beside a 2D frame's
+/// model, `examples/frame_memory.rs`).
+#[derive(Clone, Copy)]
+enum Raw<'a> {
+    F64(&'a [f64]),
+    U64(&'a [u64]),
+    U8(&'a [u8]),
+}
+
+impl Raw<'_> {
+    /// The number of bytes.
+    fn len(self) -> usize {
+        match self {
+            Raw::F64(v) => 8 * v.len(),
+            Raw::U64(v) => 8 * v.len(),
+            Raw::U8(v) => v.len(),
+        }
     }
-    out
+
+    /// The bytes `[k BLOCK, (k + 1) BLOCK)` (fewer in the last block) into
+    /// `buf`, replacing what it held. A block holds whole values
+    /// (`BLOCK` is a multiple of 8).
+    fn block(self, k: usize, buf: &mut Vec<u8>) {
+        buf.clear();
+        let values = |len: usize| k * BLOCK / 8..((k + 1) * BLOCK / 8).min(len);
+        match self {
+            Raw::F64(v) => v[values(v.len())]
+                .iter()
+                .for_each(|x| buf.extend_from_slice(&x.to_le_bytes())),
+            Raw::U64(v) => v[values(v.len())]
+                .iter()
+                .for_each(|x| buf.extend_from_slice(&x.to_le_bytes())),
+            Raw::U8(v) => buf.extend_from_slice(&v[k * BLOCK..((k + 1) * BLOCK).min(v.len())]),
+        }
+    }
+
+    /// The number of blocks.
+    fn blocks(self) -> usize {
+        self.len().div_ceil(BLOCK)
+    }
+
+    /// Feeds the length (as a `u64`) and the bytes to `crc`.
+    fn hash(self, crc: &mut crc32fast::Hasher) {
+        crc.update(&(self.len() as u64).to_le_bytes());
+        let mut buf = Vec::with_capacity(BLOCK);
+        for k in 0..self.blocks() {
+            self.block(k, &mut buf);
+            crc.update(&buf);
+        }
+    }
 }
 
-/// `data` as VTK's compressed binary: the base64 of the header
-/// `[blocks, block size, last partial size, compressed size of each]`
-/// (`UInt64`) followed by the base64 of the compressed blocks.
-fn compressed(data: &[u8], level: Level) -> Result<String, VtuError> {
-    let blocks: Vec<&[u8]> = data.chunks(BLOCK).collect();
-    // a small array on this thread; a large one's blocks in parallel
-    let packed: Vec<Vec<u8>> = if blocks.len() < 4 {
-        blocks
-            .iter()
-            .map(|b| deflate(b, level))
-            .collect::<Result<_, _>>()?
-    } else {
-        blocks
-            .par_iter()
-            .map(|b| deflate(b, level))
-            .collect::<Result<_, _>>()?
+const _: () = assert!(BLOCK.is_multiple_of(8), "a block holds whole 8-byte values");
+
+/// `raw` as VTK's compressed binary, written to `out`: the base64 of the
+/// header `[blocks, block size, last partial size, compressed size of
+/// each]` (`UInt64`) followed by the base64 of the compressed blocks. The
+/// blocks are deflated first (in parallel for a large array: the header
+/// needs their sizes), then streamed through the base64 encoder, so the
+/// array's compressed bytes are the only copy in memory.
+fn compressed(out: &mut dyn Write, raw: Raw<'_>, level: Level) -> Result<(), VtuError> {
+    let n = raw.blocks();
+    let pack = |k: usize| {
+        BLOCK_BYTES.with(|buf| {
+            let mut buf = buf.borrow_mut();
+            raw.block(k, &mut buf);
+            deflate(&buf, level)
+        })
     };
-    let mut header: Vec<u64> = vec![
-        blocks.len() as u64,
-        BLOCK as u64,
-        (data.len() % BLOCK) as u64,
-    ];
-    header.extend(packed.iter().map(|b| b.len() as u64));
-    let mut s = STANDARD.encode(le_bytes(&header, u64::to_le_bytes));
-    STANDARD.encode_string(packed.concat(), &mut s);
-    Ok(s)
+    // a small array on this thread; a large one's blocks in parallel
+    let packed: Vec<Vec<u8>> = if n < 4 {
+        (0..n).map(pack).collect::<Result<_, _>>()?
+    } else {
+        (0..n).into_par_iter().map(pack).collect::<Result<_, _>>()?
+    };
+    let mut header: Vec<u8> = Vec::with_capacity(8 * (3 + n));
+    let sizes = [n, BLOCK, raw.len() % BLOCK]
+        .into_iter()
+        .chain(packed.iter().map(Vec::len));
+    sizes.for_each(|x| header.extend_from_slice(&(x as u64).to_le_bytes()));
+    out.write_all(STANDARD.encode(&header).as_bytes())?;
+    let mut b64 = base64::write::EncoderWriter::new(&mut *out, &STANDARD);
+    for p in &packed {
+        b64.write_all(p)?;
+    }
+    b64.finish()?;
+    Ok(())
+}
+
+/// [`compressed`] into a string (the tests' decoder reads it).
+#[cfg(test)]
+fn compressed_string(data: &[u8], level: Level) -> Result<String, VtuError> {
+    let mut out = Vec::new();
+    compressed(&mut out, Raw::U8(data), level)?;
+    Ok(String::from_utf8(out).expect("base64 is ASCII"))
 }
 
 thread_local! {
+    /// This thread's buffer of one block's bytes ([`Raw::block`]).
+    static BLOCK_BYTES: std::cell::RefCell<Vec<u8>> =
+        const { std::cell::RefCell::new(Vec::new()) };
     /// This thread's zlib stream and its level, reset for every block:
     /// setting one up zeroes a few hundred KiB, which is what made vtkio's
     /// writer slow. A block at another level replaces it.
@@ -151,14 +221,14 @@ fn deflate_with(z: &mut flate2::Compress, block: &[u8]) -> Result<Vec<u8>, VtuEr
     }
 }
 
-/// One `<DataArray>` element.
+/// One `<DataArray>` element, written to `out`.
 fn array(
-    out: &mut String,
+    out: &mut dyn Write,
     indent: &str,
     kind: &str,
     name: &str,
     components: usize,
-    bytes: &[u8],
+    raw: Raw<'_>,
     level: Level,
 ) -> Result<(), VtuError> {
     let comps = if components > 1 {
@@ -166,17 +236,19 @@ fn array(
     } else {
         String::new()
     };
-    out.push_str(&format!(
+    write!(
+        out,
         "{indent}<DataArray type=\"{kind}\" Name=\"{name}\"{comps} format=\"binary\">"
-    ));
-    out.push_str(&compressed(bytes, level)?);
-    out.push_str("</DataArray>\n");
+    )?;
+    compressed(out, raw, level)?;
+    out.write_all(b"</DataArray>\n")?;
     Ok(())
 }
 
-fn f64_bytes(buf: &IOBuffer) -> Result<Vec<u8>, VtuError> {
+/// The values of an `f64` buffer.
+fn f64s(buf: &IOBuffer) -> Result<&[f64], VtuError> {
     match buf {
-        IOBuffer::F64(v) => Ok(le_bytes(v, f64::to_le_bytes)),
+        IOBuffer::F64(v) => Ok(v),
         _ => Err(VtuError::Unsupported("a data array that is not f64")),
     }
 }
@@ -253,7 +325,7 @@ pub fn pvtu(vtk: &Vtk, sources: &[String]) -> Result<String, VtuError> {
 #[derive(Clone, Debug, Default)]
 pub struct FrameWriter {
     /// (length, CRC-32) of the raw points and cells, and their XML.
-    geometry: Option<(usize, u32, String)>,
+    geometry: Option<(usize, u32, Vec<u8>)>,
     /// The zlib level of every array.
     level: Level,
 }
@@ -272,34 +344,53 @@ impl FrameWriter {
     /// reusing the encoded points and cells of the previous frame when
     /// they are unchanged.
     pub fn write(&mut self, vtk: &Vtk) -> Result<Vec<u8>, VtuError> {
-        write_with(vtk, &mut self.geometry, self.level)
+        let mut out = Vec::new();
+        self.write_to(vtk, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`FrameWriter::write`] into `out`, an array at a time: beside the
+    /// model, the heap holds one array's compressed blocks, not the
+    /// frame's text.
+    pub fn write_to(&mut self, vtk: &Vtk, out: &mut dyn Write) -> Result<(), VtuError> {
+        write_with(vtk, &mut self.geometry, self.level, out)
+    }
+
+    /// [`FrameWriter::write_to`] a file `path`, atomically and forced to
+    /// the disk ([`crate::output::write_atomic`]): a failed or killed
+    /// write leaves the file that was there, or none, never a cut one.
+    pub fn write_file(&mut self, vtk: &Vtk, path: &std::path::Path) -> std::io::Result<()> {
+        crate::output::write_atomic_with(path, |file| {
+            let mut out = std::io::BufWriter::with_capacity(1 << 20, file);
+            match self.write_to(vtk, &mut out) {
+                Ok(()) => out.flush(),
+                Err(VtuError::Io(e)) => Err(e),
+                Err(e) => Err(std::io::Error::other(e)),
+            }
+        })
     }
 }
 
 /// The `<Points>` and `<Cells>` elements of raw points, connectivity,
 /// offsets and types.
-fn geometry_xml(
-    points: &[u8],
-    conn: &[u8],
-    offsets: &[u8],
-    types: &[u8],
-    level: Level,
-) -> Result<String, VtuError> {
-    let mut s = String::from("      <Points>\n");
+fn geometry_xml(geometry: [Raw<'_>; 4], level: Level) -> Result<Vec<u8>, VtuError> {
+    let [points, conn, offsets, types] = geometry;
+    let mut s = b"      <Points>\n".to_vec();
     array(&mut s, "        ", "Float64", "Points", 3, points, level)?;
-    s.push_str("      </Points>\n      <Cells>\n");
+    s.extend_from_slice(b"      </Points>\n      <Cells>\n");
     array(&mut s, "        ", "UInt64", "connectivity", 1, conn, level)?;
     array(&mut s, "        ", "UInt64", "offsets", 1, offsets, level)?;
     array(&mut s, "        ", "UInt8", "types", 1, types, level)?;
-    s.push_str("      </Cells>\n");
+    s.extend_from_slice(b"      </Cells>\n");
     Ok(s)
 }
 
 fn write_with(
     vtk: &Vtk,
-    cache: &mut Option<(usize, u32, String)>,
+    cache: &mut Option<(usize, u32, Vec<u8>)>,
     level: Level,
-) -> Result<Vec<u8>, VtuError> {
+    out: &mut dyn Write,
+) -> Result<(), VtuError> {
     let DataSet::UnstructuredGrid { pieces, .. } = &vtk.data else {
         return Err(VtuError::Unsupported("not an unstructured grid"));
     };
@@ -315,54 +406,47 @@ fn write_with(
         return Err(VtuError::Unsupported("legacy cell numbering"));
     };
     let m = piece.cells.types.len();
-    let mut s = String::from(
-        "<?xml version=\"1.0\"?>\n<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\" compressor=\"vtkZLibDataCompressor\">\n  <UnstructuredGrid>\n",
-    );
-    s.push_str(&format!(
+    out.write_all(
+        b"<?xml version=\"1.0\"?>\n<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\" compressor=\"vtkZLibDataCompressor\">\n  <UnstructuredGrid>\n",
+    )?;
+    write!(
+        out,
         "    <Piece NumberOfPoints=\"{n}\" NumberOfCells=\"{m}\">\n      <PointData>\n"
-    ));
+    )?;
     for a in &piece.data.point {
         let Attribute::DataArray(d) = a else {
             return Err(VtuError::Unsupported("a field attribute"));
         };
         let components = components(&d.elem)?;
+        let values = Raw::F64(f64s(&d.data)?);
         array(
-            &mut s,
-            "        ",
-            "Float64",
-            &d.name,
-            components,
-            &f64_bytes(&d.data)?,
-            level,
+            out, "        ", "Float64", &d.name, components, values, level,
         )?;
     }
-    s.push_str("      </PointData>\n");
-    let u64s = |v: &[u64]| le_bytes(v, u64::to_le_bytes);
-    let raw = [
-        f64_bytes(&piece.points)?,
-        u64s(connectivity),
-        u64s(offsets),
-        piece.cells.types.iter().map(|&t| cell_code(t)).collect(),
+    out.write_all(b"      </PointData>\n")?;
+    let types: Vec<u8> = piece.cells.types.iter().map(|&t| cell_code(t)).collect();
+    let geometry = [
+        Raw::F64(f64s(&piece.points)?),
+        Raw::U64(connectivity),
+        Raw::U64(offsets),
+        Raw::U8(&types),
     ];
-    let len = raw.iter().map(Vec::len).sum::<usize>();
+    let len = geometry.iter().map(|r| r.len()).sum::<usize>();
     let mut crc = crc32fast::Hasher::new();
-    for r in &raw {
-        // the length of each part too, so that bytes moved between the
-        // parts do not read as the same geometry
-        crc.update(&(r.len() as u64).to_le_bytes());
-        crc.update(r);
-    }
+    // the length of each part too, so that bytes moved between the parts
+    // do not read as the same geometry
+    geometry.iter().for_each(|r| r.hash(&mut crc));
     let crc = crc.finalize();
     match cache {
-        Some((l, c, xml)) if *l == len && *c == crc => s.push_str(xml),
+        Some((l, c, xml)) if *l == len && *c == crc => out.write_all(xml)?,
         _ => {
-            let xml = geometry_xml(&raw[0], &raw[1], &raw[2], &raw[3], level)?;
-            s.push_str(&xml);
+            let xml = geometry_xml(geometry, level)?;
+            out.write_all(&xml)?;
             *cache = Some((len, crc, xml));
         }
     }
-    s.push_str("    </Piece>\n  </UnstructuredGrid>\n</VTKFile>\n");
-    Ok(s.into_bytes())
+    out.write_all(b"    </Piece>\n  </UnstructuredGrid>\n</VTKFile>\n")?;
+    Ok(())
 }
 
 #[cfg(test)]
@@ -426,11 +510,14 @@ mod tests {
     #[test]
     fn arrays_of_several_blocks_decode_to_their_bytes() {
         let data: Vec<u8> = (0..3 * BLOCK + 123).map(|i| (i * 7 % 251) as u8).collect();
-        let text = compressed(&data, Level::DEFAULT).expect("compress");
+        let text = compressed_string(&data, Level::DEFAULT).expect("compress");
         assert_eq!(decode(&text, 4), data);
         let exact: Vec<u8> = vec![5; 2 * BLOCK];
         assert_eq!(
-            decode(&compressed(&exact, Level::DEFAULT).expect("compress"), 2),
+            decode(
+                &compressed_string(&exact, Level::DEFAULT).expect("compress"),
+                2
+            ),
             exact
         );
     }
@@ -449,7 +536,10 @@ mod tests {
             })
             .collect();
         assert_eq!(
-            decode(&compressed(&data, Level::DEFAULT).expect("compress"), 5),
+            decode(
+                &compressed_string(&data, Level::DEFAULT).expect("compress"),
+                5
+            ),
             data
         );
         for level in [0, 1, 6, 9] {
