@@ -210,18 +210,40 @@ pub(crate) fn write_part<T: Real + Serialize, const D: usize>(
     seal(&path, &previous, c)
 }
 
+/// The CRC-32 of the bytes written to it.
+struct Crc(crc32fast::Hasher);
+
+impl std::io::Write for Crc {
+    fn write(&mut self, bytes: &[u8]) -> std::io::Result<usize> {
+        self.0.update(bytes);
+        Ok(bytes.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
 /// Writes `c` to `path` in its envelope (format, CRC-32), keeping the
-/// file it replaces as `previous`.
+/// file it replaces as `previous`. The body is serialised twice, into its
+/// CRC-32 and then into the file behind the envelope's head, and never
+/// held as text: at 10⁶ particles the text is about 200 MB, and as a
+/// string grown by doubling plus the envelope's copy it was most of a
+/// run's peak memory. The bytes are those of the text written at once.
 fn seal(path: &Path, previous: &Path, c: &impl Serialize) -> Result<(), RunError> {
-    let body = serde_json::to_string(c).map_err(|e| err(path, e.to_string()))?;
-    let text = format!(
-        "{{\"format\":{FORMAT},\"crc32\":{},\"checkpoint\":{body}}}",
-        crc32fast::hash(body.as_bytes())
-    );
+    let mut crc = Crc(crc32fast::Hasher::new());
+    serde_json::to_writer(&mut crc, c).map_err(|e| err(path, e.to_string()))?;
+    let crc = crc.0.finalize();
     // the last checkpoint is kept, and moved aside only once the new one
     // is complete on the disk
-    crate::output::write_atomic_keeping(path, text.as_bytes(), previous)
-        .map_err(|e| err(path, e.to_string()))
+    crate::output::write_atomic_keeping_with(path, previous, |file| {
+        use std::io::Write;
+        let mut out = std::io::BufWriter::with_capacity(1 << 20, file);
+        write!(out, "{{\"format\":{FORMAT},\"crc32\":{crc},\"checkpoint\":")?;
+        serde_json::to_writer(&mut out, c).map_err(std::io::Error::other)?;
+        out.write_all(b"}")?;
+        out.flush()
+    })
+    .map_err(|e| err(path, e.to_string()))
 }
 
 /// The text of the checkpoint in `out`, its envelope checked: the last
