@@ -204,9 +204,60 @@ pub fn kinetic_over<T: Real, const D: usize>(
     w: &[SVector<T, D>],
     range: &Runs,
 ) -> ExactSum {
-    exact_over(range, |i| {
-        (T::of(0.5) * rho * volumes[i] * w[i].norm_squared()).to_f64()
-    })
+    exact_over(range, |i| kinetic_term(rho, volumes[i], &w[i]))
+}
+
+/// `½ ρ Ω |w|²` of one particle (J per unit section / thickness): the one
+/// term of the exact sums and of the step's estimate.
+#[inline]
+fn kinetic_term<T: Real, const D: usize>(rho: T, volume: T, w: &SVector<T, D>) -> f64 {
+    (T::of(0.5) * rho * volume * w.norm_squared()).to_f64()
+}
+
+/// `Ω ½ σ : C⁻¹ : σ` of particle `i` (J per unit section / thickness).
+#[inline]
+fn elastic_term<T: Real, const D: usize>(
+    material: &Material<T>,
+    volumes: &[T],
+    state: &State<T, D>,
+    i: usize,
+) -> f64 {
+    (volumes[i] * material.elastic.energy_density(&state.stress.get(i))).to_f64()
+}
+
+/// The terms of [`kinetic_elastic_over`] summed in floating point, with
+/// the sum of their magnitudes: `[Σ kinetic, Σ elastic, Σ |terms|]`. The
+/// order of the additions follows the thread pool's split, so the sums
+/// may differ in their last bits from run to run; each lies within
+/// `γ_{n−1} Σ |terms|` (`γ_k = kε / (1 − kε)`, Higham 2002, "Accuracy and
+/// Stability of Numerical Algorithms", eq. 4.4, any order) of the exact sum
+/// of the same terms. The step's stability check decides on it, and on the
+/// exact sums only when it lies within that bound of the limit
+/// (`Solver::check`), so that its verdict is that of the exact sums; one
+/// pass at a floating-point add per term costs about a third of the two
+/// exact sums, which every step paid before (6 % of a 2D elastic step's
+/// instructions).
+pub fn kinetic_elastic_estimate<T: Real, const D: usize>(
+    material: &Material<T>,
+    volumes: &[T],
+    state: &State<T, D>,
+    range: &Runs,
+) -> [f64; 3] {
+    let rho = material.density;
+    range.par_fold(
+        crate::numerics::CHUNK,
+        || [0.0; 3],
+        |s, r| {
+            for i in r {
+                let k = kinetic_term(rho, volumes[i], &state.velocity[i]);
+                let e = elastic_term(material, volumes, state, i);
+                s[0] += k;
+                s[1] += e;
+                s[2] += k.abs() + e.abs();
+            }
+        },
+        |a, b| [a[0] + b[0], a[1] + b[1], a[2] + b[2]],
+    )
 }
 
 /// `Σ ½ ρ Ω |v|²` and `Σ Ω ½ σ : C⁻¹ : σ` (J per unit section / thickness),
@@ -228,11 +279,8 @@ pub fn kinetic_elastic_over<T: Real, const D: usize>(
     state: &State<T, D>,
     range: &Runs,
 ) -> (ExactSum, ExactSum) {
-    let el = &material.elastic;
     let k = kinetic_over(material.density, volumes, &state.velocity, range);
-    let e = exact_over(range, |i| {
-        (volumes[i] * el.energy_density(&state.stress.get(i))).to_f64()
-    });
+    let e = exact_over(range, |i| elastic_term(material, volumes, state, i));
     (k, e)
 }
 

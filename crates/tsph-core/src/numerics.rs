@@ -9,7 +9,7 @@ use tsph_kernels::nalgebra::{SMatrix, SVector};
 use tsph_materials::{Sym3, voigt_index};
 
 /// The terms of one accumulator of [`exact_over`].
-const CHUNK: usize = 4096;
+pub(crate) const CHUNK: usize = 4096;
 
 /// Runs `f` on a worker of the global rayon pool when called from outside
 /// every pool, else where it is. Each parallel loop called from outside a

@@ -6,8 +6,8 @@ use crate::boundary::BoundaryPlan;
 use crate::checkpoint::{Checkpoint, RestoreError};
 use crate::decomposition::{Decomposition, DomainPlan, Exchange, Reads, reduce_sums};
 use crate::energy::{
-    EnergyAccount, EnergyLedger, StepEnergy, face_flux_over, kinetic_elastic, kinetic_elastic_over,
-    kinetic_over, total_over, traction_work_over,
+    EnergyAccount, EnergyLedger, StepEnergy, face_flux_over, kinetic_elastic,
+    kinetic_elastic_estimate, kinetic_elastic_over, kinetic_over, total_over, traction_work_over,
 };
 use crate::exact::ExactSum;
 use crate::geometry::Particles;
@@ -57,6 +57,19 @@ pub struct Solver<T, const D: usize> {
     /// the step nor its stability check needs, so a step costs no fit of
     /// it (cleared whenever the state changes).
     hourglass_energy: std::sync::OnceLock<f64>,
+    /// The exact kinetic and elastic energy of the current state, once
+    /// [`Solver::energy`] has asked for them (cleared whenever the state
+    /// changes): the step books their floating-point estimate, which its
+    /// stability check needs, and the exact sums are taken where the
+    /// account is read.
+    exact_energies: std::sync::OnceLock<(f64, f64)>,
+    /// The error bound of the estimate the last step booked (J):
+    /// `2 n ε Σ |terms|` over the `n` real particles
+    /// ([`crate::energy::kinetic_elastic_estimate`]).
+    estimate_error: f64,
+    /// Whether the account of the steps to come is read after each
+    /// ([`Solver::read_energy_after_steps`]; true unless told otherwise).
+    energy_read: bool,
     /// The wall time per stage of the steps since [`Solver::time_stages`]
     /// switched it on (`None`: off, the step reads no clock).
     stage_times: Option<crate::StageTimes>,
@@ -278,6 +291,9 @@ impl<T: Real, const D: usize> Solver<T, D> {
             coefficients,
             ledger: EnergyLedger::default(),
             hourglass_energy: std::sync::OnceLock::new(),
+            exact_energies: std::sync::OnceLock::new(),
+            estimate_error: 0.0,
+            energy_read: true,
             stage_times: None,
             domain: None,
             whole: true,
@@ -340,7 +356,9 @@ impl<T: Real, const D: usize> Solver<T, D> {
             .constraints
             .impose(&mut ws.function_values, &mut self.state, self.time);
         let (k, e) = kinetic_elastic(&self.material, &self.particles.real.volumes, &self.state);
-        // the value the next read of the account gives too
+        // the values the next read of the account gives too
+        self.exact_energies = std::sync::OnceLock::from((k, e));
+        self.estimate_error = 0.0;
         self.hourglass_energy = std::sync::OnceLock::new();
         let hg = self.stored_energy();
         let power = self.face_power(&self.state, &self.all.0).value();
@@ -422,10 +440,36 @@ impl<T: Real, const D: usize> Solver<T, D> {
     pub fn wave_speed(&self) -> T {
         self.time_step.wave_speed
     }
-    /// The energy account at the current time. With the hourglass control
-    /// its stored energy is evaluated here, once per state, not in the step.
+    /// Whether the energy account ([`Solver::energy`]) will be read after
+    /// each of the steps to come (true until told otherwise). Read, the
+    /// step sums the kinetic and elastic energy exactly, once; not read, it
+    /// books a floating-point estimate for its stability check (one pass
+    /// of a floating-point add per term, about a third of the exact sums:
+    /// 1,900 → 1,816 instructions per particle-step of a 2D elastic step,
+    /// `scripts/instructions`), and a read sums them exactly then. A hint:
+    /// the account read and the check's verdict are the same either way.
+    /// `tsph run` sets it before each step from the steps it records.
+    pub fn read_energy_after_steps(&mut self, read: bool) {
+        self.energy_read = read;
+    }
+
+    /// The energy account at the current time. Its kinetic and elastic
+    /// energies are the exact sums over the particles, and with the
+    /// hourglass control its stored energy is evaluated, here, once per
+    /// state, not in the step (which books a floating-point estimate of
+    /// the first two for its stability check). In a distributed run the
+    /// first read after a step is a collective.
     pub fn energy(&self) -> EnergyAccount {
         let mut a = self.ledger.account;
+        (a.kinetic, a.elastic) = *self.exact_energies.get_or_init(|| {
+            let own = self.owned();
+            let vol = &self.particles.real.volumes;
+            let (k, e) = crate::numerics::on_pool(|| {
+                kinetic_elastic_over(&self.material, vol, &self.state, &own)
+            });
+            let r = self.reduce(&[k, e]);
+            (r[0], r[1])
+        });
         if self.hourglass.is_some() {
             a.hourglass = self.stored_energy();
         }
@@ -927,6 +971,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
         self.state = c.state;
         self.whole = held.len() == n;
         self.hourglass_energy = std::sync::OnceLock::new();
+        self.exact_energies = std::sync::OnceLock::new();
         Ok(())
     }
 
@@ -977,7 +1022,13 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// could hold every worker.
     pub fn step(&mut self) -> Result<(), Instability> {
         let (ledger, time, steps) = (self.ledger, self.time, self.steps);
-        self.hourglass_energy = std::sync::OnceLock::new();
+        // the state's energies as read so far, put back if the step is
+        // undone (its check may have read the failed state's)
+        let read = (
+            self.estimate_error,
+            std::mem::take(&mut self.hourglass_energy),
+            std::mem::take(&mut self.exact_energies),
+        );
         self.whole = self.domain.is_none();
         let result = if self.domain.is_some() {
             self.advance()
@@ -990,6 +1041,11 @@ impl<T: Real, const D: usize> Solver<T, D> {
             std::mem::swap(&mut self.state, &mut self.next);
             self.whole = self.domain.is_none();
             (self.ledger, self.time, self.steps) = (ledger, time, steps);
+            (
+                self.estimate_error,
+                self.hourglass_energy,
+                self.exact_energies,
+            ) = read;
         }
         result
     }
@@ -1269,11 +1325,27 @@ impl<T: Real, const D: usize> Solver<T, D> {
 
     /// Books the step just taken (state swapped: `next` holds `tⁿ`).
     /// Every sum of the account is the exact sum of the rank's terms
-    /// reduced over the ranks, in one message.
+    /// reduced over the ranks, in one message; but for a step whose
+    /// account is not read ([`Solver::read_energy_after_steps`]) the
+    /// kinetic and elastic energies are the estimate of
+    /// [`crate::energy::kinetic_elastic_estimate`] (its parts reduced
+    /// exactly) with its error bound in `estimate_error`, and
+    /// [`Solver::energy`] sums them exactly if asked.
     fn account(&mut self, c: &Coefficients<T>, load_work: [ExactSum; 2], own: &Runs) {
         let ws = &self.workspace;
         let vol = &self.particles.real.volumes;
-        let (kinetic, elastic) = kinetic_elastic_over(&self.material, vol, &self.state, own);
+        let one = |x: f64| {
+            let mut s = ExactSum::new();
+            s.add(x);
+            s
+        };
+        let (kinetic, elastic, magnitude) = if self.energy_read {
+            let (k, e) = kinetic_elastic_over(&self.material, vol, &self.state, own);
+            (k, e, ExactSum::new())
+        } else {
+            let [k, e, m] = kinetic_elastic_estimate(&self.material, vol, &self.state, own);
+            (one(k), one(e), one(m))
+        };
         // under the midpoint update the account books every face's and
         // load's work on the displacement increments, Σ m (σ̄·n)·Δu with σ̄
         // the mean of the two levels (damped to rest this work is F δ,
@@ -1301,8 +1373,16 @@ impl<T: Real, const D: usize> Solver<T, D> {
             loads,
             face_work,
             body_work,
+            magnitude,
         ];
         let r = self.reduce(&sums);
+        if self.energy_read {
+            self.exact_energies = std::sync::OnceLock::from((r[0], r[1]));
+        }
+        // γ_{n−1} < 2 n ε for n ε < ½ (0 for exact sums); the reduction
+        // over the ranks is exact
+        let n = vol.len() as f64;
+        self.estimate_error = 2.0 * n * f64::EPSILON * r[9];
         let step = StepEnergy {
             kinetic: r[0],
             elastic: r[1],
@@ -1335,10 +1415,24 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// The stability check of the state just reached. Its verdict rests
     /// on the reduced energy, the same on every rank; the diagnosis of a
     /// failure reads the whole body's state, gathered first.
+    ///
+    /// The step booked an estimate of the kinetic + elastic energy; where
+    /// the estimate, widened by its error bound, reaches the limit (or is
+    /// not finite) the exact sums decide, so the verdict is the exact
+    /// sums' on any thread and rank count. Every rank holds the same
+    /// reduced estimate and so takes the same branch.
     fn check(&mut self) -> Result<(), Instability> {
         let a = self.ledger.account;
-        let (energy, supplied) = (a.kinetic + a.elastic, self.ledger.supplied());
+        let (estimate, supplied) = (a.kinetic + a.elastic, self.ledger.supplied());
         let limit = self.settings.energy_growth_limit.to_f64();
+        let near = !(estimate + self.estimate_error).is_finite()
+            || (supplied > 0.0 && estimate + self.estimate_error > limit * supplied);
+        let energy = if near {
+            let e = self.energy();
+            e.kinetic + e.elastic
+        } else {
+            estimate
+        };
         let fails = !energy.is_finite() || (supplied > 0.0 && energy > limit * supplied);
         if fails {
             self.gather();
@@ -1558,4 +1652,85 @@ fn check_courant_limit<T: Real, const D: usize>(
         });
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::energy::kinetic_elastic;
+    use crate::*;
+    use tsph_kernels::nalgebra::SVector;
+    use tsph_materials::Material;
+
+    /// A 20-particle elastic bar driven at 1 m/s at x = 0, after 30 steps.
+    fn driven_bar() -> Solver<f64, 1> {
+        let drive = Condition::Velocity {
+            component: 0,
+            function: TimeFunction::Constant(1.0),
+        };
+        let setup = Setup {
+            particles: Particles::lattice(SVector::from([0.0]), SVector::from([1.0]), [20])
+                .expect("lattice"),
+            material: Material {
+                density: 2000.0,
+                elastic: tsph_materials::IsotropicElastic::new(8e7, 0.0).expect("elastic"),
+                viscoplastic: None,
+            },
+            stress_state: tsph_materials::StressState::UniaxialStress,
+            boundaries: vec![BoundaryGroup {
+                name: "x_min".into(),
+                selection: Selection::Side("x_min".into()),
+                conditions: vec![drive],
+            }],
+            loads: vec![],
+            settings: Settings::default(),
+        };
+        let mut s = Solver::new(setup).expect("solver");
+        s.read_energy_after_steps(false);
+        (0..30).for_each(|_| s.step().expect("stable"));
+        s
+    }
+
+    /// The step books an estimate of the kinetic and elastic energy within
+    /// its bound of the exact sums, which the account gives; the stability
+    /// check decides on the exact sums where the estimate, widened by its
+    /// bound, reaches the limit: a threshold between the estimate and the
+    /// exact energy fails the step as the exact sums say (the estimate alone
+    /// would pass it), and one above both passes it.
+    #[test]
+    fn the_stability_check_decides_on_the_exact_energy_near_its_limit() {
+        let mut s = driven_bar();
+        let exact = s.energy();
+        let (k, e) = kinetic_elastic(&s.material, &s.particles.real.volumes, &s.state);
+        assert_eq!((exact.kinetic, exact.elastic), (k, e));
+        let booked = s.ledger.account;
+        let gap = (booked.kinetic + booked.elastic - (k + e)).abs();
+        assert!(gap <= s.estimate_error, "{gap} beyond {}", s.estimate_error);
+        assert!(s.estimate_error > 0.0 && s.estimate_error < 1e-12 * (k + e));
+        let supplied = s.ledger.supplied();
+        assert!(supplied > 0.0);
+        // an estimate just below a limit the exact energy is above
+        let exact_energy = k + e;
+        let limit = exact_energy * (1.0 - 1e-15) / supplied;
+        s.settings.energy_growth_limit = limit;
+        s.ledger.account.kinetic = limit * supplied * (1.0 - 1e-15) - booked.elastic;
+        s.estimate_error = 1e-12 * exact_energy;
+        let failed = s.check().expect_err("above the limit by the exact sums");
+        assert!(
+            matches!(failed.kind, InstabilityKind::EnergyGrowth { energy, .. } if energy == exact_energy),
+            "{failed}"
+        );
+        // far below the limit the estimate decides, and passes
+        s.settings.energy_growth_limit = 2.0 * exact_energy / supplied;
+        s.estimate_error = 0.0;
+        assert!(s.check().is_ok());
+        // a step whose account is read books the exact sums
+        s.read_energy_after_steps(true);
+        s.step().expect("stable");
+        let (k, e) = kinetic_elastic(&s.material, &s.particles.real.volumes, &s.state);
+        let booked = s.ledger.account;
+        assert_eq!(
+            (booked.kinetic, booked.elastic, s.estimate_error),
+            (k, e, 0.0)
+        );
+    }
 }

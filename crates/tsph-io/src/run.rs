@@ -879,6 +879,11 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
     let mut framed = (!opts.resume).then_some(solver.steps());
     progress(solver.steps(), total);
     for k in (solver.steps() + 1)..=total {
+        // the account is read after a step that writes a history row, and
+        // after every step a rest test looks at (a frame's read sums it
+        // then): the other steps book an estimate for their check
+        let recorded_next = k.is_multiple_of(probe_every as u64) || k == total;
+        solver.read_energy_after_steps(recorded_next || stop_at_rest.is_some());
         if let Err(e) = solver.step() {
             failure = Some(e);
             break;
