@@ -21,6 +21,11 @@ pub const fn stored_components<const D: usize>() -> &'static [usize] {
     }
 }
 
+/// The Voigt components plane stress stores (`σ_xx, σ_yy, σ_xy`: its
+/// `σ_zz` is zero): [`StressLayout::stored`] in 2D plane stress, and the
+/// storage slots of the interior rows' sums.
+pub(crate) const PLANE_STRESS_COMPONENTS: &[usize] = &[0, 1, 5];
+
 /// Which Voigt components a stress-like array of dimension `D` stores per
 /// particle: those of its stress state. In 1D and 3D the dimension fixes
 /// them ([`stored_components`]); in 2D plane strain stores `σ_xx, σ_yy,
@@ -57,7 +62,7 @@ impl<const D: usize> StressLayout<D> {
     #[inline(always)]
     pub fn stored(self) -> &'static [usize] {
         if D == 2 && self.without_zz {
-            &[0, 1, 5]
+            PLANE_STRESS_COMPONENTS
         } else {
             stored_components::<D>()
         }

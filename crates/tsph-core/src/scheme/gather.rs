@@ -67,7 +67,7 @@ pub(super) struct RowSums<T, const D: usize, const S: usize> {
 /// plane stress).
 const fn div_slots<const D: usize, const S: usize>() -> [[usize; D]; D] {
     let stored: &[usize] = if D == 2 && S == 3 {
-        &[0, 1, 5]
+        crate::state::PLANE_STRESS_COMPONENTS
     } else {
         crate::state::stored_components::<D>()
     };
