@@ -38,6 +38,18 @@ use std::time::{Duration, Instant};
 #[global_allocator]
 static ALLOCATOR: Cap<PeakAlloc> = Cap::new(PeakAlloc, usize::MAX);
 
+/// Held by each test for its whole run: the allocator's peak and limit are
+/// the process's, so two tests side by side (`cargo test` runs a binary's
+/// tests on threads; nextest gives each its own process) would count and
+/// cap each other's allocations.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// This test's turn ([`ONE_AT_A_TIME`]); a test that failed while holding
+/// it does not stop the others.
+fn turn() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// Allowed on top of the scene's estimate: the parsed JSON, the thread
 /// pool, the error messages. The largest measured over the shipped scenes
 /// (parse to two steps, above their estimate) is printed by
@@ -347,6 +359,7 @@ fn apply(doc: &mut Value, e: &Edit) {
 
 #[test]
 fn the_shipped_scenes_stay_within_their_estimate() {
+    let _turn = turn();
     for (file, text) in shipped() {
         let taken = take(&text, &file);
         assert!(
@@ -391,6 +404,7 @@ fn edge_values() -> Vec<Value> {
 /// found on every run, not only on the seeds that happen to reach it.
 #[test]
 fn every_number_of_every_shipped_scene_at_every_edge_value() {
+    let _turn = turn();
     let mut cases = 0;
     for (file, text) in shipped() {
         let doc: Value = serde_json::from_str(&text).expect("json");
@@ -417,6 +431,7 @@ fn every_number_of_every_shipped_scene_at_every_edge_value() {
 
 #[test]
 fn mutated_shipped_scenes_give_an_answer_or_an_error_never_a_panic() {
+    let _turn = turn();
     let scenes = shipped();
     let docs: Vec<(PathBuf, Value)> = scenes
         .iter()
@@ -435,6 +450,7 @@ fn mutated_shipped_scenes_give_an_answer_or_an_error_never_a_panic() {
 
 #[test]
 fn damaged_scene_text_gives_an_error_never_a_panic() {
+    let _turn = turn();
     let scenes = shipped();
     let strategy = (
         0..scenes.len(),
@@ -489,6 +505,7 @@ fn json() -> impl Strategy<Value = Value> {
 
 #[test]
 fn random_json_and_random_text_give_an_error_never_a_panic() {
+    let _turn = turn();
     let file = scene_path("random.json");
     fuzz(json(), 0.5, |v| check_case(&v.to_string(), &file));
     fuzz(any::<String>(), 0.5, |s| check_case(&s, &file));
