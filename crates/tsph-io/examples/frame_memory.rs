@@ -16,6 +16,7 @@
 
 use peak_alloc::PeakAlloc;
 use std::time::Instant;
+use tsph_io::output::{scalar_array, unstructured_grid};
 use vtkio::model::*;
 
 #[global_allocator]
@@ -59,47 +60,24 @@ fn model(nx: usize, ny: usize, seed: u64) -> Vtk {
         }
     }
     let types = vec![CellType::Quad; offsets.len()];
-    let scalar = |num_comp| ElementType::Scalars {
-        num_comp,
-        lookup_table: None,
-    };
     let mut point = vec![
         array("velocity", ElementType::Vectors, noise(3 * n, seed)),
         array("displacement", ElementType::Vectors, noise(3 * n, seed + 1)),
         array("stress", ElementType::Tensors, noise(9 * n, seed + 2)),
     ];
-    for (k, name) in ["stress_xx", "stress_yy", "stress_zz", "stress_xy"]
-        .iter()
-        .enumerate()
-    {
-        point.push(array(name, scalar(1), noise(n, seed + 3 + k as u64)));
+    let scalars = [
+        "stress_xx",
+        "stress_yy",
+        "stress_zz",
+        "stress_xy",
+        "von_mises_stress",
+        "eq_vp_strain",
+        "volume",
+    ];
+    for (k, name) in scalars.iter().enumerate() {
+        point.push(scalar_array(name, noise(n, seed + 3 + k as u64)));
     }
-    for (k, name) in ["von_mises_stress", "eq_vp_strain", "volume"]
-        .iter()
-        .enumerate()
-    {
-        point.push(array(name, scalar(1), noise(n, seed + 7 + k as u64)));
-    }
-    Vtk {
-        version: Version::new_xml(1, 0),
-        title: "frame_memory".into(),
-        byte_order: ByteOrder::LittleEndian,
-        file_path: None,
-        data: DataSet::inline(UnstructuredGridPiece {
-            points: points.into(),
-            cells: Cells {
-                cell_verts: VertexNumbers::XML {
-                    connectivity: conn,
-                    offsets,
-                },
-                types,
-            },
-            data: Attributes {
-                point,
-                cell: vec![],
-            },
-        }),
-    }
+    unstructured_grid("frame_memory", points, (conn, offsets, types), point)
 }
 
 fn main() {

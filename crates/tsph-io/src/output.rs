@@ -344,7 +344,7 @@ pub fn pvtu_name(k: usize) -> String {
 }
 
 /// A one-component point field named `name`.
-pub(crate) fn scalar_array(name: &str, values: Vec<f64>) -> Attribute {
+pub fn scalar_array(name: &str, values: Vec<f64>) -> Attribute {
     Attribute::DataArray(DataArray {
         name: name.into(),
         elem: ElementType::Scalars {
@@ -358,7 +358,7 @@ pub(crate) fn scalar_array(name: &str, values: Vec<f64>) -> Attribute {
 /// The model of one inline unstructured-grid piece: `points` (x, y, z per
 /// point), the cells as (connectivity, offsets, types) and the point
 /// fields, the shape [`crate::vtu::write`] serialises.
-pub(crate) fn unstructured_grid(
+pub fn unstructured_grid(
     title: &str,
     points: Vec<f64>,
     (connectivity, offsets, types): (Vec<u64>, Vec<u64>, Vec<CellType>),

@@ -40,26 +40,8 @@ fn model(n: usize) -> Vtk {
         field("velocity", ElementType::Vectors, noise(3 * n)),
         field("stress", ElementType::Tensors, noise(9 * n)),
     ];
-    Vtk {
-        version: Version::new_xml(1, 0),
-        title: "t".into(),
-        byte_order: ByteOrder::LittleEndian,
-        file_path: None,
-        data: DataSet::inline(UnstructuredGridPiece {
-            points: points.into(),
-            cells: Cells {
-                cell_verts: VertexNumbers::XML {
-                    connectivity: conn,
-                    offsets,
-                },
-                types: vec![CellType::Line; n - 1],
-            },
-            data: Attributes {
-                point,
-                cell: vec![],
-            },
-        }),
-    }
+    let cells = (conn, offsets, vec![CellType::Line; n - 1]);
+    tsph_io::output::unstructured_grid("t", points, cells, point)
 }
 
 /// The peak heap above what was allocated before `f` ran.
