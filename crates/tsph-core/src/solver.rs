@@ -445,8 +445,9 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// step sums the kinetic and elastic energy exactly, once; not read, it
     /// books a floating-point estimate for its stability check (one pass
     /// of a floating-point add per term, about a third of the exact sums:
-    /// 1,900 → 1,816 instructions per particle-step of a 2D elastic step,
-    /// `scripts/instructions`), and a read sums them exactly then. A hint:
+    /// 1,900 → 1,820 instructions per particle-step of a 2D elastic step
+    /// that writes a history row every 20 steps, `scripts/instructions`),
+    /// and a read sums them exactly then. A hint:
     /// the account read and the check's verdict are the same either way.
     /// `tsph run` sets it before each step from the steps it records.
     pub fn read_energy_after_steps(&mut self, read: bool) {
