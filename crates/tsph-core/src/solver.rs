@@ -462,7 +462,18 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// first read after a step is a collective.
     pub fn energy(&self) -> EnergyAccount {
         let mut a = self.ledger.account;
-        (a.kinetic, a.elastic) = *self.exact_energies.get_or_init(|| {
+        (a.kinetic, a.elastic) = self.exact_kinetic_elastic();
+        if self.hourglass.is_some() {
+            a.hourglass = self.stored_energy();
+        }
+        a
+    }
+
+    /// The exact kinetic and elastic energy of the current state (J),
+    /// summed once per state: each rank's terms over its own particles,
+    /// reduced exactly (a collective in a distributed run).
+    fn exact_kinetic_elastic(&self) -> (f64, f64) {
+        *self.exact_energies.get_or_init(|| {
             let own = self.owned();
             let vol = &self.particles.real.volumes;
             let (k, e) = crate::numerics::on_pool(|| {
@@ -470,11 +481,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
             });
             let r = self.reduce(&[k, e]);
             (r[0], r[1])
-        });
-        if self.hourglass.is_some() {
-            a.hourglass = self.stored_energy();
-        }
-        a
+        })
     }
 
     /// The hourglass control's stored energy `Φ(u)` at the current state
@@ -1429,8 +1436,10 @@ impl<T: Real, const D: usize> Solver<T, D> {
         let near = !(estimate + self.estimate_error).is_finite()
             || (supplied > 0.0 && estimate + self.estimate_error > limit * supplied);
         let energy = if near {
-            let e = self.energy();
-            e.kinetic + e.elastic
+            // the exact sums only: the control's stored energy is not
+            // part of the check
+            let (k, e) = self.exact_kinetic_elastic();
+            k + e
         } else {
             estimate
         };

@@ -893,7 +893,7 @@ pub fn run<T: Real + Serialize + for<'de> serde::Deserialize<'de>, const D: usiz
             solver.time() >= after && solver.motion_energy() <= ratio * solver.energy().rest_scale()
         });
         let last = k == total || at_rest;
-        if k.is_multiple_of(probe_every as u64) || last {
+        if recorded_next || at_rest {
             // the probes' particles only: a history row reads no more
             for_output(&mut solver, Some(&probe_reads));
             if let Some(w) = &mut w {
