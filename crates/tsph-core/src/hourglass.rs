@@ -172,6 +172,11 @@ pub struct Hourglass<T, const D: usize> {
     /// control's traffic and 1.6 GB at 10⁶ particles in 2D; recomputed from
     /// the same operands in the same order they are the same bits.
     unit: Vec<SVector<T, D>>,
+    /// Per particle: `g_I = Σ_J w_IJ φ(ξ_IJ)` (`q` values), from which the
+    /// sweep takes its own fit's part of the force once per row,
+    /// `C_Iᵀ g_I`, instead of once per pair ([`Hourglass::accelerate`]).
+    /// Zero for a row not built.
+    basis_sum: Vec<T>,
     /// Scratch: the fitted coefficients per particle (`q × D`).
     coef: Vec<T>,
     /// Scratch: the mid-step displacement.
@@ -222,15 +227,16 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         let (kernel, scaled) = (&search.kernel, &search.scaled);
         let h = search.h;
         let unit: Vec<SVector<T, D>> = scaled.iter().map(|x| x / h).collect();
-        type Row<T> = (Vec<u32>, Vec<T>, Vec<T>);
+        type Row<T> = (Vec<u32>, Vec<T>, Vec<T>, [T; 9]);
         let wanted = fit.as_deref();
         let row = |i: usize, xi: &SVector<T, D>| -> Option<Row<T>> {
             if wanted.is_some_and(|r| !r[i]) {
-                return Some((Vec::new(), Vec::new(), Vec::new()));
+                return Some((Vec::new(), Vec::new(), Vec::new(), [T::zero(); 9]));
             }
             let nb = search.pairs(i);
             let mut w = Vec::with_capacity(nb.len());
             let mut m = vec![T::zero(); q * q];
+            let mut g = [T::zero(); 9];
             for &j in &nb {
                 let x = positions[j as usize] - positions[i];
                 let wij = alpha
@@ -245,12 +251,13 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                     for b in 0..q {
                         m[a * q + b] += wij * f[a] * f[b];
                     }
+                    g[a] += wij * f[a];
                 }
                 w.push(wij);
             }
             let mut minv = vec![T::zero(); q * q];
             tsph_kernels::invert(&mut m, &mut minv, q).then_some(())?;
-            Some((nb, w, minv))
+            Some((nb, w, minv, g))
         };
         let n = positions.len();
         let mut out = Self {
@@ -261,6 +268,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             weights: Vec::new(),
             moment_inverse: Vec::new(),
             unit: Vec::new(),
+            basis_sum: Vec::with_capacity(n * q),
             coef: vec![T::zero(); n * q * D],
             mid: vec![SVector::zeros(); n],
         };
@@ -275,7 +283,8 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                 .map(|(k, xi)| row(b * block + k, xi))
                 .collect();
             for r in rows {
-                let (nb, w, minv) = r?;
+                let (nb, w, minv, g) = r?;
+                out.basis_sum.extend_from_slice(&g[..q]);
                 if minv.is_empty() {
                     out.pattern.push(u32::MAX);
                     out.first.push(0);
@@ -400,27 +409,25 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             });
     }
 
-    /// `e_IJ − e_JI` of a pair with basis values `phi` (of `ξ_IJ`) and
-    /// `du = u_J − u_I`: `e_IJ` with `I`'s coefficients `ci` at `ξ_IJ`,
-    /// `e_JI` with `J`'s `cj` at `−ξ_IJ` (linear terms change sign,
-    /// quadratic ones do not). `e_IJ` is [`Self::residual_of`]'s, operation
-    /// for operation, so the same bits; updated side by side in one
-    /// loop they are one vector of `2D` lanes to the compiler, and `ci`
-    /// stays in registers over the target's pairs.
+    /// The pair's part of `e_IJ − e_JI` that is not the target's own fit:
+    /// `2 du + C_Jᵀ φ(−ξ_IJ)`, with `J`'s coefficients `cj`, basis values
+    /// `phi` of `ξ_IJ` (at `−ξ_IJ` the linear terms change sign, the
+    /// quadratic ones do not) and `du = u_J − u_I`. With `e_IJ = du − C_Iᵀ
+    /// φ(ξ_IJ)` and `e_JI = −du − C_Jᵀ φ(−ξ_IJ)` ([`Self::residual_of`]),
+    /// `e_IJ − e_JI` is this less `C_Iᵀ φ(ξ_IJ)`, whose weighted sum over
+    /// the row is `C_Iᵀ g_I` (`basis_sum`), taken once per row.
     #[inline]
-    fn pair_difference(ci: &[T; 27], cj: &[T], phi: &[T; 9], du: SVector<T, D>) -> SVector<T, D> {
+    fn pair_term(cj: &[T], phi: &[T; 9], du: SVector<T, D>) -> SVector<T, D> {
         let q = Self::Q;
         let cj = &cj[..q * D];
-        let (mut eij, mut eji) = (du, -du);
+        let mut t = du + du;
         for a in 0..q {
-            let f = phi[a];
-            let g = if a < D { -f } else { f };
+            let g = if a < D { -phi[a] } else { phi[a] };
             for d in 0..D {
-                eij[d] -= ci[a * D + d] * f;
-                eji[d] -= cj[a * D + d] * g;
+                t[d] += cj[a * D + d] * g;
             }
         }
-        eij - eji
+        t
     }
 
     /// `e_IJ = du − C_Iᵀ φ(ξ_IJ)`: the residual of a particle's fit with
@@ -444,7 +451,11 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     /// displacement update of the solver this is the velocity-Verlet
     /// pairing, whose amplification has unit determinant: the force at `u`
     /// alone would grow every penalty mode by `sqrt(1 + ω²Δt²/2)` per step.
-    /// Allocates nothing.
+    /// The force of a row is summed as
+    /// `f_I = Σ_J w_IJ (2 du_IJ + C_Jᵀ φ(−ξ_IJ)) − C_Iᵀ g_I` with
+    /// `g_I = Σ_J w_IJ φ(ξ_IJ)` stored at the build ([`Self::pair_term`]):
+    /// the target's own fit once per row instead of once per pair, a third
+    /// of the sweep's arithmetic. Allocates nothing.
     pub fn accelerate(
         &mut self,
         u: &[SVector<T, D>],
@@ -478,10 +489,8 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                 let Some((first, entries, _)) = this.row(i) else {
                     return;
                 };
-                let n = Self::Q * D;
+                let (q, n) = (Self::Q, Self::Q * D);
                 let coef = &this.coef;
-                let mut ci = [T::zero(); 27];
-                ci[..n].copy_from_slice(&coef[i * n..(i + 1) * n]);
                 let (ui, xi) = (u[i], this.unit[i]);
                 let (rel, w) = (&this.relative[entries.clone()], &this.weights[entries]);
                 let mut f = SVector::<T, D>::zeros();
@@ -490,7 +499,17 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                     let phi = pair_basis(&this.unit[j], &xi);
                     let du = u[j] - ui;
                     let cj = &coef[j * n..(j + 1) * n];
-                    f += Self::pair_difference(&ci, cj, &phi, du) * wk;
+                    f += Self::pair_term(cj, &phi, du) * wk;
+                }
+                // less the target's own fit, `C_Iᵀ g_I`
+                let (ci, gi) = (
+                    &coef[i * n..(i + 1) * n],
+                    &this.basis_sum[i * q..(i + 1) * q],
+                );
+                for a in 0..q {
+                    for d in 0..D {
+                        f[d] -= ci[a * D + d] * gi[a];
+                    }
                 }
                 *vi += f * (dt / (density * volumes[i]));
             });
@@ -522,10 +541,13 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
 
     /// The bytes the control stores for its rows: per particle a pattern
     /// index and a first partner, per pattern its start, its relative
-    /// partners, weights and moment inverse (the scaled positions and the
-    /// step's scratch are not counted).
+    /// partners, weights and moment inverse, and per particle its basis
+    /// sum `g_I` (the scaled positions and the step's scratch are not
+    /// counted).
     pub fn bytes(&self) -> usize {
-        self.row_bytes() + std::mem::size_of_val(self.moment_inverse.as_slice())
+        self.row_bytes()
+            + std::mem::size_of_val(self.moment_inverse.as_slice())
+            + std::mem::size_of_val(self.basis_sum.as_slice())
     }
 
     /// [`Hourglass::bytes`] less the moment inverses: what a sweep over
@@ -543,7 +565,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     /// the coefficients (its rows and their patterns' moment inverses, the
     /// displacement and the
     /// scaled positions the basis is recomputed from; coefficients written)
-    /// and sweeps the pairs again; it also writes the mid-step displacement
+    /// and sweeps the pairs again (with the basis sums); it also writes the mid-step displacement
     /// from `u` and `v` and updates the velocity in place, reading the
     /// volumes. ([`Hourglass::energy`] is not part of the step.)
     pub fn traffic(&self) -> (usize, usize) {
@@ -553,7 +575,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         let coef = size_of_val(self.coef.as_slice());
         let n = self.mid.len();
         let fit_read = pairs + size_of_val(self.moment_inverse.as_slice()) + field;
-        let sweep_read = pairs + coef + field;
+        let sweep_read = pairs + coef + field + size_of_val(self.basis_sum.as_slice());
         (
             2 * field + fit_read + sweep_read + field + n * std::mem::size_of::<T>(),
             field + coef + field,
