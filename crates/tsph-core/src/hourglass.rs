@@ -143,11 +143,21 @@ impl<T: Real, const D: usize> Search<T, D> {
 /// reference configuration.
 #[derive(Clone, Debug)]
 pub struct Hourglass<T, const D: usize> {
-    /// Per particle: the index of its row's pattern, `u32::MAX` for a row
-    /// [`Hourglass::build_for`] did not build (all of them are built on
-    /// one rank; a rank of a distributed run builds its fit's).
+    /// The first particle of the window the per-particle arrays below
+    /// cover: particles `base..base + pattern.len()`, the built rows and
+    /// every partner they read (every particle on one rank). A rank of a
+    /// distributed run builds the rows of its fit ([`Hourglass::build_for`])
+    /// and keeps only their window: on slabs along a lattice's slowest
+    /// axis its block and halo, instead of 160 B per particle of the whole
+    /// body in 2D. Local index `k` is particle `base + k`.
+    base: usize,
+    /// Per particle of the window: the index of its row's pattern,
+    /// `u32::MAX` for a row [`Hourglass::build_for`] did not build (all of
+    /// them are built on one rank; a rank of a distributed run builds its
+    /// fit's).
     pattern: Vec<u32>,
-    /// Per particle: its row's first (smallest) partner.
+    /// Per particle of the window: its row's first (smallest) partner, a
+    /// local index.
     first: Vec<u32>,
     /// Pattern `p` is entries `starts[p]..starts[p + 1]` of `relative`
     /// and `weights`, and the `q × q` entries from `p q²` of
@@ -172,14 +182,15 @@ pub struct Hourglass<T, const D: usize> {
     /// control's traffic and 1.6 GB at 10⁶ particles in 2D; recomputed from
     /// the same operands in the same order they are the same bits.
     unit: Vec<SVector<T, D>>,
-    /// Per particle: `g_I = Σ_J w_IJ φ(ξ_IJ)` (`q` values), from which the
+    /// Per particle of the window: `g_I = Σ_J w_IJ φ(ξ_IJ)` (`q` values), from which the
     /// sweep takes its own fit's part of the force once per row,
     /// `C_Iᵀ g_I`, instead of once per pair ([`Hourglass::accelerate`]).
     /// Zero for a row not built.
     basis_sum: Vec<T>,
-    /// Scratch: the fitted coefficients per particle (`q × D`).
+    /// Scratch: the fitted coefficients per particle of the window
+    /// (`q × D`).
     coef: Vec<T>,
-    /// Scratch: the mid-step displacement.
+    /// Scratch: the mid-step displacement over the window.
     mid: Vec<SVector<T, D>>,
 }
 
@@ -261,6 +272,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         };
         let n = positions.len();
         let mut out = Self {
+            base: 0,
             pattern: Vec::with_capacity(n),
             first: Vec::with_capacity(n),
             starts: vec![0],
@@ -269,8 +281,8 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             moment_inverse: Vec::new(),
             unit: Vec::new(),
             basis_sum: Vec::with_capacity(n * q),
-            coef: vec![T::zero(); n * q * D],
-            mid: vec![SVector::zeros(); n],
+            coef: Vec::new(),
+            mid: Vec::new(),
         };
         let mut patterns = tsph_kernels::RowInterner::new();
         let mut relative = Vec::new();
@@ -328,20 +340,51 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         out.relative.shrink_to_fit();
         out.weights.shrink_to_fit();
         out.moment_inverse.shrink_to_fit();
-        out.unit = unit;
+        // the window of the built rows and their partners: the rest of
+        // the body is never read
+        let (mut lo, mut hi) = (usize::MAX, 0);
+        for (i, (&p, &f)) in out.pattern.iter().zip(&out.first).enumerate() {
+            if p != u32::MAX {
+                let last = out.starts[p as usize + 1] - 1;
+                let last = f as usize + out.relative[last] as usize;
+                lo = lo.min(i).min(f as usize);
+                hi = hi.max(i + 1).max(last + 1);
+            }
+        }
+        let window = if lo < hi { lo..hi } else { 0..0 };
+        let len = window.len();
+        out.base = window.start;
+        out.pattern = out.pattern[window.clone()].to_vec();
+        out.first = out.first[window.clone()]
+            .iter()
+            .zip(&out.pattern)
+            .map(|(&f, &p)| if p == u32::MAX { 0 } else { f - lo as u32 })
+            .collect();
+        out.basis_sum = out.basis_sum[window.start * q..window.end * q].to_vec();
+        out.unit = unit[window].to_vec();
+        out.coef = vec![T::zero(); len * q * D];
+        out.mid = vec![SVector::zeros(); len];
         Some(out)
     }
 
-    /// Particle `i`'s row: its first partner, the range of its pattern's
-    /// entries in `relative` and `weights`, and its pattern (whose moment
-    /// inverse starts at `pattern · q²`); `None` for a row not built.
+    /// The local index of particle `i` (`i − base`), `None` outside the
+    /// window.
     #[inline]
-    fn row(&self, i: usize) -> Option<(usize, std::ops::Range<usize>, usize)> {
-        let p = self.pattern[i];
+    fn local(&self, i: usize) -> Option<usize> {
+        i.checked_sub(self.base).filter(|&k| k < self.pattern.len())
+    }
+
+    /// The row of the particle of local index `k`: its first partner (a
+    /// local index), the range of its pattern's entries in `relative` and
+    /// `weights`, and its pattern (whose moment inverse starts at
+    /// `pattern · q²`); `None` for a row not built.
+    #[inline]
+    fn row(&self, k: usize) -> Option<(usize, std::ops::Range<usize>, usize)> {
+        let p = self.pattern[k];
         (p != u32::MAX).then(|| {
             let p = p as usize;
             (
-                self.first[i] as usize,
+                self.first[k] as usize,
                 self.starts[p]..self.starts[p + 1],
                 p,
             )
@@ -349,9 +392,10 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     }
 
     /// The fitted coefficients `C_I = M_I⁻¹ Σ_J w_IJ φ_IJ (u_J − u_I)ᵀ` of
-    /// particle `i`'s built row `row` ([`Self::row`]) for the displacement
-    /// `u` (`q × D`, the first `q D` entries). The one fit of the step
-    /// ([`Self::fit_into`]) and of the stored energy.
+    /// the built row `row` ([`Self::row`]) of local index `i` for the
+    /// displacement `u` over the window (`u[k]` of the particle of local
+    /// index `k`) (`q × D`, the first `q D` entries). The one fit of the
+    /// step ([`Self::fit_into`]) and of the stored energy.
     #[inline]
     fn fit_row(
         &self,
@@ -391,20 +435,23 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         c
     }
 
-    /// The fitted coefficients of `u` ([`Self::fit_row`]) into `coef`
-    /// (`q × D` per particle), for the particles `range` (the others left
-    /// as they are).
+    /// The fitted coefficients of `u` over the window ([`Self::fit_row`])
+    /// into `coef` (`q × D` per particle of the window), for the particles
+    /// `range` (global indices; the others left as they are).
     fn fit_into(&self, u: &[SVector<T, D>], coef: &mut [T], range: &crate::runs::Runs) {
         let n = Self::Q * D;
+        let span = range.span();
+        let from = span.start.saturating_sub(self.base);
+        let to = span.end.saturating_sub(self.base).min(self.pattern.len());
         coef.par_chunks_mut(n)
             .enumerate()
-            .skip(range.span().start)
-            .take(range.span().len())
+            .skip(from)
+            .take(to.saturating_sub(from))
             .with_min_len(256)
-            .filter(|(i, _)| range.contains(*i))
-            .for_each(|(i, c)| {
-                if let Some(row) = self.row(i) {
-                    c.copy_from_slice(&self.fit_row(u, i, row)[..n]);
+            .filter(|(k, _)| range.contains(self.base + *k))
+            .for_each(|(k, c)| {
+                if let Some(row) = self.row(k) {
+                    c.copy_from_slice(&self.fit_row(u, k, row)[..n]);
                 }
             });
     }
@@ -469,10 +516,12 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     ) {
         let half = dt * T::of(0.5);
         let mut mid = std::mem::take(&mut self.mid);
+        let window = self.base..self.base + mid.len();
+        let (uw, vw) = (&u[window.clone()], &v[window]);
         mid.par_iter_mut()
             .enumerate()
             .with_min_len(512)
-            .for_each(|(i, m)| *m = u[i] + v[i] * half);
+            .for_each(|(k, m)| *m = uw[k] + vw[k] * half);
         let mut coef = std::mem::take(&mut self.coef);
         self.fit_into(&mid, &mut coef, fit);
         self.coef = coef;
@@ -486,9 +535,13 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             .with_min_len(256)
             .filter(|(i, _)| targets.contains(*i))
             .for_each(|(i, vi)| {
-                let Some((first, entries, _)) = this.row(i) else {
+                let Some(i_local) = this.local(i) else {
                     return;
                 };
+                let Some((first, entries, _)) = this.row(i_local) else {
+                    return;
+                };
+                let (i, vol) = (i_local, volumes[i]);
                 let (q, n) = (Self::Q, Self::Q * D);
                 let coef = &this.coef;
                 let (ui, xi) = (u[i], this.unit[i]);
@@ -511,7 +564,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                         f[d] -= ci[a * D + d] * gi[a];
                     }
                 }
-                *vi += f * (dt / (density * volumes[i]));
+                *vi += f * (dt / (density * vol));
             });
         self.mid = mid;
     }
@@ -519,10 +572,20 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     /// The particles `i` pairs with (its fit's neighbours), increasing;
     /// none for a row [`Hourglass::build_for`] did not build.
     pub fn pairs_of(&self, i: usize) -> impl Iterator<Item = usize> + '_ {
-        let (first, entries, _) = self.row(i).unwrap_or((0, 0..0, 0));
+        let row = self.local(i).and_then(|k| self.row(k));
+        let (first, entries, _) = row.unwrap_or((0, 0..0, 0));
+        let first = self.base + first;
         self.relative[entries]
             .iter()
             .map(move |&r| first + r as usize)
+    }
+
+    /// The particles whose per-particle arrays the control stores: its
+    /// built rows and every partner they read (every particle when every
+    /// row is built; a rank's fit and its partners under
+    /// [`Hourglass::build_for`]).
+    pub fn window(&self) -> std::ops::Range<usize> {
+        self.base..self.base + self.pattern.len()
     }
 
     /// The pairs of all built rows (each pair once per row; a row's pairs
@@ -598,10 +661,13 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         u: &[SVector<T, D>],
         targets: &crate::runs::Runs,
     ) -> crate::exact::ExactSum {
+        // `u` over the window, indexed as the rows' local partners are
+        let u = &u[self.base..self.base + self.pattern.len()];
         crate::numerics::exact_over(targets, |i| {
-            let Some(row) = self.row(i) else {
+            let Some(row) = self.local(i).and_then(|k| self.row(k)) else {
                 return 0.0;
             };
+            let i = i - self.base;
             let (first, entries) = (row.0, row.1.clone());
             let c = self.fit_row(u, i, row);
             // the row walked as the step's sweep walks it ([`Self::fit_row`])

@@ -89,6 +89,21 @@ fn distributed_with<const D: usize>(
                         .expect("solver");
                     let plan = s.domain_plan().expect("distributed");
                     assert_eq!(plan.rank, rank);
+                    if let Some(h) = s.hourglass() {
+                        // the control keeps the window of its fit and the
+                        // partners that fit reads, within what the rank
+                        // holds: its block and its halo
+                        let held = plan.real_blocks[rank]
+                            .iter()
+                            .chain(plan.real_recv.iter().flatten().map(|&i| i as usize));
+                        let (lo, hi) =
+                            held.fold((usize::MAX, 0), |(lo, hi), i| (lo.min(i), hi.max(i + 1)));
+                        let w = h.window();
+                        assert!(
+                            lo <= w.start && w.end <= hi,
+                            "{name}, rank {rank} of {ranks}: window {w:?}, held {lo}..{hi}"
+                        );
+                    }
                     for _ in 0..steps {
                         s.step().expect("stable");
                     }
@@ -137,6 +152,45 @@ fn the_two_dimensional_scenes_are_the_same_on_two_three_and_four_ranks() {
     same_bits::<2>("shear-band.json", 120);
     same_bits::<2>("cantilever.json", 150);
     same_bits::<2>("confined-column-2d.json", 100);
+}
+
+/// A rank's hourglass control stores its per-particle arrays (pattern,
+/// first partner, scaled position, basis sum, coefficients, mid-step
+/// displacement: 160 B per particle in 2D) over the window of its fit and
+/// the partners it reads, not over the whole body: the shear band at
+/// 41 × 81 in four slabs along its height (the lattice's slowest axis),
+/// each rank built for its block. The window of a block of about 20 of the
+/// 81 rows and its halo, six rows each side (two pairs of the control's
+/// 3Δx reach), measured: 0.33 of the body at the ends, 0.40 inside. Bound:
+/// 1/P + 0.2, the operators' pair share's bound above. Mutation: a window
+/// of the whole body (the storage before) gives 1.0 and fails it.
+#[test]
+fn a_ranks_hourglass_control_keeps_only_its_window() {
+    let set = ["geometry.lattice.real_counts=[41,81]"];
+    let ranks = 4;
+    let handles = Threads::new(ranks);
+    let shares: Vec<f64> = std::thread::scope(|scope| {
+        let runs: Vec<_> = handles
+            .into_iter()
+            .map(|h| {
+                scope.spawn(move || {
+                    let s = Solver::new_rank(
+                        setup_with::<2>("shear-band.json", &set),
+                        Box::new(h),
+                        Decomposition::Slabs,
+                    )
+                    .expect("solver");
+                    let n = s.particles().real.positions.len();
+                    s.hourglass().expect("the band's control").window().len() as f64 / n as f64
+                })
+            })
+            .collect();
+        runs.into_iter().map(|r| r.join().expect("rank")).collect()
+    });
+    eprintln!("windows: {shares:?} of the body");
+    for (rank, share) in shares.iter().enumerate() {
+        assert!(*share < 1.0 / ranks as f64 + 0.2, "rank {rank}: {share}");
+    }
 }
 
 /// A prescribed traction on a face the cuts cross: the cantilever loaded
