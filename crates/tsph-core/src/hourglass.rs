@@ -500,7 +500,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     /// alone would grow every penalty mode by `sqrt(1 + ω²Δt²/2)` per step.
     /// The force of a row is summed as
     /// `f_I = Σ_J w_IJ (2 du_IJ + C_Jᵀ φ(−ξ_IJ)) − C_Iᵀ g_I` with
-    /// `g_I = Σ_J w_IJ φ(ξ_IJ)` stored at the build ([`Self::pair_term`]):
+    /// `g_I = Σ_J w_IJ φ(ξ_IJ)` stored at the build:
     /// the target's own fit once per row instead of once per pair, a third
     /// of the sweep's arithmetic. Allocates nothing.
     pub fn accelerate(
