@@ -182,9 +182,10 @@ pub struct Hourglass<T, const D: usize> {
     /// control's traffic and 1.6 GB at 10⁶ particles in 2D; recomputed from
     /// the same operands in the same order they are the same bits.
     unit: Vec<SVector<T, D>>,
-    /// Per particle of the window: `g_I = Σ_J w_IJ φ(ξ_IJ)` (`q` values), from which the
-    /// sweep takes its own fit's part of the force once per row,
-    /// `C_Iᵀ g_I`, instead of once per pair ([`Hourglass::accelerate`]).
+    /// Per particle of the window: `g_I = Σ_J w_IJ φ(ξ_IJ)` (`q` values),
+    /// from which the sweep takes its own fit's part of the force once per
+    /// row, `C_Iᵀ g_I`, instead of once per pair
+    /// ([`Hourglass::accelerate`]).
     /// Zero for a row not built.
     basis_sum: Vec<T>,
     /// Scratch: the fitted coefficients per particle of the window
@@ -353,15 +354,23 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         }
         let window = if lo < hi { lo..hi } else { 0..0 };
         let len = window.len();
+        // cut in place: on one rank the window is the whole body, and a
+        // copy of each array would double it at the end of the build
+        fn keep<V>(v: &mut Vec<V>, r: std::ops::Range<usize>) {
+            v.truncate(r.end);
+            v.drain(..r.start);
+            v.shrink_to_fit();
+        }
         out.base = window.start;
-        out.pattern = out.pattern[window.clone()].to_vec();
-        out.first = out.first[window.clone()]
-            .iter()
-            .zip(&out.pattern)
-            .map(|(&f, &p)| if p == u32::MAX { 0 } else { f - lo as u32 })
-            .collect();
-        out.basis_sum = out.basis_sum[window.start * q..window.end * q].to_vec();
-        out.unit = unit[window].to_vec();
+        keep(&mut out.pattern, window.clone());
+        keep(&mut out.first, window.clone());
+        for (f, &p) in out.first.iter_mut().zip(&out.pattern) {
+            *f = if p == u32::MAX { 0 } else { *f - lo as u32 };
+        }
+        keep(&mut out.basis_sum, window.start * q..window.end * q);
+        let mut unit = unit;
+        keep(&mut unit, window);
+        out.unit = unit;
         out.coef = vec![T::zero(); len * q * D];
         out.mid = vec![SVector::zeros(); len];
         Some(out)
@@ -541,7 +550,8 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                 let Some((first, entries, _)) = this.row(i_local) else {
                     return;
                 };
-                let (i, vol) = (i_local, volumes[i]);
+                let vol = volumes[i];
+                let i = i_local;
                 let (q, n) = (Self::Q, Self::Q * D);
                 let coef = &this.coef;
                 let (ui, xi) = (u[i], this.unit[i]);
@@ -628,9 +638,9 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     /// the coefficients (its rows and their patterns' moment inverses, the
     /// displacement and the
     /// scaled positions the basis is recomputed from; coefficients written)
-    /// and sweeps the pairs again (with the basis sums); it also writes the mid-step displacement
-    /// from `u` and `v` and updates the velocity in place, reading the
-    /// volumes. ([`Hourglass::energy`] is not part of the step.)
+    /// and sweeps the pairs again (with the basis sums); it also writes the
+    /// mid-step displacement from `u` and `v` and updates the velocity in
+    /// place, reading the volumes. ([`Hourglass::energy`] is not part of the step.)
     pub fn traffic(&self) -> (usize, usize) {
         use std::mem::size_of_val;
         let pairs = self.row_bytes() + size_of_val(self.unit.as_slice());
