@@ -13,6 +13,12 @@
 //! * [`resume`]: checkpoints in the output folder and resuming from them.
 //!
 //! The scheme itself is in `tsph-core`; the command line in `tsph-cli`.
+//!
+//! Tests that run a scene are integration tests (`tests/`), not unit tests:
+//! a unit test that reached [`run_scene`] made the library's own test
+//! binary instantiate the run loop for every dimension and precision again
+//! (that binary took 165 s of a cold build in CI's profile, 4 s without
+//! it). The unit tests here check the formats' private pieces.
 
 pub mod build;
 pub mod output;

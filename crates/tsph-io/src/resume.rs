@@ -100,13 +100,14 @@ struct Head {
     scene_file: std::path::PathBuf,
 }
 
-/// What a resumed run needs besides the solver's state.
+/// What a resumed run needs besides the solver's state: a checkpoint as
+/// [`read`] reads it.
 #[derive(Serialize, Deserialize)]
 #[serde(bound(
     serialize = "T: Real + Serialize",
     deserialize = "T: Real + Deserialize<'de>"
 ))]
-pub(crate) struct RunCheckpoint<T, const D: usize> {
+pub struct RunCheckpoint<T, const D: usize> {
     /// The scene, as the run read it.
     pub scene: serde_json::Value,
     /// The scene file it was read from (for messages).
@@ -303,7 +304,7 @@ pub fn scene_of(out: &Path) -> Result<(crate::Scene, std::path::PathBuf), RunErr
 /// assembled from its parts; with `held` (a rank's own particles and
 /// halo) only the parts whose spans meet it are read, the particles of
 /// the others are NaN and [`RunCheckpoint::held`] says which are read.
-pub(crate) fn read<T: Real + for<'de> Deserialize<'de>, const D: usize>(
+pub fn read<T: Real + for<'de> Deserialize<'de>, const D: usize>(
     out: &Path,
     scene: &serde_json::Value,
     particles: usize,
@@ -460,62 +461,4 @@ pub(crate) fn truncate_lines(path: &Path, lines: u64) -> Result<(), RunError> {
         }
     };
     f.set_len(end as u64).map_err(e)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// With the particles it needs, a rank reads only the parts whose
-    /// spans hold them: the shear band in pieces on 3 thread-ranks, its
-    /// third part removed. The first ten particles are read from the
-    /// first part alone, bit for bit the whole read's, and every particle
-    /// no part read is NaN; a read of every part is refused, the missing
-    /// part named. Mutation: reading every part whatever `held` says
-    /// fails the first read.
-    #[test]
-    fn a_rank_reads_only_the_parts_that_hold_its_particles() {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenes/shear-band.json");
-        let set = ["time.end=0.001", "time.frames=2"].map(String::from);
-        let sc = crate::load(&path, &set).expect("scene");
-        let dir = tempfile::tempdir().expect("tmp");
-        let opts = crate::RunOptions {
-            pieces: true,
-            checkpoint_every: Some(CheckpointEvery::Steps(5)),
-            ..Default::default()
-        };
-        for r in crate::run_on_threads(&sc, &path, dir.path(), &opts, 3) {
-            r.expect("rank");
-        }
-        let scene = serde_json::to_value(&sc).expect("scene value");
-        let out = dir.path();
-        let built = crate::build::<f64, 2>(&sc, &path).expect("build");
-        let n = built.setup.particles.real.len();
-        let whole = read::<f64, 2>(out, &scene, n, None).expect("every part");
-        assert!(whole.held.is_none());
-        assert_eq!(whole.spans.len(), 3);
-        assert_eq!(whole.spans[0][0], 0);
-        for f in [part_name(2), part_previous(2)] {
-            std::fs::remove_file(out.join(f)).expect("remove");
-        }
-        let first = tsph_core::Runs::all(10);
-        let some = read::<f64, 2>(out, &scene, n, Some(&first)).expect("the first part");
-        let held = some.held.expect("some parts");
-        let [_, end] = whole.spans[0];
-        assert_eq!(held, tsph_core::Runs::all(end));
-        let (a, b) = (&whole.solver.state, &some.solver.state);
-        for i in 0..n {
-            let (u, v) = (a.velocity[i], b.velocity[i]);
-            if i < end {
-                assert_eq!(u.map(f64::to_bits), v.map(f64::to_bits), "particle {i}");
-            } else {
-                assert!(v.iter().all(|x| x.is_nan()), "particle {i}");
-            }
-        }
-        let missing = read::<f64, 2>(out, &scene, n, None)
-            .err()
-            .expect("a part missing")
-            .to_string();
-        assert!(missing.contains("checkpoint_2.json"), "{missing}");
-    }
 }

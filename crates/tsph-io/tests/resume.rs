@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use tsph_io::{RunError, RunOptions, load, run_scene};
+use tsph_io::{RunError, RunOptions, load, resume, run_scene};
 
 fn scene(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -280,4 +280,56 @@ fn checkpoint_intervals_are_steps_or_wall_time() {
             "{e}"
         );
     }
+}
+
+/// With the particles it needs, a rank reads only the parts whose
+/// spans hold them: the shear band in pieces on 3 thread-ranks, its
+/// third part removed. The first ten particles are read from the
+/// first part alone, bit for bit the whole read's, and every particle
+/// no part read is NaN; a read of every part is refused, the missing
+/// part named. Mutation: reading every part whatever `held` says
+/// fails the first read.
+#[test]
+fn a_rank_reads_only_the_parts_that_hold_its_particles() {
+    let path = scene("shear-band.json");
+    let set = ["time.end=0.001", "time.frames=2"].map(String::from);
+    let sc = load(&path, &set).expect("scene");
+    let dir = tempfile::tempdir().expect("tmp");
+    let opts = RunOptions {
+        pieces: true,
+        checkpoint_every: Some(resume::CheckpointEvery::Steps(5)),
+        ..Default::default()
+    };
+    let mut n = 0;
+    for r in tsph_io::run_on_threads(&sc, &path, dir.path(), &opts, 3) {
+        n = r.expect("rank").real_particles;
+    }
+    let scene = serde_json::to_value(&sc).expect("scene value");
+    let out = dir.path();
+    let whole = resume::read::<f64, 2>(out, &scene, n, None).expect("every part");
+    assert!(whole.held.is_none());
+    assert_eq!(whole.spans.len(), 3);
+    assert_eq!(whole.spans[0][0], 0);
+    for f in [resume::part_name(2), resume::part_previous(2)] {
+        std::fs::remove_file(out.join(f)).expect("remove");
+    }
+    let first = tsph_core::Runs::all(10);
+    let some = resume::read::<f64, 2>(out, &scene, n, Some(&first)).expect("the first part");
+    let held = some.held.expect("some parts");
+    let [_, end] = whole.spans[0];
+    assert_eq!(held, tsph_core::Runs::all(end));
+    let (a, b) = (&whole.solver.state, &some.solver.state);
+    for i in 0..n {
+        let (u, v) = (a.velocity[i], b.velocity[i]);
+        if i < end {
+            assert_eq!(u.map(f64::to_bits), v.map(f64::to_bits), "particle {i}");
+        } else {
+            assert!(v.iter().all(|x| x.is_nan()), "particle {i}");
+        }
+    }
+    let missing = resume::read::<f64, 2>(out, &scene, n, None)
+        .err()
+        .expect("a part missing")
+        .to_string();
+    assert!(missing.contains("checkpoint_2.json"), "{missing}");
 }
