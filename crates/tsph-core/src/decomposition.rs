@@ -108,6 +108,26 @@ impl Threads {
             .collect()
     }
 
+    /// Runs `rank` on `ranks` threads, each with its own handle, and
+    /// returns their results in rank order. A rank's panic is raised again
+    /// here once every rank has ended (a rank that panics releases the
+    /// others waiting on it, so none hangs).
+    pub fn run<R: Send>(ranks: usize, rank: impl Fn(Threads) -> R + Sync) -> Vec<R> {
+        let rank = &rank;
+        std::thread::scope(|scope| {
+            let runs: Vec<_> = Threads::new(ranks)
+                .into_iter()
+                .map(|h| scope.spawn(move || rank(h)))
+                .collect();
+            runs.into_iter()
+                .map(|r| {
+                    r.join()
+                        .unwrap_or_else(|panic| std::panic::resume_unwind(panic))
+                })
+                .collect()
+        })
+    }
+
     fn slots(&self) -> std::sync::MutexGuard<'_, Vec<Vec<i64>>> {
         self.shared.slots.lock().unwrap_or_else(|e| e.into_inner())
     }
@@ -763,20 +783,11 @@ mod tests {
     fn halos_are_what_the_rows_read_and_sends_mirror_receives() {
         let (r2v, v2r) = (band(40, 41, 2), band(41, 40, 2));
         let ranks = 3;
-        let plans: Vec<DomainPlan> = std::thread::scope(|scope| {
-            let runs: Vec<_> = Threads::new(ranks)
-                .into_iter()
-                .map(|h| {
-                    let (r2v, v2r) = (&r2v, &v2r);
-                    scope.spawn(move || {
-                        let (rb, vb) = (split(41, ranks), split(40, ranks));
-                        let mut p = DomainPlan::new(h.rank(), rb, vb, r2v, v2r, None);
-                        p.link(&h);
-                        p
-                    })
-                })
-                .collect();
-            runs.into_iter().map(|r| r.join().expect("rank")).collect()
+        let plans = Threads::run(ranks, |h| {
+            let (rb, vb) = (split(41, ranks), split(40, ranks));
+            let mut p = DomainPlan::new(h.rank(), rb, vb, &r2v, &v2r, None);
+            p.link(&h);
+            p
         });
         for p in &plans {
             for s in 0..ranks {

@@ -629,28 +629,17 @@ pub fn run_on_threads(
     if ranks <= 1 {
         return vec![run_scene(scene, file, out, opts, &mut |_, _| {})];
     }
-    std::thread::scope(|scope| {
-        let runs: Vec<_> = tsph_core::decomposition::Threads::new(ranks)
-            .into_iter()
-            .map(|h| {
-                let cell = std::sync::Mutex::new(Some(h));
-                let factory = ExchangeFactory(std::sync::Arc::new(move || {
-                    let h = cell.lock().unwrap_or_else(|e| e.into_inner()).take();
-                    Box::new(h.expect("one transport per rank")) as Box<dyn Exchange>
-                }));
-                let o = RunOptions {
-                    exchange: Some(factory),
-                    ..opts.clone()
-                };
-                scope.spawn(move || run_scene(scene, file, out, &o, &mut |_, _| {}))
-            })
-            .collect();
-        runs.into_iter()
-            .map(|r| match r.join() {
-                Ok(result) => result,
-                Err(panic) => std::panic::resume_unwind(panic),
-            })
-            .collect()
+    tsph_core::decomposition::Threads::run(ranks, |h| {
+        let cell = std::sync::Mutex::new(Some(h));
+        let factory = ExchangeFactory(std::sync::Arc::new(move || {
+            let h = cell.lock().unwrap_or_else(|e| e.into_inner()).take();
+            Box::new(h.expect("one transport per rank")) as Box<dyn Exchange>
+        }));
+        let o = RunOptions {
+            exchange: Some(factory),
+            ..opts.clone()
+        };
+        run_scene(scene, file, out, &o, &mut |_, _| {})
     })
 }
 

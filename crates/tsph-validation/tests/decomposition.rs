@@ -78,45 +78,34 @@ fn distributed_with<const D: usize>(
     ranks: usize,
     how: Decomposition,
 ) -> Vec<Outcome<D>> {
-    let handles = Threads::new(ranks);
-    std::thread::scope(|scope| {
-        let runs: Vec<_> = handles
-            .into_iter()
-            .map(|h| {
-                scope.spawn(move || {
-                    let rank = h.rank();
-                    let mut s = Solver::new_rank(setup_with::<D>(name, set), Box::new(h), how)
-                        .expect("solver");
-                    let plan = s.domain_plan().expect("distributed");
-                    assert_eq!(plan.rank, rank);
-                    if let Some(h) = s.hourglass() {
-                        // the control keeps the window of its fit and the
-                        // partners that fit reads, within what the rank
-                        // holds: its block and its halo
-                        let held = plan.real_blocks[rank]
-                            .iter()
-                            .chain(plan.real_recv.iter().flatten().map(|&i| i as usize));
-                        let (lo, hi) =
-                            held.fold((usize::MAX, 0), |(lo, hi), i| (lo.min(i), hi.max(i + 1)));
-                        let w = h.window();
-                        assert!(
-                            lo <= w.start && w.end <= hi,
-                            "{name}, rank {rank} of {ranks}: window {w:?}, held {lo}..{hi}"
-                        );
-                    }
-                    for _ in 0..steps {
-                        s.step().expect("stable");
-                    }
-                    // collectives, in the same order on every rank
-                    let e = s.energy();
-                    let m = s.motion_energy();
-                    s.gather();
-                    let pairs = stored_pairs(&s);
-                    (s.state().clone(), e, s.steps(), m, pairs)
-                })
-            })
-            .collect();
-        runs.into_iter().map(|r| r.join().expect("rank")).collect()
+    Threads::run(ranks, |h| {
+        let rank = h.rank();
+        let mut s = Solver::new_rank(setup_with::<D>(name, set), Box::new(h), how).expect("solver");
+        let plan = s.domain_plan().expect("distributed");
+        assert_eq!(plan.rank, rank);
+        if let Some(h) = s.hourglass() {
+            // the control keeps the window of its fit and the partners
+            // that fit reads, within what the rank holds: its block and
+            // its halo
+            let held = plan.real_blocks[rank]
+                .iter()
+                .chain(plan.real_recv.iter().flatten().map(|&i| i as usize));
+            let (lo, hi) = held.fold((usize::MAX, 0), |(lo, hi), i| (lo.min(i), hi.max(i + 1)));
+            let w = h.window();
+            assert!(
+                lo <= w.start && w.end <= hi,
+                "{name}, rank {rank} of {ranks}: window {w:?}, held {lo}..{hi}"
+            );
+        }
+        for _ in 0..steps {
+            s.step().expect("stable");
+        }
+        // collectives, in the same order on every rank
+        let e = s.energy();
+        let m = s.motion_energy();
+        s.gather();
+        let pairs = stored_pairs(&s);
+        (s.state().clone(), e, s.steps(), m, pairs)
     })
 }
 
@@ -168,24 +157,15 @@ fn the_two_dimensional_scenes_are_the_same_on_two_three_and_four_ranks() {
 fn a_ranks_hourglass_control_keeps_only_its_window() {
     let set = ["geometry.lattice.real_counts=[41,81]"];
     let ranks = 4;
-    let handles = Threads::new(ranks);
-    let shares: Vec<f64> = std::thread::scope(|scope| {
-        let runs: Vec<_> = handles
-            .into_iter()
-            .map(|h| {
-                scope.spawn(move || {
-                    let s = Solver::new_rank(
-                        setup_with::<2>("shear-band.json", &set),
-                        Box::new(h),
-                        Decomposition::Slabs,
-                    )
-                    .expect("solver");
-                    let n = s.particles().real.positions.len();
-                    s.hourglass().expect("the band's control").window().len() as f64 / n as f64
-                })
-            })
-            .collect();
-        runs.into_iter().map(|r| r.join().expect("rank")).collect()
+    let shares: Vec<f64> = Threads::run(ranks, |h| {
+        let s = Solver::new_rank(
+            setup_with::<2>("shear-band.json", &set),
+            Box::new(h),
+            Decomposition::Slabs,
+        )
+        .expect("solver");
+        let n = s.particles().real.positions.len();
+        s.hourglass().expect("the band's control").window().len() as f64 / n as f64
     });
     eprintln!("windows: {shares:?} of the body");
     for (rank, share) in shares.iter().enumerate() {
@@ -239,58 +219,47 @@ fn the_three_dimensional_column_is_the_same_on_two_three_and_four_ranks() {
 fn a_fetch_brings_the_current_state_of_any_particles() {
     let steps = 40;
     let one = &serial::<2>("shear-band.json", steps).0;
-    let handles = Threads::new(3);
-    std::thread::scope(|scope| {
-        let runs: Vec<_> = handles
-            .into_iter()
-            .map(|h| {
-                scope.spawn(move || {
-                    let mut s = solver::<2>("shear-band.json");
-                    s.distribute(Box::new(h));
-                    let n = s.particles().real.len();
-                    let wanted: Vec<u32> = (0..n as u32).step_by(5).collect();
-                    let fetch = s.plan_fetch(&wanted);
-                    let plan = s.domain_plan().expect("distributed").clone();
-                    let halo: Vec<u32> = plan.real_recv.concat();
-                    assert!(
-                        fetch.recv.iter().flatten().all(|j| !halo.contains(j)),
-                        "a halo particle fetched"
-                    );
-                    assert!(fetch.received() > 0, "nothing to fetch");
-                    for _ in 0..steps {
-                        s.step().expect("stable");
-                    }
-                    s.fetch(&fetch);
-                    let own = s.own_real();
-                    let st = s.state();
-                    let mut stale = 0;
-                    for j in 0..n {
-                        let at = format!("rank {} particle {j}", plan.rank);
-                        let (a, b) = (st.velocity[j], one.velocity[j]);
-                        let current = own.contains(j)
-                            || wanted.binary_search(&(j as u32)).is_ok()
-                            || halo.contains(&(j as u32));
-                        if current {
-                            assert!(a == b, "{at}: velocity {a:?} against {b:?}");
-                            assert!(st.stress.get(j) == one.stress.get(j), "{at}: stress");
-                            assert!(
-                                st.eq_vp_strain[j].to_bits() == one.eq_vp_strain[j].to_bits(),
-                                "{at}: eq_vp_strain"
-                            );
-                            assert!(st.displacement[j] == one.displacement[j], "{at}");
-                        } else if a[0].is_nan() {
-                            stale += 1;
-                        }
-                    }
-                    // not a whole gather: what was not wanted stays unknown
-                    // (but where a constraint sets it on every rank)
-                    assert!(stale > n / 10, "rank {}: {stale} unknown", plan.rank);
-                })
-            })
-            .collect();
-        for r in runs {
-            r.join().expect("rank");
+    Threads::run(3, |h| {
+        let mut s = solver::<2>("shear-band.json");
+        s.distribute(Box::new(h));
+        let n = s.particles().real.len();
+        let wanted: Vec<u32> = (0..n as u32).step_by(5).collect();
+        let fetch = s.plan_fetch(&wanted);
+        let plan = s.domain_plan().expect("distributed").clone();
+        let halo: Vec<u32> = plan.real_recv.concat();
+        assert!(
+            fetch.recv.iter().flatten().all(|j| !halo.contains(j)),
+            "a halo particle fetched"
+        );
+        assert!(fetch.received() > 0, "nothing to fetch");
+        for _ in 0..steps {
+            s.step().expect("stable");
         }
+        s.fetch(&fetch);
+        let own = s.own_real();
+        let st = s.state();
+        let mut stale = 0;
+        for j in 0..n {
+            let at = format!("rank {} particle {j}", plan.rank);
+            let (a, b) = (st.velocity[j], one.velocity[j]);
+            let current = own.contains(j)
+                || wanted.binary_search(&(j as u32)).is_ok()
+                || halo.contains(&(j as u32));
+            if current {
+                assert!(a == b, "{at}: velocity {a:?} against {b:?}");
+                assert!(st.stress.get(j) == one.stress.get(j), "{at}: stress");
+                assert!(
+                    st.eq_vp_strain[j].to_bits() == one.eq_vp_strain[j].to_bits(),
+                    "{at}: eq_vp_strain"
+                );
+                assert!(st.displacement[j] == one.displacement[j], "{at}");
+            } else if a[0].is_nan() {
+                stale += 1;
+            }
+        }
+        // not a whole gather: what was not wanted stays unknown
+        // (but where a constraint sets it on every rank)
+        assert!(stale > n / 10, "rank {}: {stale} unknown", plan.rank);
     });
 }
 
@@ -329,24 +298,13 @@ fn halos(rows: usize) -> Vec<(usize, usize, usize)> {
     let path = scene("shear-band.json");
     let set = format!("geometry.lattice.real_counts=[21,{rows}]");
     let sc = load(&path, &[set]).expect("scene");
-    let handles = Threads::new(4);
-    std::thread::scope(|scope| {
-        let runs: Vec<_> = handles
-            .into_iter()
-            .map(|h| {
-                let sc = &sc;
-                let path = &path;
-                scope.spawn(move || {
-                    let setup = build::<f64, 2>(sc, path).expect("build").setup;
-                    let mut s = Solver::new(setup).expect("solver");
-                    s.distribute(Box::new(h));
-                    let plan = s.domain_plan().expect("distributed");
-                    let (real, virt) = plan.halo_counts();
-                    (plan.neighbours(), real, virt)
-                })
-            })
-            .collect();
-        runs.into_iter().map(|r| r.join().expect("rank")).collect()
+    Threads::run(4, |h| {
+        let setup = build::<f64, 2>(&sc, &path).expect("build").setup;
+        let mut s = Solver::new(setup).expect("solver");
+        s.distribute(Box::new(h));
+        let plan = s.domain_plan().expect("distributed");
+        let (real, virt) = plan.halo_counts();
+        (plan.neighbours(), real, virt)
     })
 }
 
@@ -470,24 +428,14 @@ fn an_operator_that_fails_on_one_rank_fails_every_rank_alike() {
     };
     let whole = source(&Solver::new(setup_with::<2>("shear-band.json", &set)).unwrap_err());
     assert!(whole.contains("target particle 0 "), "{whole}");
-    let handles = Threads::new(3);
-    let errors: Vec<(String, String)> = std::thread::scope(|scope| {
-        let runs: Vec<_> = handles
-            .into_iter()
-            .map(|h| {
-                let set = &set;
-                scope.spawn(move || {
-                    let e = Solver::new_rank(
-                        setup_with::<2>("shear-band.json", set),
-                        Box::new(h),
-                        Decomposition::Slabs,
-                    )
-                    .expect_err("no neighbours");
-                    (e.to_string(), source(&e))
-                })
-            })
-            .collect();
-        runs.into_iter().map(|r| r.join().expect("rank")).collect()
+    let errors: Vec<(String, String)> = Threads::run(3, |h| {
+        let e = Solver::new_rank(
+            setup_with::<2>("shear-band.json", &set),
+            Box::new(h),
+            Decomposition::Slabs,
+        )
+        .expect_err("no neighbours");
+        (e.to_string(), source(&e))
     });
     for (rank, (e, s)) in errors.iter().enumerate() {
         assert_eq!((e, s), (&one, &whole), "rank {rank}");
