@@ -43,6 +43,18 @@
 //! α = 1e-3); with the quadratic fit a smooth answer changes by `O(α Δx²
 //! ∂³u)` only. The checkerboard is not quadratic and is resisted with a
 //! stiffness `∝ α E`.
+//!
+//! In 2D the control is assembled at the build into one linear operator
+//! on the displacement: `Φ` is quadratic in `u` with constant weights and
+//! one fit per component, so `Φ = ½ Σ_d u_dᵀ K u_d` with a scalar matrix
+//! `K` whose rows reach the partners of a particle's partners, and the
+//! step's force is `f_I = Σ_{K≠I} c_IK (u_K − u_I)` (`c = −K`), one
+//! multiply-add per column instead of a fit and a sweep per pair. Its rows
+//! are built from separations snapped to the lattice pitch, so that the
+//! interior rows of a lattice are the same bits and stored once. It is the
+//! pair form's force to rounding (tested); 3D keeps the pair form, whose
+//! assembled rows (about 1,500 columns) would not fit in memory near the
+//! sides.
 
 use rayon::prelude::*;
 use tsph_kernels::nalgebra::SVector;
@@ -193,6 +205,126 @@ pub struct Hourglass<T, const D: usize> {
     coef: Vec<T>,
     /// Scratch: the mid-step displacement over the window.
     mid: Vec<SVector<T, D>>,
+    /// In 2D the control assembled into one operator on the displacement
+    /// ([`Stencil`]); the step and the stored energy then read it alone
+    /// and the per-pair fit data above (weights, moment inverses, scaled
+    /// positions, basis sums, coefficients) are not kept: the fit rows'
+    /// partners stay for [`Hourglass::pairs_of`].
+    stencil: Option<Stencil<T>>,
+}
+
+/// The control of the real particles `own` assembled into a linear
+/// operator on the displacement (2D). `Φ` is quadratic in `u` with
+/// constant weights and one fit per component, so `Φ = ½ Σ_d u_dᵀ K u_d`
+/// with one scalar matrix `K = Σ_R L_Rᵀ S_R L_R` summed over the fit rows
+/// `R`: `L_R` takes `u` to the differences `δ_J = u_J − u_R` over the
+/// row's partners and `S_R = W − (W B) M⁻¹ (W B)ᵀ` (weights `W`, basis
+/// rows `B`, moments `M = Bᵀ W B`) is the residual's energy, `Φ_R = ½ δᵀ
+/// S_R δ`. `K` has zero row sums (a translation has no residual), so the
+/// force is `f_I = −(K u)_I = Σ_{K≠I} c_IK (u_K − u_I)` with `c_IK =
+/// −K_IK`, and `Φ = ¼ Σ_I Σ_K c_IK |u_K − u_I|²`; both in differences, so
+/// that a rigid translation gives exactly nothing. A row reads the
+/// partners of its partners (about 160 in 2D at the fit's 3h support
+/// against its 36 pairs), but its one multiply-add per column replaces
+/// the pair form's fit and sweep (about 40 operations per pair), and on a
+/// lattice the interior rows come out the same bits
+/// ([`snapped`]) and are stored once. Not used in 3D: a row there reads
+/// about 1,500 columns and the rows near a side, a third of a 10⁶
+/// column's, would each be stored.
+#[derive(Clone, Debug)]
+struct Stencil<T> {
+    /// Per particle of the window: its row's pattern, `u32::MAX` for a
+    /// particle that is not a target.
+    pattern: Vec<u32>,
+    /// Per particle of the window: its row's first (smallest) column, a
+    /// local index.
+    first: Vec<u32>,
+    /// Pattern `p` is entries `starts[p]..starts[p + 1]` of `columns`
+    /// and `values`.
+    starts: Vec<usize>,
+    /// Columns relative to the row's first.
+    columns: Vec<u32>,
+    /// `c_IK = −K_IK` (N/m per unit thickness).
+    values: Vec<T>,
+}
+
+/// What the assembly ([`Hourglass::assemble`]) takes from each fit row
+/// pattern, per entry `J` (aligned with the pattern's partners): `w_J φ_J`
+/// and `y_J = M⁻¹ w_J φ_J` (`q` values each) and `σ_J = w_J − g · y_J`,
+/// the column sums of `S_R` (`g = Σ_J w_J φ_J`). Dropped after the build.
+struct Parts<T> {
+    wphi: Vec<T>,
+    y: Vec<T>,
+    sigma: Vec<T>,
+}
+
+impl<T: Real> Parts<T> {
+    /// The parts of a new pattern with weights `w`, basis values `phis`
+    /// (`q` per pair), moment inverse `minv` and basis sum `g`.
+    fn add(&mut self, q: usize, w: &[T], phis: &[T], minv: &[T], g: &[T; 9]) {
+        for (k, &wk) in w.iter().enumerate() {
+            let mut wphi = [T::zero(); 9];
+            for a in 0..q {
+                wphi[a] = wk * phis[k * q + a];
+            }
+            let mut s = wk;
+            for a in 0..q {
+                let mut y = T::zero();
+                for b in 0..q {
+                    y += minv[a * q + b] * wphi[b];
+                }
+                self.y.push(y);
+                s -= g[a] * y;
+            }
+            self.wphi.extend_from_slice(&wphi[..q]);
+            self.sigma.push(s);
+        }
+    }
+}
+
+impl<T> Stencil<T> {
+    /// The row of the particle of local index `k`: its first column (a
+    /// local index) and the range of its pattern's entries; `None` for a
+    /// particle that is not a target.
+    #[inline]
+    fn row(&self, k: usize) -> Option<(usize, std::ops::Range<usize>)> {
+        let p = self.pattern[k];
+        (p != u32::MAX).then(|| {
+            let p = p as usize;
+            (self.first[k] as usize, self.starts[p]..self.starts[p + 1])
+        })
+    }
+
+    /// The bytes of its rows: per particle a pattern and a first column,
+    /// per pattern its start, columns and values.
+    fn bytes(&self) -> usize {
+        use std::mem::size_of_val;
+        size_of_val(self.pattern.as_slice())
+            + size_of_val(self.first.as_slice())
+            + size_of_val(self.starts.as_slice())
+            + size_of_val(self.columns.as_slice())
+            + size_of_val(self.values.as_slice())
+    }
+}
+
+/// The separation `s = X_J − X_I` with each component within `tol` of a
+/// multiple of the lattice pitch `pitch` (per axis) set to that multiple:
+/// on a lattice the separations of the same offset then have the same
+/// bits wherever they are (computed from positions they differ in the
+/// last bits with the coordinates' magnitudes), so that the assembled
+/// rows of the interior are bitwise equal and stored once. `tol` is a few
+/// units in the last place of the largest coordinate, the positions' own
+/// rounding: a separation of an irregular set moves by no more than that.
+#[inline]
+fn snapped<T: Real, const D: usize>(
+    s: SVector<T, D>,
+    pitch: &SVector<T, D>,
+    tol: T,
+) -> SVector<T, D> {
+    SVector::from_fn(|d, _| {
+        let on = (s[d] / pitch[d]).round() * pitch[d];
+        if (s[d] - on).abs() <= tol { on } else { s[d] }
+    })
 }
 
 impl<T: Real, const D: usize> Hourglass<T, D> {
@@ -201,8 +333,11 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     /// Builds the penalty of strength `alpha` for particles at `positions`
     /// with `volumes` and Young's modulus `youngs_modulus` (Pa), using the
     /// cubic B-spline of smoothing length `h` (m) stretched per axis by
-    /// `stretch` (as the operators are). `None` when a particle has too few
-    /// neighbours for the quadratic fit.
+    /// `stretch` (as the operators are); `pitch` is the lattice spacing
+    /// per axis (m) that the 2D assembly snaps separations to (any
+    /// positive value for an irregular set: a separation moves by no more
+    /// than a few units in the last place). `None` when a particle has too
+    /// few neighbours for the quadratic fit.
     pub fn build(
         positions: &[SVector<T, D>],
         volumes: &[T],
@@ -210,8 +345,18 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         alpha: T,
         h: T,
         stretch: &SVector<T, D>,
+        pitch: &SVector<T, D>,
     ) -> Option<Self> {
-        Self::build_for(positions, volumes, youngs_modulus, alpha, h, stretch, None)
+        Self::build_for(
+            positions,
+            volumes,
+            youngs_modulus,
+            alpha,
+            h,
+            stretch,
+            pitch,
+            None,
+        )
     }
 
     /// [`Hourglass::build`] of the fit of the particles `own` only
@@ -220,10 +365,12 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     /// the rows a rank of a distributed run owning `own` reads. The other
     /// particles have no pairs and no moments, and each built row is
     /// [`Hourglass::build`]'s, bit for bit. `None` when a built row has too
-    /// few neighbours for the fit.
+    /// few neighbours for the fit. In 2D the rows of `own` are assembled
+    /// (see the module docs).
     ///
     /// # Panics
     /// When `own` is not one flag per particle.
+    #[allow(clippy::too_many_arguments)]
     pub fn build_for(
         positions: &[SVector<T, D>],
         volumes: &[T],
@@ -231,34 +378,86 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         alpha: T,
         h: T,
         stretch: &SVector<T, D>,
+        pitch: &SVector<T, D>,
         own: Option<&[bool]>,
+    ) -> Option<Self> {
+        Self::build_with(
+            positions,
+            volumes,
+            youngs_modulus,
+            alpha,
+            h,
+            stretch,
+            pitch,
+            own,
+            D == 2,
+        )
+    }
+
+    /// [`Hourglass::build_for`], assembled or in pairs as `assembled` says
+    /// (the tests compare the two).
+    #[allow(clippy::too_many_arguments)]
+    fn build_with(
+        positions: &[SVector<T, D>],
+        volumes: &[T],
+        youngs_modulus: T,
+        alpha: T,
+        h: T,
+        stretch: &SVector<T, D>,
+        pitch: &SVector<T, D>,
+        own: Option<&[bool]>,
+        assembled: bool,
     ) -> Option<Self> {
         let q = Self::Q;
         let search = Search::new(positions, h, stretch);
         let fit = own.map(|own| search.fit_of(own));
         let (kernel, scaled) = (&search.kernel, &search.scaled);
         let h = search.h;
-        let unit: Vec<SVector<T, D>> = scaled.iter().map(|x| x / h).collect();
-        type Row<T> = (Vec<u32>, Vec<T>, Vec<T>, [T; 9]);
+        // the pair form recomputes each pair's basis from these in the step
+        let unit: Vec<SVector<T, D>> = if assembled {
+            Vec::new()
+        } else {
+            scaled.iter().map(|x| x / h).collect()
+        };
+        // a few units in the last place of the largest coordinate
+        let tol = positions
+            .iter()
+            .flat_map(|x| x.iter().map(|c| c.abs()))
+            .fold(T::zero(), |a, c| a.max(c))
+            * T::default_epsilon()
+            * T::of(8.0);
+        // a pair's weight and basis values: in pairs from the positions as
+        // the step recomputes them, assembled from the snapped separation
+        let pair = |i: usize, j: usize| -> (T, [T; 9]) {
+            let ve = alpha * youngs_modulus * volumes[i] * volumes[j];
+            if assembled {
+                let s = snapped(positions[j] - positions[i], pitch, tol);
+                let st = s.component_div(stretch);
+                let w = ve * kernel.value(st.norm()) / s.norm_squared();
+                (w, basis::<T, D>(&(st / h)))
+            } else {
+                let x = positions[j] - positions[i];
+                let w = ve * kernel.value((scaled[j] - scaled[i]).norm()) / x.norm_squared();
+                // the step recomputes the same values
+                (w, pair_basis(&unit[j], &unit[i]))
+            }
+        };
+        // partners, weights, moment inverse, basis sum, and (assembled)
+        // the basis values of each pair
+        type Row<T> = (Vec<u32>, Vec<T>, Vec<T>, [T; 9], Vec<T>);
         let wanted = fit.as_deref();
-        let row = |i: usize, xi: &SVector<T, D>| -> Option<Row<T>> {
+        let row = |i: usize| -> Option<Row<T>> {
             if wanted.is_some_and(|r| !r[i]) {
-                return Some((Vec::new(), Vec::new(), Vec::new(), [T::zero(); 9]));
+                let none = [T::zero(); 9];
+                return Some((Vec::new(), Vec::new(), Vec::new(), none, Vec::new()));
             }
             let nb = search.pairs(i);
             let mut w = Vec::with_capacity(nb.len());
+            let mut phis = Vec::new();
             let mut m = vec![T::zero(); q * q];
             let mut g = [T::zero(); 9];
             for &j in &nb {
-                let x = positions[j as usize] - positions[i];
-                let wij = alpha
-                    * youngs_modulus
-                    * volumes[i]
-                    * volumes[j as usize]
-                    * kernel.value((scaled[j as usize] - xi).norm())
-                    / x.norm_squared();
-                // the step recomputes the same values
-                let f = pair_basis(&unit[j as usize], &unit[i]);
+                let (wij, f) = pair(i, j as usize);
                 for a in 0..q {
                     for b in 0..q {
                         m[a * q + b] += wij * f[a] * f[b];
@@ -266,10 +465,13 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                     g[a] += wij * f[a];
                 }
                 w.push(wij);
+                if assembled {
+                    phis.extend_from_slice(&f[..q]);
+                }
             }
             let mut minv = vec![T::zero(); q * q];
             tsph_kernels::invert(&mut m, &mut minv, q).then_some(())?;
-            Some((nb, w, minv, g))
+            Some((nb, w, minv, g, phis))
         };
         let n = positions.len();
         let mut out = Self {
@@ -281,9 +483,17 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             weights: Vec::new(),
             moment_inverse: Vec::new(),
             unit: Vec::new(),
-            basis_sum: Vec::with_capacity(n * q),
+            basis_sum: Vec::with_capacity(if assembled { 0 } else { n * q }),
             coef: Vec::new(),
             mid: Vec::new(),
+            stencil: None,
+        };
+        // assembled: per pattern entry `w_J φ_J`, `y_J = M⁻¹ w_J φ_J` (q
+        // each) and `σ_J = w_J − g · y_J`, the column sums of `S_R`
+        let mut parts = Parts {
+            wphi: Vec::new(),
+            y: Vec::new(),
+            sigma: Vec::new(),
         };
         let mut patterns = tsph_kernels::RowInterner::new();
         let mut relative = Vec::new();
@@ -291,13 +501,14 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         // (`tsph_kernels::BUILD_BLOCK`): the whole body's rows in flight
         // were the build's peak
         let block = tsph_kernels::BUILD_BLOCK;
-        for (b, chunk) in scaled.chunks(block).enumerate() {
-            let rows: Vec<Option<Row<T>>> = (chunk.par_iter().enumerate())
-                .map(|(k, xi)| row(b * block + k, xi))
-                .collect();
+        for b in (0..n).step_by(block) {
+            let rows: Vec<Option<Row<T>>> =
+                (b..n.min(b + block)).into_par_iter().map(row).collect();
             for r in rows {
-                let (nb, w, minv, g) = r?;
-                out.basis_sum.extend_from_slice(&g[..q]);
+                let (nb, w, minv, g, phis) = r?;
+                if !assembled {
+                    out.basis_sum.extend_from_slice(&g[..q]);
+                }
                 if minv.is_empty() {
                     out.pattern.push(u32::MAX);
                     out.first.push(0);
@@ -325,6 +536,9 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                 let p = match patterns.find_or_add(key, same) {
                     Ok(p) => p,
                     Err(p) => {
+                        if assembled {
+                            parts.add(q, &w, &phis, &minv, &g);
+                        }
                         out.relative.extend_from_slice(&relative);
                         out.weights.extend_from_slice(&w);
                         out.moment_inverse.extend_from_slice(&minv);
@@ -336,13 +550,21 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                 out.first.push(lo);
             }
         }
+        if assembled {
+            let targets = own.map(crate::runs::Runs::from_mask);
+            out.stencil = Some(out.assemble(&parts, targets.as_ref()));
+            // the step reads the stencil alone: the fit's partners stay
+            out.weights = Vec::new();
+            out.moment_inverse = Vec::new();
+        }
         // the pattern arrays grew by doubling
         out.starts.shrink_to_fit();
         out.relative.shrink_to_fit();
         out.weights.shrink_to_fit();
         out.moment_inverse.shrink_to_fit();
         // the window of the built rows and their partners: the rest of
-        // the body is never read
+        // the body is never read (nor by an assembled row, which reads
+        // the partners of its partners)
         let (mut lo, mut hi) = (usize::MAX, 0);
         for (i, (&p, &f)) in out.pattern.iter().zip(&out.first).enumerate() {
             if p != u32::MAX {
@@ -367,13 +589,138 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         for (f, &p) in out.first.iter_mut().zip(&out.pattern) {
             *f = if p == u32::MAX { 0 } else { *f - lo as u32 };
         }
-        keep(&mut out.basis_sum, window.start * q..window.end * q);
-        let mut unit = unit;
-        keep(&mut unit, window);
-        out.unit = unit;
-        out.coef = vec![T::zero(); len * q * D];
+        if let Some(st) = &mut out.stencil {
+            keep(&mut st.pattern, window.clone());
+            keep(&mut st.first, window.clone());
+            for (f, &p) in st.first.iter_mut().zip(&st.pattern) {
+                *f = if p == u32::MAX { 0 } else { *f - lo as u32 };
+            }
+        } else {
+            keep(&mut out.basis_sum, window.start * q..window.end * q);
+            let mut unit = unit;
+            keep(&mut unit, window);
+            out.unit = unit;
+            out.coef = vec![T::zero(); len * q * D];
+        }
         out.mid = vec![SVector::zeros(); len];
         Some(out)
+    }
+
+    /// The rows of `K` ([`Stencil`]) of the particles `targets` (every
+    /// particle with `None`) from the fit rows built (global indices, not
+    /// yet cut to the window) and their `parts`. Row `I` sums, in this
+    /// order, the contributions of its own fit row (`σ_K` for each partner
+    /// `K`) and of the fit row of each partner `R` in increasing order
+    /// (`σ_I` of that row for column `R`, `(w_I φ_I) · y_K` for each other
+    /// partner `K` of `R`): a fixed order, so that the bits do not depend
+    /// on threads or ranks. The sums go to a per-thread array over the
+    /// body (hand-written: a sort of the 1,300 contributions per row was
+    /// most of the build).
+    fn assemble(&self, parts: &Parts<T>, targets: Option<&crate::runs::Runs>) -> Stencil<T> {
+        let q = Self::Q;
+        let n = self.pattern.len();
+        let threads = rayon::current_num_threads().max(1);
+        let scratch: Vec<std::sync::Mutex<(Vec<T>, Vec<bool>)>> = (0..threads)
+            .map(|_| std::sync::Mutex::new((vec![T::zero(); n], vec![false; n])))
+            .collect();
+        let fit = |i: usize| -> Option<(usize, std::ops::Range<usize>)> {
+            let p = self.pattern[i];
+            (p != u32::MAX).then(|| {
+                let p = p as usize;
+                (self.first[i] as usize, self.starts[p]..self.starts[p + 1])
+            })
+        };
+        let row = |i: usize| -> Option<(u32, Vec<u32>, Vec<T>)> {
+            if targets.is_some_and(|t| !t.contains(i)) {
+                return None;
+            }
+            let (fi, ei) = fit(i)?;
+            let slot = rayon::current_thread_index().unwrap_or(0) % threads;
+            let mut guard = scratch[slot].lock().unwrap_or_else(|e| e.into_inner());
+            let (acc, seen) = &mut *guard;
+            let mut cols: Vec<u32> = Vec::with_capacity(256);
+            let mut add = |c: usize, v: T| {
+                if seen[c] {
+                    acc[c] += v;
+                } else {
+                    seen[c] = true;
+                    acc[c] = v;
+                    cols.push(c as u32);
+                }
+            };
+            for e in ei.clone() {
+                add(fi + self.relative[e] as usize, parts.sigma[e]);
+            }
+            for e in ei {
+                let r = fi + self.relative[e] as usize;
+                // a partner's fit row is built: the fit holds every
+                // target's partners
+                let (fr, er) = fit(r).expect("a target's partner has a fit row");
+                let at = (self.relative[er.clone()].binary_search(&((i - fr) as u32)))
+                    .expect("the pairs are symmetric");
+                let a = er.start + at;
+                add(r, parts.sigma[a]);
+                let wa = &parts.wphi[a * q..(a + 1) * q];
+                for b in er {
+                    if b != a {
+                        let y = &parts.y[b * q..(b + 1) * q];
+                        let mut t = T::zero();
+                        for k in 0..q {
+                            t += wa[k] * y[k];
+                        }
+                        add(fr + self.relative[b] as usize, t);
+                    }
+                }
+            }
+            cols.sort_unstable();
+            let values: Vec<T> = cols.iter().map(|&c| acc[c as usize]).collect();
+            for &c in &cols {
+                seen[c as usize] = false;
+            }
+            let lo = cols[0];
+            cols.iter_mut().for_each(|c| *c -= lo);
+            Some((lo, cols, values))
+        };
+        let mut st = Stencil {
+            pattern: Vec::with_capacity(n),
+            first: Vec::with_capacity(n),
+            starts: vec![0],
+            columns: Vec::new(),
+            values: Vec::new(),
+        };
+        let mut patterns = tsph_kernels::RowInterner::new();
+        let block = tsph_kernels::BUILD_BLOCK;
+        for b in (0..n).step_by(block) {
+            let rows: Vec<_> = (b..n.min(b + block)).into_par_iter().map(row).collect();
+            for r in rows {
+                let Some((lo, cols, values)) = r else {
+                    st.pattern.push(u32::MAX);
+                    st.first.push(0);
+                    continue;
+                };
+                let key = tsph_kernels::RowInterner::key(&cols, values.iter().copied());
+                let (starts, c, v) = (&st.starts, &st.columns, &st.values);
+                let same = |p: u32| {
+                    let (a, b) = (starts[p as usize], starts[p as usize + 1]);
+                    c[a..b] == *cols && same_bits(&v[a..b], &values)
+                };
+                let p = match patterns.find_or_add(key, same) {
+                    Ok(p) => p,
+                    Err(p) => {
+                        st.columns.extend_from_slice(&cols);
+                        st.values.extend_from_slice(&values);
+                        st.starts.push(st.columns.len());
+                        p
+                    }
+                };
+                st.pattern.push(p);
+                st.first.push(lo);
+            }
+        }
+        st.starts.shrink_to_fit();
+        st.columns.shrink_to_fit();
+        st.values.shrink_to_fit();
+        st
     }
 
     /// The local index of particle `i` (`i − base`), `None` outside the
@@ -531,6 +878,30 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             .enumerate()
             .with_min_len(512)
             .for_each(|(k, m)| *m = uw[k] + vw[k] * half);
+        if let Some(st) = &self.stencil {
+            let (this, u) = (&*self, &mid);
+            velocity
+                .par_iter_mut()
+                .enumerate()
+                .skip(targets.span().start)
+                .take(targets.span().len())
+                .with_min_len(256)
+                .filter(|(i, _)| targets.contains(*i))
+                .for_each(|(i, vi)| {
+                    let Some((first, entries)) = this.local(i).and_then(|k| st.row(k)) else {
+                        return;
+                    };
+                    let ui = u[i - this.base];
+                    let (cols, c) = (&st.columns[entries.clone()], &st.values[entries]);
+                    let mut f = SVector::<T, D>::zeros();
+                    for (&k, &ck) in cols.iter().zip(c) {
+                        f += (u[first + k as usize] - ui) * ck;
+                    }
+                    *vi += f * (dt / (density * volumes[i]));
+                });
+            self.mid = mid;
+            return;
+        }
         let mut coef = std::mem::take(&mut self.coef);
         self.fit_into(&mid, &mut coef, fit);
         self.coef = coef;
@@ -607,17 +978,31 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             .sum()
     }
 
-    /// The number of distinct rows stored (at most one per particle).
+    /// The number of distinct rows stored (at most one per particle): the
+    /// assembled rows in 2D, the fit rows in 3D.
     pub fn n_patterns(&self) -> usize {
-        self.starts.len() - 1
+        match &self.stencil {
+            Some(st) => st.starts.len() - 1,
+            None => self.starts.len() - 1,
+        }
+    }
+
+    /// Whether the control is assembled into one operator on the
+    /// displacement (in 2D) rather than fitted and swept pair by pair in
+    /// the step.
+    pub fn is_assembled(&self) -> bool {
+        self.stencil.is_some()
     }
 
     /// The bytes the control stores for its rows: per particle a pattern
     /// index and a first partner, per pattern its start, its relative
     /// partners, weights and moment inverse, and per particle its basis
     /// sum `g_I` (the scaled positions and the step's scratch are not
-    /// counted).
+    /// counted); assembled, its assembled rows and the fit's partners.
     pub fn bytes(&self) -> usize {
+        if let Some(st) = &self.stencil {
+            return st.bytes() + self.row_bytes();
+        }
         self.row_bytes()
             + std::mem::size_of_val(self.moment_inverse.as_slice())
             + std::mem::size_of_val(self.basis_sum.as_slice())
@@ -641,8 +1026,17 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     /// and sweeps the pairs again (with the basis sums); it also writes the
     /// mid-step displacement from `u` and `v` and updates the velocity in
     /// place, reading the volumes. ([`Hourglass::energy`] is not part of the step.)
+    /// Assembled it reads its rows once and the mid-step displacement.
     pub fn traffic(&self) -> (usize, usize) {
         use std::mem::size_of_val;
+        if let Some(st) = &self.stencil {
+            let field = size_of_val(self.mid.as_slice());
+            let n = self.mid.len();
+            return (
+                2 * field + st.bytes() + field + field + n * std::mem::size_of::<T>(),
+                field + field,
+            );
+        }
         let pairs = self.row_bytes() + size_of_val(self.unit.as_slice());
         let field = size_of_val(self.mid.as_slice());
         let coef = size_of_val(self.coef.as_slice());
@@ -673,6 +1067,21 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     ) -> crate::exact::ExactSum {
         // `u` over the window, indexed as the rows' local partners are
         let u = &u[self.base..self.base + self.pattern.len()];
+        if let Some(st) = &self.stencil {
+            // `¼ Σ_K c_IK |u_K − u_I|²` per target ([`Stencil`])
+            return crate::numerics::exact_over(targets, |i| {
+                let Some(k) = self.local(i) else { return 0.0 };
+                let Some((first, entries)) = st.row(k) else {
+                    return 0.0;
+                };
+                let (cols, c) = (&st.columns[entries.clone()], &st.values[entries]);
+                let mut e = T::zero();
+                for (&j, &cj) in cols.iter().zip(c) {
+                    e += cj * (u[first + j as usize] - u[k]).norm_squared();
+                }
+                (T::of(0.25) * e).to_f64()
+            });
+        }
         crate::numerics::exact_over(targets, |i| {
             let Some(row) = self.local(i).and_then(|k| self.row(k)) else {
                 return 0.0;
@@ -704,6 +1113,11 @@ mod tests {
         Runs::all(n)
     }
 
+    /// The pitch of [`lattice`]`(n, _)`.
+    fn pitch(n: usize) -> SVector<f64, 2> {
+        SVector::repeat(1.0 / (n - 1) as f64)
+    }
+
     fn lattice(n: usize, jitter: f64) -> (Vec<SVector<f64, 2>>, Vec<f64>) {
         let dx = 1.0 / (n - 1) as f64;
         let mut p = Vec::new();
@@ -719,12 +1133,20 @@ mod tests {
         (p, vec![dx * dx; n * n])
     }
 
+    /// The stored energy of a field the fit reproduces, at rounding: the
+    /// assembled `Φ = ¼ Σ c_IK |u_K − u_I|²` sums terms of both signs, so
+    /// it is zero to about `ε` of the field's scale `α E |∇u|² A` (0.1 ×
+    /// 1e9 × (2e-3)² × 1 m² = 400 J in [`response`]): 1e-15 of it
+    /// (measured −9e-15 J linear, −5e-15 J quadratic).
+    const ENERGY_ROUNDING: f64 = 1e-15 * 400.0;
+
     /// The largest acceleration and the energy the penalty gives the
     /// displacement field `u(x)` on a jittered 9 × 9 lattice, and the scale
     /// `α E |∇u| / ρ` they are compared with.
     fn response(u: impl Fn(&SVector<f64, 2>) -> SVector<f64, 2>) -> (f64, f64, f64) {
         let (p, vol) = lattice(9, 0.2);
-        let mut hg = Hourglass::build(&p, &vol, 1e9, 0.1, 0.15, &SVector::repeat(1.0)).unwrap();
+        let one = SVector::repeat(1.0);
+        let mut hg = Hourglass::build(&p, &vol, 1e9, 0.1, 0.15, &one, &pitch(9)).unwrap();
         let u: Vec<SVector<f64, 2>> = p.iter().map(u).collect();
         let mut v = vec![SVector::<f64, 2>::zeros(); p.len()];
         let rest = vec![SVector::zeros(); u.len()];
@@ -762,7 +1184,7 @@ mod tests {
             )
         });
         assert!(worst < 1e-10 * scale, "{worst}");
-        assert!(energy.abs() < 1e-20);
+        assert!(energy.abs() < ENERGY_ROUNDING, "{energy:e}");
     }
 
     #[test]
@@ -774,13 +1196,14 @@ mod tests {
             )
         });
         assert!(worst < 1e-9 * scale, "{worst}");
-        assert!(energy.abs() < 1e-18);
+        assert!(energy.abs() < ENERGY_ROUNDING, "{energy:e}");
     }
 
     #[test]
     fn force_is_minus_the_gradient_of_the_energy() {
         let (p, vol) = lattice(7, 0.25);
-        let mut hg = Hourglass::build(&p, &vol, 1e9, 0.05, 0.2, &SVector::repeat(1.0)).unwrap();
+        let one = SVector::repeat(1.0);
+        let mut hg = Hourglass::build(&p, &vol, 1e9, 0.05, 0.2, &one, &pitch(7)).unwrap();
         let u: Vec<SVector<f64, 2>> = p
             .iter()
             .enumerate()
@@ -822,7 +1245,7 @@ mod tests {
             .collect();
         let vol = vec![dx * dx; p.len()];
         let (h, stretch) = (1.2 * dx, SVector::repeat(1.0));
-        let hg = Hourglass::build(&p, &vol, 1e9, 0.1, h, &stretch).unwrap();
+        let hg = Hourglass::build(&p, &vol, 1e9, 0.1, h, &stretch, &SVector::repeat(dx)).unwrap();
         let search = Search::new(&p, h, &stretch);
         let mut pairs = 0;
         for i in 0..p.len() {
@@ -845,7 +1268,7 @@ mod tests {
         // same partners
         let (p, vol) = lattice(24, 0.2);
         let h = 1.2 / 23.0;
-        let hg = Hourglass::build(&p, &vol, 1e9, 0.1, h, &stretch).unwrap();
+        let hg = Hourglass::build(&p, &vol, 1e9, 0.1, h, &stretch, &pitch(24)).unwrap();
         let search = Search::new(&p, h, &stretch);
         assert!(hg.n_patterns() > p.len() * 9 / 10, "{}", hg.n_patterns());
         for i in 0..p.len() {
@@ -857,8 +1280,8 @@ mod tests {
     #[test]
     fn the_checkerboard_is_resisted() {
         let (p, vol) = lattice(9, 0.0);
-        let mut hg =
-            Hourglass::build(&p, &vol, 1e9, 0.01, 1.0 / 8.0, &SVector::repeat(1.0)).unwrap();
+        let one = SVector::repeat(1.0);
+        let mut hg = Hourglass::build(&p, &vol, 1e9, 0.01, 1.0 / 8.0, &one, &pitch(9)).unwrap();
         let u: Vec<SVector<f64, 2>> = (0..81)
             .map(|k| {
                 let s = if (k % 9 + k / 9) % 2 == 0 { 1.0 } else { -1.0 };
@@ -871,5 +1294,83 @@ mod tests {
         let c = 40;
         assert!(v[c][1] * u[c][1] < 0.0);
         assert!(hg.energy(&u) > 0.0);
+    }
+
+    /// The 2D control assembled into one operator ([`Stencil`]) gives the
+    /// pair form's force and stored energy, an independent evaluation of
+    /// the same `Φ` (fit and sweep per pair): on a jittered and on a
+    /// regular lattice, for a smooth field with a checkerboard on it, the
+    /// accelerations agree to 1e-12 of the largest and the energies to
+    /// 1e-12 (the sum's order differs). Mutation: a partner's first `σ`
+    /// taken for its `σ_I` fails it (and the tests above).
+    #[test]
+    fn the_assembled_operator_is_the_pair_form() {
+        for jitter in [0.2, 0.0] {
+            let (p, vol) = lattice(11, jitter);
+            let one = SVector::repeat(1.0);
+            let build = |assembled| {
+                let h = 1.2 / 10.0;
+                Hourglass::build_with(&p, &vol, 1e9, 0.1, h, &one, &pitch(11), None, assembled)
+                    .expect("a fit per row")
+            };
+            let (mut a, mut b) = (build(true), build(false));
+            assert!(a.is_assembled() && !b.is_assembled());
+            let u: Vec<SVector<f64, 2>> = p
+                .iter()
+                .enumerate()
+                .map(|(k, x)| {
+                    let s = if (k % 11 + k / 11) % 2 == 0 {
+                        1.0
+                    } else {
+                        -1.0
+                    };
+                    SVector::<f64, 2>::new(
+                        (2.0 * x[0] + x[1]).sin() * 1e-3 + 1e-5 * s,
+                        (x[0] * x[1]).cos() * 1e-3 - 2e-5 * s,
+                    )
+                })
+                .collect();
+            let v: Vec<SVector<f64, 2>> = u.iter().map(|u| u * 50.0).collect();
+            let accelerate = |hg: &mut Hourglass<f64, 2>| {
+                let mut out = vec![SVector::<f64, 2>::zeros(); p.len()];
+                let all = all(p.len());
+                hg.accelerate(&u, &v, &vol, 2000.0, 1e-4, &mut out, &all, &all);
+                out
+            };
+            let (fa, fb) = (accelerate(&mut a), accelerate(&mut b));
+            let big = fb.iter().map(|f| f.norm()).fold(0.0, f64::max);
+            assert!(big > 0.0);
+            for (k, (x, y)) in fa.iter().zip(&fb).enumerate() {
+                assert!((x - y).norm() < 1e-12 * big, "particle {k}: {x} vs {y}");
+            }
+            let (ea, eb) = (a.energy(&u), b.energy(&u));
+            assert!((ea - eb).abs() < 1e-12 * eb, "{ea} vs {eb}");
+        }
+    }
+
+    /// On a lattice whose coordinates have many exponents (the unit
+    /// square from 0), the assembled rows away from the sides are one
+    /// pattern because the separations are snapped to the pitch
+    /// ([`snapped`]): at most the rows within 8 pitches of a side plus
+    /// one. Mutation: a pitch that is not the lattice's (snapping nothing)
+    /// stores most rows apart and fails it.
+    #[test]
+    fn snapped_separations_make_the_interior_one_assembled_row() {
+        let n = 40;
+        let (p, vol) = lattice(n, 0.0);
+        let (one, dx) = (SVector::repeat(1.0), 1.0 / (n - 1) as f64);
+        let patterns = |pitch: f64| {
+            Hourglass::build(&p, &vol, 1e9, 0.1, 1.2 * dx, &one, &SVector::repeat(pitch))
+                .expect("a fit per row")
+                .n_patterns()
+        };
+        let near_a_side = n * n - (n - 16) * (n - 16);
+        let shared = patterns(dx);
+        assert!(
+            shared <= near_a_side + 1,
+            "{shared} patterns, {near_a_side} rows near a side"
+        );
+        let apart = patterns(dx * 1.37);
+        assert!(apart > near_a_side + (n - 16) * (n - 16) / 2, "{apart}");
     }
 }

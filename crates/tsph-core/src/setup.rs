@@ -317,6 +317,7 @@ pub(crate) fn build_hourglass<T: Real, const D: usize>(
         settings.hourglass,
         h,
         &stretch,
+        &particles.spacings,
         own.as_deref(),
     )
     .map(Some)
