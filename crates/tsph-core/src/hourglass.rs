@@ -442,14 +442,16 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                 (w, pair_basis(&unit[j], &unit[i]))
             }
         };
-        // partners, weights, moment inverse, basis sum, and (assembled)
-        // the basis values of each pair
-        type Row<T> = (Vec<u32>, Vec<T>, Vec<T>, [T; 9], Vec<T>);
+        // the first partner, the partners relative to it, weights, moment
+        // inverse, basis sum, (assembled) the basis values of each pair,
+        // and the row's hash, made here, on every thread, not where the
+        // rows are interned one by one
+        type Row<T> = (u32, Vec<u32>, Vec<T>, Vec<T>, [T; 9], Vec<T>, u64);
         let wanted = fit.as_deref();
         let row = |i: usize| -> Option<Row<T>> {
             if wanted.is_some_and(|r| !r[i]) {
                 let none = [T::zero(); 9];
-                return Some((Vec::new(), Vec::new(), Vec::new(), none, Vec::new()));
+                return Some((0, Vec::new(), Vec::new(), Vec::new(), none, Vec::new(), 0));
             }
             let nb = search.pairs(i);
             let mut w = Vec::with_capacity(nb.len());
@@ -471,7 +473,12 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             }
             let mut minv = vec![T::zero(); q * q];
             tsph_kernels::invert(&mut m, &mut minv, q).then_some(())?;
-            Some((nb, w, minv, g, phis))
+            // a built row has partners: its moments were invertible
+            let lo = nb.iter().copied().min().unwrap_or(0);
+            let mut relative = nb;
+            relative.iter_mut().for_each(|j| *j -= lo);
+            let key = tsph_kernels::RowInterner::key(&relative, w.iter().chain(&minv).copied());
+            Some((lo, relative, w, minv, g, phis, key))
         };
         let n = positions.len();
         let mut out = Self {
@@ -496,7 +503,6 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             sigma: Vec::new(),
         };
         let mut patterns = tsph_kernels::RowInterner::new();
-        let mut relative = Vec::new();
         // a block of rows at a time, as the operators are built
         // (`tsph_kernels::BUILD_BLOCK`): the whole body's rows in flight
         // were the build's peak
@@ -505,7 +511,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             let rows: Vec<Option<Row<T>>> =
                 (b..n.min(b + block)).into_par_iter().map(row).collect();
             for r in rows {
-                let (nb, w, minv, g, phis) = r?;
+                let (lo, relative, w, minv, g, phis, key) = r?;
                 if !assembled {
                     out.basis_sum.extend_from_slice(&g[..q]);
                 }
@@ -514,12 +520,6 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                     out.first.push(0);
                     continue;
                 }
-                // a built row has partners: its moments were invertible
-                let lo = nb.iter().copied().min().unwrap_or(0);
-                relative.clear();
-                relative.extend(nb.iter().map(|&j| j - lo));
-                let values = w.iter().chain(&minv).copied();
-                let key = tsph_kernels::RowInterner::key(&relative, values);
                 let (starts, rel, weights, inverses) = (
                     &out.starts,
                     &out.relative,
@@ -614,8 +614,12 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     /// (`σ_I` of that row for column `R`, `(w_I φ_I) · y_K` for each other
     /// partner `K` of `R`): a fixed order, so that the bits do not depend
     /// on threads or ranks. The sums go to a per-thread array over the
-    /// body (hand-written: a sort of the 1,300 contributions per row was
-    /// most of the build).
+    /// body, one add per contribution (about 1,300 per row in 2D at h/Δx
+    /// 1.2), and only the columns touched are read back and reset.
+    /// Interior rows of a lattice are made once (see `MEMO` below): with
+    /// each made, the assembly took 5 of the 10.5 µs per particle of the
+    /// 10⁵ viscoplastic strip's setup; 6.5 µs in all with the memo (`tsph
+    /// bench --dimension 2 --viscoplastic --particles 1e5`, one run each).
     fn assemble(&self, parts: &Parts<T>, targets: Option<&crate::runs::Runs>) -> Stencil<T> {
         let q = Self::Q;
         let n = self.pattern.len();
@@ -630,7 +634,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                 (self.first[i] as usize, self.starts[p]..self.starts[p + 1])
             })
         };
-        let row = |i: usize| -> Option<(u32, Vec<u32>, Vec<T>)> {
+        let row = |i: usize| -> Option<(u32, Vec<u32>, Vec<T>, u64)> {
             if targets.is_some_and(|t| !t.contains(i)) {
                 return None;
             }
@@ -679,7 +683,9 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             }
             let lo = cols[0];
             cols.iter_mut().for_each(|c| *c -= lo);
-            Some((lo, cols, values))
+            // hashed here, on every thread
+            let key = tsph_kernels::RowInterner::key(&cols, values.iter().copied());
+            Some((lo, cols, values, key))
         };
         let mut st = Stencil {
             pattern: Vec::with_capacity(n),
@@ -688,33 +694,114 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             columns: Vec::new(),
             values: Vec::new(),
         };
+        // A target's row is a function of its fit pattern and first
+        // partner and of each partner's pattern and first, all relative to
+        // the target (its inputs): a target whose inputs are those of a row
+        // already made takes that row's pattern and is not made again (the
+        // interior of a lattice: the rows were most of the build; the same
+        // bits either way). At most `MEMO` inputs are kept, so that an
+        // irregular set, every row its own, does not keep them all.
+        const MEMO: usize = 1 << 14;
+        let offset = |a: usize, b: usize| (a as i64 - b as i64) as u32;
+        let inputs = |i: usize| -> Option<(Vec<u32>, u64)> {
+            if targets.is_some_and(|t| !t.contains(i)) {
+                return None;
+            }
+            let (fi, ei) = fit(i)?;
+            let mut k = Vec::with_capacity(2 + 2 * ei.len());
+            k.extend([self.pattern[i], offset(fi, i)]);
+            for e in ei {
+                let r = fi + self.relative[e] as usize;
+                k.extend([self.pattern[r], offset(self.first[r] as usize, i)]);
+            }
+            let hash = tsph_kernels::RowInterner::key::<T>(&k, []);
+            Some((k, hash))
+        };
+        // the inputs kept, their rows' pattern and first column less the
+        // target, and the kept inputs by hash
+        let mut memo: Vec<(Vec<u32>, u32, i64)> = Vec::new();
+        let mut by_hash: std::collections::HashMap<u64, Vec<usize>> = Default::default();
+        let find = |memo: &[(Vec<u32>, u32, i64)],
+                    by_hash: &std::collections::HashMap<u64, Vec<usize>>,
+                    k: &[u32],
+                    h: u64| {
+            by_hash
+                .get(&h)
+                .and_then(|c| c.iter().copied().find(|&m| memo[m].0 == k))
+        };
         let mut patterns = tsph_kernels::RowInterner::new();
         let block = tsph_kernels::BUILD_BLOCK;
         for b in (0..n).step_by(block) {
-            let rows: Vec<_> = (b..n.min(b + block)).into_par_iter().map(row).collect();
-            for r in rows {
-                let Some((lo, cols, values)) = r else {
+            let end = n.min(b + block);
+            let keys: Vec<Option<(Vec<u32>, u64)>> = (b..end).into_par_iter().map(inputs).collect();
+            // the rows to make: those whose inputs are not kept, once per
+            // inputs in the block (`twin`: the block's first of the same)
+            let mut first: std::collections::HashMap<u64, Vec<usize>> = Default::default();
+            let mut twin = vec![usize::MAX; end - b];
+            let mut make = vec![false; end - b];
+            for (k, key) in keys.iter().enumerate() {
+                let Some((key, h)) = key else { continue };
+                if find(&memo, &by_hash, key, *h).is_some() {
+                    continue;
+                }
+                let seen = first.entry(*h).or_default();
+                match seen
+                    .iter()
+                    .copied()
+                    .find(|&o| keys[o].as_ref().is_some_and(|(x, _)| x == key))
+                {
+                    Some(o) => twin[k] = o,
+                    None => {
+                        seen.push(k);
+                        make[k] = true;
+                    }
+                }
+            }
+            let rows: Vec<_> = (b..end)
+                .into_par_iter()
+                .map(|i| if make[i - b] { row(i) } else { None })
+                .collect();
+            // per target of the block: its pattern and first column less
+            // the target
+            let mut made: Vec<(u32, i64)> = Vec::with_capacity(end - b);
+            for (k, r) in rows.into_iter().enumerate() {
+                let i = b + k;
+                let Some((key, h)) = &keys[k] else {
+                    made.push((u32::MAX, 0));
                     st.pattern.push(u32::MAX);
                     st.first.push(0);
                     continue;
                 };
-                let key = tsph_kernels::RowInterner::key(&cols, values.iter().copied());
-                let (starts, c, v) = (&st.starts, &st.columns, &st.values);
-                let same = |p: u32| {
-                    let (a, b) = (starts[p as usize], starts[p as usize + 1]);
-                    c[a..b] == *cols && same_bits(&v[a..b], &values)
-                };
-                let p = match patterns.find_or_add(key, same) {
-                    Ok(p) => p,
-                    Err(p) => {
-                        st.columns.extend_from_slice(&cols);
-                        st.values.extend_from_slice(&values);
-                        st.starts.push(st.columns.len());
-                        p
+                let (p, off) = if let Some(m) = find(&memo, &by_hash, key, *h) {
+                    (memo[m].1, memo[m].2)
+                } else if !make[k] {
+                    made[twin[k]]
+                } else {
+                    let (lo, cols, values, hash) = r.expect("a target with inputs has a row");
+                    let (starts, c, v) = (&st.starts, &st.columns, &st.values);
+                    let same = |p: u32| {
+                        let (a, b) = (starts[p as usize], starts[p as usize + 1]);
+                        c[a..b] == *cols && same_bits(&v[a..b], &values)
+                    };
+                    let p = match patterns.find_or_add(hash, same) {
+                        Ok(p) => p,
+                        Err(p) => {
+                            st.columns.extend_from_slice(&cols);
+                            st.values.extend_from_slice(&values);
+                            st.starts.push(st.columns.len());
+                            p
+                        }
+                    };
+                    let off = lo as i64 - i as i64;
+                    if memo.len() < MEMO {
+                        by_hash.entry(*h).or_default().push(memo.len());
+                        memo.push((key.clone(), p, off));
                     }
+                    (p, off)
                 };
+                made.push((p, off));
                 st.pattern.push(p);
-                st.first.push(lo);
+                st.first.push((i as i64 + off) as u32);
             }
         }
         st.starts.shrink_to_fit();
@@ -1305,12 +1392,14 @@ mod tests {
     /// taken for its `σ_I` fails it (and the tests above).
     #[test]
     fn the_assembled_operator_is_the_pair_form() {
-        for jitter in [0.2, 0.0] {
-            let (p, vol) = lattice(11, jitter);
+        // the regular lattice has interior rows, which take the first
+        // one's pattern without being made again
+        for (n, jitter) in [(11, 0.2), (24, 0.0)] {
+            let (p, vol) = lattice(n, jitter);
             let one = SVector::repeat(1.0);
             let build = |assembled| {
-                let h = 1.2 / 10.0;
-                Hourglass::build_with(&p, &vol, 1e9, 0.1, h, &one, &pitch(11), None, assembled)
+                let h = 1.2 / (n - 1) as f64;
+                Hourglass::build_with(&p, &vol, 1e9, 0.1, h, &one, &pitch(n), None, assembled)
                     .expect("a fit per row")
             };
             let (mut a, mut b) = (build(true), build(false));
@@ -1319,11 +1408,7 @@ mod tests {
                 .iter()
                 .enumerate()
                 .map(|(k, x)| {
-                    let s = if (k % 11 + k / 11) % 2 == 0 {
-                        1.0
-                    } else {
-                        -1.0
-                    };
+                    let s = if (k % n + k / n) % 2 == 0 { 1.0 } else { -1.0 };
                     SVector::<f64, 2>::new(
                         (2.0 * x[0] + x[1]).sin() * 1e-3 + 1e-5 * s,
                         (x[0] * x[1]).cos() * 1e-3 - 2e-5 * s,
