@@ -151,6 +151,30 @@ impl<T: Real, const D: usize> Search<T, D> {
     }
 }
 
+/// What the penalty is built from: the real particles in their
+/// reference configuration and the control's parameters.
+#[derive(Clone, Copy, Debug)]
+pub struct Body<'a, T, const D: usize> {
+    /// The reference positions (m).
+    pub positions: &'a [SVector<T, D>],
+    /// The volumes `Ω` (m² per unit thickness in 2D, m³ in 3D).
+    pub volumes: &'a [T],
+    /// Young's modulus `E` (Pa).
+    pub youngs_modulus: T,
+    /// The strength `α` (dimensionless; the scene's
+    /// `discretisation.hourglass`).
+    pub alpha: T,
+    /// The operators' smoothing length `h` (m); the fit's is `1.5 h`.
+    pub h: T,
+    /// The kernel's stretch per axis, as the operators' (dimensionless).
+    pub stretch: &'a SVector<T, D>,
+    /// The lattice spacing per axis (m) that the 2D assembly snaps
+    /// separations to; any positive value for an irregular set (a
+    /// separation then moves by no more than a few units in the last
+    /// place).
+    pub pitch: &'a SVector<T, D>,
+}
+
 /// The hourglass penalty on the real particles, built once from the
 /// reference configuration.
 #[derive(Clone, Debug)]
@@ -330,33 +354,10 @@ fn snapped<T: Real, const D: usize>(
 impl<T: Real, const D: usize> Hourglass<T, D> {
     const Q: usize = basis_len(D);
 
-    /// Builds the penalty of strength `alpha` for particles at `positions`
-    /// with `volumes` and Young's modulus `youngs_modulus` (Pa), using the
-    /// cubic B-spline of smoothing length `h` (m) stretched per axis by
-    /// `stretch` (as the operators are); `pitch` is the lattice spacing
-    /// per axis (m) that the 2D assembly snaps separations to (any
-    /// positive value for an irregular set: a separation moves by no more
-    /// than a few units in the last place). `None` when a particle has too
-    /// few neighbours for the quadratic fit.
-    pub fn build(
-        positions: &[SVector<T, D>],
-        volumes: &[T],
-        youngs_modulus: T,
-        alpha: T,
-        h: T,
-        stretch: &SVector<T, D>,
-        pitch: &SVector<T, D>,
-    ) -> Option<Self> {
-        Self::build_for(
-            positions,
-            volumes,
-            youngs_modulus,
-            alpha,
-            h,
-            stretch,
-            pitch,
-            None,
-        )
+    /// Builds the penalty of `body` ([`Body`]). `None` when a particle has
+    /// too few neighbours for the quadratic fit.
+    pub fn build(body: &Body<'_, T, D>) -> Option<Self> {
+        Self::build_for(body, None)
     }
 
     /// [`Hourglass::build`] of the fit of the particles `own` only
@@ -370,18 +371,14 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     ///
     /// # Panics
     /// When `own` is not one flag per particle.
-    #[allow(clippy::too_many_arguments)]
-    pub fn build_for(
-        positions: &[SVector<T, D>],
-        volumes: &[T],
-        youngs_modulus: T,
-        alpha: T,
-        h: T,
-        stretch: &SVector<T, D>,
-        pitch: &SVector<T, D>,
-        own: Option<&[bool]>,
-    ) -> Option<Self> {
-        Self::build_with(
+    pub fn build_for(body: &Body<'_, T, D>, own: Option<&[bool]>) -> Option<Self> {
+        Self::build_with(body, own, D == 2)
+    }
+
+    /// [`Hourglass::build_for`], assembled or in pairs as `assembled` says
+    /// (the tests compare the two).
+    fn build_with(body: &Body<'_, T, D>, own: Option<&[bool]>, assembled: bool) -> Option<Self> {
+        let Body {
             positions,
             volumes,
             youngs_modulus,
@@ -389,25 +386,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             h,
             stretch,
             pitch,
-            own,
-            D == 2,
-        )
-    }
-
-    /// [`Hourglass::build_for`], assembled or in pairs as `assembled` says
-    /// (the tests compare the two).
-    #[allow(clippy::too_many_arguments)]
-    fn build_with(
-        positions: &[SVector<T, D>],
-        volumes: &[T],
-        youngs_modulus: T,
-        alpha: T,
-        h: T,
-        stretch: &SVector<T, D>,
-        pitch: &SVector<T, D>,
-        own: Option<&[bool]>,
-        assembled: bool,
-    ) -> Option<Self> {
+        } = *body;
         let q = Self::Q;
         let search = Search::new(positions, h, stretch);
         let fit = own.map(|own| search.fit_of(own));
@@ -965,35 +944,27 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             .enumerate()
             .with_min_len(512)
             .for_each(|(k, m)| *m = uw[k] + vw[k] * half);
-        if let Some(st) = &self.stencil {
-            let (this, u) = (&*self, &mid);
-            velocity
-                .par_iter_mut()
-                .enumerate()
-                .skip(targets.span().start)
-                .take(targets.span().len())
-                .with_min_len(256)
-                .filter(|(i, _)| targets.contains(*i))
-                .for_each(|(i, vi)| {
-                    let Some((first, entries)) = this.local(i).and_then(|k| st.row(k)) else {
-                        return;
-                    };
-                    let ui = u[i - this.base];
-                    let (cols, c) = (&st.columns[entries.clone()], &st.values[entries]);
-                    let mut f = SVector::<T, D>::zeros();
-                    for (&k, &ck) in cols.iter().zip(c) {
-                        f += (u[first + k as usize] - ui) * ck;
-                    }
-                    *vi += f * (dt / (density * volumes[i]));
-                });
-            self.mid = mid;
-            return;
+        if self.stencil.is_none() {
+            let mut coef = std::mem::take(&mut self.coef);
+            self.fit_into(&mid, &mut coef, fit);
+            self.coef = coef;
         }
-        let mut coef = std::mem::take(&mut self.coef);
-        self.fit_into(&mid, &mut coef, fit);
-        self.coef = coef;
         let this = &*self;
         let u = &mid;
+        // the force on the particle of local index `i`, `None` without a row
+        let force = |i: usize| match &this.stencil {
+            Some(st) => {
+                let (first, entries) = st.row(i)?;
+                let ui = u[i];
+                let (cols, c) = (&st.columns[entries.clone()], &st.values[entries]);
+                let mut f = SVector::<T, D>::zeros();
+                for (&k, &ck) in cols.iter().zip(c) {
+                    f += (u[first + k as usize] - ui) * ck;
+                }
+                Some(f)
+            }
+            None => this.pair_force(u, i),
+        };
         velocity
             .par_iter_mut()
             .enumerate()
@@ -1002,39 +973,43 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             .with_min_len(256)
             .filter(|(i, _)| targets.contains(*i))
             .for_each(|(i, vi)| {
-                let Some(i_local) = this.local(i) else {
-                    return;
-                };
-                let Some((first, entries, _)) = this.row(i_local) else {
-                    return;
-                };
-                let vol = volumes[i];
-                let i = i_local;
-                let (q, n) = (Self::Q, Self::Q * D);
-                let coef = &this.coef;
-                let (ui, xi) = (u[i], this.unit[i]);
-                let (rel, w) = (&this.relative[entries.clone()], &this.weights[entries]);
-                let mut f = SVector::<T, D>::zeros();
-                for (&r, &wk) in rel.iter().zip(w) {
-                    let j = first + r as usize;
-                    let phi = pair_basis(&this.unit[j], &xi);
-                    let du = u[j] - ui;
-                    let cj = &coef[j * n..(j + 1) * n];
-                    f += Self::pair_term(cj, &phi, du) * wk;
+                if let Some(f) = this.local(i).and_then(&force) {
+                    *vi += f * (dt / (density * volumes[i]));
                 }
-                // less the target's own fit, `C_Iᵀ g_I`
-                let (ci, gi) = (
-                    &coef[i * n..(i + 1) * n],
-                    &this.basis_sum[i * q..(i + 1) * q],
-                );
-                for a in 0..q {
-                    for d in 0..D {
-                        f[d] -= ci[a * D + d] * gi[a];
-                    }
-                }
-                *vi += f * (dt / (density * vol));
             });
         self.mid = mid;
+    }
+
+    /// The pair form's force on the particle of local index `i` at the
+    /// displacement `u` over the window, from the coefficients of the step
+    /// (`coef`, fitted at `u`): `f_I = Σ_J w_IJ (2 du_IJ + C_Jᵀ φ(−ξ_IJ))
+    /// − C_Iᵀ g_I`; `None` for a row not built.
+    #[inline]
+    fn pair_force(&self, u: &[SVector<T, D>], i: usize) -> Option<SVector<T, D>> {
+        let (first, entries, _) = self.row(i)?;
+        let (q, n) = (Self::Q, Self::Q * D);
+        let coef = &self.coef;
+        let (ui, xi) = (u[i], self.unit[i]);
+        let (rel, w) = (&self.relative[entries.clone()], &self.weights[entries]);
+        let mut f = SVector::<T, D>::zeros();
+        for (&r, &wk) in rel.iter().zip(w) {
+            let j = first + r as usize;
+            let phi = pair_basis(&self.unit[j], &xi);
+            let du = u[j] - ui;
+            let cj = &coef[j * n..(j + 1) * n];
+            f += Self::pair_term(cj, &phi, du) * wk;
+        }
+        // less the target's own fit, `C_Iᵀ g_I`
+        let (ci, gi) = (
+            &coef[i * n..(i + 1) * n],
+            &self.basis_sum[i * q..(i + 1) * q],
+        );
+        for a in 0..q {
+            for d in 0..D {
+                f[d] -= ci[a * D + d] * gi[a];
+            }
+        }
+        Some(f)
     }
 
     /// The particles `i` pairs with (its fit's neighbours), increasing;
@@ -1200,6 +1175,26 @@ mod tests {
         Runs::all(n)
     }
 
+    /// The penalty of `p` with volumes `vol`, `E` = 1 GPa.
+    fn penalty<'a>(
+        p: &'a [SVector<f64, 2>],
+        vol: &'a [f64],
+        alpha: f64,
+        h: f64,
+        stretch: &'a SVector<f64, 2>,
+        pitch: &'a SVector<f64, 2>,
+    ) -> Body<'a, f64, 2> {
+        Body {
+            positions: p,
+            volumes: vol,
+            youngs_modulus: 1e9,
+            alpha,
+            h,
+            stretch,
+            pitch,
+        }
+    }
+
     /// The pitch of [`lattice`]`(n, _)`.
     fn pitch(n: usize) -> SVector<f64, 2> {
         SVector::repeat(1.0 / (n - 1) as f64)
@@ -1233,7 +1228,7 @@ mod tests {
     fn response(u: impl Fn(&SVector<f64, 2>) -> SVector<f64, 2>) -> (f64, f64, f64) {
         let (p, vol) = lattice(9, 0.2);
         let one = SVector::repeat(1.0);
-        let mut hg = Hourglass::build(&p, &vol, 1e9, 0.1, 0.15, &one, &pitch(9)).unwrap();
+        let mut hg = Hourglass::build(&penalty(&p, &vol, 0.1, 0.15, &one, &pitch(9))).unwrap();
         let u: Vec<SVector<f64, 2>> = p.iter().map(u).collect();
         let mut v = vec![SVector::<f64, 2>::zeros(); p.len()];
         let rest = vec![SVector::zeros(); u.len()];
@@ -1290,7 +1285,7 @@ mod tests {
     fn force_is_minus_the_gradient_of_the_energy() {
         let (p, vol) = lattice(7, 0.25);
         let one = SVector::repeat(1.0);
-        let mut hg = Hourglass::build(&p, &vol, 1e9, 0.05, 0.2, &one, &pitch(7)).unwrap();
+        let mut hg = Hourglass::build(&penalty(&p, &vol, 0.05, 0.2, &one, &pitch(7))).unwrap();
         let u: Vec<SVector<f64, 2>> = p
             .iter()
             .enumerate()
@@ -1332,7 +1327,8 @@ mod tests {
             .collect();
         let vol = vec![dx * dx; p.len()];
         let (h, stretch) = (1.2 * dx, SVector::repeat(1.0));
-        let hg = Hourglass::build(&p, &vol, 1e9, 0.1, h, &stretch, &SVector::repeat(dx)).unwrap();
+        let hg =
+            Hourglass::build(&penalty(&p, &vol, 0.1, h, &stretch, &SVector::repeat(dx))).unwrap();
         let search = Search::new(&p, h, &stretch);
         let mut pairs = 0;
         for i in 0..p.len() {
@@ -1355,7 +1351,7 @@ mod tests {
         // same partners
         let (p, vol) = lattice(24, 0.2);
         let h = 1.2 / 23.0;
-        let hg = Hourglass::build(&p, &vol, 1e9, 0.1, h, &stretch, &pitch(24)).unwrap();
+        let hg = Hourglass::build(&penalty(&p, &vol, 0.1, h, &stretch, &pitch(24))).unwrap();
         let search = Search::new(&p, h, &stretch);
         assert!(hg.n_patterns() > p.len() * 9 / 10, "{}", hg.n_patterns());
         for i in 0..p.len() {
@@ -1368,7 +1364,8 @@ mod tests {
     fn the_checkerboard_is_resisted() {
         let (p, vol) = lattice(9, 0.0);
         let one = SVector::repeat(1.0);
-        let mut hg = Hourglass::build(&p, &vol, 1e9, 0.01, 1.0 / 8.0, &one, &pitch(9)).unwrap();
+        let mut hg =
+            Hourglass::build(&penalty(&p, &vol, 0.01, 1.0 / 8.0, &one, &pitch(9))).unwrap();
         let u: Vec<SVector<f64, 2>> = (0..81)
             .map(|k| {
                 let s = if (k % 9 + k / 9) % 2 == 0 { 1.0 } else { -1.0 };
@@ -1399,7 +1396,7 @@ mod tests {
             let one = SVector::repeat(1.0);
             let build = |assembled| {
                 let h = 1.2 / (n - 1) as f64;
-                Hourglass::build_with(&p, &vol, 1e9, 0.1, h, &one, &pitch(n), None, assembled)
+                Hourglass::build_with(&penalty(&p, &vol, 0.1, h, &one, &pitch(n)), None, assembled)
                     .expect("a fit per row")
             };
             let (mut a, mut b) = (build(true), build(false));
@@ -1445,9 +1442,16 @@ mod tests {
         let (p, vol) = lattice(n, 0.0);
         let (one, dx) = (SVector::repeat(1.0), 1.0 / (n - 1) as f64);
         let patterns = |pitch: f64| {
-            Hourglass::build(&p, &vol, 1e9, 0.1, 1.2 * dx, &one, &SVector::repeat(pitch))
-                .expect("a fit per row")
-                .n_patterns()
+            Hourglass::build(&penalty(
+                &p,
+                &vol,
+                0.1,
+                1.2 * dx,
+                &one,
+                &SVector::repeat(pitch),
+            ))
+            .expect("a fit per row")
+            .n_patterns()
         };
         let near_a_side = n * n - (n - 16) * (n - 16);
         let shared = patterns(dx);

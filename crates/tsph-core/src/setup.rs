@@ -310,22 +310,22 @@ pub(crate) fn build_hourglass<T: Real, const D: usize>(
     let (x, h) = (&particles.real.positions, os.smoothing_length);
     let stretch = SVector::from_fn(|d, _| os.stretch[d]);
     let own = own.map(|own| own.mask(x.len()));
-    Hourglass::build_for(
-        x,
-        &particles.real.volumes,
-        material.elastic.youngs_modulus(),
-        settings.hourglass,
+    let body = crate::hourglass::Body {
+        positions: x,
+        volumes: &particles.real.volumes,
+        youngs_modulus: material.elastic.youngs_modulus(),
+        alpha: settings.hourglass,
         h,
-        &stretch,
-        &particles.spacings,
-        own.as_deref(),
-    )
-    .map(Some)
-    .ok_or(SetupError::Parameter {
-        name: "hourglass",
-        value: settings.hourglass.to_f64(),
-        allowed: "needs every real particle to have neighbours spanning the space",
-    })
+        stretch: &stretch,
+        pitch: &particles.spacings,
+    };
+    Hourglass::build_for(&body, own.as_deref())
+        .map(Some)
+        .ok_or(SetupError::Parameter {
+            name: "hourglass",
+            value: settings.hourglass.to_f64(),
+            allowed: "needs every real particle to have neighbours spanning the space",
+        })
 }
 
 /// Checks the state at t = 0 with the conditions imposed: the prescribed
