@@ -312,11 +312,7 @@ impl<T> Stencil<T> {
     /// particle that is not a target.
     #[inline]
     fn row(&self, k: usize) -> Option<(usize, std::ops::Range<usize>)> {
-        let p = self.pattern[k];
-        (p != u32::MAX).then(|| {
-            let p = p as usize;
-            (self.first[k] as usize, self.starts[p]..self.starts[p + 1])
-        })
+        patterned_row(&self.pattern, &self.first, &self.starts, k).map(|(f, e, _)| (f, e))
     }
 
     /// The bytes of its rows: per particle a pattern and a first column,
@@ -329,6 +325,24 @@ impl<T> Stencil<T> {
             + size_of_val(self.columns.as_slice())
             + size_of_val(self.values.as_slice())
     }
+}
+
+/// Row `k` of rows stored by pattern (the fit's and the assembled ones):
+/// its first partner or column, the range of its pattern's entries
+/// (`starts[p]..starts[p + 1]`) and its pattern `p`; `None` for pattern
+/// `u32::MAX`, a row not built.
+#[inline]
+fn patterned_row(
+    pattern: &[u32],
+    first: &[u32],
+    starts: &[usize],
+    k: usize,
+) -> Option<(usize, std::ops::Range<usize>, usize)> {
+    let p = pattern[k];
+    (p != u32::MAX).then(|| {
+        let p = p as usize;
+        (first[k] as usize, starts[p]..starts[p + 1], p)
+    })
 }
 
 /// The separation `s = X_J − X_I` with each component within `tol` of a
@@ -562,18 +576,18 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             v.drain(..r.start);
             v.shrink_to_fit();
         }
-        out.base = window.start;
-        keep(&mut out.pattern, window.clone());
-        keep(&mut out.first, window.clone());
-        for (f, &p) in out.first.iter_mut().zip(&out.pattern) {
-            *f = if p == u32::MAX { 0 } else { *f - lo as u32 };
-        }
-        if let Some(st) = &mut out.stencil {
-            keep(&mut st.pattern, window.clone());
-            keep(&mut st.first, window.clone());
-            for (f, &p) in st.first.iter_mut().zip(&st.pattern) {
+        // a row's pattern and first over the window, its first a local index
+        let cut = |pattern: &mut Vec<u32>, first: &mut Vec<u32>| {
+            keep(pattern, window.clone());
+            keep(first, window.clone());
+            for (f, &p) in first.iter_mut().zip(pattern.iter()) {
                 *f = if p == u32::MAX { 0 } else { *f - lo as u32 };
             }
+        };
+        out.base = window.start;
+        cut(&mut out.pattern, &mut out.first);
+        if let Some(st) = &mut out.stencil {
+            cut(&mut st.pattern, &mut st.first);
         } else {
             keep(&mut out.basis_sum, window.start * q..window.end * q);
             let mut unit = unit;
@@ -606,18 +620,11 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         let scratch: Vec<std::sync::Mutex<(Vec<T>, Vec<bool>)>> = (0..threads)
             .map(|_| std::sync::Mutex::new((vec![T::zero(); n], vec![false; n])))
             .collect();
-        let fit = |i: usize| -> Option<(usize, std::ops::Range<usize>)> {
-            let p = self.pattern[i];
-            (p != u32::MAX).then(|| {
-                let p = p as usize;
-                (self.first[i] as usize, self.starts[p]..self.starts[p + 1])
-            })
-        };
-        let row = |i: usize| -> Option<(u32, Vec<u32>, Vec<T>, u64)> {
-            if targets.is_some_and(|t| !t.contains(i)) {
-                return None;
-            }
-            let (fi, ei) = fit(i)?;
+        // the fit rows, not yet cut to the window: global indices
+        let fit = |i: usize| self.row(i).map(|(first, entries, _)| (first, entries));
+        // the row of a target with inputs (below)
+        let row = |i: usize| -> (u32, Vec<u32>, Vec<T>, u64) {
+            let (fi, ei) = fit(i).expect("a target with inputs has a fit row");
             let slot = rayon::current_thread_index().unwrap_or(0) % threads;
             let mut guard = scratch[slot].lock().unwrap_or_else(|e| e.into_inner());
             let (acc, seen) = &mut *guard;
@@ -664,7 +671,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             cols.iter_mut().for_each(|c| *c -= lo);
             // hashed here, on every thread
             let key = tsph_kernels::RowInterner::key(&cols, values.iter().copied());
-            Some((lo, cols, values, key))
+            (lo, cols, values, key)
         };
         let mut st = Stencil {
             pattern: Vec::with_capacity(n),
@@ -696,89 +703,81 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             let hash = tsph_kernels::RowInterner::key::<T>(&k, []);
             Some((k, hash))
         };
-        // the inputs kept, their rows' pattern and first column less the
-        // target, and the kept inputs by hash
-        let mut memo: Vec<(Vec<u32>, u32, i64)> = Vec::new();
+        // the inputs kept with their row's pattern and first column less
+        // the target (`None` until the block's first target of those
+        // inputs has made it), and the kept inputs by hash
+        type Kept = Vec<(Vec<u32>, Option<(u32, i64)>)>;
+        let mut memo: Kept = Vec::new();
         let mut by_hash: std::collections::HashMap<u64, Vec<usize>> = Default::default();
-        let find = |memo: &[(Vec<u32>, u32, i64)],
-                    by_hash: &std::collections::HashMap<u64, Vec<usize>>,
-                    k: &[u32],
-                    h: u64| {
-            by_hash
-                .get(&h)
-                .and_then(|c| c.iter().copied().find(|&m| memo[m].0 == k))
-        };
+        let find =
+            |memo: &Kept, by_hash: &std::collections::HashMap<u64, Vec<usize>>, k: &[u32], h| {
+                by_hash
+                    .get(&h)
+                    .and_then(|c| c.iter().copied().find(|&m| memo[m].0 == k))
+            };
         let mut patterns = tsph_kernels::RowInterner::new();
         let block = tsph_kernels::BUILD_BLOCK;
         for b in (0..n).step_by(block) {
             let end = n.min(b + block);
             let keys: Vec<Option<(Vec<u32>, u64)>> = (b..end).into_par_iter().map(inputs).collect();
-            // the rows to make: those whose inputs are not kept, once per
-            // inputs in the block (`twin`: the block's first of the same)
-            let mut first: std::collections::HashMap<u64, Vec<usize>> = Default::default();
-            let mut twin = vec![usize::MAX; end - b];
-            let mut make = vec![false; end - b];
-            for (k, key) in keys.iter().enumerate() {
-                let Some((key, h)) = key else { continue };
-                if find(&memo, &by_hash, key, *h).is_some() {
-                    continue;
-                }
-                let seen = first.entry(*h).or_default();
-                match seen
-                    .iter()
-                    .copied()
-                    .find(|&o| keys[o].as_ref().is_some_and(|(x, _)| x == key))
-                {
-                    Some(o) => twin[k] = o,
-                    None => {
-                        seen.push(k);
-                        make[k] = true;
+            // the rows to make: those whose inputs are not kept; the
+            // inputs are kept from their first target on, while `MEMO`
+            // allows, so that a later target of the same takes its row
+            let make: Vec<bool> = (keys.iter())
+                .map(|key| {
+                    let Some((key, h)) = key else { return false };
+                    if find(&memo, &by_hash, key, *h).is_some() {
+                        return false;
                     }
-                }
-            }
+                    if memo.len() < MEMO {
+                        by_hash.entry(*h).or_default().push(memo.len());
+                        memo.push((key.clone(), None));
+                    }
+                    true
+                })
+                .collect();
             let rows: Vec<_> = (b..end)
                 .into_par_iter()
-                .map(|i| if make[i - b] { row(i) } else { None })
+                .map(|i| make[i - b].then(|| row(i)))
                 .collect();
-            // per target of the block: its pattern and first column less
-            // the target
-            let mut made: Vec<(u32, i64)> = Vec::with_capacity(end - b);
             for (k, r) in rows.into_iter().enumerate() {
                 let i = b + k;
                 let Some((key, h)) = &keys[k] else {
-                    made.push((u32::MAX, 0));
                     st.pattern.push(u32::MAX);
                     st.first.push(0);
                     continue;
                 };
-                let (p, off) = if let Some(m) = find(&memo, &by_hash, key, *h) {
-                    (memo[m].1, memo[m].2)
-                } else if !make[k] {
-                    made[twin[k]]
-                } else {
-                    let (lo, cols, values, hash) = r.expect("a target with inputs has a row");
-                    let (starts, c, v) = (&st.starts, &st.columns, &st.values);
-                    let same = |p: u32| {
-                        let (a, b) = (starts[p as usize], starts[p as usize + 1]);
-                        c[a..b] == *cols && same_bits(&v[a..b], &values)
-                    };
-                    let p = match patterns.find_or_add(hash, same) {
-                        Ok(p) => p,
-                        Err(p) => {
-                            st.columns.extend_from_slice(&cols);
-                            st.values.extend_from_slice(&values);
-                            st.starts.push(st.columns.len());
-                            p
-                        }
-                    };
-                    let off = lo as i64 - i as i64;
-                    if memo.len() < MEMO {
-                        by_hash.entry(*h).or_default().push(memo.len());
-                        memo.push((key.clone(), p, off));
+                let kept = find(&memo, &by_hash, key, *h);
+                let (p, off) = match r {
+                    None => {
+                        // made by an earlier target, in order
+                        let m = kept.expect("inputs not made are kept");
+                        memo[m]
+                            .1
+                            .expect("the first target of kept inputs made their row")
                     }
-                    (p, off)
+                    Some((lo, cols, values, hash)) => {
+                        let (starts, c, v) = (&st.starts, &st.columns, &st.values);
+                        let same = |p: u32| {
+                            let (a, b) = (starts[p as usize], starts[p as usize + 1]);
+                            c[a..b] == *cols && same_bits(&v[a..b], &values)
+                        };
+                        let p = match patterns.find_or_add(hash, same) {
+                            Ok(p) => p,
+                            Err(p) => {
+                                st.columns.extend_from_slice(&cols);
+                                st.values.extend_from_slice(&values);
+                                st.starts.push(st.columns.len());
+                                p
+                            }
+                        };
+                        let off = lo as i64 - i as i64;
+                        if let Some(m) = kept {
+                            memo[m].1 = Some((p, off));
+                        }
+                        (p, off)
+                    }
                 };
-                made.push((p, off));
                 st.pattern.push(p);
                 st.first.push((i as i64 + off) as u32);
             }
@@ -802,15 +801,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     /// `pattern · q²`); `None` for a row not built.
     #[inline]
     fn row(&self, k: usize) -> Option<(usize, std::ops::Range<usize>, usize)> {
-        let p = self.pattern[k];
-        (p != u32::MAX).then(|| {
-            let p = p as usize;
-            (
-                self.first[k] as usize,
-                self.starts[p]..self.starts[p + 1],
-                p,
-            )
-        })
+        patterned_row(&self.pattern, &self.first, &self.starts, k)
     }
 
     /// The fitted coefficients `C_I = M_I⁻¹ Σ_J w_IJ φ_IJ (u_J − u_I)ᵀ` of
