@@ -231,6 +231,14 @@ pub(crate) fn operator_settings<T: Real, const D: usize>(
         correction: settings.correction,
         stretch,
         kernel: settings.kernel,
+        // the virtual lattice lies half a spacing off the real one
+        snap: Some(std::array::from_fn(|d| {
+            if d < D {
+                particles.spacings[d] * T::of(0.5)
+            } else {
+                T::one()
+            }
+        })),
     }
 }
 

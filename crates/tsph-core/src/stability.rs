@@ -271,6 +271,7 @@ pub fn scene_courant_limit<T: Real, const D: usize>(
         correction: os.correction,
         stretch: os.stretch.map(|s| s.to_f64()),
         kernel: os.kernel,
+        snap: None,
     };
     von_neumann_courant_limit::<D>(&unit, [1000, 48, 12][D - 1])
 }

@@ -49,6 +49,7 @@ fn main() -> Result<(), tsph_kernels::OperatorError> {
                 correction,
                 stretch: [1.0; 3],
                 kernel: tsph_kernels::KernelShape::Radial,
+                snap: None,
             },
         )?;
         let mut g = vec![SVector::<f64, 2>::zeros(); targets.len()];

@@ -27,6 +27,6 @@ pub use kernel::{CubicBSpline, Kernel, KernelShape};
 pub use neighbours::CellList;
 pub use operator::{
     BUILD_BLOCK, Correction, Operator, OperatorError, OperatorSettings, PIVOT_TOLERANCE_EPSILONS,
-    Row, RowInterner, invert, same_bits, try_inverse,
+    Row, RowInterner, invert, is_run, same_bits, snap_tolerance, snapped, try_inverse,
 };
 pub use real::Real;

@@ -108,6 +108,80 @@ pub struct OperatorSettings<T> {
     /// With [`KernelShape::TensorProduct`] the support truncated at `κh` is
     /// the box `max_d |X_J − X_I|_d ≤ κh` (stretched like the round one).
     pub kernel: KernelShape,
+    /// The pitch (m, per axis; the first `D` entries are used) of a
+    /// lattice the separations `X_J − X_I` are snapped to, or `None`
+    /// (the default): each component within a few units in the last
+    /// place of the largest coordinate of a multiple of the pitch is set
+    /// to that multiple ([`snapped`]) before the kernel, the neighbour
+    /// test and the moments see it. On a lattice the separations of one
+    /// offset then have the same bits wherever the pair lies (computed
+    /// from positions they differ in the last bits with the coordinates'
+    /// magnitudes), so every interior row comes out bitwise equal: one
+    /// stored pattern, and runs of consecutive targets of the same
+    /// pattern that a step sums a few targets at a time. The scheme's
+    /// operators snap to half the lattice spacing, the offset of the
+    /// virtual lattice from the real one. A separation of an irregular
+    /// set moves by no more than its own rounding.
+    pub snap: Option<[T; 3]>,
+}
+
+/// The separation `s = X_J − X_I` with each component within `tol` of a
+/// multiple of the pitch `pitch` (per axis) set to that multiple: on a
+/// lattice the separations of the same offset then have the same bits
+/// wherever they are. `tol` is a few units in the last place of the
+/// largest coordinate ([`snap_tolerance`]), the positions' own rounding.
+/// The one snap of the operators ([`OperatorSettings::snap`]) and of the
+/// hourglass control's assembled rows.
+#[inline]
+pub fn snapped<T: Real, const D: usize>(
+    s: SVector<T, D>,
+    pitch: &SVector<T, D>,
+    tol: T,
+) -> SVector<T, D> {
+    SVector::from_fn(|d, _| {
+        let on = (s[d] / pitch[d]).round() * pitch[d];
+        if (s[d] - on).abs() <= tol { on } else { s[d] }
+    })
+}
+
+/// Whether rows stored by pattern (a pattern index and a first column
+/// each, `pattern` and `first` of consecutive rows) form a run: one
+/// pattern, row `k` reading the columns of the first row shifted by `k`.
+/// The test of [`Operator::run_row`] and of the hourglass control's
+/// assembled rows.
+#[inline]
+pub fn is_run(pattern: &[u32], first: &[u32]) -> bool {
+    pattern.iter().all(|&q| q == pattern[0])
+        && first
+            .iter()
+            .enumerate()
+            .all(|(k, &f)| f as usize == first[0] as usize + k)
+}
+
+/// The tolerance of [`snapped`] for the points `sets`: 8 units in the last
+/// place of their largest coordinate (in magnitude).
+pub fn snap_tolerance<T: Real, const D: usize>(sets: &[&[SVector<T, D>]]) -> T {
+    sets.iter()
+        .flat_map(|s| s.iter())
+        .flat_map(|x| x.iter().map(|c| c.abs()))
+        .fold(T::zero(), |a, c| a.max(c))
+        * T::default_epsilon()
+        * T::of(8.0)
+}
+
+/// The snap of a build from `sources` to `targets` under `settings`: the
+/// pitch and the tolerance, or `None` without a snap.
+fn snap_of<T: Real, const D: usize>(
+    settings: &OperatorSettings<T>,
+    sources: &[SVector<T, D>],
+    targets: &[SVector<T, D>],
+) -> Option<(SVector<T, D>, T)> {
+    settings.snap.map(|p| {
+        (
+            SVector::from_fn(|d, _| p[d]),
+            snap_tolerance(&[sources, targets]),
+        )
+    })
 }
 
 impl<T: Real> OperatorSettings<T> {
@@ -120,6 +194,7 @@ impl<T: Real> OperatorSettings<T> {
             correction: Correction::Complete,
             stretch: [T::one(); 3],
             kernel: KernelShape::Radial,
+            snap: None,
         }
     }
 }
@@ -206,8 +281,17 @@ fn unstretched<T: Real, const D: usize>(
     settings: &OperatorSettings<T>,
 ) -> Option<(SVector<T, D>, OperatorSettings<T>)> {
     let a: SVector<T, D> = SVector::from_fn(|d, _| settings.stretch[d]);
+    // the pitch in the scaled frame
+    let snap = settings.snap.map(|p| {
+        let mut q = p;
+        for d in 0..D {
+            q[d] = p[d] / a[d];
+        }
+        q
+    });
     let iso = OperatorSettings {
         stretch: [T::one(); 3],
+        snap,
         ..*settings
     };
     a.iter().any(|&s| s != T::one()).then_some((a, iso))
@@ -521,6 +605,12 @@ impl<T: Real, const D: usize> Operator<T, D> {
         let kappa = settings.support_factor;
         let radius = kernel.search_radius(kappa);
         let grid = CellList::new(source_positions, radius);
+        let snap = snap_of(settings, source_positions, target_positions);
+        // the separation source minus target every test and value sees
+        let sep = |j: u32, x: &SVector<T, D>| {
+            let s = source_positions[j as usize] - x;
+            snap.as_ref().map_or(s, |(p, tol)| snapped(s, p, *tol))
+        };
         type RowData<T, const D: usize> = (Vec<u32>, Vec<T>, Vec<SVector<T, D>>);
         let row = |i: usize, x: &SVector<T, D>| -> Result<RowData<T, D>, OperatorError> {
             if rows.is_some_and(|r| !r[i]) {
@@ -529,7 +619,7 @@ impl<T: Real, const D: usize> Operator<T, D> {
             let mut nb = Vec::new();
             grid.within(x, radius, &mut nb);
             // A source exactly at the support edge has zero weight: drop it.
-            nb.retain(|&j| is_neighbour(&kernel, kappa, &(source_positions[j as usize] - x)));
+            nb.retain(|&j| is_neighbour(&kernel, kappa, &sep(j, x)));
             let pos = || x.iter().map(|v| v.to_f64()).collect::<Vec<_>>();
             if nb.is_empty() {
                 return Err(OperatorError::NoNeighbours {
@@ -538,14 +628,10 @@ impl<T: Real, const D: usize> Operator<T, D> {
                     radius: radius.to_f64(),
                 });
             }
-            let w: Vec<T> = nb
-                .iter()
-                .map(|&j| kernel.value(&(source_positions[j as usize] - x)))
-                .collect();
-            let dw: Vec<SVector<T, D>> = nb
-                .iter()
-                .map(|&j| kernel.gradient(&(x - source_positions[j as usize])))
-                .collect();
+            let w: Vec<T> = nb.iter().map(|&j| kernel.value(&sep(j, x))).collect();
+            // the gradient at target minus source: `−sep`, which is
+            // `x − X_J` to the bit (and snaps symmetrically)
+            let dw: Vec<SVector<T, D>> = nb.iter().map(|&j| kernel.gradient(&-sep(j, x))).collect();
             let vol: Vec<T> = nb.iter().map(|&j| source_volumes[j as usize]).collect();
             let shep: T = w.iter().zip(&vol).fold(T::zero(), |s, (w, v)| s + *w * *v);
             let mut weights = Vec::with_capacity(nb.len());
@@ -571,8 +657,7 @@ impl<T: Real, const D: usize> Operator<T, D> {
                     };
                     let mut m = SMatrix::<T, D, D>::zeros();
                     for k in 0..nb.len() {
-                        let dx = source_positions[nb[k] as usize] - x;
-                        m += a[k] * dx.transpose() * vol[k];
+                        m += a[k] * sep(nb[k], x).transpose() * vol[k];
                     }
                     let l = try_inverse(&m).ok_or_else(|| OperatorError::SingularCorrection {
                         target: i,
@@ -645,6 +730,7 @@ impl<T: Real, const D: usize> Operator<T, D> {
         let kappa = settings.support_factor;
         let radius = kernel.search_radius(kappa);
         let grid = CellList::new(target_positions, radius);
+        let snap = snap_of(settings, source_positions, target_positions);
         let mut out = vec![false; target_positions.len()];
         let mut nb = Vec::new();
         for &j in of {
@@ -654,6 +740,7 @@ impl<T: Real, const D: usize> Operator<T, D> {
             for &i in &nb {
                 // the separation `build` tests, the same operands and order
                 let d = source_positions[j] - target_positions[i as usize];
+                let d = snap.as_ref().map_or(d, |(p, tol)| snapped(d, p, *tol));
                 if is_neighbour(&kernel, kappa, &d) {
                     out[i as usize] = true;
                 }
@@ -708,6 +795,21 @@ impl<T: Real, const D: usize> Operator<T, D> {
             weights: &self.weights[a..b],
             gradients: &self.gradients[a..b],
         }
+    }
+
+    /// The row of targets `i..i + n` when they form a run: one pattern,
+    /// target `i + k` reading the sources of target `i` shifted by `k`
+    /// (`first + k`). The row returned is target `i`'s; `None` when the
+    /// targets are not such a run or `i + n` passes the last target. On a
+    /// lattice in raster order with snapped separations
+    /// ([`OperatorSettings::snap`]) the interior targets of a lattice row
+    /// are one run, which a step sums a few targets at a time: each
+    /// pattern entry is then read once for all of them, and their sources
+    /// are consecutive.
+    #[inline]
+    pub fn run_row(&self, i: usize, n: usize) -> Option<Row<'_, T, D>> {
+        let p = self.pattern.get(i..i + n)?;
+        is_run(p, &self.first[i..i + n]).then(|| self.row(i))
     }
 
     /// Corrected interpolation of any linear quantity (scalars, vectors,

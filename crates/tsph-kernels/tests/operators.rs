@@ -65,6 +65,7 @@ fn check_exact_stretched<const D: usize>(
             correction: Correction::Complete,
             stretch,
             kernel,
+            snap: None,
         },
     )
     .map_err(|e| TestCaseError::fail(e.to_string()))?;
@@ -243,6 +244,7 @@ fn incomplete_correction_fails_at_the_bar_ends() {
         correction: c,
         stretch: [1.0; 3],
         kernel: KernelShape::Radial,
+        snap: None,
     };
     let f: Vec<f64> = real.iter().map(|x| 2.0 + 3.0 * x[0]).collect();
     let mut g = vec![SVector::<f64, 1>::zeros(); virt.len()];
@@ -280,6 +282,7 @@ fn uncorrected_operators_lose_consistency_at_the_ends() {
         correction: Correction::None,
         stretch: [1.0; 3],
         kernel: KernelShape::Radial,
+        snap: None,
     };
     let plain = Operator::build(&real, &rvol, &virt, &s).unwrap();
     let ones = vec![1.0; real.len()];
@@ -316,6 +319,7 @@ fn isolated_target_is_an_error_not_a_panic() {
             correction: Correction::Complete,
             stretch: [1.0; 3],
             kernel: KernelShape::Radial,
+            snap: None,
         },
     )
     .unwrap_err();
@@ -388,6 +392,86 @@ fn shared_row_patterns_are_the_computed_rows_bit_for_bit() {
     }
 }
 
+/// With the separations snapped to the lattice ([`OperatorSettings::snap`]
+/// at half the spacing, where the cell centres lie off the particles) the
+/// interior rows of a stretched 2D lattice come out bitwise equal: far
+/// fewer patterns than without, and the targets of a lattice row's
+/// interior form runs ([`Operator::run_row`]) of consecutive targets that
+/// the steps sum together. The snapped operator is still consistent
+/// (weights summing to one, gradients exact for a linear field, to
+/// round-off) and within round-off of the unsnapped one. Measured on
+/// 40 × 20 centres: 294 patterns unsnapped (no target in a run of 4), 9
+/// snapped (80 % in runs: the rest lie within the support of a face);
+/// the bounds are 20 patterns and 70 %. Mutation: a pitch of the full
+/// spacing snaps nothing (the real–virtual offsets are half-integers) and
+/// fails both.
+#[test]
+fn snapped_lattice_rows_share_one_pattern_in_runs() {
+    let (nx, ny) = (41usize, 21usize);
+    let (dx, dy) = (1.0 / (nx - 1) as f64, 0.5 / (ny - 1) as f64);
+    let src: Vec<SVector<f64, 2>> = (0..ny)
+        .flat_map(|j| {
+            (0..nx).map(move |i| SVector::from([0.1 + i as f64 * dx, 0.3 + j as f64 * dy]))
+        })
+        .collect();
+    let tgt: Vec<SVector<f64, 2>> = (0..ny - 1)
+        .flat_map(|j| {
+            (0..nx - 1).map(move |i| {
+                SVector::from([0.1 + (i as f64 + 0.5) * dx, 0.3 + (j as f64 + 0.5) * dy])
+            })
+        })
+        .collect();
+    let vol = vec![dx * dy; src.len()];
+    let settings = |snap: Option<[f64; 3]>| OperatorSettings {
+        stretch: [1.0, dy / dx, 1.0],
+        snap,
+        ..OperatorSettings::isotropic(1.2 * dx)
+    };
+    let in_runs = |op: &Operator<f64, 2>| {
+        let n = op.n_targets();
+        let runs = (0..n / 4)
+            .filter(|c| op.run_row(c * 4, 4).is_some())
+            .count();
+        (runs * 4) as f64 / n as f64
+    };
+    let plain = Operator::build(&src, &vol, &tgt, &settings(None)).expect("builds");
+    let snap = Operator::build(&src, &vol, &tgt, &settings(Some([dx / 2.0, dy / 2.0, 1.0])))
+        .expect("builds");
+    eprintln!(
+        "patterns {} unsnapped, {} snapped; in runs {:.2} / {:.2}",
+        plain.n_patterns(),
+        snap.n_patterns(),
+        in_runs(&plain),
+        in_runs(&snap)
+    );
+    assert!(snap.n_patterns() <= 20, "{}", snap.n_patterns());
+    assert!(in_runs(&snap) >= 0.7, "{}", in_runs(&snap));
+    // consistent, and within round-off of the unsnapped operator
+    let f = |x: &SVector<f64, 2>| 2.0 + 3.0 * x[0] - 5.0 * x[1];
+    for i in 0..tgt.len() {
+        let (a, b) = (snap.row(i), plain.row(i));
+        assert_eq!(a.len(), b.len());
+        let mut gi = SVector::<f64, 2>::zeros();
+        for k in 0..a.len() {
+            assert_eq!(a.source(k), b.source(k));
+            assert!((a.weights[k] - b.weights[k]).abs() < 1e-13, "row {i}");
+            assert!(
+                (a.gradients[k] - b.gradients[k]).norm() < 1e-10 / dx,
+                "row {i}"
+            );
+            gi += a.gradients[k] * f(&src[a.source(k)]);
+        }
+        // Shepard-normalised: exact for constants; corrected gradients:
+        // exact for linear fields
+        let one: f64 = a.weights.iter().sum();
+        assert!((one - 1.0).abs() < 1e-14, "row {i}: {one}");
+        assert!(
+            (gi - SVector::from([3.0, -5.0])).norm() < 1e-9,
+            "row {i}: {gi}"
+        );
+    }
+}
+
 /// The rows a rank builds ([`Operator::build_rows`]) are the whole
 /// operator's rows bit for bit, the others are empty and hold no pairs,
 /// and [`Operator::readers`] of a few sources marks exactly the rows that
@@ -412,10 +496,15 @@ fn rows_built_alone_are_the_whole_operators_rows() {
             (0..nx - 1).map(move |i| SVector::from([(i as f64 + 0.5) * dx, (j as f64 + 0.5) * dy]))
         })
         .collect();
-    for kernel in [KernelShape::Radial, KernelShape::TensorProduct] {
+    let snaps = [None, Some([dx / 2.0, dy / 2.0, 1.0])];
+    for (kernel, snap) in [KernelShape::Radial, KernelShape::TensorProduct]
+        .into_iter()
+        .flat_map(|k| snaps.map(|s| (k, s)))
+    {
         let settings = OperatorSettings {
             stretch: [1.0, dy / dx, 1.0],
             kernel,
+            snap,
             ..OperatorSettings::isotropic(1.2 * dx)
         };
         let whole = Operator::build(&src, &vol, &tgt, &settings).expect("builds");

@@ -330,6 +330,7 @@ impl BarProblem {
                 correction: Correction::Complete,
                 stretch: [1.0; 3],
                 kernel: tsph_core::tsph_kernels::KernelShape::Radial,
+                snap: None,
             },
         )
         .expect("a uniform 1D lattice always has a regular operator");

@@ -779,6 +779,7 @@ fn courant_limits_2d(
         let tp = von_neumann_courant_limit::<2>(
             &OperatorSettings {
                 kernel: KernelShape::TensorProduct,
+                snap: None,
                 ..os
             },
             64,
