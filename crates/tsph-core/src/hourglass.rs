@@ -58,7 +58,11 @@
 
 use rayon::prelude::*;
 use tsph_kernels::nalgebra::SVector;
-use tsph_kernels::{CellList, CubicBSpline, Real, same_bits};
+use tsph_kernels::{CellList, CubicBSpline, Real, is_run, same_bits, snapped};
+
+/// The targets the assembled control sums at a time where their rows form
+/// a run ([`crate::scheme::CONTROL_LANES`]).
+const LANES: usize = crate::scheme::CONTROL_LANES;
 
 /// Size of the fitted basis: `D` linear and `D(D+1)/2` quadratic terms.
 const fn basis_len(d: usize) -> usize {
@@ -345,26 +349,6 @@ fn patterned_row(
     })
 }
 
-/// The separation `s = X_J − X_I` with each component within `tol` of a
-/// multiple of the lattice pitch `pitch` (per axis) set to that multiple:
-/// on a lattice the separations of the same offset then have the same
-/// bits wherever they are (computed from positions they differ in the
-/// last bits with the coordinates' magnitudes), so that the assembled
-/// rows of the interior are bitwise equal and stored once. `tol` is a few
-/// units in the last place of the largest coordinate, the positions' own
-/// rounding: a separation of an irregular set moves by no more than that.
-#[inline]
-fn snapped<T: Real, const D: usize>(
-    s: SVector<T, D>,
-    pitch: &SVector<T, D>,
-    tol: T,
-) -> SVector<T, D> {
-    SVector::from_fn(|d, _| {
-        let on = (s[d] / pitch[d]).round() * pitch[d];
-        if (s[d] - on).abs() <= tol { on } else { s[d] }
-    })
-}
-
 impl<T: Real, const D: usize> Hourglass<T, D> {
     const Q: usize = basis_len(D);
 
@@ -413,12 +397,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             scaled.iter().map(|x| x / h).collect()
         };
         // a few units in the last place of the largest coordinate
-        let tol = positions
-            .iter()
-            .flat_map(|x| x.iter().map(|c| c.abs()))
-            .fold(T::zero(), |a, c| a.max(c))
-            * T::default_epsilon()
-            * T::of(8.0);
+        let tol = tsph_kernels::snap_tolerance(&[positions]);
         // a pair's weight and basis values: in pairs from the positions as
         // the step recomputes them, assembled from the snapped separation
         let pair = |i: usize, j: usize| -> (T, [T; 9]) {
@@ -956,16 +935,55 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             }
             None => this.pair_force(u, i),
         };
+        // the forces on the run of assembled rows of local indices
+        // `k0..k0 + LANES` (one pattern, consecutive firsts), each lane
+        // summing its columns in the row's order ([`force`]'s bits); `None`
+        // when they are not such a run
+        let run_force = |k0: usize| -> Option<[SVector<T, D>; LANES]> {
+            let st = this.stencil.as_ref()?;
+            let p = st.pattern.get(k0..k0 + LANES)?;
+            if !is_run(p, &st.first[k0..k0 + LANES]) {
+                return None;
+            }
+            let (first, entries) = st.row(k0)?;
+            let ui = &u[k0..k0 + LANES];
+            let (cols, c) = (&st.columns[entries.clone()], &st.values[entries]);
+            let mut f = [SVector::<T, D>::zeros(); LANES];
+            for (&k, &ck) in cols.iter().zip(c) {
+                let k = first + k as usize;
+                let uk = &u[k..k + LANES];
+                for b in 0..LANES {
+                    f[b] += (uk[b] - ui[b]) * ck;
+                }
+            }
+            Some(f)
+        };
+        let span = targets.span();
+        let (c0, c1) = (span.start / LANES, span.end.div_ceil(LANES));
         velocity
-            .par_iter_mut()
+            .par_chunks_mut(LANES)
             .enumerate()
-            .skip(targets.span().start)
-            .take(targets.span().len())
-            .with_min_len(256)
-            .filter(|(i, _)| targets.contains(*i))
-            .for_each(|(i, vi)| {
-                if let Some(f) = this.local(i).and_then(&force) {
-                    *vi += f * (dt / (density * volumes[i]));
+            .skip(c0)
+            .take(c1.saturating_sub(c0))
+            .with_min_len(256 / LANES)
+            .for_each(|(c, vs)| {
+                let i0 = c * LANES;
+                let run = (vs.len() == LANES && targets.covers(i0..i0 + LANES))
+                    .then(|| this.local(i0).and_then(run_force))
+                    .flatten();
+                if let Some(f) = run {
+                    for (b, (vi, f)) in vs.iter_mut().zip(f).enumerate() {
+                        *vi += f * (dt / (density * volumes[i0 + b]));
+                    }
+                    return;
+                }
+                for (b, vi) in vs.iter_mut().enumerate() {
+                    let i = i0 + b;
+                    if targets.contains(i)
+                        && let Some(f) = this.local(i).and_then(&force)
+                    {
+                        *vi += f * (dt / (density * volumes[i]));
+                    }
                 }
             });
         self.mid = mid;
@@ -1452,5 +1470,58 @@ mod tests {
         );
         let apart = patterns(dx * 1.37);
         assert!(apart > near_a_side + (n - 16) * (n - 16) / 2, "{apart}");
+    }
+
+    /// A run of assembled rows swept [`LANES`] at a time gives each target
+    /// the velocity its row alone gives, bit for bit: the whole lattice in
+    /// one sweep (its interior in runs) against two sweeps over the even
+    /// and the odd particles (no run: one row at a time). Also that a
+    /// lattice's interior does form runs, so that the comparison tests
+    /// them. Mutation: a lane summing its columns in another order (or
+    /// adding another lane's `u_I`) fails the bits.
+    #[test]
+    fn runs_of_assembled_rows_are_swept_as_one_row_at_a_time() {
+        let n = 30;
+        let (p, vol) = lattice(n, 0.0);
+        let (one, dx) = (SVector::repeat(1.0), 1.0 / (n - 1) as f64);
+        let mut hg =
+            Hourglass::build(&penalty(&p, &vol, 0.1, 1.2 * dx, &one, &pitch(n))).expect("built");
+        let st = hg.stencil.as_ref().expect("assembled in 2D");
+        let runs = (0..p.len() / LANES)
+            .filter(|c| {
+                let r = c * LANES..(c + 1) * LANES;
+                is_run(&st.pattern[r.clone()], &st.first[r])
+            })
+            .count();
+        assert!(runs * LANES > p.len() / 4, "{runs} runs");
+        let u: Vec<SVector<f64, 2>> = p
+            .iter()
+            .map(|x| {
+                SVector::<f64, 2>::new(
+                    f64::sin(7.0 * x[0]) * 1e-3,
+                    f64::cos(5.0 * x[1] * x[0]) * 1e-3,
+                )
+            })
+            .collect();
+        let v0: Vec<SVector<f64, 2>> = p
+            .iter()
+            .map(|x| SVector::<f64, 2>::new(x[1], -x[0]))
+            .collect();
+        let sweep = |hg: &mut Hourglass<f64, 2>, targets: &Runs| {
+            let mut v = v0.clone();
+            hg.accelerate(&u, &v0, &vol, 2000.0, 1e-4, &mut v, &all(p.len()), targets);
+            v
+        };
+        let whole = sweep(&mut hg, &all(p.len()));
+        let parity = |k: usize| {
+            let mask: Vec<bool> = (0..p.len()).map(|i| i % 2 == k).collect();
+            Runs::from_mask(&mask)
+        };
+        let (even, odd) = (sweep(&mut hg, &parity(0)), sweep(&mut hg, &parity(1)));
+        for i in 0..p.len() {
+            let alone = if i % 2 == 0 { even[i] } else { odd[i] };
+            assert_eq!(whole[i][0].to_bits(), alone[0].to_bits(), "particle {i}");
+            assert_eq!(whole[i][1].to_bits(), alone[1].to_bits(), "particle {i}");
+        }
     }
 }

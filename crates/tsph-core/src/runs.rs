@@ -97,6 +97,14 @@ impl Runs {
         }
     }
 
+    /// Whether every index of `r` (non-empty) is in the set: one run
+    /// holds it. O(log runs).
+    #[inline]
+    pub fn covers(&self, r: Range<usize>) -> bool {
+        let k = self.0.partition_point(|q| q.end <= r.start);
+        k < self.0.len() && self.0[k].start <= r.start && r.end <= self.0[k].end
+    }
+
     /// The number of indices.
     pub fn len(&self) -> usize {
         self.0.iter().map(|r| r.len()).sum()

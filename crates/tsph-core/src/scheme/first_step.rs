@@ -164,7 +164,8 @@ fn interior<T: Real, const D: usize, const S: usize, const VP: bool, const EQ: b
     } else {
         (&[], &[])
     };
-    let r = row_sums::<T, D, S, true, true, VP, EQ>(
+    // one row at a time ([`super::gather::SECOND_LANES`] says why)
+    let [r] = row_sums::<T, D, S, true, true, VP, EQ, 1>(
         row,
         &real.state.velocity,
         stress.fixed::<S>(),

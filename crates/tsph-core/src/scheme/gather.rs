@@ -45,6 +45,7 @@ pub(super) fn image<T: Real, const D: usize>(
 /// ([`StressArray::fixed`]): `Ĩv` (with `V`), `Ĩσ` (with `SIG`), `∇̃v`,
 /// `∇̃·σ`, and with `VP` the interpolated stress source `ĨS`, with `EQ`
 /// `Ĩε̄vp` and `Ĩε̄̇vp`. Unasked sums stay zero.
+#[derive(Clone, Copy)]
 pub(super) struct RowSums<T, const D: usize, const S: usize> {
     /// `Σ_J w_IJ v_J`.
     pub v: SVector<T, D>,
@@ -89,16 +90,37 @@ const fn div_slots<const D: usize, const S: usize>() -> [[usize; D]; D] {
     out
 }
 
-/// [`RowSums`] of an interior row: one walk over its sources, each sum
-/// adding its terms in the row's order, as the general walk over a row
-/// (`gather_with` of each step) does with [`Sym3`] tensors, so the same
-/// bits. The general walk forms each source's `(σ g)_i` as
-/// `(0 + σ_i0 g_0) + σ_i1 g_1 …`; this one drops the leading `0 +`,
-/// which changes a term only where it is `−0`, to `+0`, and a sum that
-/// starts at `+0` is never `−0`, so adding either gives the same sum.
-/// Written over arrays of the stored components rather than [`Sym3`]:
-/// the compiler then keeps the accumulators in registers (with `Sym3` it
-/// kept the interpolated stress in memory, a store and a load per source).
+/// The targets the second step sums at a time where they form a run
+/// ([`tsph_kernels::Operator::run_row`]): each pattern entry
+/// (source, weight, gradient) is read once for all of them and their
+/// sources are consecutive, so that each entry's work is that many
+/// independent sums the compiler keeps in registers and issues together,
+/// instead of one sum whose additions wait on each other. Each target's
+/// sums add the same terms in the same order as alone, so the same bits.
+/// As many as the sums' accumulators leave registers for (16 on x86-64):
+/// the second step keeps 8 per target and sums two rows at a time; the
+/// first step keeps 12 to 16 and sums one (four at a time spilled and ran
+/// 1.7 × slower); the hourglass control's assembled rows keep 2 and go
+/// eight at a time ([`CONTROL_LANES`]).
+pub(crate) const SECOND_LANES: usize = 2;
+/// See [`SECOND_LANES`].
+pub(crate) const CONTROL_LANES: usize = 8;
+/// The test's run length.
+#[cfg(test)]
+const LANES: usize = 4;
+
+/// [`RowSums`] of the `B` interior rows of a run whose first row is `row`
+/// (row `b` reads the sources of `row` shifted by `b`; `B = 1`: one row):
+/// one walk over the pattern, each target's sums adding its terms in the
+/// row's order, as the general walk over a row (`gather_with` of each
+/// step) does with [`Sym3`] tensors, so the same bits. The general walk
+/// forms each source's `(σ g)_i` as `(0 + σ_i0 g_0) + σ_i1 g_1 …`; this
+/// one drops the leading `0 +`, which changes a term only where it is
+/// `−0`, to `+0`, and a sum that starts at `+0` is never `−0`, so adding
+/// either gives the same sum. Written over arrays of the stored
+/// components rather than [`Sym3`]: the compiler then keeps the
+/// accumulators in registers (with `Sym3` it kept the interpolated stress
+/// in memory, a store and a load per source).
 #[inline(always)]
 pub(super) fn row_sums<
     T: Real,
@@ -108,6 +130,7 @@ pub(super) fn row_sums<
     const SIG: bool,
     const VP: bool,
     const EQ: bool,
+    const B: usize,
 >(
     row: &Row<'_, T, D>,
     vel: &[SVector<T, D>],
@@ -115,9 +138,9 @@ pub(super) fn row_sums<
     src: &[[T; S]],
     eq: &[T],
     eqr: &[T],
-) -> RowSums<T, D, S> {
+) -> [RowSums<T, D, S>; B] {
     let slots = const { div_slots::<D, S>() };
-    let mut out = RowSums {
+    let mut out = [RowSums {
         v: SVector::<T, D>::zeros(),
         s: [T::zero(); S],
         l: SMatrix::<T, D, D>::zeros(),
@@ -125,37 +148,48 @@ pub(super) fn row_sums<
         src: [T::zero(); S],
         eq: T::zero(),
         eqr: T::zero(),
-    };
+    }; B];
     let first = row.first as usize;
     for ((&r, &w), g) in row.relative.iter().zip(row.weights).zip(row.gradients) {
         let j = first + r as usize;
-        let vj = vel[j];
-        let sj = &sig[j];
-        if V {
-            out.v += vj * w;
-        }
-        if SIG {
-            for c in 0..S {
-                out.s[c] += sj[c] * w;
+        // the run's sources of this entry, one bounds check for all
+        let vj = &vel[j..j + B];
+        let sj = &sig[j..j + B];
+        let srcj = if VP { &src[j..j + B] } else { &[] };
+        let (eqj, eqrj) = if EQ {
+            (&eq[j..j + B], &eqr[j..j + B])
+        } else {
+            (&[][..], &[][..])
+        };
+        for b in 0..B {
+            let o = &mut out[b];
+            let (vj, sj) = (vj[b], &sj[b]);
+            if V {
+                o.v += vj * w;
             }
-        }
-        out.l += vj * g.transpose();
-        for i in 0..D {
-            let mut t = sj[slots[i][0]] * g[0];
-            for k in 1..D {
-                t += sj[slots[i][k]] * g[k];
+            if SIG {
+                for c in 0..S {
+                    o.s[c] += sj[c] * w;
+                }
             }
-            out.div[i] += t;
-        }
-        if VP {
-            let sj = &src[j];
-            for c in 0..S {
-                out.src[c] += sj[c] * w;
+            o.l += vj * g.transpose();
+            for i in 0..D {
+                let mut t = sj[slots[i][0]] * g[0];
+                for k in 1..D {
+                    t += sj[slots[i][k]] * g[k];
+                }
+                o.div[i] += t;
             }
-        }
-        if EQ {
-            out.eq += eq[j] * w;
-            out.eqr += eqr[j] * w;
+            if VP {
+                let sj = &srcj[b];
+                for c in 0..S {
+                    o.src[c] += sj[c] * w;
+                }
+            }
+            if EQ {
+                o.eq += eqj[b] * w;
+                o.eqr += eqrj[b] * w;
+            }
         }
     }
     out
@@ -196,8 +230,9 @@ mod tests {
         (v, s, l, div)
     }
 
-    /// `row_sums` of a row of `n` sources from `first` against the general
-    /// walk, bit for bit, with the stress in the layout of `state`; values
+    /// `row_sums` of a row of `n` sources from `first` and of the run of
+    /// [`LANES`] rows from it against the general walk of each row, bit for
+    /// bit, with the stress in the layout of `state`; values
     /// drawn from `draw`, a quarter of them `±0` so that the `−0` terms the
     /// general walk turns into `+0` occur.
     fn same_bits_as_the_general_walk<const D: usize, const S: usize>(
@@ -205,7 +240,7 @@ mod tests {
         draw: &[f64],
     ) {
         let n = 12;
-        let total = n + 4;
+        let total = n + 4 + LANES;
         let mut k = 0;
         let mut next = || {
             let x = draw[k % draw.len()];
@@ -237,7 +272,8 @@ mod tests {
             weights: &weights,
             gradients: &gradients,
         };
-        let r = row_sums::<f64, D, S, true, true, false, false>(
+        // the run of `LANES` rows from `row`, and each row alone
+        let run = row_sums::<f64, D, S, true, true, false, false, LANES>(
             &row,
             &vel,
             sig.fixed::<S>(),
@@ -245,16 +281,32 @@ mod tests {
             &[],
             &[],
         );
-        let (v, s, l, div) = general(&row, &vel, &sig);
         let bits = |x: &[f64]| x.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        assert_eq!(bits(r.v.as_slice()), bits(v.as_slice()), "Ĩv");
-        assert_eq!(
-            bits(sig.layout().load(&r.s).as_slice()),
-            bits(s.as_slice()),
-            "Ĩσ"
-        );
-        assert_eq!(bits(r.l.as_slice()), bits(l.as_slice()), "∇̃v");
-        assert_eq!(bits(r.div.as_slice()), bits(div.as_slice()), "∇̃·σ");
+        for (b, lane) in run.iter().enumerate() {
+            let row = Row {
+                first: row.first + b as u32,
+                ..row
+            };
+            let [alone] = row_sums::<f64, D, S, true, true, false, false, 1>(
+                &row,
+                &vel,
+                sig.fixed::<S>(),
+                &[],
+                &[],
+                &[],
+            );
+            let (v, s, l, div) = general(&row, &vel, &sig);
+            for r in [lane, &alone] {
+                assert_eq!(bits(r.v.as_slice()), bits(v.as_slice()), "Ĩv");
+                assert_eq!(
+                    bits(sig.layout().load(&r.s).as_slice()),
+                    bits(s.as_slice()),
+                    "Ĩσ"
+                );
+                assert_eq!(bits(r.l.as_slice()), bits(l.as_slice()), "∇̃v");
+                assert_eq!(bits(r.div.as_slice()), bits(div.as_slice()), "∇̃·σ");
+            }
+        }
     }
 
     proptest! {

@@ -33,6 +33,7 @@ pub use check::{Diagnostics, Instability, InstabilityKind, check};
 pub use coefficients::Coefficients;
 pub use displacement::update_displacement;
 pub use first_step::{RealFields, first_step};
+pub(crate) use gather::CONTROL_LANES;
 pub use second_step::{SecondInputs, SecondOutputs, free_face_rate, second_step};
 pub use sources::{plastic_source, real_sources};
 pub use workspace::{Half, Workspace};

@@ -3,9 +3,9 @@
 //! measured traction force.
 
 use super::coefficients::Coefficients;
-use super::gather::{image, row_sums, source};
+use super::gather::{SECOND_LANES as LANES, image, row_sums, source};
 use super::sources::plastic_source;
-use super::workspace::{Half, slots};
+use super::workspace::{Half, chunks};
 use crate::boundary::mirror::Ghosts;
 use crate::numerics::{strain_rate, stress_dot};
 use crate::state::{State, StressArray};
@@ -71,86 +71,140 @@ pub fn second_step<T: Real, const D: usize>(
     let nr = out.next.velocity.len();
     let rho = c.material.density;
     let layout = out.next.stress.layout();
+    let st = layout.stride();
+    let gv = input.images;
+    // a target's next state from the sums of its row: `∇̃v`, `∇̃·σ`
+    let finish = |i: usize,
+                  row: &Row<'_, T, D>,
+                  (l, div): (SMatrix<T, D, D>, SVector<T, D>),
+                  nv: &mut SVector<T, D>,
+                  ns: &mut [T],
+                  ne: Option<&mut T>,
+                  nd: Option<&mut T>,
+                  ndamp: Option<&mut T>,
+                  ntf: Option<&mut SVector<T, D>>| {
+        if input.has_tractions
+            && let Some(ntf) = ntf
+        {
+            let mut f = SVector::<T, D>::zeros();
+            for k in 0..row.len() {
+                let j = row.source(k);
+                if j >= n_virt {
+                    f += stress_dot(&gv.stress_offset[j - n_virt], &row.gradients[k]);
+                }
+            }
+            *ntf = f;
+        }
+        let state = input.state;
+        let mut v1 = state.velocity[i] + div * (c.rho_inv * c.dt);
+        if c.has_loads {
+            v1 += input.body[i] * (c.rho_inv * c.dt);
+        }
+        if c.decay < T::one() {
+            let v2 = v1 * c.decay;
+            if let Some(ndamp) = ndamp {
+                *ndamp =
+                    T::of(0.5) * rho * input.volumes[i] * (v1.norm_squared() - v2.norm_squared());
+            }
+            v1 = v2;
+        }
+        *nv = v1;
+        let mut rate = c
+            .stress_state
+            .stress_rate(&c.material.elastic, &strain_rate(&l));
+        if let Some(&axes) = input.free_axes.get(i)
+            && axes != 0
+        {
+            rate = free_face_rate(rate, axes, &c.free_columns);
+        }
+        let sig_n = state.stress.get(i);
+        let sig = sig_n + rate * c.dt;
+        // ε̄vp only for a viscoplastic material (an elastic state has none)
+        let eq_n = state.eq_vp_strain.get(i).copied().unwrap_or(T::zero());
+        let (sig, eq, dissipated) = viscoplastic_update(c, row, half, gv, sig, eq_n, sig_n);
+        if let (Some(d), Some(nd)) = (dissipated, nd) {
+            *nd = d * input.volumes[i];
+        }
+        layout.store(ns, &sig);
+        if let Some(ne) = ne {
+            *ne = eq;
+        }
+    };
+    let count = nr.div_ceil(LANES);
+    let span = targets.span();
+    let (c0, c1) = (span.start / LANES, span.end.div_ceil(LANES));
     (
-        out.next.velocity.par_iter_mut(),
-        out.next.stress.par_slots_mut(),
-        slots(&mut out.next.eq_vp_strain, nr),
-        slots(out.dissipation, nr),
-        slots(out.damped, nr),
-        slots(out.traction_force, nr),
-        slots(out.mid_velocity, nr),
+        out.next.velocity.par_chunks_mut(LANES),
+        out.next.stress.as_mut_slice().par_chunks_mut(LANES * st),
+        chunks(&mut out.next.eq_vp_strain, count, LANES),
+        chunks(out.dissipation, count, LANES),
+        chunks(out.damped, count, LANES),
+        chunks(out.traction_force, count, LANES),
+        chunks(out.mid_velocity, count, LANES),
     )
         .into_par_iter()
         .enumerate()
-        .skip(targets.span().start)
-        .take(targets.span().len())
-        .with_min_len(128)
-        .filter(|(i, _)| targets.contains(*i))
-        .for_each(|(i, (nv, ns, ne, nd, ndamp, ntf, nmid))| {
-            let row = input.v2r.row(i);
-            let gv = input.images;
-            // Ĩ v^{n+½} for the midpoint displacement, in the same walk
-            // over the row (the trapezoid update computes none)
-            let (l, div) = match (c.midpoint, nmid) {
-                (true, Some(nmid)) => {
-                    let (l, div, vmid) = gather::<T, D, true>(&row, n_virt, half, gv);
-                    *nmid = vmid;
-                    (l, div)
-                }
-                _ => {
-                    let (l, div, _) = gather::<T, D, false>(&row, n_virt, half, gv);
-                    (l, div)
-                }
-            };
-            if input.has_tractions
-                && let Some(ntf) = ntf
-            {
-                let mut f = SVector::<T, D>::zeros();
-                for k in 0..row.len() {
-                    let j = row.source(k);
-                    if j >= n_virt {
-                        f += stress_dot(&gv.stress_offset[j - n_virt], &row.gradients[k]);
+        .skip(c0)
+        .take(c1.saturating_sub(c0))
+        .with_min_len(128 / LANES)
+        .for_each(
+            |(k, (nv, ns, mut ne, mut nd, mut ndamp, mut ntf, mut nmid))| {
+                let (i0, len) = (k * LANES, nv.len());
+                let mid = c.midpoint && nmid.is_some();
+                let mut each = |b: usize, row: &Row<'_, T, D>, sums: Sums<T, D>| {
+                    let (l, div, vmid) = sums;
+                    // Ĩ v^{n+½} for the midpoint displacement (the trapezoid
+                    // update computes none)
+                    if mid && let Some(m) = nmid.as_deref_mut() {
+                        m[b] = vmid;
                     }
+                    finish(
+                        i0 + b,
+                        row,
+                        (l, div),
+                        &mut nv[b],
+                        &mut ns[b * st..(b + 1) * st],
+                        ne.as_deref_mut().map(|h| &mut h[b]),
+                        nd.as_deref_mut().map(|h| &mut h[b]),
+                        ndamp.as_deref_mut().map(|h| &mut h[b]),
+                        ntf.as_deref_mut().map(|h| &mut h[b]),
+                    );
+                };
+                // a run of interior rows, its sources particles only
+                let run = (len == LANES && targets.covers(i0..i0 + LANES))
+                    .then(|| input.v2r.run_row(i0, LANES))
+                    .flatten()
+                    .filter(|row| row.last() + LANES - 1 < n_virt);
+                if let Some(row) = run {
+                    let sums = if mid {
+                        interiors::<T, D, true, LANES>(&row, &half.velocity, &half.stress)
+                    } else {
+                        interiors::<T, D, false, LANES>(&row, &half.velocity, &half.stress)
+                    };
+                    for (b, g) in sums.into_iter().enumerate() {
+                        let row_b = Row {
+                            first: row.first + b as u32,
+                            ..row
+                        };
+                        each(b, &row_b, g);
+                    }
+                    return;
                 }
-                *ntf = f;
-            }
-            let state = input.state;
-            let mut v1 = state.velocity[i] + div * (c.rho_inv * c.dt);
-            if c.has_loads {
-                v1 += input.body[i] * (c.rho_inv * c.dt);
-            }
-            if c.decay < T::one() {
-                let v2 = v1 * c.decay;
-                if let Some(ndamp) = ndamp {
-                    *ndamp = T::of(0.5)
-                        * rho
-                        * input.volumes[i]
-                        * (v1.norm_squared() - v2.norm_squared());
+                for b in 0..len {
+                    let i = i0 + b;
+                    if !targets.contains(i) {
+                        continue;
+                    }
+                    let row = input.v2r.row(i);
+                    let g = if mid {
+                        gather::<T, D, true>(&row, n_virt, half, gv)
+                    } else {
+                        gather::<T, D, false>(&row, n_virt, half, gv)
+                    };
+                    each(b, &row, g);
                 }
-                v1 = v2;
-            }
-            *nv = v1;
-            let mut rate = c
-                .stress_state
-                .stress_rate(&c.material.elastic, &strain_rate(&l));
-            if let Some(&axes) = input.free_axes.get(i)
-                && axes != 0
-            {
-                rate = free_face_rate(rate, axes, &c.free_columns);
-            }
-            let sig_n = state.stress.get(i);
-            let sig = sig_n + rate * c.dt;
-            // ε̄vp only for a viscoplastic material (an elastic state has none)
-            let eq_n = state.eq_vp_strain.get(i).copied().unwrap_or(T::zero());
-            let (sig, eq, dissipated) = viscoplastic_update(c, &row, half, gv, sig, eq_n, sig_n);
-            if let (Some(d), Some(nd)) = (dissipated, nd) {
-                *nd = d * input.volumes[i];
-            }
-            layout.store(ns, &sig);
-            if let Some(ne) = ne {
-                *ne = eq;
-            }
-        });
+            },
+        );
 }
 
 /// `∇̃v^{n+½}` and `∇̃·σ^{n+½}` of one row, and with `MID` its
@@ -168,27 +222,41 @@ fn gather<T: Real, const D: usize, const MID: bool>(
     if row.last() < n_virt {
         // a row of particles only (the interior): no image test per source,
         // and the stress in its stored components ([`row_sums`])
-        return match (D, sig.layout().plane_stress()) {
-            (1, _) => interior::<T, D, 1, MID>(row, vel, sig),
-            (2, true) => interior::<T, D, 3, MID>(row, vel, sig),
-            (2, false) => interior::<T, D, 4, MID>(row, vel, sig),
-            _ => interior::<T, D, 6, MID>(row, vel, sig),
-        };
+        let [g] = interiors::<T, D, MID, 1>(row, vel, sig);
+        return g;
     }
     gather_with::<T, D, MID>(row, |j| source(j, n_virt, vel, sig, images))
 }
 
-/// [`gather`] of an interior row whose stress stores `S` components per
-/// particle: [`row_sums`].
+/// [`gather`] of the `B` interior rows of a run from `row` (the sources
+/// of row `b` shifted by `b`) in the layout of the stress.
 #[inline(always)]
-fn interior<T: Real, const D: usize, const S: usize, const MID: bool>(
+fn interiors<T: Real, const D: usize, const MID: bool, const B: usize>(
     row: &Row<'_, T, D>,
     vel: &[SVector<T, D>],
     sig: &StressArray<T, D>,
-) -> (SMatrix<T, D, D>, SVector<T, D>, SVector<T, D>) {
-    let r =
-        row_sums::<T, D, S, MID, false, false, false>(row, vel, sig.fixed::<S>(), &[], &[], &[]);
-    (r.l, r.div, r.v)
+) -> [Sums<T, D>; B] {
+    match (D, sig.layout().plane_stress()) {
+        (1, _) => interior::<T, D, 1, MID, B>(row, vel, sig),
+        (2, true) => interior::<T, D, 3, MID, B>(row, vel, sig),
+        (2, false) => interior::<T, D, 4, MID, B>(row, vel, sig),
+        _ => interior::<T, D, 6, MID, B>(row, vel, sig),
+    }
+}
+
+/// `∇̃v`, `∇̃·σ` and (with `MID`) `Ĩv` of a row.
+type Sums<T, const D: usize> = (SMatrix<T, D, D>, SVector<T, D>, SVector<T, D>);
+
+/// [`gather`] of the `B` interior rows of a run from `row` whose stress
+/// stores `S` components per particle: [`row_sums`].
+#[inline(always)]
+fn interior<T: Real, const D: usize, const S: usize, const MID: bool, const B: usize>(
+    row: &Row<'_, T, D>,
+    vel: &[SVector<T, D>],
+    sig: &StressArray<T, D>,
+) -> [Sums<T, D>; B] {
+    row_sums::<T, D, S, MID, false, false, false, B>(row, vel, sig.fixed::<S>(), &[], &[], &[])
+        .map(|r| (r.l, r.div, r.v))
 }
 
 /// [`gather`] with each source's velocity and stress from `source_of`

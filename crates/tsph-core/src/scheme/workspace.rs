@@ -115,6 +115,24 @@ impl<T: Real, const D: usize> Workspace<T, D> {
     }
 }
 
+/// The chunks of `size` elements of `v` for a parallel loop over `count`
+/// chunks of targets (each chunk [`super::gather::LANES`] targets, the
+/// last one maybe fewer): `Some` of each chunk, or `None` for every chunk
+/// when `v` is an unused (empty) buffer of the [`Workspace`]. A stress
+/// array's chunk is its stored components ([`StressArray::as_mut_slice`])
+/// of the chunk's targets.
+pub fn chunks<X: Send>(
+    v: &mut [X],
+    count: usize,
+    size: usize,
+) -> impl IndexedParallelIterator<Item = Option<&mut [X]>> {
+    if v.is_empty() {
+        Either::Left((0..count).into_par_iter().map(|_| None))
+    } else {
+        Either::Right(v.par_chunks_mut(size).map(Some))
+    }
+}
+
 /// The slots of `v` for a parallel loop over `n` targets: `Some` of each
 /// element, or `None` for every target when `v` is an unused (empty)
 /// buffer of the [`Workspace`].
