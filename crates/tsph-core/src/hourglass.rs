@@ -310,7 +310,36 @@ impl<T: Real> Parts<T> {
     }
 }
 
-impl<T> Stencil<T> {
+impl<T: Real> Stencil<T> {
+    /// The forces `f_I = Σ_K c_IK (u_K − u_I)` on the `B` rows of local
+    /// indices `k0..k0 + B` when they form a run (one pattern, consecutive
+    /// firsts; `B = 1`: any built row) at the displacement `u` over the
+    /// window; `None` otherwise. Each lane sums its columns in its row's
+    /// order, so a run gives each row the bits it gives alone.
+    #[inline(always)]
+    fn forces<const D: usize, const B: usize>(
+        &self,
+        u: &[SVector<T, D>],
+        k0: usize,
+    ) -> Option<[SVector<T, D>; B]> {
+        let p = self.pattern.get(k0..k0 + B)?;
+        if !is_run(p, &self.first[k0..k0 + B]) {
+            return None;
+        }
+        let (first, entries) = self.row(k0)?;
+        let ui = &u[k0..k0 + B];
+        let (cols, c) = (&self.columns[entries.clone()], &self.values[entries]);
+        let mut f = [SVector::<T, D>::zeros(); B];
+        for (&k, &ck) in cols.iter().zip(c) {
+            let k = first + k as usize;
+            let uk = &u[k..k + B];
+            for b in 0..B {
+                f[b] += (uk[b] - ui[b]) * ck;
+            }
+        }
+        Some(f)
+    }
+
     /// The row of the particle of local index `k`: its first column (a
     /// local index) and the range of its pattern's entries; `None` for a
     /// particle that is not a target.
@@ -923,41 +952,10 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         let u = &mid;
         // the force on the particle of local index `i`, `None` without a row
         let force = |i: usize| match &this.stencil {
-            Some(st) => {
-                let (first, entries) = st.row(i)?;
-                let ui = u[i];
-                let (cols, c) = (&st.columns[entries.clone()], &st.values[entries]);
-                let mut f = SVector::<T, D>::zeros();
-                for (&k, &ck) in cols.iter().zip(c) {
-                    f += (u[first + k as usize] - ui) * ck;
-                }
-                Some(f)
-            }
+            Some(st) => st.forces::<D, 1>(u, i).map(|[f]| f),
             None => this.pair_force(u, i),
         };
-        // the forces on the run of assembled rows of local indices
-        // `k0..k0 + LANES` (one pattern, consecutive firsts), each lane
-        // summing its columns in the row's order ([`force`]'s bits); `None`
-        // when they are not such a run
-        let run_force = |k0: usize| -> Option<[SVector<T, D>; LANES]> {
-            let st = this.stencil.as_ref()?;
-            let p = st.pattern.get(k0..k0 + LANES)?;
-            if !is_run(p, &st.first[k0..k0 + LANES]) {
-                return None;
-            }
-            let (first, entries) = st.row(k0)?;
-            let ui = &u[k0..k0 + LANES];
-            let (cols, c) = (&st.columns[entries.clone()], &st.values[entries]);
-            let mut f = [SVector::<T, D>::zeros(); LANES];
-            for (&k, &ck) in cols.iter().zip(c) {
-                let k = first + k as usize;
-                let uk = &u[k..k + LANES];
-                for b in 0..LANES {
-                    f[b] += (uk[b] - ui[b]) * ck;
-                }
-            }
-            Some(f)
-        };
+        let run_force = |k0: usize| this.stencil.as_ref()?.forces::<D, LANES>(u, k0);
         let span = targets.span();
         let (c0, c1) = (span.start / LANES, span.end.div_ceil(LANES));
         velocity

@@ -169,19 +169,22 @@ pub fn snap_tolerance<T: Real, const D: usize>(sets: &[&[SVector<T, D>]]) -> T {
         * T::of(8.0)
 }
 
-/// The snap of a build from `sources` to `targets` under `settings`: the
-/// pitch and the tolerance, or `None` without a snap.
+/// The snap of a build from `sources` to `targets` under `settings`
+/// ([`snapped`] at its pitch and tolerance; the identity without a snap):
+/// what [`Operator::build_rows`] and [`Operator::readers`] apply to every
+/// separation.
 fn snap_of<T: Real, const D: usize>(
     settings: &OperatorSettings<T>,
     sources: &[SVector<T, D>],
     targets: &[SVector<T, D>],
-) -> Option<(SVector<T, D>, T)> {
-    settings.snap.map(|p| {
+) -> impl Fn(SVector<T, D>) -> SVector<T, D> + Sync {
+    let snap = settings.snap.map(|p| {
         (
             SVector::from_fn(|d, _| p[d]),
             snap_tolerance(&[sources, targets]),
         )
-    })
+    });
+    move |s| snap.as_ref().map_or(s, |(p, tol)| snapped(s, p, *tol))
 }
 
 impl<T: Real> OperatorSettings<T> {
@@ -607,10 +610,7 @@ impl<T: Real, const D: usize> Operator<T, D> {
         let grid = CellList::new(source_positions, radius);
         let snap = snap_of(settings, source_positions, target_positions);
         // the separation source minus target every test and value sees
-        let sep = |j: u32, x: &SVector<T, D>| {
-            let s = source_positions[j as usize] - x;
-            snap.as_ref().map_or(s, |(p, tol)| snapped(s, p, *tol))
-        };
+        let sep = |j: u32, x: &SVector<T, D>| snap(source_positions[j as usize] - x);
         type RowData<T, const D: usize> = (Vec<u32>, Vec<T>, Vec<SVector<T, D>>);
         let row = |i: usize, x: &SVector<T, D>| -> Result<RowData<T, D>, OperatorError> {
             if rows.is_some_and(|r| !r[i]) {
@@ -739,8 +739,7 @@ impl<T: Real, const D: usize> Operator<T, D> {
             grid.within(&source_positions[j], radius, &mut nb);
             for &i in &nb {
                 // the separation `build` tests, the same operands and order
-                let d = source_positions[j] - target_positions[i as usize];
-                let d = snap.as_ref().map_or(d, |(p, tol)| snapped(d, p, *tol));
+                let d = snap(source_positions[j] - target_positions[i as usize]);
                 if is_neighbour(&kernel, kappa, &d) {
                     out[i as usize] = true;
                 }

@@ -230,6 +230,23 @@ mod tests {
         (v, s, l, div)
     }
 
+    /// The elastic first step's [`row_sums`] (`Ĩv`, `Ĩσ`, `∇̃v`, `∇̃·σ`) of
+    /// the `B` rows of a run from `row`.
+    fn sums<const D: usize, const S: usize, const B: usize>(
+        row: &Row<'_, f64, D>,
+        vel: &[SVector<f64, D>],
+        sig: &StressArray<f64, D>,
+    ) -> [RowSums<f64, D, S>; B] {
+        row_sums::<f64, D, S, true, true, false, false, B>(
+            row,
+            vel,
+            sig.fixed::<S>(),
+            &[],
+            &[],
+            &[],
+        )
+    }
+
     /// `row_sums` of a row of `n` sources from `first` and of the run of
     /// [`LANES`] rows from it against the general walk of each row, bit for
     /// bit, with the stress in the layout of `state`; values
@@ -273,28 +290,14 @@ mod tests {
             gradients: &gradients,
         };
         // the run of `LANES` rows from `row`, and each row alone
-        let run = row_sums::<f64, D, S, true, true, false, false, LANES>(
-            &row,
-            &vel,
-            sig.fixed::<S>(),
-            &[],
-            &[],
-            &[],
-        );
+        let run = sums::<D, S, LANES>(&row, &vel, &sig);
         let bits = |x: &[f64]| x.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         for (b, lane) in run.iter().enumerate() {
             let row = Row {
                 first: row.first + b as u32,
                 ..row
             };
-            let [alone] = row_sums::<f64, D, S, true, true, false, false, 1>(
-                &row,
-                &vel,
-                sig.fixed::<S>(),
-                &[],
-                &[],
-                &[],
-            );
+            let [alone] = sums::<D, S, 1>(&row, &vel, &sig);
             let (v, s, l, div) = general(&row, &vel, &sig);
             for r in [lane, &alone] {
                 assert_eq!(bits(r.v.as_slice()), bits(v.as_slice()), "Ĩv");
