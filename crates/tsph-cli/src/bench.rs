@@ -15,7 +15,7 @@ use rayon::prelude::*;
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-use tsph_core::tsph_kernels::Real;
+use tsph_io::SceneSolver;
 
 /// The options of `tsph bench`.
 #[derive(Debug, clap::Args)]
@@ -224,20 +224,23 @@ fn median(v: &mut [f64]) -> f64 {
 }
 
 /// What one size measures, apart from the per-thread timings.
-struct Sized<T: Real, const D: usize> {
-    solver: tsph_core::Solver<T, D>,
+struct Sized {
+    solver: Box<dyn SceneSolver>,
     setup_s: f64,
     counts: Vec<usize>,
 }
 
-fn build<T: Real, const D: usize>(sc: &tsph_io::Scene, file: &Path) -> anyhow::Result<Sized<T, D>> {
+fn build(
+    sc: &tsph_io::Scene,
+    file: &Path,
+    precision: tsph_core::Precision,
+) -> anyhow::Result<Sized> {
     let counts = match &sc.geometry {
         tsph_io::scene::Geometry::Lattice(l) => l.real_counts.clone(),
         _ => vec![],
     };
     let t = Instant::now();
-    let built = tsph_io::build::<T, D>(sc, file)?;
-    let solver = tsph_io::run::prepare_solver(built.setup, file)?;
+    let solver = tsph_io::build_solver(sc, file, precision)?.solver;
     Ok(Sized {
         solver,
         setup_s: t.elapsed().as_secs_f64(),
@@ -253,12 +256,12 @@ type StageSeconds = Vec<(&'static str, f64)>;
 /// samples of as many steps as fill `sample_time`. Per-step seconds of
 /// every sample, the steps per sample and the mean seconds per step of
 /// each stage over the samples.
-fn time_steps<T: Real, const D: usize>(
-    solver: &mut tsph_core::Solver<T, D>,
+fn time_steps(
+    solver: &mut dyn SceneSolver,
     samples: usize,
     sample_time: f64,
 ) -> anyhow::Result<(Vec<f64>, u64, StageSeconds)> {
-    let step = |s: &mut tsph_core::Solver<T, D>| -> anyhow::Result<()> {
+    let step = |s: &mut dyn SceneSolver| -> anyhow::Result<()> {
         s.step().map_err(|e| {
             anyhow::anyhow!("the bench problem went unstable at step {}: {e}", s.steps())
         })
@@ -281,17 +284,15 @@ fn time_steps<T: Real, const D: usize>(
         }
         out.push(t.elapsed().as_secs_f64() / k as f64);
     }
-    let stages = solver
-        .stage_times()
-        .map(|t| t.per_step())
-        .unwrap_or_default();
+    let stages = solver.stage_seconds();
     solver.time_stages(false);
     Ok((out, k, stages))
 }
 
-fn bench_size<T: Real, const D: usize>(
+fn bench_size(
     sc: &tsph_io::Scene,
     file: &Path,
+    precision: tsph_core::Precision,
     requested: usize,
     pools: &[(usize, rayon::ThreadPool)],
     triads: &[f64],
@@ -304,16 +305,16 @@ fn bench_size<T: Real, const D: usize>(
         mut solver,
         setup_s,
         counts,
-    } = pools[last].1.install(|| build::<T, D>(sc, file))?;
-    let (nr, nv) = (solver.particles().real.len(), solver.particles().virt.len());
+    } = pools[last].1.install(|| build(sc, file, precision))?;
+    let (nr, nv) = (solver.real_particles(), solver.virtual_particles());
     let traffic = solver.step_traffic();
     let bytes = traffic.total() as f64;
-    let pairs = solver.real_to_virtual().n_pairs() + solver.virtual_to_real().n_pairs();
+    let pairs = solver.pairs();
     let mut per_thread = Vec::new();
     let mut medians = Vec::new();
     for (k, (n, pool)) in pools.iter().enumerate() {
         let (mut t, steps_per_sample, stage_s) =
-            pool.install(|| time_steps(&mut solver, args.samples, args.sample_time))?;
+            pool.install(|| time_steps(solver.as_mut(), args.samples, args.sample_time))?;
         // each stage in the step's order: its time per real particle and
         // its bytes (`Solver::step_traffic`) over that time
         let by_stage: Vec<Value> = stage_s
@@ -344,7 +345,9 @@ fn bench_size<T: Real, const D: usize>(
         }));
     }
     let level = crate::frame_level(args.frame_compression);
-    let frame = pools[last].1.install(|| time_frame(&solver, sc, level))?;
+    let frame = pools[last]
+        .1
+        .install(|| time_frame(solver.as_ref(), sc, level))?;
     let rss1 = tsph_io::run::resident_bytes();
     let peak = tsph_io::run::peak_resident_bytes();
     let per = |b: Option<f64>| b.map_or(Value::Null, |b| json!(b / nr as f64));
@@ -359,9 +362,9 @@ fn bench_size<T: Real, const D: usize>(
         "real_particles": nr,
         "virtual_particles": nv,
         "pairs_per_real_particle": pairs as f64 / nr as f64,
-        "dt_s": solver.dt().to_f64(),
-        "row_patterns": [solver.real_to_virtual().n_patterns(), solver.virtual_to_real().n_patterns()],
-        "hourglass_patterns": solver.hourglass().map(|h| h.n_patterns()),
+        "dt_s": solver.dt(),
+        "row_patterns": solver.row_patterns(),
+        "hourglass_patterns": solver.hourglass_patterns(),
         "setup_s": setup_s,
         "setup_s_per_real_particle": setup_s / nr as f64,
         "setup_threads": pools[last].0,
@@ -387,8 +390,8 @@ fn bench_size<T: Real, const D: usize>(
 /// (which encodes the points and cells) on its own, then the median of
 /// each part and of the whole of three more (a run's every later frame),
 /// the file's size, and the whole per real particle.
-fn time_frame<T: Real, const D: usize>(
-    solver: &tsph_core::Solver<T, D>,
+fn time_frame(
+    solver: &dyn SceneSolver,
     sc: &tsph_io::Scene,
     level: tsph_io::vtu::Level,
 ) -> anyhow::Result<Value> {
@@ -399,8 +402,7 @@ fn time_frame<T: Real, const D: usize>(
     let mut first = 0.0;
     for k in 0..4 {
         let t0 = Instant::now();
-        let vtk =
-            tsph_io::output::frame_model(solver, &sc.name, tsph_io::output::FrameCells::of(sc));
+        let vtk = solver.frame_model(&sc.name, tsph_io::output::FrameCells::of(sc));
         let t1 = Instant::now();
         writer.write_file(&vtk, &path)?;
         let t2 = Instant::now();
@@ -415,7 +417,7 @@ fn time_frame<T: Real, const D: usize>(
     }
     // best effort: a left-over temporary file is harmless
     let _ = std::fs::remove_file(&path);
-    let nr = solver.particles().real.len() as f64;
+    let nr = solver.real_particles() as f64;
     let med = median(&mut total);
     Ok(json!({
         "samples": 3,
@@ -520,30 +522,7 @@ pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
         if let tsph_io::scene::Geometry::Lattice(l) = &mut sc.geometry {
             l.real_counts = counts;
         }
-        let row = match (sc.dimension, precision) {
-            (1, tsph_core::Precision::F64) => {
-                bench_size::<f64, 1>(&sc, &file, target, &pools, &triads, args)
-            }
-            (2, tsph_core::Precision::F64) => {
-                bench_size::<f64, 2>(&sc, &file, target, &pools, &triads, args)
-            }
-            (3, tsph_core::Precision::F64) => {
-                bench_size::<f64, 3>(&sc, &file, target, &pools, &triads, args)
-            }
-            (1, tsph_core::Precision::F32) => {
-                bench_size::<f32, 1>(&sc, &file, target, &pools, &triads, args)
-            }
-            (2, tsph_core::Precision::F32) => {
-                bench_size::<f32, 2>(&sc, &file, target, &pools, &triads, args)
-            }
-            (3, tsph_core::Precision::F32) => {
-                bench_size::<f32, 3>(&sc, &file, target, &pools, &triads, args)
-            }
-            (d, _) => anyhow::bail!(
-                "{}: field `dimension`: {d} is not allowed: must be 1, 2 or 3",
-                file.display()
-            ),
-        }?;
+        let row = bench_size(&sc, &file, precision, target, &pools, &triads, args)?;
         eprintln!("{}", table_row(&row));
         rows.push(row);
     }

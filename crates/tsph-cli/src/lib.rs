@@ -264,15 +264,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         } => {
             let sc = tsph_io::load(&scene, &overrides)?;
             let ranks = ranks.map(|r| (r as usize, decomposition));
-            let report = match sc.dimension {
-                1 => check::<1>(&sc, &scene, stability, ranks)?,
-                2 => check::<2>(&sc, &scene, stability, ranks)?,
-                3 => check::<3>(&sc, &scene, stability, ranks)?,
-                d => anyhow::bail!(
-                    "{}: field `dimension`: {d} is not allowed: must be 1, 2 or 3",
-                    scene.display()
-                ),
-            };
+            let report = check(&sc, &scene, stability, ranks)?;
             println!("{}", serde_json::to_string_pretty(&report)?);
             Ok(())
         }
@@ -366,19 +358,13 @@ const STABILITY_UNKNOWNS: usize = 1200;
 /// `tsph check --stability`: the spectral radius of the scene's own linear
 /// elastic step, or of a reduced lattice of it, and a power-iteration
 /// estimate on the full set when that is too large.
-fn stability<const D: usize>(
+fn stability(
     sc: &tsph_io::Scene,
     file: &std::path::Path,
-    solver: &tsph_core::Solver<f64, D>,
+    solver: &dyn tsph_io::SceneSolver,
 ) -> anyhow::Result<serde_json::Value> {
-    use tsph_core::stability::{amplification, spectral_radius};
-    let n = tsph_core::stability::step_matrix_unknowns(solver);
-    let radius = |s: &tsph_io::Scene| -> anyhow::Result<(f64, usize)> {
-        let built = tsph_io::build::<f64, D>(s, file)?;
-        let probe = tsph_io::run::prepare_solver(built.setup.clone(), file)?;
-        let m = tsph_core::stability::step_matrix_unknowns(&probe);
-        Ok((spectral_radius(built.setup)?, m))
-    };
+    let n = solver.stability_unknowns();
+    let radius = |s: &tsph_io::Scene| tsph_io::any::spectral_radius(s, file);
     let verdict = |r: f64| {
         if !r.is_finite() {
             "not measured (the eigenvalues did not converge)"
@@ -400,9 +386,9 @@ fn stability<const D: usize>(
     // the full set by power iteration (seeded): the estimate of a neutral
     // mode is biased up by O(1/steps), so a growing mode is one whose
     // excess does not fall by half from 1000 to 2000 steps
-    let built = tsph_io::build::<f64, D>(sc, file)?;
-    let e1 = amplification(built.setup.clone(), 1000, 1)?;
-    let e2 = amplification(built.setup, 2000, 1)?;
+    let [e1, e2] = tsph_io::any::amplification(sc, file, &[1000, 2000], 1)?[..] else {
+        unreachable!("two iteration counts, two estimates")
+    };
     let mut out = serde_json::json!({
         "set": "the scene's own",
         "unknowns": n,
@@ -427,7 +413,7 @@ fn stability<const D: usize>(
         {
             // every axis's intervals scaled by the same factor (at least 2
             // intervals), so the spacings keep their ratios to rounding
-            let per = n / solver.particles().real.len();
+            let per = n / solver.real_particles();
             let mut f = 1.0;
             let mut counts = l.real_counts.clone();
             while counts.iter().product::<usize>() * per > STABILITY_UNKNOWNS && f > 1e-3 {
@@ -459,37 +445,34 @@ fn stability<const D: usize>(
     Ok(out)
 }
 
-fn check<const D: usize>(
+/// `tsph check`: the scene's discretisation in `f64` (whatever its
+/// precision), with `--stability` and `--ranks`.
+fn check(
     sc: &tsph_io::Scene,
     file: &std::path::Path,
     with_stability: bool,
     ranks: Option<(usize, tsph_core::decomposition::Decomposition)>,
 ) -> anyhow::Result<serde_json::Value> {
-    let built = tsph_io::build::<f64, D>(sc, file)?;
-    let solver = tsph_io::run::prepare_solver(built.setup, file)?;
-    let steps = tsph_io::build::step_count(&solver, built.end_time, built.max_steps, file)?;
-    let limit = tsph_core::stability::scene_courant_limit::<f64, D>(
-        &solver.operator_settings(),
-        solver.particles().spacing,
-    )
-    .map_or(f64::NAN, |l| l.courant);
+    let built = tsph_io::build_solver(sc, file, tsph_core::Precision::F64)?;
+    let solver = built.solver.as_ref();
+    let steps = solver.step_count(built.end_time, built.max_steps, file)?;
     let mut report = serde_json::json!({
         "scene": sc.name,
-        "real_particles": solver.particles().real.len(),
-        "virtual_particles": solver.particles().virt.len(),
+        "real_particles": solver.real_particles(),
+        "virtual_particles": solver.virtual_particles(),
         "dt": solver.dt(),
         "steps": steps,
         "smoothing_length": solver.smoothing_length(),
         "wave_speed": solver.wave_speed(),
-        "courant": solver.time_step().courant(),
-        "courant_limit": limit,
-        "pairs": solver.real_to_virtual().n_pairs() + solver.virtual_to_real().n_pairs(),
+        "courant": solver.courant(),
+        "courant_limit": solver.courant_limit(),
+        "pairs": solver.pairs(),
     });
     if with_stability {
-        report["stability"] = stability(sc, file, &solver)?;
+        report["stability"] = stability(sc, file, solver)?;
     }
     if let Some((ranks, how)) = ranks {
-        report["decomposition"] = decomposition(&solver, ranks, how);
+        report["decomposition"] = decomposition(solver, ranks, how);
     }
     Ok(report)
 }
@@ -497,8 +480,8 @@ fn check<const D: usize>(
 /// `tsph check --ranks N [--decomposition slabs|rcb]`: each rank's block, halo and the bytes of its
 /// two halo messages per step (8-byte values), as a distributed run plans
 /// them ([`tsph_core::Solver::partition`]).
-fn decomposition<const D: usize>(
-    solver: &tsph_core::Solver<f64, D>,
+fn decomposition(
+    solver: &dyn tsph_io::SceneSolver,
     ranks: usize,
     how: tsph_core::decomposition::Decomposition,
 ) -> serde_json::Value {

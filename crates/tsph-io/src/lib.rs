@@ -10,7 +10,10 @@
 //! * [`output`]: VTK XML `.vtu` frames (vtkio), the `.pvd` collection that
 //!   ParaView opens as an animation, CSV histories;
 //! * [`run()`]: the time loop with its outputs and `summary.json`;
-//! * [`resume`]: checkpoints in the output folder and resuming from them.
+//! * [`resume`]: checkpoints in the output folder and resuming from them;
+//! * [`any`]: a scene's solver whatever its precision and dimension
+//!   ([`any::SceneSolver`], [`any::build_solver`]), for tools that read
+//!   the scene at run time.
 //!
 //! The scheme itself is in `tsph-core`; the command line in `tsph-cli`.
 //!
@@ -20,6 +23,7 @@
 //! (that binary took 165 s of a cold build in CI's profile, 4 s without
 //! it). The unit tests here check the formats' private pieces.
 
+pub mod any;
 pub mod build;
 pub mod output;
 pub mod resume;
@@ -27,6 +31,7 @@ pub mod run;
 pub mod scene;
 pub mod vtu;
 
+pub use any::{BuiltSolver, SceneSolver, build_solver};
 pub use build::{Built, build, parse_quantity};
 pub use run::{
     EnergySummary, ExchangeFactory, OutputLock, RunError, RunOptions, Summary, prepare_output, run,

@@ -664,11 +664,17 @@ pub fn prepare_rank_solver<T: Real, const D: usize>(
         Some((exchange, how)) => Solver::new_rank(setup, exchange, how),
         None => Solver::new(setup),
     };
-    solver.map_err(|source| RunError::Setup {
+    solver.map_err(|source| setup_error(file, &groups, source))
+}
+
+/// A setup error of the scene in `file` whose boundary groups are
+/// `groups`, with the scene field it concerns ([`RunError::Setup`]).
+pub(crate) fn setup_error(file: &Path, groups: &[String], source: SetupError) -> RunError {
+    RunError::Setup {
         file: file.to_path_buf(),
-        field: setup_message(&source, &groups),
+        field: setup_message(&source, groups),
         source: Box::new(source),
-    })
+    }
 }
 
 /// Where a setup error lies in the scene, as the user reads it: the scene

@@ -138,9 +138,8 @@ fn limited(scene: &tsph_io::Scene, file: &Path, limit: usize) -> Result<(), Stri
         .set_limit(limit)
         .map_err(|_| "limit below what is allocated".to_string())?;
     let r = match scene.dimension {
-        1 => steps::<1>(scene, file),
-        2 => steps::<2>(scene, file),
-        3 => steps::<3>(scene, file),
+        1..=3 => steps(scene, file),
+        // a dimension the scene format refuses, through the 1D build
         _ => tsph_io::build::<f64, 1>(scene, file)
             .map(|_| ())
             .map_err(|e| e.to_string()),
@@ -149,18 +148,20 @@ fn limited(scene: &tsph_io::Scene, file: &Path, limit: usize) -> Result<(), Stri
     r
 }
 
-fn steps<const D: usize>(scene: &tsph_io::Scene, file: &Path) -> Result<(), String> {
-    let built = tsph_io::build::<f64, D>(scene, file).map_err(|e| e.to_string())?;
-    let mut solver =
-        tsph_io::run::prepare_solver(built.setup, file).map_err(|e| format!("{e:#}"))?;
-    tsph_io::build::step_count(&solver, built.end_time, built.max_steps, file)
+/// Builds `scene` in `f64` and takes two steps, through
+/// [`tsph_io::build_solver`] (the scheme compiled once, in tsph-io, not
+/// again in this test binary for each dimension).
+fn steps(scene: &tsph_io::Scene, file: &Path) -> Result<(), String> {
+    let built = tsph_io::build_solver(scene, file, tsph_core::Precision::F64)
+        .map_err(|e| format!("{e:#}"))?;
+    let mut solver = built.solver;
+    solver
+        .step_count(built.end_time, built.max_steps, file)
         .map_err(|e| e.to_string())?;
     for _ in 0..2 {
         // an unstable step is an answer too: the solver stops it finite
         if let Err(e) = solver.step() {
-            for v in &solver.state().velocity {
-                assert!(v.iter().all(|x| x.is_finite()), "non-finite after {e}");
-            }
+            assert!(solver.velocity_is_finite(), "non-finite after {e}");
             return Err(e.to_string());
         }
     }
