@@ -187,10 +187,7 @@ pub fn build_solver(
     file: &Path,
     precision: Precision,
 ) -> Result<BuiltSolver, RunError> {
-    fn of<T: Real, const D: usize>(scene: &Scene, file: &Path) -> Result<BuiltSolver, RunError>
-    where
-        Solver<T, D>: SceneSolver,
-    {
+    fn of<T: Real, const D: usize>(scene: &Scene, file: &Path) -> Result<BuiltSolver, RunError> {
         let Built {
             setup,
             end_time,

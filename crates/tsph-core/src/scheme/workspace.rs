@@ -116,11 +116,10 @@ impl<T: Real, const D: usize> Workspace<T, D> {
 }
 
 /// The chunks of `size` elements of `v` for a parallel loop over `count`
-/// chunks of targets (each chunk [`super::gather::LANES`] targets, the
-/// last one maybe fewer): `Some` of each chunk, or `None` for every chunk
-/// when `v` is an unused (empty) buffer of the [`Workspace`]. A stress
-/// array's chunk is its stored components ([`StressArray::as_mut_slice`])
-/// of the chunk's targets.
+/// chunks of `size` targets each (the last one maybe fewer; the second
+/// step's are [`super::gather::SECOND_LANES`]): `Some` of each chunk, or
+/// `None` for every chunk when `v` is an unused (empty) buffer of the
+/// [`Workspace`].
 pub fn chunks<X: Send>(
     v: &mut [X],
     count: usize,
