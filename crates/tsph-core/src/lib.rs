@@ -21,6 +21,7 @@
 
 mod boundary;
 pub mod checkpoint;
+mod compiled;
 pub mod decomposition;
 mod energy;
 pub mod exact;

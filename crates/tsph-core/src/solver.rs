@@ -197,8 +197,23 @@ impl<T: Real, const D: usize> Solver<T, D> {
         Self::build(setup, Some((exchange, how)))
     }
 
-    /// [`Solver::new`], or [`Solver::new_rank`] with `rank`.
+    /// [`Solver::new`], or [`Solver::new_rank`] with `rank`: through the
+    /// copy compiled in this crate for the six `(T, D)` of
+    /// `crate::compiled`, else [`Solver::build_here`].
     fn build(
+        setup: Setup<T, D>,
+        rank: Option<(Box<dyn Exchange>, Decomposition)>,
+    ) -> Result<Self, SetupError> {
+        use crate::compiled::compiled;
+        compiled!(T, D, |m| {
+            use crate::compiled::same;
+            return same(m::build(same(setup), rank));
+        });
+        Self::build_here(setup, rank)
+    }
+
+    /// [`Solver::build`], generic.
+    pub(crate) fn build_here(
         setup: Setup<T, D>,
         rank: Option<(Box<dyn Exchange>, Decomposition)>,
     ) -> Result<Self, SetupError> {
@@ -1029,6 +1044,14 @@ impl<T: Real, const D: usize> Solver<T, D> {
     /// that are threads of one process waiting on the workers of one pool
     /// could hold every worker.
     pub fn step(&mut self) -> Result<(), Instability> {
+        use crate::compiled::compiled;
+        compiled!(T, D, |m| return m::step(crate::compiled::same_mut(self)));
+        self.step_here()
+    }
+
+    /// [`Solver::step`], generic: called through the copy compiled in this
+    /// crate for the six `(T, D)` of `crate::compiled`.
+    pub(crate) fn step_here(&mut self) -> Result<(), Instability> {
         let (ledger, time, steps) = (self.ledger, self.time, self.steps);
         // the state's energies as read so far, put back if the step is
         // undone (its check may have read the failed state's)

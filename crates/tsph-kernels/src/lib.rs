@@ -29,4 +29,4 @@ pub use operator::{
     BUILD_BLOCK, Correction, Operator, OperatorError, OperatorSettings, PIVOT_TOLERANCE_EPSILONS,
     Row, RowInterner, invert, is_run, same_bits, snap_tolerance, snapped, try_inverse,
 };
-pub use real::Real;
+pub use real::{Machine, Real};

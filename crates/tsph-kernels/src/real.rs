@@ -23,7 +23,29 @@ pub trait Real: nalgebra::RealField + Copy + Send + Sync + std::fmt::Debug + 'st
     fn of_usize(n: usize) -> Self {
         Self::of(n as f64)
     }
+    /// The machine type the implementing type is: `Some` for `f32` and
+    /// `f64`, `None` (the default) for any other type. tsph-core compiles
+    /// its solver's entry points once, in its own crate, for the two
+    /// machine types (and the three dimensions), and every caller of
+    /// `Solver::<f64, 2>::step` calls that copy; a type with `None` takes
+    /// the generic code, compiled where it is called. A type must name a
+    /// machine type only if it is that type: the solver checks, and
+    /// panics where one names another.
+    const MACHINE: Option<Machine> = None;
 }
 
-impl Real for f64 {}
-impl Real for f32 {}
+/// The two machine floating-point types ([`Real::MACHINE`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Machine {
+    /// `f32`.
+    F32,
+    /// `f64`.
+    F64,
+}
+
+impl Real for f64 {
+    const MACHINE: Option<Machine> = Some(Machine::F64);
+}
+impl Real for f32 {
+    const MACHINE: Option<Machine> = Some(Machine::F32);
+}
