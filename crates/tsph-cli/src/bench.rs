@@ -532,6 +532,9 @@ pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
         "dimension": base.dimension,
         "precision": args.precision,
         "machine": machine(cores),
+        // the copy of the hot stages the step ran (`TSPH_ISA=portable`
+        // for the baseline one; tsph_core::isa)
+        "isa": tsph_core::isa::isa().name(),
         "triad_bytes_per_s": pools.iter().zip(&triads).map(|((n, _), t)| json!({"threads": n, "bytes_per_s": t})).collect::<Vec<_>>(),
         "sizes": rows,
     });

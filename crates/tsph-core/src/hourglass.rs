@@ -913,78 +913,80 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         e
     }
 
-    /// Adds `Δt f_I / (ρ Ω_I)` to `velocity[I]` for every particle, `f` the
-    /// penalty force at the mid-step displacement `u + Δt/2 v` (`u`, `v` at
-    /// the start of the step; see the module docs). With the trapezoidal
-    /// displacement update of the solver this is the velocity-Verlet
-    /// pairing, whose amplification has unit determinant: the force at `u`
-    /// alone would grow every penalty mode by `sqrt(1 + ω²Δt²/2)` per step.
-    /// The force of a row is summed as
-    /// `f_I = Σ_J w_IJ (2 du_IJ + C_Jᵀ φ(−ξ_IJ)) − C_Iᵀ g_I` with
-    /// `g_I = Σ_J w_IJ φ(ξ_IJ)` stored at the build:
-    /// the target's own fit once per row instead of once per pair, a third
-    /// of the sweep's arithmetic. Allocates nothing.
-    pub fn accelerate(
-        &mut self,
-        u: &[SVector<T, D>],
-        v: &[SVector<T, D>],
-        volumes: &[T],
-        density: T,
-        dt: T,
-        velocity: &mut [SVector<T, D>],
-        fit: &crate::runs::Runs,
-        targets: &crate::runs::Runs,
-    ) {
-        let half = dt * T::of(0.5);
-        let mut mid = std::mem::take(&mut self.mid);
-        let window = self.base..self.base + mid.len();
-        let (uw, vw) = (&u[window.clone()], &v[window]);
-        mid.par_iter_mut()
-            .enumerate()
-            .with_min_len(512)
-            .for_each(|(k, m)| *m = uw[k] + vw[k] * half);
-        if self.stencil.is_none() {
-            let mut coef = std::mem::take(&mut self.coef);
-            self.fit_into(&mid, &mut coef, fit);
-            self.coef = coef;
+    crate::isa::dispatched! {
+        /// Adds `Δt f_I / (ρ Ω_I)` to `velocity[I]` for every particle, `f` the
+        /// penalty force at the mid-step displacement `u + Δt/2 v` (`u`, `v` at
+        /// the start of the step; see the module docs). With the trapezoidal
+        /// displacement update of the solver this is the velocity-Verlet
+        /// pairing, whose amplification has unit determinant: the force at `u`
+        /// alone would grow every penalty mode by `sqrt(1 + ω²Δt²/2)` per step.
+        /// The force of a row is summed as
+        /// `f_I = Σ_J w_IJ (2 du_IJ + C_Jᵀ φ(−ξ_IJ)) − C_Iᵀ g_I` with
+        /// `g_I = Σ_J w_IJ φ(ξ_IJ)` stored at the build:
+        /// the target's own fit once per row instead of once per pair, a third
+        /// of the sweep's arithmetic. Allocates nothing.
+        pub fn accelerate / accelerate_avx2 / accelerate_portable(
+            &mut self,
+            u: &[SVector<T, D>],
+            v: &[SVector<T, D>],
+            volumes: &[T],
+            density: T,
+            dt: T,
+            velocity: &mut [SVector<T, D>],
+            fit: &crate::runs::Runs,
+            targets: &crate::runs::Runs,
+        ) {
+            let half = dt * T::of(0.5);
+            let mut mid = std::mem::take(&mut self.mid);
+            let window = self.base..self.base + mid.len();
+            let (uw, vw) = (&u[window.clone()], &v[window]);
+            mid.par_iter_mut()
+                .enumerate()
+                .with_min_len(512)
+                .for_each(|(k, m)| *m = uw[k] + vw[k] * half);
+            if self.stencil.is_none() {
+                let mut coef = std::mem::take(&mut self.coef);
+                self.fit_into(&mid, &mut coef, fit);
+                self.coef = coef;
+            }
+            let this = &*self;
+            let u = &mid;
+            // the force on the particle of local index `i`, `None` without a row
+            let force = |i: usize| match &this.stencil {
+                Some(st) => st.forces::<D, 1>(u, i).map(|[f]| f),
+                None => this.pair_force(u, i),
+            };
+            let run_force = |k0: usize| this.stencil.as_ref()?.forces::<D, LANES>(u, k0);
+            let span = targets.span();
+            let (c0, c1) = (span.start / LANES, span.end.div_ceil(LANES));
+            velocity
+                .par_chunks_mut(LANES)
+                .enumerate()
+                .skip(c0)
+                .take(c1.saturating_sub(c0))
+                .with_min_len(256 / LANES)
+                .for_each(|(c, vs)| {
+                    let i0 = c * LANES;
+                    let run = (vs.len() == LANES && targets.covers(i0..i0 + LANES))
+                        .then(|| this.local(i0).and_then(run_force))
+                        .flatten();
+                    if let Some(f) = run {
+                        for (b, (vi, f)) in vs.iter_mut().zip(f).enumerate() {
+                            *vi += f * (dt / (density * volumes[i0 + b]));
+                        }
+                        return;
+                    }
+                    for (b, vi) in vs.iter_mut().enumerate() {
+                        let i = i0 + b;
+                        if targets.contains(i)
+                            && let Some(f) = this.local(i).and_then(&force)
+                        {
+                            *vi += f * (dt / (density * volumes[i]));
+                        }
+                    }
+                });
+            self.mid = mid;
         }
-        let this = &*self;
-        let u = &mid;
-        // the force on the particle of local index `i`, `None` without a row
-        let force = |i: usize| match &this.stencil {
-            Some(st) => st.forces::<D, 1>(u, i).map(|[f]| f),
-            None => this.pair_force(u, i),
-        };
-        let run_force = |k0: usize| this.stencil.as_ref()?.forces::<D, LANES>(u, k0);
-        let span = targets.span();
-        let (c0, c1) = (span.start / LANES, span.end.div_ceil(LANES));
-        velocity
-            .par_chunks_mut(LANES)
-            .enumerate()
-            .skip(c0)
-            .take(c1.saturating_sub(c0))
-            .with_min_len(256 / LANES)
-            .for_each(|(c, vs)| {
-                let i0 = c * LANES;
-                let run = (vs.len() == LANES && targets.covers(i0..i0 + LANES))
-                    .then(|| this.local(i0).and_then(run_force))
-                    .flatten();
-                if let Some(f) = run {
-                    for (b, (vi, f)) in vs.iter_mut().zip(f).enumerate() {
-                        *vi += f * (dt / (density * volumes[i0 + b]));
-                    }
-                    return;
-                }
-                for (b, vi) in vs.iter_mut().enumerate() {
-                    let i = i0 + b;
-                    if targets.contains(i)
-                        && let Some(f) = this.local(i).and_then(&force)
-                    {
-                        *vi += f * (dt / (density * volumes[i]));
-                    }
-                }
-            });
-        self.mid = mid;
     }
 
     /// The pair form's force on the particle of local index `i` at the

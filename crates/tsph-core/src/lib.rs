@@ -27,6 +27,7 @@ mod energy;
 pub mod exact;
 mod geometry;
 pub mod hourglass;
+pub mod isa;
 mod loads;
 mod numerics;
 mod probe;

@@ -10,6 +10,7 @@ mod checkpoint;
 mod column;
 mod decomposition;
 mod figures;
+mod isa;
 mod shear_band;
 mod snapshots_2d;
 mod snapshots_bar;

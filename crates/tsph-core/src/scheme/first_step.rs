@@ -26,78 +26,80 @@ pub struct RealFields<'a, T, const D: usize> {
     pub body: &'a [SVector<T, D>],
 }
 
-/// `U^{n+½} = Ũⁿ + Δt/2 (S̃ⁿ − ∇̃·Fⁿ)` at every virtual particle from the
-/// real particles and their images `images` through `r2v` (eq. 22):
-/// `v^{n+½} = Ĩv + Δt/(2ρ) (∇̃·σ + Ĩb)`, `σ^{n+½} = Ĩσ + Δt/2 (D:ε̇(∇̃v) + ĨS)`,
-/// and the sources at n+½ (eq. 3) that the second step interpolates back
-/// (skipped under the local return, which replaces that interpolation).
-pub fn first_step<T: Real, const D: usize>(
-    c: &Coefficients<T>,
-    r2v: &Operator<T, D>,
-    images: &Ghosts<T, D>,
-    real: RealFields<'_, T, D>,
-    half: &mut Half<T, D>,
-    targets: &crate::runs::Runs,
-) {
-    let nr = real.state.len();
-    let nv = half.velocity.len();
-    let layout = half.stress.layout();
-    (
-        half.velocity.par_iter_mut(),
-        half.stress.par_slots_mut(),
-        stress_slots(&mut half.source, nv),
-        slots(&mut half.eq_rate, nv),
-    )
-        .into_par_iter()
-        .enumerate()
-        .skip(targets.span().start)
-        .take(targets.span().len())
-        .with_min_len(128)
-        .filter(|(i, _)| targets.contains(*i))
-        .for_each(|(i, (hv, hs, hsrc, hr))| {
-            let row = r2v.row(i);
-            // `Ĩε̄vp` and `Ĩε̄̇vp` feed only the n+½ sources, which the local
-            // return does without
-            let (v, s, l, mut div, sources) = match (&c.material.viscoplastic, c.local_return()) {
-                (None, _) => gather::<T, D, false, false>(&row, nr, real, images),
-                (Some(_), true) => gather::<T, D, true, false>(&row, nr, real, images),
-                (Some(_), false) => gather::<T, D, true, true>(&row, nr, real, images),
-            };
-            let mut sig = s + c
-                .stress_state
-                .stress_rate(&c.material.elastic, &strain_rate(&l))
-                * c.half_dt;
-            if c.has_loads {
-                // b is a vector: its images carry the velocity parity
-                for k in 0..row.len() {
-                    let (p, g) = image(row.source(k), nr, images);
-                    div += g.map_or(real.body[p], |g| images.vector(g, real.body)) * row.weights[k];
+crate::isa::dispatched! {
+    /// `U^{n+½} = Ũⁿ + Δt/2 (S̃ⁿ − ∇̃·Fⁿ)` at every virtual particle from the
+    /// real particles and their images `images` through `r2v` (eq. 22):
+    /// `v^{n+½} = Ĩv + Δt/(2ρ) (∇̃·σ + Ĩb)`, `σ^{n+½} = Ĩσ + Δt/2 (D:ε̇(∇̃v) + ĨS)`,
+    /// and the sources at n+½ (eq. 3) that the second step interpolates back
+    /// (skipped under the local return, which replaces that interpolation).
+    pub fn first_step<T: Real, const D: usize>(
+        c: &Coefficients<T>,
+        r2v: &Operator<T, D>,
+        images: &Ghosts<T, D>,
+        real: RealFields<'_, T, D>,
+        half: &mut Half<T, D>,
+        targets: &crate::runs::Runs,
+    ) {
+        let nr = real.state.len();
+        let nv = half.velocity.len();
+        let layout = half.stress.layout();
+        (
+            half.velocity.par_iter_mut(),
+            half.stress.par_slots_mut(),
+            stress_slots(&mut half.source, nv),
+            slots(&mut half.eq_rate, nv),
+        )
+            .into_par_iter()
+            .enumerate()
+            .skip(targets.span().start)
+            .take(targets.span().len())
+            .with_min_len(128)
+            .filter(|(i, _)| targets.contains(*i))
+            .for_each(|(i, (hv, hs, hsrc, hr))| {
+                let row = r2v.row(i);
+                // `Ĩε̄vp` and `Ĩε̄̇vp` feed only the n+½ sources, which the local
+                // return does without
+                let (v, s, l, mut div, sources) = match (&c.material.viscoplastic, c.local_return()) {
+                    (None, _) => gather::<T, D, false, false>(&row, nr, real, images),
+                    (Some(_), true) => gather::<T, D, true, false>(&row, nr, real, images),
+                    (Some(_), false) => gather::<T, D, true, true>(&row, nr, real, images),
+                };
+                let mut sig = s + c
+                    .stress_state
+                    .stress_rate(&c.material.elastic, &strain_rate(&l))
+                    * c.half_dt;
+                if c.has_loads {
+                    // b is a vector: its images carry the velocity parity
+                    for k in 0..row.len() {
+                        let (p, g) = image(row.source(k), nr, images);
+                        div += g.map_or(real.body[p], |g| images.vector(g, real.body)) * row.weights[k];
+                    }
                 }
-            }
-            *hv = v + div * (c.rho_inv * c.half_dt);
-            if let Some(vp) = &c.material.viscoplastic {
-                let (src, eq, eqr) = sources;
-                sig += src * c.half_dt;
-                // the n+½ sources feed only the interpolated source of the
-                // second step, which the local return replaces
-                if !c.local_return()
-                    && let (Some(hsrc), Some(hr)) = (hsrc, hr)
-                {
-                    let eqh = eq + eqr * c.half_dt;
-                    let (s2, r2) = plastic_source(
-                        vp,
-                        &c.material,
-                        c.stress_state,
-                        &sig,
-                        eqh,
-                        c.second_source_dt(),
-                    );
-                    layout.store(hsrc, &s2);
-                    *hr = r2;
+                *hv = v + div * (c.rho_inv * c.half_dt);
+                if let Some(vp) = &c.material.viscoplastic {
+                    let (src, eq, eqr) = sources;
+                    sig += src * c.half_dt;
+                    // the n+½ sources feed only the interpolated source of the
+                    // second step, which the local return replaces
+                    if !c.local_return()
+                        && let (Some(hsrc), Some(hr)) = (hsrc, hr)
+                    {
+                        let eqh = eq + eqr * c.half_dt;
+                        let (s2, r2) = plastic_source(
+                            vp,
+                            &c.material,
+                            c.stress_state,
+                            &sig,
+                            eqh,
+                            c.second_source_dt(),
+                        );
+                        layout.store(hsrc, &s2);
+                        *hr = r2;
+                    }
                 }
-            }
-            layout.store(hs, &sig);
-        });
+                layout.store(hs, &sig);
+            });
+    }
 }
 
 /// `ĨS`, `Ĩε̄vp` and `Ĩε̄̇vp` of one row (zero for an elastic material).

@@ -54,157 +54,163 @@ pub struct SecondOutputs<'a, T, const D: usize> {
     pub mid_velocity: &'a mut [SVector<T, D>],
 }
 
-/// `U^{n+1} = Uⁿ + Δt (S̃^{n+½} − ∇̃·F^{n+½})` at every real particle from the
-/// virtual particles and their images (eq. 24):
-/// `v^{n+1} = vⁿ + Δt/ρ (∇̃·σ^{n+½} + b)`, then `e^{−αΔt}` damping;
-/// `σ^{n+1} = σⁿ + Δt (D:ε̇(∇̃v^{n+½}) + S̃)`, with the free-face rate
-/// ([`free_face_rate`]) on traction-free faces and, under the local
-/// return, each particle's own backward-Euler relaxation instead of `S̃`.
-pub fn second_step<T: Real, const D: usize>(
-    c: &Coefficients<T>,
-    input: SecondInputs<'_, T, D>,
-    half: &Half<T, D>,
-    out: SecondOutputs<'_, T, D>,
-    targets: &crate::runs::Runs,
-) {
-    let n_virt = half.velocity.len();
-    let nr = out.next.velocity.len();
-    let rho = c.material.density;
-    let layout = out.next.stress.layout();
-    let st = layout.stride();
-    let gv = input.images;
-    // a target's next state from the sums of its row: `∇̃v`, `∇̃·σ`
-    let finish = |i: usize,
-                  row: &Row<'_, T, D>,
-                  (l, div): (SMatrix<T, D, D>, SVector<T, D>),
-                  nv: &mut SVector<T, D>,
-                  ns: &mut [T],
-                  ne: Option<&mut T>,
-                  nd: Option<&mut T>,
-                  ndamp: Option<&mut T>,
-                  ntf: Option<&mut SVector<T, D>>| {
-        if input.has_tractions
-            && let Some(ntf) = ntf
-        {
-            let mut f = SVector::<T, D>::zeros();
-            for k in 0..row.len() {
-                let j = row.source(k);
-                if j >= n_virt {
-                    f += stress_dot(&gv.stress_offset[j - n_virt], &row.gradients[k]);
-                }
-            }
-            *ntf = f;
-        }
-        let state = input.state;
-        let mut v1 = state.velocity[i] + div * (c.rho_inv * c.dt);
-        if c.has_loads {
-            v1 += input.body[i] * (c.rho_inv * c.dt);
-        }
-        if c.decay < T::one() {
-            let v2 = v1 * c.decay;
-            if let Some(ndamp) = ndamp {
-                *ndamp =
-                    T::of(0.5) * rho * input.volumes[i] * (v1.norm_squared() - v2.norm_squared());
-            }
-            v1 = v2;
-        }
-        *nv = v1;
-        let mut rate = c
-            .stress_state
-            .stress_rate(&c.material.elastic, &strain_rate(&l));
-        if let Some(&axes) = input.free_axes.get(i)
-            && axes != 0
-        {
-            rate = free_face_rate(rate, axes, &c.free_columns);
-        }
-        let sig_n = state.stress.get(i);
-        let sig = sig_n + rate * c.dt;
-        // ε̄vp only for a viscoplastic material (an elastic state has none)
-        let eq_n = state.eq_vp_strain.get(i).copied().unwrap_or(T::zero());
-        let (sig, eq, dissipated) = viscoplastic_update(c, row, half, gv, sig, eq_n, sig_n);
-        if let (Some(d), Some(nd)) = (dissipated, nd) {
-            *nd = d * input.volumes[i];
-        }
-        layout.store(ns, &sig);
-        if let Some(ne) = ne {
-            *ne = eq;
-        }
-    };
-    let count = nr.div_ceil(LANES);
-    let span = targets.span();
-    let (c0, c1) = (span.start / LANES, span.end.div_ceil(LANES));
-    (
-        out.next.velocity.par_chunks_mut(LANES),
-        out.next.stress.as_mut_slice().par_chunks_mut(LANES * st),
-        chunks(&mut out.next.eq_vp_strain, count, LANES),
-        chunks(out.dissipation, count, LANES),
-        chunks(out.damped, count, LANES),
-        chunks(out.traction_force, count, LANES),
-        chunks(out.mid_velocity, count, LANES),
-    )
-        .into_par_iter()
-        .enumerate()
-        .skip(c0)
-        .take(c1.saturating_sub(c0))
-        .with_min_len(128 / LANES)
-        .for_each(
-            |(k, (nv, ns, mut ne, mut nd, mut ndamp, mut ntf, mut nmid))| {
-                let (i0, len) = (k * LANES, nv.len());
-                let mid = c.midpoint && nmid.is_some();
-                let mut each = |b: usize, row: &Row<'_, T, D>, sums: Sums<T, D>| {
-                    let (l, div, vmid) = sums;
-                    // Ĩ v^{n+½} for the midpoint displacement (the trapezoid
-                    // update computes none)
-                    if mid && let Some(m) = nmid.as_deref_mut() {
-                        m[b] = vmid;
+crate::isa::dispatched! {
+    // an elastic material's second step ran 5-7 % slower in its AVX2 copy
+    // (least of five one-thread benches at 1e5, where the viscoplastic one
+    // ran 1.3 times faster): it keeps the portable copy
+    when(c.material.viscoplastic.is_some());
+    /// `U^{n+1} = Uⁿ + Δt (S̃^{n+½} − ∇̃·F^{n+½})` at every real particle from the
+    /// virtual particles and their images (eq. 24):
+    /// `v^{n+1} = vⁿ + Δt/ρ (∇̃·σ^{n+½} + b)`, then `e^{−αΔt}` damping;
+    /// `σ^{n+1} = σⁿ + Δt (D:ε̇(∇̃v^{n+½}) + S̃)`, with the free-face rate
+    /// ([`free_face_rate`]) on traction-free faces and, under the local
+    /// return, each particle's own backward-Euler relaxation instead of `S̃`.
+    pub fn second_step<T: Real, const D: usize>(
+        c: &Coefficients<T>,
+        input: SecondInputs<'_, T, D>,
+        half: &Half<T, D>,
+        out: SecondOutputs<'_, T, D>,
+        targets: &crate::runs::Runs,
+    ) {
+        let n_virt = half.velocity.len();
+        let nr = out.next.velocity.len();
+        let rho = c.material.density;
+        let layout = out.next.stress.layout();
+        let st = layout.stride();
+        let gv = input.images;
+        // a target's next state from the sums of its row: `∇̃v`, `∇̃·σ`
+        let finish = |i: usize,
+                      row: &Row<'_, T, D>,
+                      (l, div): (SMatrix<T, D, D>, SVector<T, D>),
+                      nv: &mut SVector<T, D>,
+                      ns: &mut [T],
+                      ne: Option<&mut T>,
+                      nd: Option<&mut T>,
+                      ndamp: Option<&mut T>,
+                      ntf: Option<&mut SVector<T, D>>| {
+            if input.has_tractions
+                && let Some(ntf) = ntf
+            {
+                let mut f = SVector::<T, D>::zeros();
+                for k in 0..row.len() {
+                    let j = row.source(k);
+                    if j >= n_virt {
+                        f += stress_dot(&gv.stress_offset[j - n_virt], &row.gradients[k]);
                     }
-                    finish(
-                        i0 + b,
-                        row,
-                        (l, div),
-                        &mut nv[b],
-                        &mut ns[b * st..(b + 1) * st],
-                        ne.as_deref_mut().map(|h| &mut h[b]),
-                        nd.as_deref_mut().map(|h| &mut h[b]),
-                        ndamp.as_deref_mut().map(|h| &mut h[b]),
-                        ntf.as_deref_mut().map(|h| &mut h[b]),
-                    );
-                };
-                // a run of interior rows, its sources particles only
-                let run = (len == LANES && targets.covers(i0..i0 + LANES))
-                    .then(|| input.v2r.run_row(i0, LANES))
-                    .flatten()
-                    .filter(|row| row.last() + LANES - 1 < n_virt);
-                if let Some(row) = run {
-                    let sums = if mid {
-                        interiors::<T, D, true, LANES>(&row, &half.velocity, &half.stress)
-                    } else {
-                        interiors::<T, D, false, LANES>(&row, &half.velocity, &half.stress)
+                }
+                *ntf = f;
+            }
+            let state = input.state;
+            let mut v1 = state.velocity[i] + div * (c.rho_inv * c.dt);
+            if c.has_loads {
+                v1 += input.body[i] * (c.rho_inv * c.dt);
+            }
+            if c.decay < T::one() {
+                let v2 = v1 * c.decay;
+                if let Some(ndamp) = ndamp {
+                    *ndamp =
+                        T::of(0.5) * rho * input.volumes[i] * (v1.norm_squared() - v2.norm_squared());
+                }
+                v1 = v2;
+            }
+            *nv = v1;
+            let mut rate = c
+                .stress_state
+                .stress_rate(&c.material.elastic, &strain_rate(&l));
+            if let Some(&axes) = input.free_axes.get(i)
+                && axes != 0
+            {
+                rate = free_face_rate(rate, axes, &c.free_columns);
+            }
+            let sig_n = state.stress.get(i);
+            let sig = sig_n + rate * c.dt;
+            // ε̄vp only for a viscoplastic material (an elastic state has none)
+            let eq_n = state.eq_vp_strain.get(i).copied().unwrap_or(T::zero());
+            let (sig, eq, dissipated) = viscoplastic_update(c, row, half, gv, sig, eq_n, sig_n);
+            if let (Some(d), Some(nd)) = (dissipated, nd) {
+                *nd = d * input.volumes[i];
+            }
+            layout.store(ns, &sig);
+            if let Some(ne) = ne {
+                *ne = eq;
+            }
+        };
+        let count = nr.div_ceil(LANES);
+        let span = targets.span();
+        let (c0, c1) = (span.start / LANES, span.end.div_ceil(LANES));
+        (
+            out.next.velocity.par_chunks_mut(LANES),
+            out.next.stress.as_mut_slice().par_chunks_mut(LANES * st),
+            chunks(&mut out.next.eq_vp_strain, count, LANES),
+            chunks(out.dissipation, count, LANES),
+            chunks(out.damped, count, LANES),
+            chunks(out.traction_force, count, LANES),
+            chunks(out.mid_velocity, count, LANES),
+        )
+            .into_par_iter()
+            .enumerate()
+            .skip(c0)
+            .take(c1.saturating_sub(c0))
+            .with_min_len(128 / LANES)
+            .for_each(
+                |(k, (nv, ns, mut ne, mut nd, mut ndamp, mut ntf, mut nmid))| {
+                    let (i0, len) = (k * LANES, nv.len());
+                    let mid = c.midpoint && nmid.is_some();
+                    let mut each = |b: usize, row: &Row<'_, T, D>, sums: Sums<T, D>| {
+                        let (l, div, vmid) = sums;
+                        // Ĩ v^{n+½} for the midpoint displacement (the trapezoid
+                        // update computes none)
+                        if mid && let Some(m) = nmid.as_deref_mut() {
+                            m[b] = vmid;
+                        }
+                        finish(
+                            i0 + b,
+                            row,
+                            (l, div),
+                            &mut nv[b],
+                            &mut ns[b * st..(b + 1) * st],
+                            ne.as_deref_mut().map(|h| &mut h[b]),
+                            nd.as_deref_mut().map(|h| &mut h[b]),
+                            ndamp.as_deref_mut().map(|h| &mut h[b]),
+                            ntf.as_deref_mut().map(|h| &mut h[b]),
+                        );
                     };
-                    for (b, g) in sums.into_iter().enumerate() {
-                        let row_b = Row {
-                            first: row.first + b as u32,
-                            ..row
+                    // a run of interior rows, its sources particles only
+                    let run = (len == LANES && targets.covers(i0..i0 + LANES))
+                        .then(|| input.v2r.run_row(i0, LANES))
+                        .flatten()
+                        .filter(|row| row.last() + LANES - 1 < n_virt);
+                    if let Some(row) = run {
+                        let sums = if mid {
+                            interiors::<T, D, true, LANES>(&row, &half.velocity, &half.stress)
+                        } else {
+                            interiors::<T, D, false, LANES>(&row, &half.velocity, &half.stress)
                         };
-                        each(b, &row_b, g);
+                        for (b, g) in sums.into_iter().enumerate() {
+                            let row_b = Row {
+                                first: row.first + b as u32,
+                                ..row
+                            };
+                            each(b, &row_b, g);
+                        }
+                        return;
                     }
-                    return;
-                }
-                for b in 0..len {
-                    let i = i0 + b;
-                    if !targets.contains(i) {
-                        continue;
+                    for b in 0..len {
+                        let i = i0 + b;
+                        if !targets.contains(i) {
+                            continue;
+                        }
+                        let row = input.v2r.row(i);
+                        let g = if mid {
+                            gather::<T, D, true>(&row, n_virt, half, gv)
+                        } else {
+                            gather::<T, D, false>(&row, n_virt, half, gv)
+                        };
+                        each(b, &row, g);
                     }
-                    let row = input.v2r.row(i);
-                    let g = if mid {
-                        gather::<T, D, true>(&row, n_virt, half, gv)
-                    } else {
-                        gather::<T, D, false>(&row, n_virt, half, gv)
-                    };
-                    each(b, &row, g);
-                }
-            },
-        );
+                },
+            );
+    }
 }
 
 /// `∇̃v^{n+½}` and `∇̃·σ^{n+½}` of one row, and with `MID` its

@@ -39,48 +39,50 @@ pub fn plastic_source<T: Real>(
     )
 }
 
-/// The sources `Sⁿ` and `ε̄̇vpⁿ` at the real particles at `tⁿ`, which the
-/// first step interpolates to the virtual particles (eq. 22). Nothing to do
-/// for an elastic material.
-pub fn real_sources<T: Real, const D: usize>(
-    c: &Coefficients<T>,
-    state: &State<T, D>,
-    source: &mut StressArray<T, D>,
-    eq_rate: &mut [T],
-    targets: &crate::runs::Runs,
-    halo: &[u32],
-) {
-    let Some(vp) = &c.material.viscoplastic else {
-        return;
-    };
-    let first_dt = c.first_source_dt();
-    let layout = source.layout();
-    let at = |i: usize, s: &mut [T], r: &mut T| {
-        let (src, rate) = plastic_source(
-            vp,
-            &c.material,
-            c.stress_state,
-            &state.stress.get(i),
-            state.eq_vp_strain[i],
-            first_dt,
-        );
-        layout.store(s, &src);
-        *r = rate;
-    };
-    (source.par_slots_mut(), eq_rate.par_iter_mut())
-        .into_par_iter()
-        .enumerate()
-        .skip(targets.span().start)
-        .take(targets.span().len())
-        .with_min_len(256)
-        .filter(|(i, _)| targets.contains(*i))
-        .for_each(|(i, (s, r))| at(i, s, r));
-    // the halo's sources, which the first step reads with the rank's own
-    let stride = layout.stride();
-    let slots = source.as_mut_slice();
-    for &j in halo {
-        let j = j as usize;
-        at(j, &mut slots[j * stride..(j + 1) * stride], &mut eq_rate[j]);
+crate::isa::dispatched! {
+    /// The sources `Sⁿ` and `ε̄̇vpⁿ` at the real particles at `tⁿ`, which the
+    /// first step interpolates to the virtual particles (eq. 22). Nothing to do
+    /// for an elastic material.
+    pub fn real_sources<T: Real, const D: usize>(
+        c: &Coefficients<T>,
+        state: &State<T, D>,
+        source: &mut StressArray<T, D>,
+        eq_rate: &mut [T],
+        targets: &crate::runs::Runs,
+        halo: &[u32],
+    ) {
+        let Some(vp) = &c.material.viscoplastic else {
+            return;
+        };
+        let first_dt = c.first_source_dt();
+        let layout = source.layout();
+        let at = |i: usize, s: &mut [T], r: &mut T| {
+            let (src, rate) = plastic_source(
+                vp,
+                &c.material,
+                c.stress_state,
+                &state.stress.get(i),
+                state.eq_vp_strain[i],
+                first_dt,
+            );
+            layout.store(s, &src);
+            *r = rate;
+        };
+        (source.par_slots_mut(), eq_rate.par_iter_mut())
+            .into_par_iter()
+            .enumerate()
+            .skip(targets.span().start)
+            .take(targets.span().len())
+            .with_min_len(256)
+            .filter(|(i, _)| targets.contains(*i))
+            .for_each(|(i, (s, r))| at(i, s, r));
+        // the halo's sources, which the first step reads with the rank's own
+        let stride = layout.stride();
+        let slots = source.as_mut_slice();
+        for &j in halo {
+            let j = j as usize;
+            at(j, &mut slots[j * stride..(j + 1) * stride], &mut eq_rate[j]);
+        }
     }
 }
 

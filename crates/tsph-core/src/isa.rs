@@ -1,0 +1,163 @@
+//! The step's hot stages compiled twice: for the portable x86-64 baseline
+//! (SSE2) and for AVX2 with FMA, the copy chosen at run time.
+//!
+//! A build for the machine (`-C target-cpu=x86-64-v3`) ran the viscoplastic
+//! step 1.10–1.27 times faster and gave the same bits in every output of
+//! every shipped scene (`scripts/native-check`): Rust neither contracts a
+//! product and a sum into an FMA nor reorders a sum, so the wider
+//! registers change the instructions and not the arithmetic. The default
+//! build must run on any x86-64, so `dispatched!` compiles each hot
+//! stage (the real sources, the two steps, the hourglass sweep) twice,
+//! once under `#[target_feature(enable = "avx2,fma")]`, and calls that copy
+//! where the CPU has both. The stage's rayon closures are defined inside
+//! the copy and inherit its features, so the loops themselves are
+//! compiled for AVX2 (a feature on a wrapper would reach only what is
+//! inlined into it, and rayon's closures are not).
+//!
+//! `TSPH_ISA=portable` in the environment (read once) makes every stage
+//! take the portable copy, so a user can measure what AVX2 gives; tests
+//! switch with [`choose`] and compare the two copies bit for bit
+//! (`crates/tsph-core/tests/isa.rs`). Other targets than x86-64 have one
+//! copy.
+//!
+//! The one `unsafe` of the workspace is the call of the AVX2 copy, behind
+//! [`avx2`]: a `#[target_feature]` function may be called only where the
+//! features are present.
+
+use std::sync::atomic::{AtomicU8, Ordering};
+
+/// The instruction sets a stage can run with.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Isa {
+    /// The x86-64 baseline (SSE2), or the only copy on other targets.
+    Portable,
+    /// AVX2 and FMA (x86-64 only).
+    Avx2,
+}
+
+impl Isa {
+    /// The name `tsph bench` reports and `TSPH_ISA` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            Isa::Portable => "portable",
+            Isa::Avx2 => "avx2",
+        }
+    }
+}
+
+/// The instruction set the stages run with in this process: the one
+/// [`choose`] set, else AVX2 where the CPU has AVX2 and FMA unless
+/// `TSPH_ISA=portable` is set (decided at the first call).
+pub fn isa() -> Isa {
+    match CHOSEN.load(Ordering::Relaxed) {
+        PORTABLE => Isa::Portable,
+        AVX2 => Isa::Avx2,
+        _ => {
+            let portable = std::env::var_os("TSPH_ISA").is_some_and(|v| v == "portable");
+            let isa = if !portable && detected() {
+                Isa::Avx2
+            } else {
+                Isa::Portable
+            };
+            CHOSEN.store(code(isa), Ordering::Relaxed);
+            isa
+        }
+    }
+}
+
+/// Makes every stage from now on take the copy for `isa`, in every thread
+/// (for tests and measurements: both copies give the same bits, so a
+/// stage that reads the choice while it changes is still right). `Err`
+/// with the choice unchanged for [`Isa::Avx2`] on a CPU without AVX2 and
+/// FMA.
+pub fn choose(isa: Isa) -> Result<(), Isa> {
+    if isa == Isa::Avx2 && !detected() {
+        return Err(isa);
+    }
+    CHOSEN.store(code(isa), Ordering::Relaxed);
+    Ok(())
+}
+
+/// True when the stages run their AVX2 copies ([`isa`]).
+#[inline]
+pub fn avx2() -> bool {
+    isa() == Isa::Avx2
+}
+
+/// The choice: [`PORTABLE`], [`AVX2`] or not made yet.
+static CHOSEN: AtomicU8 = AtomicU8::new(u8::MAX);
+const PORTABLE: u8 = 0;
+const AVX2: u8 = 1;
+
+fn code(isa: Isa) -> u8 {
+    match isa {
+        Isa::Portable => PORTABLE,
+        Isa::Avx2 => AVX2,
+    }
+}
+
+/// Whether this CPU has AVX2 and FMA.
+fn detected() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// A stage compiled twice ([`crate::isa`]): a free function generic over
+/// `<T: Real, const D: usize>`, or a `&mut self` method with the names of
+/// its two copies (`fn name / name_avx2 / name_portable(&mut self, ...)`).
+/// Every parameter is a plain identifier; the stage returns nothing. A
+/// free function may start with `when(condition);`, an expression of its
+/// parameters: the AVX2 copy runs only where it holds too (where it was
+/// measured to pay).
+macro_rules! dispatched {
+    ($(#[$attr:meta])* $vis:vis fn $name:ident<T: Real, const D: usize>($($arg:ident: $ty:ty),* $(,)?) $body:block) => {
+        $crate::isa::dispatched! {
+            when(true);
+            $(#[$attr])* $vis fn $name<T: Real, const D: usize>($($arg: $ty),*) $body
+        }
+    };
+    (when($when:expr); $(#[$attr:meta])* $vis:vis fn $name:ident<T: Real, const D: usize>($($arg:ident: $ty:ty),* $(,)?) $body:block) => {
+        $(#[$attr])*
+        $vis fn $name<T: Real, const D: usize>($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx2,fma")]
+            fn avx2<T: Real, const D: usize>($($arg: $ty),*) $body
+            #[inline(always)]
+            fn portable<T: Real, const D: usize>($($arg: $ty),*) $body
+            #[cfg(target_arch = "x86_64")]
+            if $crate::isa::avx2() && $when {
+                // SAFETY: `isa::avx2` is true only on a CPU with AVX2 and
+                // FMA, the features `avx2` is compiled with
+                #[allow(unsafe_code)]
+                return unsafe { avx2::<T, D>($($arg),*) };
+            }
+            portable::<T, D>($($arg),*)
+        }
+    };
+    ($(#[$attr:meta])* $vis:vis fn $name:ident / $avx2:ident / $portable:ident (&mut $this:ident $(, $arg:ident: $ty:ty)* $(,)?) $body:block) => {
+        $(#[$attr])*
+        $vis fn $name(&mut $this, $($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            if $crate::isa::avx2() {
+                // SAFETY: as in the free form
+                #[allow(unsafe_code)]
+                return unsafe { $this.$avx2($($arg),*) };
+            }
+            $this.$portable($($arg),*)
+        }
+        /// The AVX2 copy of the method above.
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2,fma")]
+        fn $avx2(&mut $this, $($arg: $ty),*) $body
+        /// The portable copy of the method above.
+        #[inline(always)]
+        fn $portable(&mut $this, $($arg: $ty),*) $body
+    };
+}
+pub(crate) use dispatched;

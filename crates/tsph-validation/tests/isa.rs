@@ -1,0 +1,70 @@
+//! The step's two copies of its hot stages (`tsph_core::isa`: portable
+//! and AVX2 with FMA) give the same bits on the shipped scenes: 1D
+//! viscoplastic, the shear band (viscoplastic, the hourglass control),
+//! the cantilever (tractions, the hourglass control) and the 3D column in
+//! single precision, each run with one copy and then the other, compared
+//! through their checkpoints' JSON (which writes every bit, the sign of a
+//! zero included).
+
+use serde::Serialize;
+use tsph_core::Solver;
+use tsph_core::isa::{self, Isa};
+use tsph_core::tsph_kernels::Real;
+use tsph_io::{build, load};
+use tsph_validation::scene;
+
+/// `steps` steps of `name` with the stages on `isa`: the checkpoint as
+/// JSON and the energy account (debug form).
+fn run<T: Real + Serialize, const D: usize>(name: &str, steps: usize, on: Isa) -> String {
+    isa::choose(on).expect("the CPU runs this copy");
+    assert_eq!(isa::isa(), on, "the choice holds");
+    let path = scene(name);
+    let sc = load(&path, &[]).expect("scene");
+    let mut s = Solver::new(build::<T, D>(&sc, &path).expect("build").setup).expect("solver");
+    for _ in 0..steps {
+        s.step().expect("stable");
+    }
+    assert!(
+        s.state().velocity.iter().any(|v| v.norm() > T::zero()),
+        "{name}: nothing moved"
+    );
+    let energy = s.energy();
+    format!(
+        "{}\n{:?}",
+        serde_json::to_string(&s.checkpoint()).expect("serialises"),
+        energy
+    )
+}
+
+fn same_bits<T: Real + Serialize, const D: usize>(name: &str, steps: usize) {
+    if isa::choose(Isa::Avx2).is_err() {
+        eprintln!("{name}: this CPU has no AVX2 and FMA: only the portable copy runs here");
+        return;
+    }
+    let avx2 = run::<T, D>(name, steps, Isa::Avx2);
+    let portable = run::<T, D>(name, steps, Isa::Portable);
+    assert!(
+        avx2 == portable,
+        "{name}: the AVX2 and portable stages differ"
+    );
+}
+
+#[test]
+fn the_avx2_and_portable_stages_give_the_same_bits_on_the_bar() {
+    same_bits::<f64, 1>("bar-1d.json", 200);
+}
+
+#[test]
+fn the_avx2_and_portable_stages_give_the_same_bits_on_the_shear_band() {
+    same_bits::<f64, 2>("shear-band.json", 60);
+}
+
+#[test]
+fn the_avx2_and_portable_stages_give_the_same_bits_on_the_cantilever() {
+    same_bits::<f64, 2>("cantilever.json", 60);
+}
+
+#[test]
+fn the_avx2_and_portable_stages_give_the_same_bits_on_the_3d_column_in_f32() {
+    same_bits::<f32, 3>("confined-column-3d.json", 30);
+}
