@@ -228,6 +228,8 @@ fn exchange() -> Option<tsph_io::ExchangeFactory> {
 
 /// Executes a parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
+    // a misspelt instruction set is refused, not ignored
+    tsph_core::isa::requested().map_err(anyhow::Error::msg)?;
     match cli.command {
         Command::Run {
             scene,

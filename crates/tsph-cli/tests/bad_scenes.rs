@@ -103,3 +103,38 @@ fn every_bad_scene_of_the_corpus_is_refused_with_its_field_and_range() {
         failures.join("\n")
     );
 }
+
+/// `TSPH_ISA` (tsph_core::isa) takes `portable` or `avx2`: another value is
+/// refused with exit status 1 and a message naming the variable and its
+/// values, before any output is made; `portable` runs.
+#[test]
+fn a_misspelt_instruction_set_is_refused_and_portable_runs() {
+    let scene = root().join("scenes/bar-1d.json");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("out");
+    let run = |isa: &str| {
+        Command::new(env!("CARGO_BIN_EXE_tsph"))
+            .env("TSPH_ISA", isa)
+            .args(["run", "--quiet", "--set", "time.end=1e-4", "--out"])
+            .arg(&out)
+            .arg(&scene)
+            .output()
+            .expect("tsph runs")
+    };
+    let bad = run("sse");
+    let e = String::from_utf8_lossy(&bad.stderr);
+    assert_eq!(bad.status.code(), Some(1), "{e}");
+    assert!(
+        e.contains("TSPH_ISA=sse") && e.contains("allowed: portable, avx2"),
+        "{e}"
+    );
+    assert!(!e.contains("panicked"), "{e}");
+    assert!(!out.exists(), "no output for a refused run");
+    let good = run("portable");
+    assert!(
+        good.status.success(),
+        "{}",
+        String::from_utf8_lossy(&good.stderr)
+    );
+    assert!(out.join("summary.json").exists());
+}

@@ -14,8 +14,9 @@
 //! compiled for AVX2 (a feature on a wrapper would reach only what is
 //! inlined into it, and rayon's closures are not).
 //!
-//! `TSPH_ISA=portable` in the environment (read once) makes every stage
-//! take the portable copy, so a user can measure what AVX2 gives; tests
+//! `TSPH_ISA=portable` in the environment (read once; `avx2` is the
+//! default where the CPU has it) makes every stage take the portable
+//! copy, so a user can measure what AVX2 gives; tests
 //! switch with [`choose`] and compare the two copies bit for bit
 //! (`crates/tsph-core/tests/isa.rs`). Other targets than x86-64 have one
 //! copy.
@@ -46,22 +47,44 @@ impl Isa {
 }
 
 /// The instruction set the stages run with in this process: the one
-/// [`choose`] set, else AVX2 where the CPU has AVX2 and FMA unless
-/// `TSPH_ISA=portable` is set (decided at the first call).
+/// [`choose`] set, else the one `TSPH_ISA` names ([`requested`]), else AVX2
+/// where the CPU has AVX2 and FMA (decided at the first call).
 pub fn isa() -> Isa {
     match CHOSEN.load(Ordering::Relaxed) {
         PORTABLE => Isa::Portable,
         AVX2 => Isa::Avx2,
         _ => {
-            let portable = std::env::var_os("TSPH_ISA").is_some_and(|v| v == "portable");
-            let isa = if !portable && detected() {
-                Isa::Avx2
-            } else {
-                Isa::Portable
+            // a value `requested` refuses leaves the choice to the CPU
+            let isa = match requested() {
+                Ok(Some(isa)) => isa,
+                _ if detected() => Isa::Avx2,
+                _ => Isa::Portable,
             };
             CHOSEN.store(code(isa), Ordering::Relaxed);
             isa
         }
+    }
+}
+
+/// What `TSPH_ISA` asks for: `None` where it is unset (the CPU decides),
+/// [`Isa::Portable`] for `portable`, [`Isa::Avx2`] for `avx2`. `Err` with
+/// the message for any other value, and for `avx2` on a CPU without AVX2
+/// and FMA (`tsph` refuses to start with it; [`isa`] leaves the choice to
+/// the CPU).
+pub fn requested() -> Result<Option<Isa>, String> {
+    let Some(value) = std::env::var_os("TSPH_ISA") else {
+        return Ok(None);
+    };
+    match value.to_str() {
+        Some("portable") => Ok(Some(Isa::Portable)),
+        Some("avx2") if detected() => Ok(Some(Isa::Avx2)),
+        Some("avx2") => {
+            Err("TSPH_ISA=avx2: this CPU has no AVX2 and FMA (allowed: portable, or unset)".into())
+        }
+        _ => Err(format!(
+            "TSPH_ISA={}: not an instruction set of the step (allowed: portable, avx2, or unset for the CPU's best)",
+            value.to_string_lossy()
+        )),
     }
 }
 

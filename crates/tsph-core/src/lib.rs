@@ -14,7 +14,13 @@
 //! * [`scheme`]: the stages of one step (eqs. 21–24), each on its own;
 //! * [`Solver`]: the setup compiled once and the step that calls the
 //!   stages in order, with the [`EnergyLedger`] and the stability check;
-//! * [`Probes`]: time histories at chosen positions.
+//! * [`Probes`]: time histories at chosen positions;
+//! * [`isa`]: the hot stages' two copies, portable and AVX2 with FMA, the
+//!   one the CPU runs chosen at run time (the same bits).
+//!
+//! The solver's entry points are compiled once, in this crate, for `f32`
+//! and `f64` in 1, 2 and 3 dimensions, so that a crate stepping a solver
+//! does not compile the scheme again (`src/compiled.rs`).
 //!
 //! Scene files and output formats live in `tsph-io`; kernels and operators
 //! in `tsph-kernels`; constitutive laws in `tsph-materials`.
