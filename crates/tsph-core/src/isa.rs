@@ -16,10 +16,10 @@
 //!
 //! `TSPH_ISA=portable` in the environment (read once; `avx2` is the
 //! default where the CPU has it) makes every stage take the portable
-//! copy, so a user can measure what AVX2 gives; tests
-//! switch with [`choose`] and compare the two copies bit for bit
-//! (`crates/tsph-core/tests/isa.rs`). Other targets than x86-64 have one
-//! copy.
+//! copy, so a user can measure what AVX2 gives; tests switch with
+//! [`choose`] and compare the two copies bit for bit
+//! (`crates/tsph-validation/tests/isa.rs`). Other targets than x86-64
+//! have one copy.
 //!
 //! The one `unsafe` of the workspace is the call of the AVX2 copy, behind
 //! [`avx2`]: a `#[target_feature]` function may be called only where the
