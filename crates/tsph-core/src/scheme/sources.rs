@@ -39,6 +39,10 @@ pub fn plastic_source<T: Real>(
     )
 }
 
+/// The particles the real sources screen against the yield surface at a
+/// time ([`real_sources`]).
+const SCREEN_LANES: usize = 8;
+
 crate::isa::dispatched! {
     /// The sources `Sⁿ` and `ε̄̇vpⁿ` at the real particles at `tⁿ`, which the
     /// first step interpolates to the virtual particles (eq. 22). Nothing to do
@@ -68,16 +72,49 @@ crate::isa::dispatched! {
             layout.store(s, &src);
             *r = rate;
         };
-        (source.par_slots_mut(), eq_rate.par_iter_mut())
+        // Screened `SCREEN_LANES` particles at a time: below the yield
+        // surface the source is zero, and a block of particles all below it
+        // is written as zeros without a call per particle. The screen's `F`
+        // and `F0` are those `plastic_source` computes (the same functions
+        // on the same values), so the bits are those of the call: zero when
+        // `F ≤ F0` in both the explicit and the implicit forms. The screen's
+        // independent square roots and divisions overlap, where the calls'
+        // dependent ones did not (the pass is latency-bound).
+        const B: usize = SCREEN_LANES;
+        let stride = layout.stride();
+        let span = targets.span();
+        let (c0, c1) = (span.start / B, span.end.div_ceil(B));
+        let below = |i0: usize| {
+            let mut all = true;
+            for i in i0..i0 + B {
+                let f = tsph_materials::von_mises(&state.stress.get(i));
+                all &= f <= vp.current_yield(state.eq_vp_strain[i]);
+            }
+            all
+        };
+        (
+            source.as_mut_slice().par_chunks_mut(B * stride),
+            eq_rate.par_chunks_mut(B),
+        )
             .into_par_iter()
             .enumerate()
-            .skip(targets.span().start)
-            .take(targets.span().len())
-            .with_min_len(256)
-            .filter(|(i, _)| targets.contains(*i))
-            .for_each(|(i, (s, r))| at(i, s, r));
+            .skip(c0)
+            .take(c1.saturating_sub(c0))
+            .with_min_len(256 / B)
+            .for_each(|(c, (s, r))| {
+                let i0 = c * B;
+                if r.len() == B && targets.covers(i0..i0 + B) && below(i0) {
+                    s.fill(T::zero());
+                    r.fill(T::zero());
+                    return;
+                }
+                for (b, (s, r)) in s.chunks_exact_mut(stride).zip(r).enumerate() {
+                    if targets.contains(i0 + b) {
+                        at(i0 + b, s, r);
+                    }
+                }
+            });
         // the halo's sources, which the first step reads with the rank's own
-        let stride = layout.stride();
         let slots = source.as_mut_slice();
         for &j in halo {
             let j = j as usize;
