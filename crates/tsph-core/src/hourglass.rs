@@ -231,8 +231,12 @@ pub struct Hourglass<T, const D: usize> {
     /// Scratch: the fitted coefficients per particle of the window
     /// (`q × D`).
     coef: Vec<T>,
-    /// Scratch: the mid-step displacement over the window.
+    /// Scratch of the pair form: the mid-step displacement over the window.
     mid: Vec<SVector<T, D>>,
+    /// Scratch of the assembled control ([`Stencil`]): the mid-step
+    /// displacement over the window, component by component (`D` values per
+    /// particle), which its sweep reads as one flat run per column.
+    flat: Vec<T>,
     /// In 2D the control assembled into one operator on the displacement
     /// ([`Stencil`]); the step and the stored energy then read it alone
     /// and the per-pair fit data above (weights, moment inverses, scaled
@@ -319,7 +323,7 @@ impl<T: Real> Stencil<T> {
     #[inline(always)]
     fn forces<const D: usize, const B: usize>(
         &self,
-        u: &[SVector<T, D>],
+        u: &[T],
         k0: usize,
     ) -> Option<[SVector<T, D>; B]> {
         let p = self.pattern.get(k0..k0 + B)?;
@@ -327,17 +331,22 @@ impl<T: Real> Stencil<T> {
             return None;
         }
         let (first, entries) = self.row(k0)?;
-        let ui = &u[k0..k0 + B];
+        let ui = &u[k0 * D..(k0 + B) * D];
         let (cols, c) = (&self.columns[entries.clone()], &self.values[entries]);
-        let mut f = [SVector::<T, D>::zeros(); B];
+        // The `B × D` sums of a column are one flat run of components, which
+        // the compiler packs into full-width vectors (summed lane by lane as
+        // `SVector`s, each lane was one vector of `D` components: half the
+        // width of AVX2 in 2D).
+        let mut f = [[T::zero(); D]; B];
+        let acc = f.as_flattened_mut();
         for (&k, &ck) in cols.iter().zip(c) {
             let k = first + k as usize;
-            let uk = &u[k..k + B];
-            for b in 0..B {
-                f[b] += (uk[b] - ui[b]) * ck;
+            let uk = &u[k * D..(k + B) * D];
+            for ((a, &x), &y) in acc.iter_mut().zip(uk).zip(ui) {
+                *a += (x - y) * ck;
             }
         }
-        Some(f)
+        Some(f.map(SVector::from))
     }
 
     /// The row of the particle of local index `k`: its first column (a
@@ -494,6 +503,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             basis_sum: Vec::with_capacity(if assembled { 0 } else { n * q }),
             coef: Vec::new(),
             mid: Vec::new(),
+            flat: Vec::new(),
             stencil: None,
         };
         // assembled: per pattern entry `w_J φ_J`, `y_J = M⁻¹ w_J φ_J` (q
@@ -603,7 +613,11 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             out.unit = unit;
             out.coef = vec![T::zero(); len * q * D];
         }
-        out.mid = vec![SVector::zeros(); len];
+        if out.stencil.is_some() {
+            out.flat = vec![T::zero(); len * D];
+        } else {
+            out.mid = vec![SVector::zeros(); len];
+        }
         Some(out)
     }
 
@@ -937,26 +951,31 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             targets: &crate::runs::Runs,
         ) {
             let half = dt * T::of(0.5);
-            let mut mid = std::mem::take(&mut self.mid);
-            let window = self.base..self.base + mid.len();
+            let (mut mid, mut flat) = (std::mem::take(&mut self.mid), std::mem::take(&mut self.flat));
+            let window = self.base..self.base + self.pattern.len();
             let (uw, vw) = (&u[window.clone()], &v[window]);
-            mid.par_iter_mut()
-                .enumerate()
-                .with_min_len(512)
-                .for_each(|(k, m)| *m = uw[k] + vw[k] * half);
-            if self.stencil.is_none() {
+            if self.stencil.is_some() {
+                flat.par_chunks_mut(D)
+                    .enumerate()
+                    .with_min_len(512)
+                    .for_each(|(k, m)| m.copy_from_slice((uw[k] + vw[k] * half).as_slice()));
+            } else {
+                mid.par_iter_mut()
+                    .enumerate()
+                    .with_min_len(512)
+                    .for_each(|(k, m)| *m = uw[k] + vw[k] * half);
                 let mut coef = std::mem::take(&mut self.coef);
                 self.fit_into(&mid, &mut coef, fit);
                 self.coef = coef;
             }
             let this = &*self;
-            let u = &mid;
+            let (u, uf) = (&mid, &flat);
             // the force on the particle of local index `i`, `None` without a row
             let force = |i: usize| match &this.stencil {
-                Some(st) => st.forces::<D, 1>(u, i).map(|[f]| f),
+                Some(st) => st.forces::<D, 1>(uf, i).map(|[f]| f),
                 None => this.pair_force(u, i),
             };
-            let run_force = |k0: usize| this.stencil.as_ref()?.forces::<D, LANES>(u, k0);
+            let run_force = |k0: usize| this.stencil.as_ref()?.forces::<D, LANES>(uf, k0);
             let span = targets.span();
             let (c0, c1) = (span.start / LANES, span.end.div_ceil(LANES));
             velocity
@@ -971,8 +990,17 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                         .then(|| this.local(i0).and_then(run_force))
                         .flatten();
                     if let Some(f) = run {
-                        for (b, (vi, f)) in vs.iter_mut().zip(f).enumerate() {
-                            *vi += f * (dt / (density * volumes[i0 + b]));
+                        // the scales first and the components then in one
+                        // flat run, so that the update's contiguous stores
+                        // ask the compiler for full-width vectors as the
+                        // sweep's sums do (per lane they asked for `D`-wide
+                        // ones, and the sums followed)
+                        let scale: [T; LANES] =
+                            std::array::from_fn(|b| dt / (density * volumes[i0 + b]));
+                        for b in 0..LANES {
+                            for d in 0..D {
+                                vs[b][d] += f[b][d] * scale[b];
+                            }
                         }
                         return;
                     }
@@ -985,7 +1013,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                         }
                     }
                 });
-            self.mid = mid;
+            (self.mid, self.flat) = (mid, flat);
         }
     }
 
@@ -1101,8 +1129,8 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
     pub fn traffic(&self) -> (usize, usize) {
         use std::mem::size_of_val;
         if let Some(st) = &self.stencil {
-            let field = size_of_val(self.mid.as_slice());
-            let n = self.mid.len();
+            let field = size_of_val(self.flat.as_slice());
+            let n = self.flat.len() / D;
             return (
                 2 * field + st.bytes() + field + field + n * std::mem::size_of::<T>(),
                 field + field,
