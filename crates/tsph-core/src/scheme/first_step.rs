@@ -2,7 +2,7 @@
 
 use super::coefficients::Coefficients;
 use super::gather::{image, row_sums, source};
-use super::sources::plastic_source;
+use super::sources::screened_source;
 use super::workspace::{Half, slots, stress_slots};
 use crate::boundary::mirror::Ghosts;
 use crate::numerics::{strain_rate, stress_dot};
@@ -85,7 +85,7 @@ crate::isa::dispatched! {
                         && let (Some(hsrc), Some(hr)) = (hsrc, hr)
                     {
                         let eqh = eq + eqr * c.half_dt;
-                        let (s2, r2) = plastic_source(
+                        let (s2, r2) = screened_source(
                             vp,
                             &c.material,
                             c.stress_state,

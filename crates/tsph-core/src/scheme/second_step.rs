@@ -4,7 +4,7 @@
 
 use super::coefficients::Coefficients;
 use super::gather::{SECOND_LANES as LANES, image, row_sums, source};
-use super::sources::plastic_source;
+use super::sources::screened_source;
 use super::workspace::{Half, chunks};
 use crate::boundary::mirror::Ghosts;
 use crate::numerics::{strain_rate, stress_dot};
@@ -309,7 +309,7 @@ fn viscoplastic_update<T: Real, const D: usize>(
         return (sig, eq, None);
     };
     let src = if c.local_return() {
-        let (src, r) = plastic_source(vp, &c.material, c.stress_state, &sig, eq, Some(c.dt));
+        let (src, r) = screened_source(vp, &c.material, c.stress_state, &sig, eq, Some(c.dt));
         sig += src * c.dt;
         eq += r * c.dt;
         src

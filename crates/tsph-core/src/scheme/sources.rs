@@ -39,6 +39,27 @@ pub fn plastic_source<T: Real>(
     )
 }
 
+/// [`plastic_source`] with its yield test ahead of the call and inlined:
+/// below the yield surface (`F ≤ F0`) the source is zero in both the
+/// explicit and the implicit forms, and most particles of a run are
+/// there, so the call (not inlined: the implicit return and its
+/// bisection are large) is made only above it. The same `F` and `F0` as
+/// the call, so the same bits.
+#[inline(always)]
+pub fn screened_source<T: Real>(
+    vp: &Perzyna<T>,
+    m: &Material<T>,
+    st: StressState,
+    sigma: &Sym3<T>,
+    eq: T,
+    implicit: Option<T>,
+) -> (Sym3<T>, T) {
+    if tsph_materials::von_mises(sigma) <= vp.current_yield(eq) {
+        return (Sym3::zeros(), T::zero());
+    }
+    plastic_source(vp, m, st, sigma, eq, implicit)
+}
+
 /// The particles the real sources screen against the yield surface at a
 /// time ([`real_sources`]).
 const SCREEN_LANES: usize = 8;
@@ -126,6 +147,7 @@ crate::isa::dispatched! {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::Runs;
     use crate::settings::{Settings, SourceUpdate};
     use tsph_materials::{IsotropicElastic, voigt_index};
 
@@ -162,6 +184,87 @@ mod tests {
         assert!(src_be[voigt_index(0, 0)].abs() < src[voigt_index(0, 0)].abs());
         let de = rate * dt;
         assert!((2e5 - 1e8 * de - (1e5 - 1e7 * de)).abs() < 1e-6, "{de}");
+    }
+
+    /// The screened pass gives each target the bits of [`plastic_source`]
+    /// called alone, and leaves the other particles as they were: blocks all
+    /// below the yield surface (written as zeros at once), blocks that mix
+    /// particles below and above it, blocks cut by a gap in the targets and
+    /// the last, short block, in the explicit and the implicit forms, with
+    /// softening (each particle's `F0` its own) and halo particles.
+    /// Mutation: a screen that writes a block as zeros when one of its
+    /// particles is above the yield surface (`|=` for `&=`) fails the bits.
+    #[test]
+    fn the_screened_sources_are_each_particles_own_bits() {
+        let m = material();
+        let vp = m.viscoplastic.expect("viscoplastic");
+        let n = 45;
+        let mut state = State::<f64, 2>::for_material(
+            n,
+            true,
+            crate::state::StressLayout::of(StressState::PlaneStrain),
+        );
+        // the first two blocks below yield (`F` up to 0.9 `σY`), the rest from
+        // 0.5 to 1.5 `σY`; a deterministic spread of directions
+        for i in 0..n {
+            let scale = if i < 16 {
+                0.9
+            } else {
+                0.5 + (i as f64 * 0.37).fract()
+            };
+            let a = i as f64 * 0.7;
+            let dev = [
+                a.cos(),
+                (a + 2.1).cos(),
+                (a + 4.2).cos(),
+                0.0,
+                0.0,
+                0.3 * a.sin(),
+            ];
+            let mut sig = Sym3::from_row_slice(&dev);
+            sig *= scale * 1e5 / tsph_materials::von_mises(&sig);
+            for k in 0..3 {
+                sig[k] -= 2e4 * (i % 3) as f64;
+            }
+            state.stress.set(i, &sig);
+            state.eq_vp_strain[i] = 1e-4 * (i % 5) as f64;
+        }
+        let mask: Vec<bool> = (0..n).map(|i| i % 13 != 5).collect();
+        let (targets, halo) = (Runs::from_mask(&mask), vec![5_u32, 18]);
+        for update in [SourceUpdate::Explicit, SourceUpdate::Implicit] {
+            let settings = Settings::<f64> {
+                source_update: update,
+                ..Default::default()
+            };
+            let c = Coefficients::new(1e-6, m, StressState::PlaneStrain, &settings, false, 1);
+            let mut src = StressArray::<f64, 2>::zeros_in(n, state.stress.layout());
+            for i in 0..n {
+                src.set(i, &Sym3::repeat(7.0));
+            }
+            let mut rate = vec![7.0; n];
+            real_sources(&c, &state, &mut src, &mut rate, &targets, &halo);
+            let mut yielding = 0;
+            for i in 0..n {
+                let (s, r) = if mask[i] || halo.contains(&(i as u32)) {
+                    let sig = state.stress.get(i);
+                    let eq = state.eq_vp_strain[i];
+                    plastic_source(&vp, &m, c.stress_state, &sig, eq, c.first_source_dt())
+                } else {
+                    (Sym3::repeat(7.0), 7.0)
+                };
+                yielding += usize::from(r > 0.0);
+                assert_eq!(rate[i].to_bits(), r.to_bits(), "{update:?}, particle {i}");
+                let got = src.get(i);
+                for k in src.layout().stored() {
+                    assert_eq!(
+                        got[*k].to_bits(),
+                        s[*k].to_bits(),
+                        "{update:?}, particle {i}"
+                    );
+                }
+            }
+            assert!(yielding > 8 && yielding < n - 16, "{yielding} yielding");
+        }
     }
 
     #[test]
