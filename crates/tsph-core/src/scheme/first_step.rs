@@ -85,14 +85,7 @@ crate::isa::dispatched! {
                         && let (Some(hsrc), Some(hr)) = (hsrc, hr)
                     {
                         let eqh = eq + eqr * c.half_dt;
-                        let (s2, r2) = screened_source(
-                            vp,
-                            &c.material,
-                            c.stress_state,
-                            &sig,
-                            eqh,
-                            c.second_source_dt(),
-                        );
+                        let (s2, r2) = screened_source(c, vp, &sig, eqh, c.second_source_dt());
                         layout.store(hsrc, &s2);
                         *hr = r2;
                     }

@@ -309,7 +309,7 @@ fn viscoplastic_update<T: Real, const D: usize>(
         return (sig, eq, None);
     };
     let src = if c.local_return() {
-        let (src, r) = screened_source(vp, &c.material, c.stress_state, &sig, eq, Some(c.dt));
+        let (src, r) = screened_source(c, vp, &sig, eq, Some(c.dt));
         sig += src * c.dt;
         eq += r * c.dt;
         src

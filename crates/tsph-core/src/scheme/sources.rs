@@ -39,17 +39,16 @@ pub fn plastic_source<T: Real>(
     )
 }
 
-/// [`plastic_source`] with its yield test ahead of the call and inlined:
-/// below the yield surface (`F ≤ F0`) the source is zero in both the
-/// explicit and the implicit forms, and most particles of a run are
-/// there, so the call (not inlined: the implicit return and its
-/// bisection are large) is made only above it. The same `F` and `F0` as
-/// the call, so the same bits.
+/// [`plastic_source`] of the scheme's material (`c`, its viscoplastic law
+/// `vp`) with the yield test ahead of the call and inlined: below the
+/// yield surface (`F ≤ F0`) the source is zero in both the explicit and
+/// the implicit forms, and most particles of a run are there, so the call
+/// (not inlined: the implicit return and its bisection are large) is made
+/// only above it. The same `F` and `F0` as the call, so the same bits.
 #[inline(always)]
 pub fn screened_source<T: Real>(
+    c: &Coefficients<T>,
     vp: &Perzyna<T>,
-    m: &Material<T>,
-    st: StressState,
     sigma: &Sym3<T>,
     eq: T,
     implicit: Option<T>,
@@ -57,7 +56,7 @@ pub fn screened_source<T: Real>(
     if tsph_materials::von_mises(sigma) <= vp.current_yield(eq) {
         return (Sym3::zeros(), T::zero());
     }
-    plastic_source(vp, m, st, sigma, eq, implicit)
+    plastic_source(vp, &c.material, c.stress_state, sigma, eq, implicit)
 }
 
 /// The particles the real sources screen against the yield surface at a
