@@ -53,10 +53,18 @@ pub fn screened_source<T: Real>(
     eq: T,
     implicit: Option<T>,
 ) -> (Sym3<T>, T) {
-    if tsph_materials::von_mises(sigma) <= vp.current_yield(eq) {
+    if below_yield(vp, sigma, eq) {
         return (Sym3::zeros(), T::zero());
     }
     plastic_source(vp, &c.material, c.stress_state, sigma, eq, implicit)
+}
+
+/// `F ≤ F0(ε̄vp)`: the test by which [`plastic_source`] returns no source,
+/// in both its forms (the same functions on the same values, so a screen
+/// built on it gives the call's bits).
+#[inline(always)]
+fn below_yield<T: Real>(vp: &Perzyna<T>, sigma: &Sym3<T>, eq: T) -> bool {
+    tsph_materials::von_mises(sigma) <= vp.current_yield(eq)
 }
 
 /// The particles the real sources screen against the yield surface at a
@@ -107,8 +115,7 @@ crate::isa::dispatched! {
         let below = |i0: usize| {
             let mut all = true;
             for i in i0..i0 + B {
-                let f = tsph_materials::von_mises(&state.stress.get(i));
-                all &= f <= vp.current_yield(state.eq_vp_strain[i]);
+                all &= below_yield(vp, &state.stress.get(i), state.eq_vp_strain[i]);
             }
             all
         };
