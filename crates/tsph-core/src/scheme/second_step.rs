@@ -135,83 +135,110 @@ crate::isa::dispatched! {
                 *ne = eq;
             }
         };
-        let count = nr.div_ceil(LANES);
+        // the targets of one run of `LANES` rows at `i0`, their slots
+        let lanes = |i0: usize,
+                     nv: &mut [SVector<T, D>],
+                     ns: &mut [T],
+                     mut ne: Option<&mut [T]>,
+                     mut nd: Option<&mut [T]>,
+                     mut ndamp: Option<&mut [T]>,
+                     mut ntf: Option<&mut [SVector<T, D>]>,
+                     mut nmid: Option<&mut [SVector<T, D>]>| {
+            let len = nv.len();
+            let mid = c.midpoint && nmid.is_some();
+            let mut each = |b: usize, row: &Row<'_, T, D>, sums: Sums<T, D>| {
+                let (l, div, vmid) = sums;
+                // Ĩ v^{n+½} for the midpoint displacement (the trapezoid
+                // update computes none)
+                if mid && let Some(m) = nmid.as_deref_mut() {
+                    m[b] = vmid;
+                }
+                finish(
+                    i0 + b,
+                    row,
+                    (l, div),
+                    &mut nv[b],
+                    &mut ns[b * st..(b + 1) * st],
+                    ne.as_deref_mut().map(|h| &mut h[b]),
+                    nd.as_deref_mut().map(|h| &mut h[b]),
+                    ndamp.as_deref_mut().map(|h| &mut h[b]),
+                    ntf.as_deref_mut().map(|h| &mut h[b]),
+                );
+            };
+            // a run of interior rows, its sources particles only
+            let run = (len == LANES && targets.covers(i0..i0 + LANES))
+                .then(|| input.v2r.run_row(i0, LANES))
+                .flatten()
+                .filter(|row| row.last() + LANES - 1 < n_virt);
+            if let Some(row) = run {
+                let sums = if mid {
+                    interiors::<T, D, true, LANES>(&row, &half.velocity, &half.stress)
+                } else {
+                    interiors::<T, D, false, LANES>(&row, &half.velocity, &half.stress)
+                };
+                for (b, g) in sums.into_iter().enumerate() {
+                    let row_b = Row {
+                        first: row.first + b as u32,
+                        ..row
+                    };
+                    each(b, &row_b, g);
+                }
+                return;
+            }
+            for b in 0..len {
+                let i = i0 + b;
+                if !targets.contains(i) {
+                    continue;
+                }
+                let row = input.v2r.row(i);
+                let g = if mid {
+                    gather::<T, D, true>(&row, n_virt, half, gv)
+                } else {
+                    gather::<T, D, false>(&row, n_virt, half, gv)
+                };
+                each(b, &row, g);
+            }
+        };
+        let count = nr.div_ceil(GROUP);
         let span = targets.span();
-        let (c0, c1) = (span.start / LANES, span.end.div_ceil(LANES));
+        let (c0, c1) = (span.start / GROUP, span.end.div_ceil(GROUP));
         (
-            out.next.velocity.par_chunks_mut(LANES),
-            out.next.stress.as_mut_slice().par_chunks_mut(LANES * st),
-            chunks(&mut out.next.eq_vp_strain, count, LANES),
-            chunks(out.dissipation, count, LANES),
-            chunks(out.damped, count, LANES),
-            chunks(out.traction_force, count, LANES),
-            chunks(out.mid_velocity, count, LANES),
+            out.next.velocity.par_chunks_mut(GROUP),
+            out.next.stress.as_mut_slice().par_chunks_mut(GROUP * st),
+            chunks(&mut out.next.eq_vp_strain, count, GROUP),
+            chunks(out.dissipation, count, GROUP),
+            chunks(out.damped, count, GROUP),
+            chunks(out.traction_force, count, GROUP),
+            chunks(out.mid_velocity, count, GROUP),
         )
             .into_par_iter()
             .enumerate()
             .skip(c0)
             .take(c1.saturating_sub(c0))
-            .with_min_len(128 / LANES)
-            .for_each(
-                |(k, (nv, ns, mut ne, mut nd, mut ndamp, mut ntf, mut nmid))| {
-                    let (i0, len) = (k * LANES, nv.len());
-                    let mid = c.midpoint && nmid.is_some();
-                    let mut each = |b: usize, row: &Row<'_, T, D>, sums: Sums<T, D>| {
-                        let (l, div, vmid) = sums;
-                        // Ĩ v^{n+½} for the midpoint displacement (the trapezoid
-                        // update computes none)
-                        if mid && let Some(m) = nmid.as_deref_mut() {
-                            m[b] = vmid;
-                        }
-                        finish(
-                            i0 + b,
-                            row,
-                            (l, div),
-                            &mut nv[b],
-                            &mut ns[b * st..(b + 1) * st],
-                            ne.as_deref_mut().map(|h| &mut h[b]),
-                            nd.as_deref_mut().map(|h| &mut h[b]),
-                            ndamp.as_deref_mut().map(|h| &mut h[b]),
-                            ntf.as_deref_mut().map(|h| &mut h[b]),
-                        );
-                    };
-                    // a run of interior rows, its sources particles only
-                    let run = (len == LANES && targets.covers(i0..i0 + LANES))
-                        .then(|| input.v2r.run_row(i0, LANES))
-                        .flatten()
-                        .filter(|row| row.last() + LANES - 1 < n_virt);
-                    if let Some(row) = run {
-                        let sums = if mid {
-                            interiors::<T, D, true, LANES>(&row, &half.velocity, &half.stress)
-                        } else {
-                            interiors::<T, D, false, LANES>(&row, &half.velocity, &half.stress)
-                        };
-                        for (b, g) in sums.into_iter().enumerate() {
-                            let row_b = Row {
-                                first: row.first + b as u32,
-                                ..row
-                            };
-                            each(b, &row_b, g);
-                        }
-                        return;
-                    }
-                    for b in 0..len {
-                        let i = i0 + b;
-                        if !targets.contains(i) {
-                            continue;
-                        }
-                        let row = input.v2r.row(i);
-                        let g = if mid {
-                            gather::<T, D, true>(&row, n_virt, half, gv)
-                        } else {
-                            gather::<T, D, false>(&row, n_virt, half, gv)
-                        };
-                        each(b, &row, g);
-                    }
-                },
-            );
+            .with_min_len(128 / GROUP)
+            .for_each(|(k, (nv, ns, mut ne, mut nd, mut ndamp, mut ntf, mut nmid))| {
+                let n = nv.len();
+                for lo in (0..n).step_by(LANES) {
+                    let r = lo..n.min(lo + LANES);
+                    lanes(
+                        k * GROUP + lo,
+                        &mut nv[r.clone()],
+                        &mut ns[r.start * st..r.end * st],
+                        ne.as_deref_mut().map(|h| &mut h[r.clone()]),
+                        nd.as_deref_mut().map(|h| &mut h[r.clone()]),
+                        ndamp.as_deref_mut().map(|h| &mut h[r.clone()]),
+                        ntf.as_deref_mut().map(|h| &mut h[r.clone()]),
+                        nmid.as_deref_mut().map(|h| &mut h[r.clone()]),
+                    );
+                }
+            });
     }
 }
+
+/// The targets one task of the second step's parallel loop takes at a
+/// time: runs of [`LANES`] rows, several to a call, so that the loop's
+/// per-item work (its zipped chunks, the call) is shared by as many.
+const GROUP: usize = 16 * LANES;
 
 /// `∇̃v^{n+½}` and `∇̃·σ^{n+½}` of one row, and with `MID` its
 /// `Ĩ v^{n+½}` in the same walk over the row (zero without): each sum adds
