@@ -4,7 +4,7 @@
 
 use super::coefficients::Coefficients;
 use super::gather::{SECOND_LANES as LANES, image, row_sums, source};
-use super::sources::screened_source;
+use super::sources::{below_yield, screened_source};
 use super::workspace::{Half, chunks};
 use crate::boundary::mirror::Ghosts;
 use crate::numerics::{strain_rate, stress_dot};
@@ -335,6 +335,15 @@ fn viscoplastic_update<T: Real, const D: usize>(
     let Some(vp) = &c.material.viscoplastic else {
         return (sig, eq, None);
     };
+    if c.local_return() && below_yield(vp, &sig, eq) {
+        // below the yield surface the return adds a zero source and
+        // removes no energy: the sums of the call below with its zeros (a
+        // `−0` component becomes `+0`), without its energy product and
+        // its division (the account's exact sum skips zero terms)
+        sig += Sym3::zeros() * c.dt;
+        eq += T::zero() * c.dt;
+        return (sig, eq, Some(T::zero()));
+    }
     let src = if c.local_return() {
         let (src, r) = screened_source(c, vp, &sig, eq, Some(c.dt));
         sig += src * c.dt;
@@ -498,6 +507,39 @@ mod tests {
             assert!(next.eq_vp_strain[i] > 0.0);
             assert!(ws.dissipation[i] > 0.0);
         }
+    }
+
+    /// Below the yield surface the local return gives the trial stress and
+    /// `ε̄vp` plus a zero source, as the sums with the call's zeros did
+    /// (a `−0` component becomes `+0`), and books no dissipation; just above
+    /// it the call relaxes the stress. Mutation: returning the trial stress
+    /// unchanged keeps the `−0` and fails the bits.
+    #[test]
+    fn below_the_yield_surface_the_local_return_adds_a_zero_source() {
+        let bar = bar();
+        let (p, plan, _, v2r, _) = &bar;
+        let mut c = Coefficients {
+            source_update: crate::settings::SourceUpdate::Local,
+            ..bar.4
+        };
+        c.material.viscoplastic =
+            Some(Perzyna::with_floor(1e5, 0.0, 10.0, 0.0, 0.1).expect("perzyna"));
+        let ws = Workspace::<f64, 1>::new(p.real.len(), p.virt.len(), 0);
+        let row = v2r.row(0);
+        let images = &plan.virt.ghosts;
+        let mut sig = Sym3::<f64>::zeros();
+        sig[voigt_index(0, 0)] = 0.5e5;
+        sig[voigt_index(0, 1)] = -0.0;
+        let (s, eq, d) = viscoplastic_update(&c, &row, &ws.half, images, sig, 0.25, sig);
+        let z = 0.0 * c.dt;
+        for k in 0..6 {
+            assert_eq!(s[k].to_bits(), (sig[k] + z).to_bits(), "component {k}");
+        }
+        assert_eq!(eq.to_bits(), (0.25 + z).to_bits());
+        assert_eq!(d, Some(0.0));
+        sig[voigt_index(0, 0)] = 1.01e5;
+        let (s, eq, d) = viscoplastic_update(&c, &row, &ws.half, images, sig, 0.25, sig);
+        assert!(s[voigt_index(0, 0)] < 1.01e5 && eq > 0.25 && d.expect("dissipation") > 0.0);
     }
 
     /// On a face normal to x under plane strain a strain rate along y

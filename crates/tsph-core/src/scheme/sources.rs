@@ -63,7 +63,7 @@ pub fn screened_source<T: Real>(
 /// in both its forms (the same functions on the same values, so a screen
 /// built on it gives the call's bits).
 #[inline(always)]
-fn below_yield<T: Real>(vp: &Perzyna<T>, sigma: &Sym3<T>, eq: T) -> bool {
+pub(super) fn below_yield<T: Real>(vp: &Perzyna<T>, sigma: &Sym3<T>, eq: T) -> bool {
     tsph_materials::von_mises(sigma) <= vp.current_yield(eq)
 }
 
