@@ -3,7 +3,7 @@
 use super::coefficients::Coefficients;
 use super::gather::{image, row_sums, source};
 use super::sources::screened_source;
-use super::workspace::{Half, slots, stress_slots};
+use super::workspace::{Half, chunks};
 use crate::boundary::mirror::Ghosts;
 use crate::numerics::{strain_rate, stress_dot};
 use crate::state::{State, StressArray};
@@ -43,57 +43,87 @@ crate::isa::dispatched! {
         let nr = real.state.len();
         let nv = half.velocity.len();
         let layout = half.stress.layout();
+        let st = layout.stride();
+        // the virtual particle `i`'s values from its row
+        let one = |i: usize,
+                   hv: &mut SVector<T, D>,
+                   hs: &mut [T],
+                   hsrc: Option<&mut [T]>,
+                   hr: Option<&mut T>| {
+            let row = r2v.row(i);
+            // `Ĩε̄vp` and `Ĩε̄̇vp` feed only the n+½ sources, which the local
+            // return does without
+            let vp = (&c.material.viscoplastic, c.local_return());
+            let (v, s, l, mut div, sources) = match vp {
+                (None, _) => gather::<T, D, false, false>(&row, nr, real, images),
+                (Some(_), true) => gather::<T, D, true, false>(&row, nr, real, images),
+                (Some(_), false) => gather::<T, D, true, true>(&row, nr, real, images),
+            };
+            let mut sig = s + c
+                .stress_state
+                .stress_rate(&c.material.elastic, &strain_rate(&l))
+                * c.half_dt;
+            if c.has_loads {
+                // b is a vector: its images carry the velocity parity
+                for k in 0..row.len() {
+                    let (p, g) = image(row.source(k), nr, images);
+                    let b = g.map_or(real.body[p], |g| images.vector(g, real.body));
+                    div += b * row.weights[k];
+                }
+            }
+            *hv = v + div * (c.rho_inv * c.half_dt);
+            if let Some(vp) = &c.material.viscoplastic {
+                let (src, eq, eqr) = sources;
+                sig += src * c.half_dt;
+                // the n+½ sources feed only the interpolated source of the
+                // second step, which the local return replaces
+                if !c.local_return()
+                    && let (Some(hsrc), Some(hr)) = (hsrc, hr)
+                {
+                    let eqh = eq + eqr * c.half_dt;
+                    let (s2, r2) = screened_source(c, vp, &sig, eqh, c.second_source_dt());
+                    layout.store(hsrc, &s2);
+                    *hr = r2;
+                }
+            }
+            layout.store(hs, &sig);
+        };
+        let count = nv.div_ceil(GROUP);
+        let span = targets.span();
+        let (c0, c1) = (span.start / GROUP, span.end.div_ceil(GROUP));
         (
-            half.velocity.par_iter_mut(),
-            half.stress.par_slots_mut(),
-            stress_slots(&mut half.source, nv),
-            slots(&mut half.eq_rate, nv),
+            half.velocity.par_chunks_mut(GROUP),
+            half.stress.as_mut_slice().par_chunks_mut(GROUP * st),
+            chunks(half.source.as_mut_slice(), count, GROUP * st),
+            chunks(&mut half.eq_rate, count, GROUP),
         )
             .into_par_iter()
             .enumerate()
-            .skip(targets.span().start)
-            .take(targets.span().len())
-            .with_min_len(128)
-            .filter(|(i, _)| targets.contains(*i))
-            .for_each(|(i, (hv, hs, hsrc, hr))| {
-                let row = r2v.row(i);
-                // `Ĩε̄vp` and `Ĩε̄̇vp` feed only the n+½ sources, which the local
-                // return does without
-                let (v, s, l, mut div, sources) = match (&c.material.viscoplastic, c.local_return()) {
-                    (None, _) => gather::<T, D, false, false>(&row, nr, real, images),
-                    (Some(_), true) => gather::<T, D, true, false>(&row, nr, real, images),
-                    (Some(_), false) => gather::<T, D, true, true>(&row, nr, real, images),
-                };
-                let mut sig = s + c
-                    .stress_state
-                    .stress_rate(&c.material.elastic, &strain_rate(&l))
-                    * c.half_dt;
-                if c.has_loads {
-                    // b is a vector: its images carry the velocity parity
-                    for k in 0..row.len() {
-                        let (p, g) = image(row.source(k), nr, images);
-                        div += g.map_or(real.body[p], |g| images.vector(g, real.body)) * row.weights[k];
+            .skip(c0)
+            .take(c1.saturating_sub(c0))
+            .with_min_len(128 / GROUP)
+            .for_each(|(k, (hv, hs, mut hsrc, mut hr))| {
+                for (b, hv) in hv.iter_mut().enumerate() {
+                    let i = k * GROUP + b;
+                    if !targets.contains(i) {
+                        continue;
                     }
+                    one(
+                        i,
+                        hv,
+                        &mut hs[b * st..(b + 1) * st],
+                        hsrc.as_deref_mut().map(|h| &mut h[b * st..(b + 1) * st]),
+                        hr.as_deref_mut().map(|h| &mut h[b]),
+                    );
                 }
-                *hv = v + div * (c.rho_inv * c.half_dt);
-                if let Some(vp) = &c.material.viscoplastic {
-                    let (src, eq, eqr) = sources;
-                    sig += src * c.half_dt;
-                    // the n+½ sources feed only the interpolated source of the
-                    // second step, which the local return replaces
-                    if !c.local_return()
-                        && let (Some(hsrc), Some(hr)) = (hsrc, hr)
-                    {
-                        let eqh = eq + eqr * c.half_dt;
-                        let (s2, r2) = screened_source(c, vp, &sig, eqh, c.second_source_dt());
-                        layout.store(hsrc, &s2);
-                        *hr = r2;
-                    }
-                }
-                layout.store(hs, &sig);
             });
     }
 }
+
+/// The targets one task of the first step's parallel loop takes at a
+/// time, so that the loop's per-item work (its zipped chunks, the call)
+/// is shared by as many.
+const GROUP: usize = 32;
 
 /// `ĨS`, `Ĩε̄vp` and `Ĩε̄̇vp` of one row (zero for an elastic material).
 type Sources<T> = (Sym3<T>, T, T);

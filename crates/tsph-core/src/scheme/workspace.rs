@@ -116,8 +116,8 @@ impl<T: Real, const D: usize> Workspace<T, D> {
 }
 
 /// The chunks of `size` elements of `v` for a parallel loop over `count`
-/// chunks of `size` targets each (the last one maybe fewer; the second
-/// step's are [`super::gather::SECOND_LANES`]): `Some` of each chunk, or
+/// chunks of targets each (the last one maybe fewer; each step's loop
+/// takes a group of targets per item): `Some` of each chunk, or
 /// `None` for every chunk when `v` is an unused (empty) buffer of the
 /// [`Workspace`].
 pub fn chunks<X: Send>(
@@ -129,32 +129,5 @@ pub fn chunks<X: Send>(
         Either::Left((0..count).into_par_iter().map(|_| None))
     } else {
         Either::Right(v.par_chunks_mut(size).map(Some))
-    }
-}
-
-/// The slots of `v` for a parallel loop over `n` targets: `Some` of each
-/// element, or `None` for every target when `v` is an unused (empty)
-/// buffer of the [`Workspace`].
-pub fn slots<X: Send>(
-    v: &mut [X],
-    n: usize,
-) -> impl IndexedParallelIterator<Item = Option<&mut X>> {
-    if v.is_empty() {
-        Either::Left((0..n).into_par_iter().map(|_| None))
-    } else {
-        Either::Right(v.par_iter_mut().map(Some))
-    }
-}
-
-/// [`slots`] of a [`StressArray`]: each target's stored components, or
-/// `None` for every target when the array is unused (empty).
-pub fn stress_slots<T: Real, const D: usize>(
-    v: &mut StressArray<T, D>,
-    n: usize,
-) -> impl IndexedParallelIterator<Item = Option<&mut [T]>> {
-    if v.is_empty() {
-        Either::Left((0..n).into_par_iter().map(|_| None))
-    } else {
-        Either::Right(v.par_slots_mut().map(Some))
     }
 }
