@@ -4,7 +4,7 @@
 
 use super::coefficients::Coefficients;
 use super::gather::{SECOND_LANES as LANES, image, row_sums, source};
-use super::sources::{below_yield, screened_source};
+use super::sources::{below_yield, plastic_source};
 use super::workspace::{Half, chunks};
 use crate::boundary::mirror::Ghosts;
 use crate::numerics::{strain_rate, stress_dot};
@@ -335,17 +335,18 @@ fn viscoplastic_update<T: Real, const D: usize>(
     let Some(vp) = &c.material.viscoplastic else {
         return (sig, eq, None);
     };
-    if c.local_return() && below_yield(vp, &sig, eq) {
-        // below the yield surface the return adds a zero source and
-        // removes no energy: the sums of the call below with its zeros (a
-        // `−0` component becomes `+0`), without its energy product and
-        // its division (the account's exact sum skips zero terms)
-        sig += Sym3::zeros() * c.dt;
-        eq += T::zero() * c.dt;
-        return (sig, eq, Some(T::zero()));
-    }
     let src = if c.local_return() {
-        let (src, r) = screened_source(c, vp, &sig, eq, Some(c.dt));
+        if below_yield(vp, &sig, eq) {
+            // below the yield surface the return adds a zero source and
+            // removes no energy: the sums below with its zeros (a `−0`
+            // component becomes `+0`), without the energy product and its
+            // division (the account's exact sum skips zero terms)
+            sig += Sym3::zeros() * c.dt;
+            eq += T::zero() * c.dt;
+            return (sig, eq, Some(T::zero()));
+        }
+        // above it, the call without its own screen ([`screened_source`])
+        let (src, r) = plastic_source(vp, &c.material, c.stress_state, &sig, eq, Some(c.dt));
         sig += src * c.dt;
         eq += r * c.dt;
         src

@@ -116,8 +116,8 @@ impl<T: Real, const D: usize> Workspace<T, D> {
 }
 
 /// The chunks of `size` elements of `v` for a parallel loop over `count`
-/// chunks of targets each (the last one maybe fewer; each step's loop
-/// takes a group of targets per item): `Some` of each chunk, or
+/// groups of targets, one chunk per group (the last one maybe shorter):
+/// `Some` of each chunk, or
 /// `None` for every chunk when `v` is an unused (empty) buffer of the
 /// [`Workspace`].
 pub fn chunks<X: Send>(
