@@ -1,5 +1,7 @@
 //! The step's hot stages compiled twice: for the portable x86-64 baseline
-//! (SSE2) and for AVX2 with FMA, the copy chosen at run time.
+//! (SSE2) and for AVX2 with FMA, the copy chosen at run time; and on a CPU
+//! with AVX-512F the first step's interior runs in 512-bit vectors too
+//! ([`Isa::Avx512`], `scheme/wide.rs`).
 //!
 //! A build for the machine (`-C target-cpu=x86-64-v3`) ran the viscoplastic
 //! step 1.10–1.27 times faster and gave the same bits in every output of
@@ -14,16 +16,17 @@
 //! compiled for AVX2 (a feature on a wrapper would reach only what is
 //! inlined into it, and rayon's closures are not).
 //!
-//! `TSPH_ISA=portable` in the environment (read once; `avx2` is the
-//! default where the CPU has it) makes every stage take the portable
-//! copy, so a user can measure what AVX2 gives; tests switch with
-//! [`choose`] and compare the two copies bit for bit
-//! (`crates/tsph-validation/tests/isa.rs`). Other targets than x86-64
-//! have one copy.
+//! `TSPH_ISA=portable` in the environment (read once; the widest set the
+//! CPU has is the default) makes every stage take the portable copy, and
+//! `TSPH_ISA=avx2` the AVX2 copies without the 512-bit runs, so a user
+//! can measure what each gives; tests switch with [`choose`] and compare
+//! the copies bit for bit (`crates/tsph-validation/tests/isa.rs`). Other
+//! targets than x86-64 have one copy.
 //!
-//! The one `unsafe` of the workspace is the call of the AVX2 copy, behind
-//! [`avx2`]: a `#[target_feature]` function may be called only where the
-//! features are present.
+//! The workspace's `unsafe` is the call of a `#[target_feature]` function,
+//! which may be called only where the features are present (the AVX2
+//! copies behind [`avx2`], the 512-bit runs behind [`avx512`]), and the
+//! 512-bit runs' unaligned loads and stores (`scheme/wide.rs`).
 
 use std::sync::atomic::{AtomicU8, Ordering};
 
@@ -34,6 +37,10 @@ pub enum Isa {
     Portable,
     /// AVX2 and FMA (x86-64 only).
     Avx2,
+    /// The AVX2 copies, and the first step's interior runs of a 2D plane
+    /// strain step in double precision in 512-bit vectors (AVX-512F,
+    /// x86-64 only).
+    Avx512,
 }
 
 impl Isa {
@@ -42,23 +49,24 @@ impl Isa {
         match self {
             Isa::Portable => "portable",
             Isa::Avx2 => "avx2",
+            Isa::Avx512 => "avx512",
         }
     }
 }
 
 /// The instruction set the stages run with in this process: the one
-/// [`choose`] set, else the one `TSPH_ISA` names ([`requested`]), else AVX2
-/// where the CPU has AVX2 and FMA (decided at the first call).
+/// [`choose`] set, else the one `TSPH_ISA` names ([`requested`]), else the
+/// widest the CPU has ([`detected`]; decided at the first call).
 pub fn isa() -> Isa {
     match CHOSEN.load(Ordering::Relaxed) {
         PORTABLE => Isa::Portable,
         AVX2 => Isa::Avx2,
+        AVX512 => Isa::Avx512,
         _ => {
             // a value `requested` refuses leaves the choice to the CPU
             let isa = match requested() {
                 Ok(Some(isa)) => isa,
-                _ if detected() => Isa::Avx2,
-                _ => Isa::Portable,
+                _ => detected(),
             };
             CHOSEN.store(code(isa), Ordering::Relaxed);
             isa
@@ -67,68 +75,111 @@ pub fn isa() -> Isa {
 }
 
 /// What `TSPH_ISA` asks for: `None` where it is unset (the CPU decides),
-/// [`Isa::Portable`] for `portable`, [`Isa::Avx2`] for `avx2`. `Err` with
-/// the message for any other value, and for `avx2` on a CPU without AVX2
-/// and FMA (`tsph` refuses to start with it; [`isa`] leaves the choice to
-/// the CPU).
+/// [`Isa::Portable`] for `portable`, [`Isa::Avx2`] for `avx2`,
+/// [`Isa::Avx512`] for `avx512`. `Err` with the message for any other
+/// value, and for a set this CPU lacks (`tsph` refuses to start with it;
+/// [`isa`] leaves the choice to the CPU).
 pub fn requested() -> Result<Option<Isa>, String> {
     let Some(value) = std::env::var_os("TSPH_ISA") else {
         return Ok(None);
     };
-    match value.to_str() {
-        Some("portable") => Ok(Some(Isa::Portable)),
-        Some("avx2") if detected() => Ok(Some(Isa::Avx2)),
-        Some("avx2") => {
-            Err("TSPH_ISA=avx2: this CPU has no AVX2 and FMA (allowed: portable, or unset)".into())
+    let isa = match value.to_str() {
+        Some("portable") => Isa::Portable,
+        Some("avx2") => Isa::Avx2,
+        Some("avx512") => Isa::Avx512,
+        _ => {
+            return Err(format!(
+                "TSPH_ISA={}: not an instruction set of the step (allowed: portable, avx2, avx512, or unset for the CPU's best)",
+                value.to_string_lossy()
+            ));
         }
-        _ => Err(format!(
-            "TSPH_ISA={}: not an instruction set of the step (allowed: portable, avx2, or unset for the CPU's best)",
-            value.to_string_lossy()
-        )),
+    };
+    if runs(isa) {
+        Ok(Some(isa))
+    } else {
+        Err(format!(
+            "TSPH_ISA={}: this CPU lacks it (it runs: {}; or leave TSPH_ISA unset)",
+            isa.name(),
+            runnable()
+        ))
     }
 }
 
+/// The sets this CPU runs, as `TSPH_ISA` names them.
+fn runnable() -> String {
+    [Isa::Portable, Isa::Avx2, Isa::Avx512]
+        .into_iter()
+        .filter(|&i| runs(i))
+        .map(Isa::name)
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 /// Makes every stage from now on take the copy for `isa`, in every thread
-/// (for tests and measurements: both copies give the same bits, so a
+/// (for tests and measurements: the copies give the same bits, so a
 /// stage that reads the choice while it changes is still right). `Err`
-/// with the choice unchanged for [`Isa::Avx2`] on a CPU without AVX2 and
-/// FMA.
+/// with the choice unchanged for a set this CPU lacks.
 pub fn choose(isa: Isa) -> Result<(), Isa> {
-    if isa == Isa::Avx2 && !detected() {
+    if !runs(isa) {
         return Err(isa);
     }
     CHOSEN.store(code(isa), Ordering::Relaxed);
     Ok(())
 }
 
-/// True when the stages run their AVX2 copies ([`isa`]).
+/// True when the stages run their AVX2 copies ([`isa`]: [`Isa::Avx2`] or
+/// [`Isa::Avx512`]).
 #[inline]
 pub fn avx2() -> bool {
-    isa() == Isa::Avx2
+    isa() != Isa::Portable
 }
 
-/// The choice: [`PORTABLE`], [`AVX2`] or not made yet.
+/// True when the first step's interior runs take 512-bit vectors
+/// ([`isa`] is [`Isa::Avx512`]).
+#[inline]
+pub fn avx512() -> bool {
+    isa() == Isa::Avx512
+}
+
+/// The choice: [`PORTABLE`], [`AVX2`], [`AVX512`] or not made yet.
 static CHOSEN: AtomicU8 = AtomicU8::new(u8::MAX);
 const PORTABLE: u8 = 0;
 const AVX2: u8 = 1;
+const AVX512: u8 = 2;
 
 fn code(isa: Isa) -> u8 {
     match isa {
         Isa::Portable => PORTABLE,
         Isa::Avx2 => AVX2,
+        Isa::Avx512 => AVX512,
     }
 }
 
-/// Whether this CPU has AVX2 and FMA.
-fn detected() -> bool {
+/// Whether this CPU runs `isa`: AVX2 and FMA for [`Isa::Avx2`], those
+/// and AVX-512F for [`Isa::Avx512`].
+fn runs(isa: Isa) -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        use std::arch::is_x86_feature_detected as has;
+        let avx2 = has!("avx2") && has!("fma");
+        match isa {
+            Isa::Portable => true,
+            Isa::Avx2 => avx2,
+            Isa::Avx512 => avx2 && has!("avx512f"),
+        }
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
-        false
+        isa == Isa::Portable
     }
+}
+
+/// The widest set this CPU runs.
+fn detected() -> Isa {
+    [Isa::Avx512, Isa::Avx2]
+        .into_iter()
+        .find(|&i| runs(i))
+        .unwrap_or(Isa::Portable)
 }
 
 /// A stage compiled twice ([`crate::isa`]): a free function generic over

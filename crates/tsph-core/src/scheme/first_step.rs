@@ -2,6 +2,7 @@
 
 use super::coefficients::Coefficients;
 use super::gather::{image, row_sums, source};
+use super::wide::{self, WIDE};
 use super::sources::screened_source;
 use super::workspace::{Half, chunks};
 use crate::boundary::mirror::Ghosts;
@@ -44,21 +45,14 @@ crate::isa::dispatched! {
         let nv = half.velocity.len();
         let layout = half.stress.layout();
         let st = layout.stride();
-        // the virtual particle `i`'s values from its row
-        let one = |i: usize,
-                   hv: &mut SVector<T, D>,
-                   hs: &mut [T],
-                   hsrc: Option<&mut [T]>,
-                   hr: Option<&mut T>| {
-            let row = r2v.row(i);
-            // `Ĩε̄vp` and `Ĩε̄̇vp` feed only the n+½ sources, which the local
-            // return does without
-            let vp = (&c.material.viscoplastic, c.local_return());
-            let (v, s, l, mut div, sources) = match vp {
-                (None, _) => gather::<T, D, false, false>(&row, nr, real, images),
-                (Some(_), true) => gather::<T, D, true, false>(&row, nr, real, images),
-                (Some(_), false) => gather::<T, D, true, true>(&row, nr, real, images),
-            };
+        // the virtual particle `i`'s values from the sums of its row
+        let vp = (&c.material.viscoplastic, c.local_return());
+        let finish = |row: &Row<'_, T, D>,
+                      (v, s, l, mut div, sources): Gathered<T, D>,
+                      hv: &mut SVector<T, D>,
+                      hs: &mut [T],
+                      hsrc: Option<&mut [T]>,
+                      hr: Option<&mut T>| {
             let mut sig = s + c
                 .stress_state
                 .stress_rate(&c.material.elastic, &strain_rate(&l))
@@ -88,6 +82,46 @@ crate::isa::dispatched! {
             }
             layout.store(hs, &sig);
         };
+        // `Ĩε̄vp` and `Ĩε̄̇vp` feed only the n+½ sources, which the local
+        // return does without
+        let gathered = |row: &Row<'_, T, D>| match vp {
+            (None, _) => gather::<T, D, false, false>(row, nr, real, images),
+            (Some(_), true) => gather::<T, D, true, false>(row, nr, real, images),
+            (Some(_), false) => gather::<T, D, true, true>(row, nr, real, images),
+        };
+        // the views of the 512-bit runs (2D plane strain in double
+        // precision, on a CPU with AVX-512F)
+        let wide = WideViews::of(c, r2v, real);
+        // the targets of `WIDE` rows at `i0`, their slots
+        let lanes = |i0: usize,
+                     hv: &mut [SVector<T, D>],
+                     hs: &mut [T],
+                     mut hsrc: Option<&mut [T]>,
+                     mut hr: Option<&mut [T]>| {
+            let len = hv.len();
+            if let Some(w) = &wide
+                && len == WIDE
+                && targets.covers(i0..i0 + WIDE)
+                && w.step(i0, nr, hv, hs)
+            {
+                return;
+            }
+            for (b, hv) in hv.iter_mut().enumerate() {
+                let i = i0 + b;
+                if !targets.contains(i) {
+                    continue;
+                }
+                let row = r2v.row(i);
+                finish(
+                    &row,
+                    gathered(&row),
+                    hv,
+                    &mut hs[b * st..(b + 1) * st],
+                    hsrc.as_deref_mut().map(|h| &mut h[b * st..(b + 1) * st]),
+                    hr.as_deref_mut().map(|h| &mut h[b]),
+                );
+            }
+        };
         let count = nv.div_ceil(GROUP);
         let span = targets.span();
         let (c0, c1) = (span.start / GROUP, span.end.div_ceil(GROUP));
@@ -103,17 +137,15 @@ crate::isa::dispatched! {
             .take(c1.saturating_sub(c0))
             .with_min_len(128 / GROUP)
             .for_each(|(k, (hv, hs, mut hsrc, mut hr))| {
-                for (b, hv) in hv.iter_mut().enumerate() {
-                    let i = k * GROUP + b;
-                    if !targets.contains(i) {
-                        continue;
-                    }
-                    one(
-                        i,
-                        hv,
-                        &mut hs[b * st..(b + 1) * st],
-                        hsrc.as_deref_mut().map(|h| &mut h[b * st..(b + 1) * st]),
-                        hr.as_deref_mut().map(|h| &mut h[b]),
+                let n = hv.len();
+                for lo in (0..n).step_by(WIDE) {
+                    let r = lo..n.min(lo + WIDE);
+                    lanes(
+                        k * GROUP + lo,
+                        &mut hv[r.clone()],
+                        &mut hs[r.start * st..r.end * st],
+                        hsrc.as_deref_mut().map(|h| &mut h[r.start * st..r.end * st]),
+                        hr.as_deref_mut().map(|h| &mut h[r.clone()]),
                     );
                 }
             });
@@ -158,10 +190,10 @@ fn gather<T: Real, const D: usize, const VP: bool, const EQ: bool>(
         // a row of particles only (the interior): no image test per source,
         // and the stress in its stored components ([`row_sums`])
         return match (D, sig.layout().plane_stress()) {
-            (1, _) => interior::<T, D, 1, VP, EQ>(row, real),
-            (2, true) => interior::<T, D, 3, VP, EQ>(row, real),
-            (2, false) => interior::<T, D, 4, VP, EQ>(row, real),
-            _ => interior::<T, D, 6, VP, EQ>(row, real),
+            (1, _) => one_row(interior::<T, D, 1, VP, EQ, 1>(row, real)),
+            (2, true) => one_row(interior::<T, D, 3, VP, EQ, 1>(row, real)),
+            (2, false) => one_row(interior::<T, D, 4, VP, EQ, 1>(row, real)),
+            _ => one_row(interior::<T, D, 6, VP, EQ, 1>(row, real)),
         };
     }
     gather_with::<T, D, VP, EQ>(row, |j| {
@@ -175,13 +207,122 @@ fn gather<T: Real, const D: usize, const VP: bool, const EQ: bool>(
     })
 }
 
-/// [`gather`] of an interior row whose stress (and with `VP` stress
-/// source) stores `S` components per particle: [`row_sums`].
+/// The one row's sums of a run of one.
 #[inline(always)]
-fn interior<T: Real, const D: usize, const S: usize, const VP: bool, const EQ: bool>(
+fn one_row<G>([g]: [G; 1]) -> G {
+    g
+}
+
+/// The real fields and the operator of a first step whose interior runs
+/// take 512-bit vectors ([`super::wide`]), as the types those read.
+struct WideViews<'a> {
+    r2v: &'a Operator<f64, 2>,
+    vel: &'a [[f64; 2]],
+    sig: &'a [[f64; 4]],
+    /// The stress source at `tⁿ` (with `vp`).
+    src: &'a [[f64; 4]],
+    /// Whether `Δt/2 ĨS` is added (a viscoplastic material under the local
+    /// return: the n+½ sources, and so `Ĩε̄vp` and `Ĩε̄̇vp`, are not
+    /// formed).
+    vp: bool,
+    k: wide::Constants,
+}
+
+impl<'a> WideViews<'a> {
+    /// The views of a step in double precision, 2D plane strain, without
+    /// body forces, elastic or under the local return, on a CPU with
+    /// AVX-512F ([`crate::isa::avx512`]); `None` for any other step, whose
+    /// rows are walked one at a time.
+    fn of<T: Real, const D: usize>(
+        c: &Coefficients<T>,
+        r2v: &'a Operator<T, D>,
+        real: RealFields<'a, T, D>,
+    ) -> Option<Self> {
+        use std::any::Any;
+        if !crate::isa::avx512()
+            || c.has_loads
+            || c.stress_state != tsph_materials::StressState::PlaneStrain
+        {
+            return None;
+        }
+        let vp = match (&c.material.viscoplastic, c.local_return()) {
+            (None, _) => false,
+            (Some(_), true) => true,
+            (Some(_), false) => return None,
+        };
+        let r2v = (r2v as &dyn Any).downcast_ref::<Operator<f64, 2>>()?;
+        let state = (real.state as &dyn Any).downcast_ref::<State<f64, 2>>()?;
+        let source = (real.source as &dyn Any).downcast_ref::<StressArray<f64, 2>>()?;
+        let layout = state.stress.layout();
+        if layout.plane_stress() || (vp && source.layout() != layout) {
+            return None;
+        }
+        let el = &c.material.elastic;
+        // the scalar step's constants, as it forms them (`T` is `f64`)
+        let k = wide::Constants {
+            lambda: el.lame_lambda().to_f64(),
+            two_mu: (T::of(2.0) * el.shear_modulus()).to_f64(),
+            half_dt: c.half_dt.to_f64(),
+            velocity_factor: (c.rho_inv * c.half_dt).to_f64(),
+        };
+        Some(Self {
+            r2v,
+            vel: bytemuck::cast_slice(&state.velocity),
+            sig: state.stress.fixed::<4>(),
+            src: if vp { source.fixed::<4>() } else { &[] },
+            vp,
+            k,
+        })
+    }
+
+    /// The first step of the [`WIDE`] virtual particles from `i0`, into
+    /// their slots `hv` and `hs`, where their rows form a run of interior
+    /// rows (their sources among the first `nr`, particles): false,
+    /// nothing written, where they do not.
+    #[inline]
+    fn step<T: Real, const D: usize>(
+        &self,
+        i0: usize,
+        nr: usize,
+        hv: &mut [SVector<T, D>],
+        hs: &mut [T],
+    ) -> bool {
+        use std::any::Any;
+        let Some(row) = (self.r2v.run_row(i0, WIDE)).filter(|row| row.last() + WIDE - 1 < nr)
+        else {
+            return false;
+        };
+        // the slots as the types `of` found (`T` is `f64`, `D` 2)
+        let (Ok(hv), Ok(hs)) = (
+            <&mut [SVector<T, D>; WIDE]>::try_from(hv),
+            <&mut [T; 4 * WIDE]>::try_from(hs),
+        ) else {
+            return false;
+        };
+        let (Some(hv), Some(hs)) = (
+            (hv as &mut dyn Any).downcast_mut::<[SVector<f64, 2>; WIDE]>(),
+            (hs as &mut dyn Any).downcast_mut::<[f64; 4 * WIDE]>(),
+        ) else {
+            return false;
+        };
+        let hv: &mut [[f64; 2]; WIDE] = bytemuck::cast_mut(hv);
+        let hs: &mut [[f64; 4]; WIDE] = bytemuck::cast_mut(hs);
+        if self.vp {
+            wide::step::<true>(&row, self.vel, self.sig, self.src, self.k, hv, hs)
+        } else {
+            wide::step::<false>(&row, self.vel, self.sig, self.src, self.k, hv, hs)
+        }
+    }
+}
+
+/// [`gather`] of the `B` interior rows of a run from `row` whose stress
+/// (and with `VP` stress source) stores `S` components per particle:
+/// [`row_sums`].
+#[inline(always)]
+fn interior<T: Real, const D: usize, const S: usize, const VP: bool, const EQ: bool, const B: usize>(
     row: &Row<'_, T, D>,
     real: RealFields<'_, T, D>,
-) -> Gathered<T, D> {
+) -> [Gathered<T, D>; B] {
     let stress = &real.state.stress;
     let src = if VP { real.source.fixed::<S>() } else { &[] };
     let (eq, eqr): (&[T], &[T]) = if EQ {
@@ -189,22 +330,23 @@ fn interior<T: Real, const D: usize, const S: usize, const VP: bool, const EQ: b
     } else {
         (&[], &[])
     };
-    // one row at a time ([`super::gather::SECOND_LANES`] says why)
-    let [r] = row_sums::<T, D, S, true, true, VP, EQ, 1>(
+    let layout = stress.layout();
+    row_sums::<T, D, S, true, true, VP, EQ, B>(
         row,
         &real.state.velocity,
         stress.fixed::<S>(),
         src,
         eq,
         eqr,
-    );
-    let layout = stress.layout();
-    let src = if VP {
-        layout.load(&r.src)
-    } else {
-        Sym3::zeros()
-    };
-    (r.v, layout.load(&r.s), r.l, r.div, (src, r.eq, r.eqr))
+    )
+    .map(|r| {
+        let src = if VP {
+            layout.load(&r.src)
+        } else {
+            Sym3::zeros()
+        };
+        (r.v, layout.load(&r.s), r.l, r.div, (src, r.eq, r.eqr))
+    })
 }
 
 /// [`gather`] with each source's velocity, stress and (with `VP`)

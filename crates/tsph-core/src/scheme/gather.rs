@@ -66,7 +66,7 @@ pub(super) struct RowSums<T, const D: usize, const S: usize> {
 /// The storage slot of `σ_ik` (`i, k < D`) in a layout of `S` stored
 /// components ([`crate::state::StressLayout::stored`]: `S` 3 in 2D is
 /// plane stress).
-const fn div_slots<const D: usize, const S: usize>() -> [[usize; D]; D] {
+pub(super) const fn div_slots<const D: usize, const S: usize>() -> [[usize; D]; D] {
     let stored: &[usize] = if D == 2 && S == 3 {
         crate::state::PLANE_STRESS_COMPONENTS
     } else {

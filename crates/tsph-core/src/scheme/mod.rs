@@ -27,6 +27,7 @@ mod first_step;
 mod gather;
 mod second_step;
 mod sources;
+mod wide;
 mod workspace;
 
 pub use check::{Diagnostics, Instability, InstabilityKind, check};

@@ -1,0 +1,358 @@
+//! The first step's interior runs of [`WIDE`] rows in 512-bit vectors
+//! (AVX-512F): 2D plane strain in double precision, the step of the
+//! shear band and of `tsph bench --dimension 2`.
+//!
+//! A run is [`WIDE`] consecutive interior rows of one pattern, row `b`
+//! reading the sources of the first shifted by `b`
+//! ([`tsph_kernels::Operator::run_row`]). Each lane of a vector is one
+//! row: a pattern entry's weight and gradient are broadcast, the eight
+//! sources' velocities (two vectors of pairs) and stresses (four vectors
+//! of four components) are transposed into one vector per component, and
+//! every sum of [`super::gather::row_sums`] is one vector product and one
+//! vector addition for the eight rows. The scalar walk makes about twenty
+//! instructions per row and pattern entry; this one about six.
+//!
+//! Hand-written because the compiler does not find it: the same generic
+//! walk over eight rows (`row_sums` with `B = 8`) compiled for AVX-512
+//! ran the first step 4.5 times slower than one row at a time, gathering
+//! each component, and in AVX2 it spilled (1.5 times slower).
+//!
+//! The same bits as one row at a time: each lane adds the same products in
+//! the same order, each a product and a sum rounded apart (no fused
+//! multiply-add, which would round once), as Rust compiles the scalar
+//! walk. A product of zero may differ in its sign (the scalar outer
+//! product may form `0 + v g`), but an accumulator starts at `+0` and a
+//! sum that starts at `+0` is never `−0`, so every sum is the same
+//! (`super::gather`'s tests pin the general walk to the same argument;
+//! `tests::a_wide_run_is_each_rows_own_walk` pins this one, bit for
+//! bit, against the walk of each row alone).
+
+use tsph_kernels::Row;
+
+/// The rows of a run stepped at a time: the lanes of a 512-bit vector of
+/// `f64`.
+pub(super) const WIDE: usize = 8;
+
+/// The stored stress components of 2D plane strain
+/// (`crate::state::stored_components::<2>()`: `σxx, σyy, σzz, σxy`).
+pub(super) const S: usize = 4;
+
+/// The constants of a 2D plane strain first step (as the scalar step
+/// forms them from its [`super::Coefficients`]).
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Constants {
+    /// Lamé's `λ` (Pa): `IsotropicElastic::lame_lambda`.
+    pub lambda: f64,
+    /// `2μ` (Pa): `2 × IsotropicElastic::shear_modulus`.
+    pub two_mu: f64,
+    /// `Δt/2` (s).
+    pub half_dt: f64,
+    /// `Δt/(2ρ)` as the scalar step forms it, `(1/ρ) × Δt/2`.
+    pub velocity_factor: f64,
+}
+
+/// The first step (eq. 22) of the [`WIDE`] virtual particles of a run of
+/// interior rows from `row`, elastic (`VP` false) or viscoplastic under
+/// the local return (`VP`: `+ Δt/2 ĨS`), without body forces:
+/// `v^{n+½} = Ĩv + Δt/(2ρ) ∇̃·σ` into `hv`, `σ^{n+½} = Ĩσ + Δt/2 (D:ε̇(∇̃v)
+/// [+ ĨS])` into `hs`, from the velocities `vel`, the stored stresses `sig`
+/// and (with `VP`) stress sources `src` of the real particles. Returns
+/// false, writing nothing, where this CPU has no AVX-512F (the caller
+/// walks each row then). The run's last source, `row.last() + WIDE − 1`,
+/// must be a particle.
+#[inline]
+pub(super) fn step<const VP: bool>(
+    row: &Row<'_, f64, 2>,
+    vel: &[[f64; 2]],
+    sig: &[[f64; S]],
+    src: &[[f64; S]],
+    k: Constants,
+    hv: &mut [[f64; 2]; WIDE],
+    hs: &mut [[f64; S]; WIDE],
+) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if crate::isa::avx512() {
+        // SAFETY: `isa::avx512` is true only on a CPU with AVX-512F, the
+        // feature `x86::step` is compiled with
+        #[allow(unsafe_code)]
+        unsafe {
+            x86::step::<VP>(row, vel, sig, src, k, hv, hs)
+        };
+        return true;
+    }
+    let _ = (row, vel, sig, src, k, hv, hs);
+    false
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::{Constants, S, WIDE};
+    use std::arch::x86_64::*;
+    use tsph_kernels::Row;
+
+    /// Eight `f64` into a vector.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn load(x: &[f64; 8]) -> __m512d {
+        // SAFETY: `x` is eight readable f64, and the load takes any
+        // alignment
+        #[allow(unsafe_code)]
+        unsafe {
+            _mm512_loadu_pd(x.as_ptr())
+        }
+    }
+
+    /// A vector into eight `f64`.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn store(x: &mut [f64; 8], v: __m512d) {
+        // SAFETY: `x` is eight writable f64, and the store takes any
+        // alignment
+        #[allow(unsafe_code)]
+        unsafe {
+            _mm512_storeu_pd(x.as_mut_ptr(), v)
+        };
+    }
+
+    /// The index vector of lanes `e[0], …, e[7]`.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn index(e: [i64; 8]) -> __m512i {
+        _mm512_set_epi64(e[7], e[6], e[5], e[4], e[3], e[2], e[1], e[0])
+    }
+
+    /// The four components of eight consecutive stored stresses `s` (two
+    /// particles per vector), one vector per component.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn components(s: &[[f64; S]]) -> [__m512d; S] {
+        let (flat, _) = s[..WIDE].as_flattened().as_chunks::<8>();
+        let c = [load(&flat[0]), load(&flat[1]), load(&flat[2]), load(&flat[3])];
+        // of particles 0-3 (4-7): components 0 and 1, and 2 and 3
+        let lo = index([0, 4, 8, 12, 1, 5, 9, 13]);
+        let hi = index([2, 6, 10, 14, 3, 7, 11, 15]);
+        let e01 = _mm512_permutex2var_pd(c[0], lo, c[1]);
+        let o01 = _mm512_permutex2var_pd(c[0], hi, c[1]);
+        let e23 = _mm512_permutex2var_pd(c[2], lo, c[3]);
+        let o23 = _mm512_permutex2var_pd(c[2], hi, c[3]);
+        // the low (high) halves of both: one component of all eight
+        [
+            _mm512_shuffle_f64x2::<0x44>(e01, e23),
+            _mm512_shuffle_f64x2::<0xEE>(e01, e23),
+            _mm512_shuffle_f64x2::<0x44>(o01, o23),
+            _mm512_shuffle_f64x2::<0xEE>(o01, o23),
+        ]
+    }
+
+    /// [`components`] back: eight stored stresses from one vector per
+    /// component.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn interleave(c: [__m512d; S], out: &mut [[f64; S]; WIDE]) {
+        // pairs of components 0 and 1 (2 and 3) of particles 0-3, 4-7
+        let lo = index([0, 8, 1, 9, 2, 10, 3, 11]);
+        let hi = index([4, 12, 5, 13, 6, 14, 7, 15]);
+        let t01 = [
+            _mm512_permutex2var_pd(c[0], lo, c[1]),
+            _mm512_permutex2var_pd(c[0], hi, c[1]),
+        ];
+        let t23 = [
+            _mm512_permutex2var_pd(c[2], lo, c[3]),
+            _mm512_permutex2var_pd(c[2], hi, c[3]),
+        ];
+        // particles 0 and 1 (2 and 3) of a half: the four components
+        let first = index([0, 1, 8, 9, 2, 3, 10, 11]);
+        let second = index([4, 5, 12, 13, 6, 7, 14, 15]);
+        let (flat, _) = out.as_flattened_mut().as_chunks_mut::<8>();
+        for h in 0..2 {
+            store(&mut flat[2 * h], _mm512_permutex2var_pd(t01[h], first, t23[h]));
+            store(&mut flat[2 * h + 1], _mm512_permutex2var_pd(t01[h], second, t23[h]));
+        }
+    }
+
+    /// `super::step` on this CPU. Every line is the scalar step's
+    /// arithmetic, in its order, lane by lane: the sums of
+    /// `super::super::gather::row_sums`, `numerics::strain_rate`,
+    /// `StressState::stress_rate` (plane strain) and the first step's
+    /// updates.
+    #[target_feature(enable = "avx512f")]
+    pub(super) fn step<const VP: bool>(
+        row: &Row<'_, f64, 2>,
+        vel: &[[f64; 2]],
+        sig: &[[f64; S]],
+        src: &[[f64; S]],
+        k: Constants,
+        hv: &mut [[f64; 2]; WIDE],
+        hs: &mut [[f64; S]; WIDE],
+    ) {
+        // `(σ g)_i = σ[slot i0] g_x + σ[slot i1] g_y` (σxx σxy, σxy σyy)
+        const SLOTS: [[usize; 2]; 2] = super::super::gather::div_slots::<2, S>();
+        let z = _mm512_setzero_pd();
+        let (mut v, mut s, mut l, mut div, mut sr) = ([z; 2], [z; S], [z; 4], [z; 2], [z; S]);
+        let even = index([0, 2, 4, 6, 8, 10, 12, 14]);
+        let odd = index([1, 3, 5, 7, 9, 11, 13, 15]);
+        let first = row.first as usize;
+        for ((&r, &w), g) in row.relative.iter().zip(row.weights).zip(row.gradients) {
+            let j = first + r as usize;
+            let (pairs, _) = vel[j..j + WIDE].as_flattened().as_chunks::<8>();
+            let (a, b) = (load(&pairs[0]), load(&pairs[1]));
+            let vj = [
+                _mm512_permutex2var_pd(a, even, b),
+                _mm512_permutex2var_pd(a, odd, b),
+            ];
+            let sj = components(&sig[j..]);
+            let w = _mm512_set1_pd(w);
+            let g = [_mm512_set1_pd(g[0]), _mm512_set1_pd(g[1])];
+            for d in 0..2 {
+                v[d] = _mm512_add_pd(v[d], _mm512_mul_pd(vj[d], w));
+            }
+            for c in 0..S {
+                s[c] = _mm512_add_pd(s[c], _mm512_mul_pd(sj[c], w));
+            }
+            // ∇̃v: (a, e) += v_a g_e
+            for a in 0..2 {
+                for e in 0..2 {
+                    l[2 * a + e] = _mm512_add_pd(l[2 * a + e], _mm512_mul_pd(vj[a], g[e]));
+                }
+            }
+            for i in 0..2 {
+                let t = _mm512_add_pd(
+                    _mm512_mul_pd(sj[SLOTS[i][0]], g[0]),
+                    _mm512_mul_pd(sj[SLOTS[i][1]], g[1]),
+                );
+                div[i] = _mm512_add_pd(div[i], t);
+            }
+            if VP {
+                let srcj = components(&src[j..]);
+                for c in 0..S {
+                    sr[c] = _mm512_add_pd(sr[c], _mm512_mul_pd(srcj[c], w));
+                }
+            }
+        }
+        // ε̇ = sym(∇̃v): ε̇xx, ε̇yy, ε̇zz = 0, ε̇xy
+        let half = _mm512_set1_pd(0.5);
+        let e = [
+            _mm512_mul_pd(half, _mm512_add_pd(l[0], l[0])),
+            _mm512_mul_pd(half, _mm512_add_pd(l[3], l[3])),
+            z,
+            _mm512_mul_pd(half, _mm512_add_pd(l[1], l[2])),
+        ];
+        // D:ε̇ in plane strain, in the stored components
+        let (lam, g2) = (_mm512_set1_pd(k.lambda), _mm512_set1_pd(k.two_mu));
+        let tr = _mm512_add_pd(_mm512_add_pd(e[0], e[1]), e[2]);
+        let lam_tr = _mm512_mul_pd(lam, tr);
+        let rate = [
+            _mm512_add_pd(lam_tr, _mm512_mul_pd(g2, e[0])),
+            _mm512_add_pd(lam_tr, _mm512_mul_pd(g2, e[1])),
+            _mm512_add_pd(lam_tr, _mm512_mul_pd(g2, e[2])),
+            _mm512_mul_pd(g2, e[3]),
+        ];
+        // σ^{n+½} = Ĩσ + D:ε̇ Δt/2 (+ ĨS Δt/2)
+        let h = _mm512_set1_pd(k.half_dt);
+        let mut sig = [z; S];
+        for c in 0..S {
+            sig[c] = _mm512_add_pd(s[c], _mm512_mul_pd(rate[c], h));
+            if VP {
+                sig[c] = _mm512_add_pd(sig[c], _mm512_mul_pd(sr[c], h));
+            }
+        }
+        interleave(sig, hs);
+        // v^{n+½} = Ĩv + ∇̃·σ Δt/(2ρ)
+        let f = _mm512_set1_pd(k.velocity_factor);
+        let vx = _mm512_add_pd(v[0], _mm512_mul_pd(div[0], f));
+        let vy = _mm512_add_pd(v[1], _mm512_mul_pd(div[1], f));
+        let (flat, _) = hv.as_flattened_mut().as_chunks_mut::<8>();
+        store(&mut flat[0], _mm512_permutex2var_pd(vx, index([0, 8, 1, 9, 2, 10, 3, 11]), vy));
+        store(&mut flat[1], _mm512_permutex2var_pd(vx, index([4, 12, 5, 13, 6, 14, 7, 15]), vy));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::gather::row_sums;
+    use super::*;
+    use crate::numerics::strain_rate;
+    use crate::state::StressLayout;
+    use proptest::prelude::*;
+    use tsph_kernels::nalgebra::SVector;
+    use tsph_materials::{IsotropicElastic, StressState};
+
+    /// A run of [`WIDE`] rows of 12 entries from source 1 over values
+    /// drawn from `draw` (a quarter of them `±0`), stepped wide and each
+    /// row alone by the scalar walk and the scalar step's arithmetic (the
+    /// first step's, through the library's strain rate and plane strain
+    /// law): the same bits in every output.
+    fn same_bits<const VP: bool>(draw: &[f64], youngs: f64, poisson: f64) {
+        let mut k = 0;
+        let mut next = || {
+            let x = draw[k % draw.len()];
+            k += 1;
+            match k % 8 {
+                0 => -0.0,
+                4 => 0.0,
+                _ => x,
+            }
+        };
+        let n = 12;
+        let total = n + 4 + WIDE + 1;
+        let vel: Vec<SVector<f64, 2>> = (0..total).map(|_| SVector::new(next(), next())).collect();
+        let pairs: Vec<[f64; 2]> = vel.iter().map(|v| [v[0], v[1]]).collect();
+        let sig: Vec<[f64; S]> = (0..total).map(|_| std::array::from_fn(|_| next())).collect();
+        let src: Vec<[f64; S]> = (0..total).map(|_| std::array::from_fn(|_| next())).collect();
+        let relative: Vec<u32> = (0..n as u32).map(|r| r + r / 3).collect();
+        let weights: Vec<f64> = (0..n).map(|_| next()).collect();
+        let gradients: Vec<SVector<f64, 2>> =
+            (0..n).map(|_| SVector::new(next(), next())).collect();
+        let row = Row {
+            first: 1,
+            relative: &relative,
+            weights: &weights,
+            gradients: &gradients,
+        };
+        let el = IsotropicElastic::new(youngs, poisson).expect("a material");
+        let (half_dt, rho_inv) = (next().abs() * 1e-9, 1.0 / 2700.0);
+        let k = Constants {
+            lambda: el.lame_lambda(),
+            two_mu: 2.0 * el.shear_modulus(),
+            half_dt,
+            velocity_factor: rho_inv * half_dt,
+        };
+        let (mut hv, mut hs) = ([[0.0; 2]; WIDE], [[0.0; S]; WIDE]);
+        if !step::<VP>(&row, &pairs, &sig, &src, k, &mut hv, &mut hs) {
+            eprintln!("this CPU has no AVX-512F: the wide runs are not taken here");
+            return;
+        }
+        let layout = StressLayout::<2>::of(StressState::PlaneStrain);
+        let bits = |x: &[f64]| x.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for b in 0..WIDE {
+            let row = Row {
+                first: row.first + b as u32,
+                ..row
+            };
+            let [r] =
+                row_sums::<f64, 2, S, true, true, VP, false, 1>(&row, &vel, &sig, &src, &[], &[]);
+            let rate = StressState::PlaneStrain.stress_rate(&el, &strain_rate(&r.l));
+            let mut sg = layout.load(&r.s) + rate * half_dt;
+            if VP {
+                sg += layout.load(&r.src) * half_dt;
+            }
+            let mut stored = [0.0; S];
+            layout.store(&mut stored, &sg);
+            let v = r.v + r.div * (rho_inv * half_dt);
+            assert_eq!(bits(&hs[b]), bits(&stored), "σ^(n+½), row {b}");
+            assert_eq!(bits(&hv[b]), bits(v.as_slice()), "v^(n+½), row {b}");
+        }
+    }
+
+    proptest! {
+        #[test]
+        fn a_wide_run_is_each_rows_own_first_step(
+            draw in proptest::collection::vec(-1e3f64..1e3, 64..65),
+            youngs in 1e6f64..1e11,
+            poisson in 0.0f64..0.49,
+        ) {
+            same_bits::<false>(&draw, youngs, poisson);
+            same_bits::<true>(&draw, youngs, poisson);
+        }
+    }
+}
