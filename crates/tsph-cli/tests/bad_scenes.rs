@@ -104,7 +104,7 @@ fn every_bad_scene_of_the_corpus_is_refused_with_its_field_and_range() {
     );
 }
 
-/// `TSPH_ISA` (tsph_core::isa) takes `portable` or `avx2`: another value is
+/// `TSPH_ISA` (tsph_core::isa) takes `portable`, `avx2` or `avx512`: another value is
 /// refused with exit status 1 and a message naming the variable and its
 /// values, before any output is made; `portable` runs.
 #[test]

@@ -1,10 +1,12 @@
-//! The step's two copies of its hot stages (`tsph_core::isa`: portable
-//! and AVX2 with FMA) give the same bits on the shipped scenes: 1D
-//! viscoplastic, the shear band (viscoplastic, the hourglass control),
-//! the cantilever (tractions, the hourglass control) and the 3D column in
-//! single precision, each run with one copy and then the other, compared
-//! through their checkpoints' JSON (which writes every bit, the sign of a
-//! zero included).
+//! The step's copies of its hot stages (`tsph_core::isa`: portable, AVX2
+//! with FMA, and AVX-512 with the first step's 512-bit runs) give the same
+//! bits on the shipped scenes: 1D viscoplastic, the shear band
+//! (viscoplastic under the local return, the hourglass control: plane
+//! strain, so the 512-bit runs), the same band elastic (the elastic
+//! 512-bit runs), the cantilever (tractions, the hourglass control) and
+//! the 3D column in single precision, each run with one copy and then the
+//! others, compared through their checkpoints' JSON (which writes every
+//! bit, the sign of a zero included).
 
 use serde::Serialize;
 use tsph_core::Solver;
@@ -15,11 +17,16 @@ use tsph_validation::scene;
 
 /// `steps` steps of `name` with the stages on `isa`: the checkpoint as
 /// JSON and the energy account (debug form).
-fn run<T: Real + Serialize, const D: usize>(name: &str, steps: usize, on: Isa) -> String {
+fn run<T: Real + Serialize, const D: usize>(
+    name: &str,
+    set: &[String],
+    steps: usize,
+    on: Isa,
+) -> String {
     isa::choose(on).expect("the CPU runs this copy");
     assert_eq!(isa::isa(), on, "the choice holds");
     let path = scene(name);
-    let sc = load(&path, &[]).expect("scene");
+    let sc = load(&path, set).expect("scene");
     let mut s = Solver::new(build::<T, D>(&sc, &path).expect("build").setup).expect("solver");
     for _ in 0..steps {
         s.step().expect("stable");
@@ -37,16 +44,28 @@ fn run<T: Real + Serialize, const D: usize>(name: &str, steps: usize, on: Isa) -
 }
 
 fn same_bits<T: Real + Serialize, const D: usize>(name: &str, steps: usize) {
-    if isa::choose(Isa::Avx2).is_err() {
-        eprintln!("{name}: this CPU has no AVX2 and FMA: only the portable copy runs here");
-        return;
+    same_bits_with::<T, D>(name, &[], steps);
+}
+
+/// [`same_bits`] of `name` with the overrides `set`: every copy this CPU
+/// runs against the portable one.
+fn same_bits_with<T: Real + Serialize, const D: usize>(name: &str, set: &[String], steps: usize) {
+    let portable = run::<T, D>(name, set, steps, Isa::Portable);
+    for on in [Isa::Avx2, Isa::Avx512] {
+        if isa::choose(on).is_err() {
+            eprintln!(
+                "{name}: this CPU does not run {}: not compared here",
+                on.name()
+            );
+            continue;
+        }
+        let wide = run::<T, D>(name, set, steps, on);
+        assert!(
+            wide == portable,
+            "{name}: the {} and portable stages differ",
+            on.name()
+        );
     }
-    let avx2 = run::<T, D>(name, steps, Isa::Avx2);
-    let portable = run::<T, D>(name, steps, Isa::Portable);
-    assert!(
-        avx2 == portable,
-        "{name}: the AVX2 and portable stages differ"
-    );
 }
 
 #[test]
@@ -57,6 +76,16 @@ fn the_avx2_and_portable_stages_give_the_same_bits_on_the_bar() {
 #[test]
 fn the_avx2_and_portable_stages_give_the_same_bits_on_the_shear_band() {
     same_bits::<f64, 2>("shear-band.json", 60);
+}
+
+#[test]
+fn the_avx2_and_portable_stages_give_the_same_bits_on_an_elastic_shear_band() {
+    // plane strain, elastic: the first step's elastic 512-bit runs
+    same_bits_with::<f64, 2>(
+        "shear-band.json",
+        &["material.viscoplastic=null".to_string()],
+        60,
+    );
 }
 
 #[test]

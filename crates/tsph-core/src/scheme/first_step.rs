@@ -2,8 +2,8 @@
 
 use super::coefficients::Coefficients;
 use super::gather::{image, row_sums, source};
-use super::wide::{self, WIDE};
 use super::sources::screened_source;
+use super::wide::{self, WIDE};
 use super::workspace::{Half, chunks};
 use crate::boundary::mirror::Ghosts;
 use crate::numerics::{strain_rate, stress_dot};
@@ -319,7 +319,14 @@ impl<'a> WideViews<'a> {
 /// (and with `VP` stress source) stores `S` components per particle:
 /// [`row_sums`].
 #[inline(always)]
-fn interior<T: Real, const D: usize, const S: usize, const VP: bool, const EQ: bool, const B: usize>(
+fn interior<
+    T: Real,
+    const D: usize,
+    const S: usize,
+    const VP: bool,
+    const EQ: bool,
+    const B: usize,
+>(
     row: &Row<'_, T, D>,
     real: RealFields<'_, T, D>,
 ) -> [Gathered<T, D>; B] {

@@ -127,7 +127,12 @@ mod x86 {
     #[target_feature(enable = "avx512f")]
     fn components(s: &[[f64; S]]) -> [__m512d; S] {
         let (flat, _) = s[..WIDE].as_flattened().as_chunks::<8>();
-        let c = [load(&flat[0]), load(&flat[1]), load(&flat[2]), load(&flat[3])];
+        let c = [
+            load(&flat[0]),
+            load(&flat[1]),
+            load(&flat[2]),
+            load(&flat[3]),
+        ];
         // of particles 0-3 (4-7): components 0 and 1, and 2 and 3
         let lo = index([0, 4, 8, 12, 1, 5, 9, 13]);
         let hi = index([2, 6, 10, 14, 3, 7, 11, 15]);
@@ -165,8 +170,14 @@ mod x86 {
         let second = index([4, 5, 12, 13, 6, 7, 14, 15]);
         let (flat, _) = out.as_flattened_mut().as_chunks_mut::<8>();
         for h in 0..2 {
-            store(&mut flat[2 * h], _mm512_permutex2var_pd(t01[h], first, t23[h]));
-            store(&mut flat[2 * h + 1], _mm512_permutex2var_pd(t01[h], second, t23[h]));
+            store(
+                &mut flat[2 * h],
+                _mm512_permutex2var_pd(t01[h], first, t23[h]),
+            );
+            store(
+                &mut flat[2 * h + 1],
+                _mm512_permutex2var_pd(t01[h], second, t23[h]),
+            );
         }
     }
 
@@ -262,8 +273,14 @@ mod x86 {
         let vx = _mm512_add_pd(v[0], _mm512_mul_pd(div[0], f));
         let vy = _mm512_add_pd(v[1], _mm512_mul_pd(div[1], f));
         let (flat, _) = hv.as_flattened_mut().as_chunks_mut::<8>();
-        store(&mut flat[0], _mm512_permutex2var_pd(vx, index([0, 8, 1, 9, 2, 10, 3, 11]), vy));
-        store(&mut flat[1], _mm512_permutex2var_pd(vx, index([4, 12, 5, 13, 6, 14, 7, 15]), vy));
+        store(
+            &mut flat[0],
+            _mm512_permutex2var_pd(vx, index([0, 8, 1, 9, 2, 10, 3, 11]), vy),
+        );
+        store(
+            &mut flat[1],
+            _mm512_permutex2var_pd(vx, index([4, 12, 5, 13, 6, 14, 7, 15]), vy),
+        );
     }
 }
 
@@ -295,14 +312,21 @@ mod tests {
         };
         let n = 12;
         let total = n + 4 + WIDE + 1;
-        let vel: Vec<SVector<f64, 2>> = (0..total).map(|_| SVector::new(next(), next())).collect();
+        let vel: Vec<SVector<f64, 2>> = (0..total)
+            .map(|_| SVector::<f64, 2>::new(next(), next()))
+            .collect();
         let pairs: Vec<[f64; 2]> = vel.iter().map(|v| [v[0], v[1]]).collect();
-        let sig: Vec<[f64; S]> = (0..total).map(|_| std::array::from_fn(|_| next())).collect();
-        let src: Vec<[f64; S]> = (0..total).map(|_| std::array::from_fn(|_| next())).collect();
+        let sig: Vec<[f64; S]> = (0..total)
+            .map(|_| std::array::from_fn(|_| next()))
+            .collect();
+        let src: Vec<[f64; S]> = (0..total)
+            .map(|_| std::array::from_fn(|_| next()))
+            .collect();
         let relative: Vec<u32> = (0..n as u32).map(|r| r + r / 3).collect();
         let weights: Vec<f64> = (0..n).map(|_| next()).collect();
-        let gradients: Vec<SVector<f64, 2>> =
-            (0..n).map(|_| SVector::new(next(), next())).collect();
+        let gradients: Vec<SVector<f64, 2>> = (0..n)
+            .map(|_| SVector::<f64, 2>::new(next(), next()))
+            .collect();
         let row = Row {
             first: 1,
             relative: &relative,
@@ -310,7 +334,10 @@ mod tests {
             gradients: &gradients,
         };
         let el = IsotropicElastic::new(youngs, poisson).expect("a material");
-        let (half_dt, rho_inv) = (next().abs() * 1e-9, 1.0 / 2700.0);
+        // constants that make the products as large as the sums they join,
+        // so that a product rounded with its sum (a fused multiply-add)
+        // changes the bits
+        let (half_dt, rho_inv) = (0.25 + next().abs() * 1e-3, 1.0 / 2.7);
         let k = Constants {
             lambda: el.lame_lambda(),
             two_mu: 2.0 * el.shear_modulus(),
@@ -348,7 +375,7 @@ mod tests {
         #[test]
         fn a_wide_run_is_each_rows_own_first_step(
             draw in proptest::collection::vec(-1e3f64..1e3, 64..65),
-            youngs in 1e6f64..1e11,
+            youngs in 0.1f64..10.0,
             poisson in 0.0f64..0.49,
         ) {
             same_bits::<false>(&draw, youngs, poisson);
