@@ -56,7 +56,7 @@ impl Isa {
 
 /// The instruction set the stages run with in this process: the one
 /// [`choose`] set, else the one `TSPH_ISA` names ([`requested`]), else the
-/// widest the CPU has ([`detected`]; decided at the first call).
+/// widest set the CPU runs (decided at the first call).
 pub fn isa() -> Isa {
     match CHOSEN.load(Ordering::Relaxed) {
         PORTABLE => Isa::Portable,
