@@ -5,6 +5,7 @@
 use super::coefficients::Coefficients;
 use super::gather::{SECOND_LANES as LANES, image, row_sums, source};
 use super::sources::{below_yield, plastic_source};
+use super::wide::{self, WIDE};
 use super::workspace::{Half, chunks};
 use crate::boundary::mirror::Ghosts;
 use crate::numerics::{strain_rate, stress_dot};
@@ -199,6 +200,67 @@ crate::isa::dispatched! {
                 each(b, &row, g);
             }
         };
+        // the views of the 512-bit runs (2D plane strain in double
+        // precision, on a CPU with AVX-512F), and a run of `WIDE` targets
+        // at `i0` through them: false, nothing written, where it is none
+        let wide = SecondWide::of(c, input, half, layout);
+        let wide_run = |i0: usize,
+                        nv: &mut [SVector<T, D>],
+                        ns: &mut [T],
+                        ne: Option<&mut [T]>,
+                        nd: Option<&mut [T]>,
+                        ntf: Option<&mut [SVector<T, D>]>,
+                        nmid: Option<&mut [SVector<T, D>]>| {
+            let Some(w) = &wide else {
+                return false;
+            };
+            let mid = c.midpoint && nmid.is_some();
+            let free = |i: usize| input.free_axes.get(i).is_some_and(|&a| a != 0);
+            if nv.len() != WIDE
+                || !targets.covers(i0..i0 + WIDE)
+                || (i0..i0 + WIDE).any(free)
+                || !w.step(i0, n_virt, mid, nv, ns, nmid)
+            {
+                return false;
+            }
+            // no image among the run's sources: no traction force
+            if let Some(ntf) = ntf {
+                ntf.fill(SVector::zeros());
+            }
+            if c.material.viscoplastic.is_some() {
+                // the trial stress's viscoplastic update, particle by
+                // particle, as `finish` makes it
+                let (mut ne, mut nd) = (ne, nd);
+                let row = input.v2r.row(i0);
+                for b in 0..WIDE {
+                    let i = i0 + b;
+                    let row_b = Row {
+                        first: row.first + b as u32,
+                        ..row
+                    };
+                    let slot = &mut ns[b * st..(b + 1) * st];
+                    let state = input.state;
+                    let eq_n = state.eq_vp_strain.get(i).copied().unwrap_or(T::zero());
+                    let (sig, eq, dissipated) = viscoplastic_update(
+                        c,
+                        &row_b,
+                        half,
+                        gv,
+                        layout.load(slot),
+                        eq_n,
+                        state.stress.get(i),
+                    );
+                    if let (Some(d), Some(nd)) = (dissipated, nd.as_deref_mut()) {
+                        nd[b] = d * input.volumes[i];
+                    }
+                    layout.store(slot, &sig);
+                    if let Some(ne) = ne.as_deref_mut() {
+                        ne[b] = eq;
+                    }
+                }
+            }
+            true
+        };
         let count = nr.div_ceil(GROUP);
         let span = targets.span();
         let (c0, c1) = (span.start / GROUP, span.end.div_ceil(GROUP));
@@ -218,10 +280,25 @@ crate::isa::dispatched! {
             .with_min_len(128 / GROUP)
             .for_each(|(k, (nv, ns, mut ne, mut nd, mut ndamp, mut ntf, mut nmid))| {
                 let n = nv.len();
-                for lo in (0..n).step_by(LANES) {
-                    let r = lo..n.min(lo + LANES);
-                    lanes(
+                let mut lo = 0;
+                while lo < n {
+                    let r = lo..n.min(lo + WIDE);
+                    if wide_run(
                         k * GROUP + lo,
+                        &mut nv[r.clone()],
+                        &mut ns[r.start * st..r.end * st],
+                        ne.as_deref_mut().map(|h| &mut h[r.clone()]),
+                        nd.as_deref_mut().map(|h| &mut h[r.clone()]),
+                        ntf.as_deref_mut().map(|h| &mut h[r.clone()]),
+                        nmid.as_deref_mut().map(|h| &mut h[r.clone()]),
+                    ) {
+                        lo += WIDE;
+                        continue;
+                    }
+                    let r = lo..n.min(lo + LANES);
+                    lo = r.end;
+                    lanes(
+                        k * GROUP + r.start,
                         &mut nv[r.clone()],
                         &mut ns[r.start * st..r.end * st],
                         ne.as_deref_mut().map(|h| &mut h[r.clone()]),
@@ -239,6 +316,135 @@ crate::isa::dispatched! {
 /// time: runs of [`LANES`] rows, several to a call, so that the loop's
 /// per-item work (its zipped chunks, the call) is shared by as many.
 const GROUP: usize = 16 * LANES;
+
+/// The inputs of a second step whose interior runs take 512-bit vectors
+/// ([`super::wide::second`]), as the types those read.
+struct SecondWide<'a> {
+    v2r: &'a Operator<f64, 2>,
+    /// The virtual particles' velocity and stored stress at n+½.
+    hvel: &'a [[f64; 2]],
+    hsig: &'a [[f64; 4]],
+    /// The real particles' velocity and stored stress at `tⁿ`.
+    vel: &'a [[f64; 2]],
+    sig: &'a [[f64; 4]],
+    k: wide::SecondConstants,
+}
+
+impl<'a> SecondWide<'a> {
+    /// The views of a step in double precision, 2D plane strain, without
+    /// body forces or damping, on a CPU with AVX-512F
+    /// ([`crate::isa::avx512`]); `None` for any other step.
+    fn of<T: Real, const D: usize>(
+        c: &Coefficients<T>,
+        input: SecondInputs<'a, T, D>,
+        half: &'a Half<T, D>,
+        layout: crate::state::StressLayout<D>,
+    ) -> Option<Self> {
+        use std::any::Any;
+        if !crate::isa::avx512()
+            || c.has_loads
+            || c.decay < T::one()
+            || c.stress_state != tsph_materials::StressState::PlaneStrain
+            || layout.plane_stress()
+        {
+            return None;
+        }
+        let v2r = (input.v2r as &dyn Any).downcast_ref::<Operator<f64, 2>>()?;
+        let half = (half as &dyn Any).downcast_ref::<Half<f64, 2>>()?;
+        let state = (input.state as &dyn Any).downcast_ref::<State<f64, 2>>()?;
+        if half.stress.layout().plane_stress() || state.stress.layout().plane_stress() {
+            return None;
+        }
+        let el = &c.material.elastic;
+        // the scalar step's constants, as it forms them (`T` is `f64`)
+        let k = wide::SecondConstants {
+            lambda: el.lame_lambda().to_f64(),
+            two_mu: (T::of(2.0) * el.shear_modulus()).to_f64(),
+            dt: c.dt.to_f64(),
+            velocity_factor: (c.rho_inv * c.dt).to_f64(),
+        };
+        Some(Self {
+            v2r,
+            hvel: bytemuck::cast_slice(&half.velocity),
+            hsig: half.stress.fixed::<4>(),
+            vel: bytemuck::cast_slice(&state.velocity),
+            sig: state.stress.fixed::<4>(),
+            k,
+        })
+    }
+
+    /// The sums, the velocity and the trial stress of the [`WIDE`] real
+    /// particles from `i0` into their slots (with `mid` `Ĩv^{n+½}` into
+    /// `nmid`), where their rows form a run of interior rows (their
+    /// sources among the first `n_virt`, virtual particles): false,
+    /// nothing written, where they do not.
+    #[inline]
+    fn step<T: Real, const D: usize>(
+        &self,
+        i0: usize,
+        n_virt: usize,
+        mid: bool,
+        nv: &mut [SVector<T, D>],
+        ns: &mut [T],
+        nmid: Option<&mut [SVector<T, D>]>,
+    ) -> bool {
+        use std::any::Any;
+        let Some(row) = (self.v2r.run_row(i0, WIDE)).filter(|row| row.last() + WIDE - 1 < n_virt)
+        else {
+            return false;
+        };
+        let (Some(nv), Some(ns)) = (
+            pairs_of::<T, D>(nv),
+            <&mut [T; 4 * WIDE]>::try_from(ns)
+                .ok()
+                .and_then(|s| (s as &mut dyn Any).downcast_mut::<[f64; 4 * WIDE]>()),
+        ) else {
+            return false;
+        };
+        let ns: &mut [[f64; 4]; WIDE] = bytemuck::cast_mut(ns);
+        let own = (
+            <&[[f64; 2]; WIDE]>::try_from(&self.vel[i0..i0 + WIDE]).ok(),
+            <&[[f64; 4]; WIDE]>::try_from(&self.sig[i0..i0 + WIDE]).ok(),
+        );
+        let (Some(vel), Some(sig)) = own else {
+            return false;
+        };
+        let mut scratch = [[0.0; 2]; WIDE];
+        let nmid = match nmid.filter(|_| mid) {
+            Some(m) => match pairs_of::<T, D>(m) {
+                Some(m) => Some(m),
+                None => return false,
+            },
+            None => None,
+        };
+        if mid {
+            let Some(m) = nmid else {
+                return false;
+            };
+            wide::second::<true>(&row, self.hvel, self.hsig, (vel, sig), self.k, nv, ns, m)
+        } else {
+            wide::second::<false>(
+                &row,
+                self.hvel,
+                self.hsig,
+                (vel, sig),
+                self.k,
+                nv,
+                ns,
+                &mut scratch,
+            )
+        }
+    }
+}
+
+/// `WIDE` velocity slots as the pairs of `f64` they are (`T` is `f64`,
+/// `D` 2; `None` otherwise).
+fn pairs_of<T: Real, const D: usize>(v: &mut [SVector<T, D>]) -> Option<&mut [[f64; 2]; WIDE]> {
+    use std::any::Any;
+    let v = <&mut [SVector<T, D>; WIDE]>::try_from(v).ok()?;
+    let v = (v as &mut dyn Any).downcast_mut::<[SVector<f64, 2>; WIDE]>()?;
+    Some(bytemuck::cast_mut(v))
+}
 
 /// `∇̃v^{n+½}` and `∇̃·σ^{n+½}` of one row, and with `MID` its
 /// `Ĩ v^{n+½}` in the same walk over the row (zero without): each sum adds

@@ -84,9 +84,57 @@ pub(super) fn step<const VP: bool>(
     false
 }
 
+/// The second step's constants of a 2D plane strain step (as the scalar
+/// step forms them from its [`super::Coefficients`]).
+#[derive(Clone, Copy, Debug)]
+pub(super) struct SecondConstants {
+    /// Lamé's `λ` (Pa).
+    pub lambda: f64,
+    /// `2μ` (Pa).
+    pub two_mu: f64,
+    /// `Δt` (s).
+    pub dt: f64,
+    /// `Δt/ρ` as the scalar step forms it, `(1/ρ) × Δt`.
+    pub velocity_factor: f64,
+}
+
+/// The second step's sums and elastic update (eq. 24) of the [`WIDE`]
+/// real particles of a run of interior rows from `row`, without body
+/// forces, damping or free faces: `vⁿ⁺¹ = vⁿ + Δt/ρ ∇̃·σ^{n+½}` into
+/// `nv`, the trial `σⁿ + Δt D:ε̇(∇̃v^{n+½})` into `ns` (the caller adds a
+/// viscoplastic source), and with `MID` `Ĩv^{n+½}` into `nmid`, from the
+/// virtual particles' `hvel` and stored `hsig` at n+½ and the targets'
+/// own `vel` and `sig` at `tⁿ`. False, writing nothing, where this CPU
+/// has no AVX-512F. The run's last source must be a virtual particle.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+pub(super) fn second<const MID: bool>(
+    row: &Row<'_, f64, 2>,
+    hvel: &[[f64; 2]],
+    hsig: &[[f64; S]],
+    own: (&[[f64; 2]; WIDE], &[[f64; S]; WIDE]),
+    k: SecondConstants,
+    nv: &mut [[f64; 2]; WIDE],
+    ns: &mut [[f64; S]; WIDE],
+    nmid: &mut [[f64; 2]; WIDE],
+) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if crate::isa::avx512() {
+        // SAFETY: `isa::avx512` is true only on a CPU with AVX-512F, the
+        // feature `x86::second` is compiled with
+        #[allow(unsafe_code)]
+        unsafe {
+            x86::second::<MID>(row, hvel, hsig, own, k, nv, ns, nmid)
+        };
+        return true;
+    }
+    let _ = (row, hvel, hsig, own, k, nv, ns, nmid);
+    false
+}
+
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{Constants, S, WIDE};
+    use super::{Constants, S, SecondConstants, WIDE};
     use std::arch::x86_64::*;
     use tsph_kernels::Row;
 
@@ -181,6 +229,134 @@ mod x86 {
         }
     }
 
+    /// The sums of a run's rows, one vector per component: with `V`
+    /// `Ĩv`, with `SIG` `Ĩσ`, always `∇̃v` (`(a, e)` at `2a + e`) and
+    /// `∇̃·σ`, with `VP` `ĨS`; unasked sums stay zero. Each lane adds the
+    /// terms of `super::super::gather::row_sums` in its order.
+    struct Sums {
+        v: [__m512d; 2],
+        s: [__m512d; S],
+        l: [__m512d; 4],
+        div: [__m512d; 2],
+        src: [__m512d; S],
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn sums<const V: bool, const SIG: bool, const VP: bool>(
+        row: &Row<'_, f64, 2>,
+        vel: &[[f64; 2]],
+        sig: &[[f64; S]],
+        src: &[[f64; S]],
+    ) -> Sums {
+        // `(σ g)_i = σ[slot i0] g_x + σ[slot i1] g_y` (σxx σxy, σxy σyy)
+        const SLOTS: [[usize; 2]; 2] = super::super::gather::div_slots::<2, S>();
+        let z = _mm512_setzero_pd();
+        let mut o = Sums {
+            v: [z; 2],
+            s: [z; S],
+            l: [z; 4],
+            div: [z; 2],
+            src: [z; S],
+        };
+        let even = index([0, 2, 4, 6, 8, 10, 12, 14]);
+        let odd = index([1, 3, 5, 7, 9, 11, 13, 15]);
+        let first = row.first as usize;
+        for ((&r, &w), g) in row.relative.iter().zip(row.weights).zip(row.gradients) {
+            let j = first + r as usize;
+            let (pairs, _) = vel[j..j + WIDE].as_flattened().as_chunks::<8>();
+            let (a, b) = (load(&pairs[0]), load(&pairs[1]));
+            let vj = [
+                _mm512_permutex2var_pd(a, even, b),
+                _mm512_permutex2var_pd(a, odd, b),
+            ];
+            let sj = components(&sig[j..]);
+            let w = _mm512_set1_pd(w);
+            let g = [_mm512_set1_pd(g[0]), _mm512_set1_pd(g[1])];
+            if V {
+                for d in 0..2 {
+                    o.v[d] = _mm512_add_pd(o.v[d], _mm512_mul_pd(vj[d], w));
+                }
+            }
+            if SIG {
+                for c in 0..S {
+                    o.s[c] = _mm512_add_pd(o.s[c], _mm512_mul_pd(sj[c], w));
+                }
+            }
+            // ∇̃v: (a, e) += v_a g_e
+            for a in 0..2 {
+                for e in 0..2 {
+                    o.l[2 * a + e] = _mm512_add_pd(o.l[2 * a + e], _mm512_mul_pd(vj[a], g[e]));
+                }
+            }
+            for i in 0..2 {
+                let t = _mm512_add_pd(
+                    _mm512_mul_pd(sj[SLOTS[i][0]], g[0]),
+                    _mm512_mul_pd(sj[SLOTS[i][1]], g[1]),
+                );
+                o.div[i] = _mm512_add_pd(o.div[i], t);
+            }
+            if VP {
+                let srcj = components(&src[j..]);
+                for c in 0..S {
+                    o.src[c] = _mm512_add_pd(o.src[c], _mm512_mul_pd(srcj[c], w));
+                }
+            }
+        }
+        o
+    }
+
+    /// `D:ε̇(∇̃v)` in plane strain, in the stored components:
+    /// `numerics::strain_rate` and `StressState::stress_rate` lane by lane.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn rate(l: &[__m512d; 4], lambda: f64, two_mu: f64) -> [__m512d; S] {
+        // ε̇ = sym(∇̃v): ε̇xx, ε̇yy, ε̇zz = 0, ε̇xy
+        let half = _mm512_set1_pd(0.5);
+        let e = [
+            _mm512_mul_pd(half, _mm512_add_pd(l[0], l[0])),
+            _mm512_mul_pd(half, _mm512_add_pd(l[3], l[3])),
+            _mm512_setzero_pd(),
+            _mm512_mul_pd(half, _mm512_add_pd(l[1], l[2])),
+        ];
+        let (lam, g2) = (_mm512_set1_pd(lambda), _mm512_set1_pd(two_mu));
+        let tr = _mm512_add_pd(_mm512_add_pd(e[0], e[1]), e[2]);
+        let lam_tr = _mm512_mul_pd(lam, tr);
+        [
+            _mm512_add_pd(lam_tr, _mm512_mul_pd(g2, e[0])),
+            _mm512_add_pd(lam_tr, _mm512_mul_pd(g2, e[1])),
+            _mm512_add_pd(lam_tr, _mm512_mul_pd(g2, e[2])),
+            _mm512_mul_pd(g2, e[3]),
+        ]
+    }
+
+    /// Eight velocities from their two component vectors.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn pairs(vx: __m512d, vy: __m512d, out: &mut [[f64; 2]; WIDE]) {
+        let (flat, _) = out.as_flattened_mut().as_chunks_mut::<8>();
+        store(
+            &mut flat[0],
+            _mm512_permutex2var_pd(vx, index([0, 8, 1, 9, 2, 10, 3, 11]), vy),
+        );
+        store(
+            &mut flat[1],
+            _mm512_permutex2var_pd(vx, index([4, 12, 5, 13, 6, 14, 7, 15]), vy),
+        );
+    }
+
+    /// The components of eight velocities.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn velocities(v: &[[f64; 2]; WIDE]) -> [__m512d; 2] {
+        let (flat, _) = v.as_flattened().as_chunks::<8>();
+        let (a, b) = (load(&flat[0]), load(&flat[1]));
+        [
+            _mm512_permutex2var_pd(a, index([0, 2, 4, 6, 8, 10, 12, 14]), b),
+            _mm512_permutex2var_pd(a, index([1, 3, 5, 7, 9, 11, 13, 15]), b),
+        ]
+    }
+
     /// `super::step` on this CPU. Every line is the scalar step's
     /// arithmetic, in its order, lane by lane: the sums of
     /// `super::super::gather::row_sums`, `numerics::strain_rate`,
@@ -196,91 +372,59 @@ mod x86 {
         hv: &mut [[f64; 2]; WIDE],
         hs: &mut [[f64; S]; WIDE],
     ) {
-        // `(σ g)_i = σ[slot i0] g_x + σ[slot i1] g_y` (σxx σxy, σxy σyy)
-        const SLOTS: [[usize; 2]; 2] = super::super::gather::div_slots::<2, S>();
-        let z = _mm512_setzero_pd();
-        let (mut v, mut s, mut l, mut div, mut sr) = ([z; 2], [z; S], [z; 4], [z; 2], [z; S]);
-        let even = index([0, 2, 4, 6, 8, 10, 12, 14]);
-        let odd = index([1, 3, 5, 7, 9, 11, 13, 15]);
-        let first = row.first as usize;
-        for ((&r, &w), g) in row.relative.iter().zip(row.weights).zip(row.gradients) {
-            let j = first + r as usize;
-            let (pairs, _) = vel[j..j + WIDE].as_flattened().as_chunks::<8>();
-            let (a, b) = (load(&pairs[0]), load(&pairs[1]));
-            let vj = [
-                _mm512_permutex2var_pd(a, even, b),
-                _mm512_permutex2var_pd(a, odd, b),
-            ];
-            let sj = components(&sig[j..]);
-            let w = _mm512_set1_pd(w);
-            let g = [_mm512_set1_pd(g[0]), _mm512_set1_pd(g[1])];
-            for d in 0..2 {
-                v[d] = _mm512_add_pd(v[d], _mm512_mul_pd(vj[d], w));
-            }
-            for c in 0..S {
-                s[c] = _mm512_add_pd(s[c], _mm512_mul_pd(sj[c], w));
-            }
-            // ∇̃v: (a, e) += v_a g_e
-            for a in 0..2 {
-                for e in 0..2 {
-                    l[2 * a + e] = _mm512_add_pd(l[2 * a + e], _mm512_mul_pd(vj[a], g[e]));
-                }
-            }
-            for i in 0..2 {
-                let t = _mm512_add_pd(
-                    _mm512_mul_pd(sj[SLOTS[i][0]], g[0]),
-                    _mm512_mul_pd(sj[SLOTS[i][1]], g[1]),
-                );
-                div[i] = _mm512_add_pd(div[i], t);
-            }
-            if VP {
-                let srcj = components(&src[j..]);
-                for c in 0..S {
-                    sr[c] = _mm512_add_pd(sr[c], _mm512_mul_pd(srcj[c], w));
-                }
-            }
-        }
-        // ε̇ = sym(∇̃v): ε̇xx, ε̇yy, ε̇zz = 0, ε̇xy
-        let half = _mm512_set1_pd(0.5);
-        let e = [
-            _mm512_mul_pd(half, _mm512_add_pd(l[0], l[0])),
-            _mm512_mul_pd(half, _mm512_add_pd(l[3], l[3])),
-            z,
-            _mm512_mul_pd(half, _mm512_add_pd(l[1], l[2])),
-        ];
-        // D:ε̇ in plane strain, in the stored components
-        let (lam, g2) = (_mm512_set1_pd(k.lambda), _mm512_set1_pd(k.two_mu));
-        let tr = _mm512_add_pd(_mm512_add_pd(e[0], e[1]), e[2]);
-        let lam_tr = _mm512_mul_pd(lam, tr);
-        let rate = [
-            _mm512_add_pd(lam_tr, _mm512_mul_pd(g2, e[0])),
-            _mm512_add_pd(lam_tr, _mm512_mul_pd(g2, e[1])),
-            _mm512_add_pd(lam_tr, _mm512_mul_pd(g2, e[2])),
-            _mm512_mul_pd(g2, e[3]),
-        ];
+        let o = sums::<true, true, VP>(row, vel, sig, src);
+        let rate = rate(&o.l, k.lambda, k.two_mu);
         // σ^{n+½} = Ĩσ + D:ε̇ Δt/2 (+ ĨS Δt/2)
         let h = _mm512_set1_pd(k.half_dt);
-        let mut sig = [z; S];
+        let mut sig = [_mm512_setzero_pd(); S];
         for c in 0..S {
-            sig[c] = _mm512_add_pd(s[c], _mm512_mul_pd(rate[c], h));
+            sig[c] = _mm512_add_pd(o.s[c], _mm512_mul_pd(rate[c], h));
             if VP {
-                sig[c] = _mm512_add_pd(sig[c], _mm512_mul_pd(sr[c], h));
+                sig[c] = _mm512_add_pd(sig[c], _mm512_mul_pd(o.src[c], h));
             }
         }
         interleave(sig, hs);
         // v^{n+½} = Ĩv + ∇̃·σ Δt/(2ρ)
         let f = _mm512_set1_pd(k.velocity_factor);
-        let vx = _mm512_add_pd(v[0], _mm512_mul_pd(div[0], f));
-        let vy = _mm512_add_pd(v[1], _mm512_mul_pd(div[1], f));
-        let (flat, _) = hv.as_flattened_mut().as_chunks_mut::<8>();
-        store(
-            &mut flat[0],
-            _mm512_permutex2var_pd(vx, index([0, 8, 1, 9, 2, 10, 3, 11]), vy),
-        );
-        store(
-            &mut flat[1],
-            _mm512_permutex2var_pd(vx, index([4, 12, 5, 13, 6, 14, 7, 15]), vy),
-        );
+        let vx = _mm512_add_pd(o.v[0], _mm512_mul_pd(o.div[0], f));
+        let vy = _mm512_add_pd(o.v[1], _mm512_mul_pd(o.div[1], f));
+        pairs(vx, vy, hv);
+    }
+
+    /// `super::second` on this CPU: the second step's sums
+    /// (`row_sums` without `Ĩσ`), its velocity update and its trial
+    /// stress, lane by lane in the scalar step's order.
+    #[allow(clippy::too_many_arguments)]
+    #[target_feature(enable = "avx512f")]
+    pub(super) fn second<const MID: bool>(
+        row: &Row<'_, f64, 2>,
+        hvel: &[[f64; 2]],
+        hsig: &[[f64; S]],
+        (vel, sig): (&[[f64; 2]; WIDE], &[[f64; S]; WIDE]),
+        k: SecondConstants,
+        nv: &mut [[f64; 2]; WIDE],
+        ns: &mut [[f64; S]; WIDE],
+        nmid: &mut [[f64; 2]; WIDE],
+    ) {
+        let o = sums::<MID, false, false>(row, hvel, hsig, &[]);
+        // vⁿ⁺¹ = vⁿ + ∇̃·σ Δt/ρ
+        let v = velocities(vel);
+        let f = _mm512_set1_pd(k.velocity_factor);
+        let vx = _mm512_add_pd(v[0], _mm512_mul_pd(o.div[0], f));
+        let vy = _mm512_add_pd(v[1], _mm512_mul_pd(o.div[1], f));
+        pairs(vx, vy, nv);
+        // σⁿ + D:ε̇ Δt
+        let rate = rate(&o.l, k.lambda, k.two_mu);
+        let sig_n = components(sig);
+        let dt = _mm512_set1_pd(k.dt);
+        let mut out = [_mm512_setzero_pd(); S];
+        for c in 0..S {
+            out[c] = _mm512_add_pd(sig_n[c], _mm512_mul_pd(rate[c], dt));
+        }
+        interleave(out, ns);
+        if MID {
+            pairs(o.v[0], o.v[1], nmid);
+        }
     }
 }
 
@@ -371,7 +515,103 @@ mod tests {
         }
     }
 
+    /// As [`same_bits`] for the second step: the sums (with `MID`
+    /// `Ĩv^{n+½}`), `vⁿ⁺¹ = vⁿ + Δt/ρ ∇̃·σ` and the trial stress
+    /// `σⁿ + Δt D:ε̇`, wide and row by row.
+    fn same_second_bits<const MID: bool>(draw: &[f64], youngs: f64, poisson: f64) {
+        let mut k = 0;
+        let mut next = || {
+            let x = draw[(k * 7) % draw.len()];
+            k += 1;
+            match k % 8 {
+                0 => -0.0,
+                4 => 0.0,
+                _ => x,
+            }
+        };
+        let n = 12;
+        let total = n + 4 + WIDE + 1;
+        let hvel: Vec<SVector<f64, 2>> = (0..total)
+            .map(|_| SVector::<f64, 2>::new(next(), next()))
+            .collect();
+        let hpairs: Vec<[f64; 2]> = hvel.iter().map(|v| [v[0], v[1]]).collect();
+        let hsig: Vec<[f64; S]> = (0..total)
+            .map(|_| std::array::from_fn(|_| next()))
+            .collect();
+        let vel: [[f64; 2]; WIDE] = std::array::from_fn(|_| [next(), next()]);
+        let sig: [[f64; S]; WIDE] = std::array::from_fn(|_| std::array::from_fn(|_| next()));
+        let relative: Vec<u32> = (0..n as u32).map(|r| r + r / 3).collect();
+        let weights: Vec<f64> = (0..n).map(|_| next()).collect();
+        let gradients: Vec<SVector<f64, 2>> = (0..n)
+            .map(|_| SVector::<f64, 2>::new(next(), next()))
+            .collect();
+        let row = Row {
+            first: 1,
+            relative: &relative,
+            weights: &weights,
+            gradients: &gradients,
+        };
+        let el = IsotropicElastic::new(youngs, poisson).expect("a material");
+        let (dt, rho_inv) = (0.5 + next().abs() * 1e-3, 1.0 / 2.7);
+        let k = SecondConstants {
+            lambda: el.lame_lambda(),
+            two_mu: 2.0 * el.shear_modulus(),
+            dt,
+            velocity_factor: rho_inv * dt,
+        };
+        let (mut nv, mut ns, mut nmid) = ([[0.0; 2]; WIDE], [[0.0; S]; WIDE], [[0.0; 2]; WIDE]);
+        if !second::<MID>(
+            &row,
+            &hpairs,
+            &hsig,
+            (&vel, &sig),
+            k,
+            &mut nv,
+            &mut ns,
+            &mut nmid,
+        ) {
+            eprintln!("this CPU has no AVX-512F: the wide runs are not taken here");
+            return;
+        }
+        let layout = StressLayout::<2>::of(StressState::PlaneStrain);
+        let bits = |x: &[f64]| x.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for b in 0..WIDE {
+            let row = Row {
+                first: row.first + b as u32,
+                ..row
+            };
+            let [r] = row_sums::<f64, 2, S, MID, false, false, false, 1>(
+                &row,
+                &hvel,
+                &hsig,
+                &[],
+                &[],
+                &[],
+            );
+            let v = SVector::<f64, 2>::new(vel[b][0], vel[b][1]) + r.div * (rho_inv * dt);
+            let rate = StressState::PlaneStrain.stress_rate(&el, &strain_rate(&r.l));
+            let sg = layout.load(&sig[b]) + rate * dt;
+            let mut stored = [0.0; S];
+            layout.store(&mut stored, &sg);
+            assert_eq!(bits(&nv[b]), bits(v.as_slice()), "v^(n+1), row {b}");
+            assert_eq!(bits(&ns[b]), bits(&stored), "trial σ^(n+1), row {b}");
+            if MID {
+                assert_eq!(bits(&nmid[b]), bits(r.v.as_slice()), "Ĩv^(n+½), row {b}");
+            }
+        }
+    }
+
     proptest! {
+        #[test]
+        fn a_wide_run_is_each_rows_own_second_step(
+            draw in proptest::collection::vec(-1e3f64..1e3, 64..65),
+            youngs in 0.1f64..10.0,
+            poisson in 0.0f64..0.49,
+        ) {
+            same_second_bits::<false>(&draw, youngs, poisson);
+            same_second_bits::<true>(&draw, youngs, poisson);
+        }
+
         #[test]
         fn a_wide_run_is_each_rows_own_first_step(
             draw in proptest::collection::vec(-1e3f64..1e3, 64..65),
