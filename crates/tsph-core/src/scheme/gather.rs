@@ -196,7 +196,7 @@ pub(super) fn row_sums<
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
     use crate::numerics::stress_dot;
     use crate::state::StressLayout;
@@ -247,6 +247,22 @@ mod tests {
         )
     }
 
+    /// The values `draw[0], draw[stride], …` (cyclically), every fourth
+    /// of them replaced by `−0` or `+0` in turn, so that the `−0` terms
+    /// the general walk turns into `+0` occur.
+    pub(in crate::scheme) fn values(draw: &[f64], stride: usize) -> impl FnMut() -> f64 + '_ {
+        let mut k = 0;
+        move || {
+            let x = draw[(k * stride) % draw.len()];
+            k += 1;
+            match k % 8 {
+                0 => -0.0,
+                4 => 0.0,
+                _ => x,
+            }
+        }
+    }
+
     /// `row_sums` of a row of `n` sources from `first` and of the run of
     /// [`LANES`] rows from it against the general walk of each row, bit for
     /// bit, with the stress in the layout of `state`; values
@@ -258,16 +274,7 @@ mod tests {
     ) {
         let n = 12;
         let total = n + 4 + LANES;
-        let mut k = 0;
-        let mut next = || {
-            let x = draw[k % draw.len()];
-            k += 1;
-            match k % 8 {
-                0 => -0.0,
-                4 => 0.0,
-                _ => x,
-            }
-        };
+        let mut next = values(draw, 1);
         let vel: Vec<SVector<f64, D>> = (0..total)
             .map(|_| SVector::from_fn(|_, _| next()))
             .collect();

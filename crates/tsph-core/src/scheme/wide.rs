@@ -431,6 +431,7 @@ mod x86 {
 #[cfg(test)]
 mod tests {
     use super::super::gather::row_sums;
+    use super::super::gather::tests::values;
     use super::*;
     use crate::numerics::strain_rate;
     use crate::state::StressLayout;
@@ -438,22 +439,43 @@ mod tests {
     use tsph_kernels::nalgebra::SVector;
     use tsph_materials::{IsotropicElastic, StressState};
 
+    /// A row's pattern of `n` entries (columns skipping every fourth),
+    /// its weights and gradients from `next`.
+    struct Pattern {
+        relative: Vec<u32>,
+        weights: Vec<f64>,
+        gradients: Vec<SVector<f64, 2>>,
+    }
+
+    impl Pattern {
+        fn new(n: usize, next: &mut impl FnMut() -> f64) -> Self {
+            Self {
+                relative: (0..n as u32).map(|r| r + r / 3).collect(),
+                weights: (0..n).map(|_| next()).collect(),
+                gradients: (0..n)
+                    .map(|_| SVector::<f64, 2>::new(next(), next()))
+                    .collect(),
+            }
+        }
+
+        /// The row from source 1.
+        fn row(&self) -> Row<'_, f64, 2> {
+            Row {
+                first: 1,
+                relative: &self.relative,
+                weights: &self.weights,
+                gradients: &self.gradients,
+            }
+        }
+    }
+
     /// A run of [`WIDE`] rows of 12 entries from source 1 over values
     /// drawn from `draw` (a quarter of them `±0`), stepped wide and each
     /// row alone by the scalar walk and the scalar step's arithmetic (the
     /// first step's, through the library's strain rate and plane strain
     /// law): the same bits in every output.
     fn same_bits<const VP: bool>(draw: &[f64], youngs: f64, poisson: f64) {
-        let mut k = 0;
-        let mut next = || {
-            let x = draw[k % draw.len()];
-            k += 1;
-            match k % 8 {
-                0 => -0.0,
-                4 => 0.0,
-                _ => x,
-            }
-        };
+        let mut next = values(draw, 1);
         let n = 12;
         let total = n + 4 + WIDE + 1;
         let vel: Vec<SVector<f64, 2>> = (0..total)
@@ -466,17 +488,8 @@ mod tests {
         let src: Vec<[f64; S]> = (0..total)
             .map(|_| std::array::from_fn(|_| next()))
             .collect();
-        let relative: Vec<u32> = (0..n as u32).map(|r| r + r / 3).collect();
-        let weights: Vec<f64> = (0..n).map(|_| next()).collect();
-        let gradients: Vec<SVector<f64, 2>> = (0..n)
-            .map(|_| SVector::<f64, 2>::new(next(), next()))
-            .collect();
-        let row = Row {
-            first: 1,
-            relative: &relative,
-            weights: &weights,
-            gradients: &gradients,
-        };
+        let pattern = Pattern::new(n, &mut next);
+        let row = pattern.row();
         let el = IsotropicElastic::new(youngs, poisson).expect("a material");
         // constants that make the products as large as the sums they join,
         // so that a product rounded with its sum (a fused multiply-add)
@@ -519,16 +532,7 @@ mod tests {
     /// `Ĩv^{n+½}`), `vⁿ⁺¹ = vⁿ + Δt/ρ ∇̃·σ` and the trial stress
     /// `σⁿ + Δt D:ε̇`, wide and row by row.
     fn same_second_bits<const MID: bool>(draw: &[f64], youngs: f64, poisson: f64) {
-        let mut k = 0;
-        let mut next = || {
-            let x = draw[(k * 7) % draw.len()];
-            k += 1;
-            match k % 8 {
-                0 => -0.0,
-                4 => 0.0,
-                _ => x,
-            }
-        };
+        let mut next = values(draw, 7);
         let n = 12;
         let total = n + 4 + WIDE + 1;
         let hvel: Vec<SVector<f64, 2>> = (0..total)
@@ -540,17 +544,8 @@ mod tests {
             .collect();
         let vel: [[f64; 2]; WIDE] = std::array::from_fn(|_| [next(), next()]);
         let sig: [[f64; S]; WIDE] = std::array::from_fn(|_| std::array::from_fn(|_| next()));
-        let relative: Vec<u32> = (0..n as u32).map(|r| r + r / 3).collect();
-        let weights: Vec<f64> = (0..n).map(|_| next()).collect();
-        let gradients: Vec<SVector<f64, 2>> = (0..n)
-            .map(|_| SVector::<f64, 2>::new(next(), next()))
-            .collect();
-        let row = Row {
-            first: 1,
-            relative: &relative,
-            weights: &weights,
-            gradients: &gradients,
-        };
+        let pattern = Pattern::new(n, &mut next);
+        let row = pattern.row();
         let el = IsotropicElastic::new(youngs, poisson).expect("a material");
         let (dt, rho_inv) = (0.5 + next().abs() * 1e-3, 1.0 / 2.7);
         let k = SecondConstants {
