@@ -190,10 +190,10 @@ fn gather<T: Real, const D: usize, const VP: bool, const EQ: bool>(
         // a row of particles only (the interior): no image test per source,
         // and the stress in its stored components ([`row_sums`])
         return match (D, sig.layout().plane_stress()) {
-            (1, _) => one_row(interior::<T, D, 1, VP, EQ, 1>(row, real)),
-            (2, true) => one_row(interior::<T, D, 3, VP, EQ, 1>(row, real)),
-            (2, false) => one_row(interior::<T, D, 4, VP, EQ, 1>(row, real)),
-            _ => one_row(interior::<T, D, 6, VP, EQ, 1>(row, real)),
+            (1, _) => interior::<T, D, 1, VP, EQ>(row, real),
+            (2, true) => interior::<T, D, 3, VP, EQ>(row, real),
+            (2, false) => interior::<T, D, 4, VP, EQ>(row, real),
+            _ => interior::<T, D, 6, VP, EQ>(row, real),
         };
     }
     gather_with::<T, D, VP, EQ>(row, |j| {
@@ -205,12 +205,6 @@ fn gather<T: Real, const D: usize, const VP: bool, const EQ: bool>(
         });
         (v, s, sources.unwrap_or_else(zero))
     })
-}
-
-/// The one row's sums of a run of one.
-#[inline(always)]
-fn one_row<G>([g]: [G; 1]) -> G {
-    g
 }
 
 /// The real fields and the operator of a first step whose interior runs
@@ -239,10 +233,7 @@ impl<'a> WideViews<'a> {
         real: RealFields<'a, T, D>,
     ) -> Option<Self> {
         use std::any::Any;
-        if !crate::isa::avx512()
-            || c.has_loads
-            || c.stress_state != tsph_materials::StressState::PlaneStrain
-        {
+        if !wide::applies(c) {
             return None;
         }
         let vp = match (&c.material.viscoplastic, c.local_return()) {
@@ -257,14 +248,7 @@ impl<'a> WideViews<'a> {
         if layout.plane_stress() || (vp && source.layout() != layout) {
             return None;
         }
-        let el = &c.material.elastic;
-        // the scalar step's constants, as it forms them (`T` is `f64`)
-        let k = wide::Constants {
-            lambda: el.lame_lambda().to_f64(),
-            two_mu: (T::of(2.0) * el.shear_modulus()).to_f64(),
-            half_dt: c.half_dt.to_f64(),
-            velocity_factor: (c.rho_inv * c.half_dt).to_f64(),
-        };
+        let k = wide::Constants::new(&c.material.elastic, c.rho_inv, c.half_dt);
         Some(Self {
             r2v,
             vel: bytemuck::cast_slice(&state.velocity),
@@ -287,26 +271,13 @@ impl<'a> WideViews<'a> {
         hv: &mut [SVector<T, D>],
         hs: &mut [T],
     ) -> bool {
-        use std::any::Any;
-        let Some(row) = (self.r2v.run_row(i0, WIDE)).filter(|row| row.last() + WIDE - 1 < nr)
-        else {
+        let Some(row) = wide::run_of(self.r2v, i0, nr) else {
             return false;
         };
         // the slots as the types `of` found (`T` is `f64`, `D` 2)
-        let (Ok(hv), Ok(hs)) = (
-            <&mut [SVector<T, D>; WIDE]>::try_from(hv),
-            <&mut [T; 4 * WIDE]>::try_from(hs),
-        ) else {
+        let (Some(hv), Some(hs)) = (wide::pairs_of(hv), wide::stresses_of(hs)) else {
             return false;
         };
-        let (Some(hv), Some(hs)) = (
-            (hv as &mut dyn Any).downcast_mut::<[SVector<f64, 2>; WIDE]>(),
-            (hs as &mut dyn Any).downcast_mut::<[f64; 4 * WIDE]>(),
-        ) else {
-            return false;
-        };
-        let hv: &mut [[f64; 2]; WIDE] = bytemuck::cast_mut(hv);
-        let hs: &mut [[f64; 4]; WIDE] = bytemuck::cast_mut(hs);
         if self.vp {
             wide::step::<true>(&row, self.vel, self.sig, self.src, self.k, hv, hs)
         } else {
@@ -315,21 +286,13 @@ impl<'a> WideViews<'a> {
     }
 }
 
-/// [`gather`] of the `B` interior rows of a run from `row` whose stress
-/// (and with `VP` stress source) stores `S` components per particle:
-/// [`row_sums`].
+/// [`gather`] of an interior row whose stress (and with `VP` stress
+/// source) stores `S` components per particle: [`row_sums`].
 #[inline(always)]
-fn interior<
-    T: Real,
-    const D: usize,
-    const S: usize,
-    const VP: bool,
-    const EQ: bool,
-    const B: usize,
->(
+fn interior<T: Real, const D: usize, const S: usize, const VP: bool, const EQ: bool>(
     row: &Row<'_, T, D>,
     real: RealFields<'_, T, D>,
-) -> [Gathered<T, D>; B] {
+) -> Gathered<T, D> {
     let stress = &real.state.stress;
     let src = if VP { real.source.fixed::<S>() } else { &[] };
     let (eq, eqr): (&[T], &[T]) = if EQ {
@@ -337,23 +300,23 @@ fn interior<
     } else {
         (&[], &[])
     };
-    let layout = stress.layout();
-    row_sums::<T, D, S, true, true, VP, EQ, B>(
+    // one row at a time ([`super::gather::SECOND_LANES`] says why; runs of
+    // eight take [`super::wide`])
+    let [r] = row_sums::<T, D, S, true, true, VP, EQ, 1>(
         row,
         &real.state.velocity,
         stress.fixed::<S>(),
         src,
         eq,
         eqr,
-    )
-    .map(|r| {
-        let src = if VP {
-            layout.load(&r.src)
-        } else {
-            Sym3::zeros()
-        };
-        (r.v, layout.load(&r.s), r.l, r.div, (src, r.eq, r.eqr))
-    })
+    );
+    let layout = stress.layout();
+    let src = if VP {
+        layout.load(&r.src)
+    } else {
+        Sym3::zeros()
+    };
+    (r.v, layout.load(&r.s), r.l, r.div, (src, r.eq, r.eqr))
 }
 
 /// [`gather`] with each source's velocity, stress and (with `VP`)

@@ -79,6 +79,27 @@ crate::isa::dispatched! {
         let layout = out.next.stress.layout();
         let st = layout.stride();
         let gv = input.images;
+        // a target's stress, ε̄vp and dissipation at n+1 from its trial
+        // stress `sig` (`σⁿ + Δt D:ε̇`) and `sig_n`: its viscoplastic update
+        // (the identity for an elastic material), into its slots
+        let settle = |i: usize,
+                      row: &Row<'_, T, D>,
+                      sig: Sym3<T>,
+                      sig_n: Sym3<T>,
+                      ns: &mut [T],
+                      ne: Option<&mut T>,
+                      nd: Option<&mut T>| {
+            // ε̄vp only for a viscoplastic material (an elastic state has none)
+            let eq_n = input.state.eq_vp_strain.get(i).copied().unwrap_or(T::zero());
+            let (sig, eq, dissipated) = viscoplastic_update(c, row, half, gv, sig, eq_n, sig_n);
+            if let (Some(d), Some(nd)) = (dissipated, nd) {
+                *nd = d * input.volumes[i];
+            }
+            layout.store(ns, &sig);
+            if let Some(ne) = ne {
+                *ne = eq;
+            }
+        };
         // a target's next state from the sums of its row: `∇̃v`, `∇̃·σ`
         let finish = |i: usize,
                       row: &Row<'_, T, D>,
@@ -124,17 +145,7 @@ crate::isa::dispatched! {
                 rate = free_face_rate(rate, axes, &c.free_columns);
             }
             let sig_n = state.stress.get(i);
-            let sig = sig_n + rate * c.dt;
-            // ε̄vp only for a viscoplastic material (an elastic state has none)
-            let eq_n = state.eq_vp_strain.get(i).copied().unwrap_or(T::zero());
-            let (sig, eq, dissipated) = viscoplastic_update(c, row, half, gv, sig, eq_n, sig_n);
-            if let (Some(d), Some(nd)) = (dissipated, nd) {
-                *nd = d * input.volumes[i];
-            }
-            layout.store(ns, &sig);
-            if let Some(ne) = ne {
-                *ne = eq;
-            }
+            settle(i, row, sig_n + rate * c.dt, sig_n, ns, ne, nd);
         };
         // the targets of one run of `LANES` rows at `i0`, their slots
         let lanes = |i0: usize,
@@ -239,24 +250,16 @@ crate::isa::dispatched! {
                         ..row
                     };
                     let slot = &mut ns[b * st..(b + 1) * st];
-                    let state = input.state;
-                    let eq_n = state.eq_vp_strain.get(i).copied().unwrap_or(T::zero());
-                    let (sig, eq, dissipated) = viscoplastic_update(
-                        c,
+                    let sig = layout.load(slot);
+                    settle(
+                        i,
                         &row_b,
-                        half,
-                        gv,
-                        layout.load(slot),
-                        eq_n,
-                        state.stress.get(i),
+                        sig,
+                        input.state.stress.get(i),
+                        slot,
+                        ne.as_deref_mut().map(|h| &mut h[b]),
+                        nd.as_deref_mut().map(|h| &mut h[b]),
                     );
-                    if let (Some(d), Some(nd)) = (dissipated, nd.as_deref_mut()) {
-                        nd[b] = d * input.volumes[i];
-                    }
-                    layout.store(slot, &sig);
-                    if let Some(ne) = ne.as_deref_mut() {
-                        ne[b] = eq;
-                    }
                 }
             }
             true
@@ -327,7 +330,7 @@ struct SecondWide<'a> {
     /// The real particles' velocity and stored stress at `tⁿ`.
     vel: &'a [[f64; 2]],
     sig: &'a [[f64; 4]],
-    k: wide::SecondConstants,
+    k: wide::Constants,
 }
 
 impl<'a> SecondWide<'a> {
@@ -341,12 +344,7 @@ impl<'a> SecondWide<'a> {
         layout: crate::state::StressLayout<D>,
     ) -> Option<Self> {
         use std::any::Any;
-        if !crate::isa::avx512()
-            || c.has_loads
-            || c.decay < T::one()
-            || c.stress_state != tsph_materials::StressState::PlaneStrain
-            || layout.plane_stress()
-        {
+        if !wide::applies(c) || c.decay < T::one() || layout.plane_stress() {
             return None;
         }
         let v2r = (input.v2r as &dyn Any).downcast_ref::<Operator<f64, 2>>()?;
@@ -355,14 +353,7 @@ impl<'a> SecondWide<'a> {
         if half.stress.layout().plane_stress() || state.stress.layout().plane_stress() {
             return None;
         }
-        let el = &c.material.elastic;
-        // the scalar step's constants, as it forms them (`T` is `f64`)
-        let k = wide::SecondConstants {
-            lambda: el.lame_lambda().to_f64(),
-            two_mu: (T::of(2.0) * el.shear_modulus()).to_f64(),
-            dt: c.dt.to_f64(),
-            velocity_factor: (c.rho_inv * c.dt).to_f64(),
-        };
+        let k = wide::Constants::new(&c.material.elastic, c.rho_inv, c.dt);
         Some(Self {
             v2r,
             hvel: bytemuck::cast_slice(&half.velocity),
@@ -388,62 +379,29 @@ impl<'a> SecondWide<'a> {
         ns: &mut [T],
         nmid: Option<&mut [SVector<T, D>]>,
     ) -> bool {
-        use std::any::Any;
-        let Some(row) = (self.v2r.run_row(i0, WIDE)).filter(|row| row.last() + WIDE - 1 < n_virt)
-        else {
+        let Some(row) = wide::run_of(self.v2r, i0, n_virt) else {
             return false;
         };
-        let (Some(nv), Some(ns)) = (
-            pairs_of::<T, D>(nv),
-            <&mut [T; 4 * WIDE]>::try_from(ns)
-                .ok()
-                .and_then(|s| (s as &mut dyn Any).downcast_mut::<[f64; 4 * WIDE]>()),
+        // the slots and the targets' own state as the types `of` found
+        let (Some(nv), Some(ns)) = (wide::pairs_of(nv), wide::stresses_of(ns)) else {
+            return false;
+        };
+        let (Ok(vel), Ok(sig)) = (
+            <&[[f64; 2]; WIDE]>::try_from(&self.vel[i0..i0 + WIDE]),
+            <&[[f64; 4]; WIDE]>::try_from(&self.sig[i0..i0 + WIDE]),
         ) else {
             return false;
         };
-        let ns: &mut [[f64; 4]; WIDE] = bytemuck::cast_mut(ns);
-        let own = (
-            <&[[f64; 2]; WIDE]>::try_from(&self.vel[i0..i0 + WIDE]).ok(),
-            <&[[f64; 4]; WIDE]>::try_from(&self.sig[i0..i0 + WIDE]).ok(),
-        );
-        let (Some(vel), Some(sig)) = own else {
+        let (h, k) = (self.hvel, self.k);
+        if !mid {
+            let mut unused = [[0.0; 2]; WIDE];
+            return wide::second::<false>(&row, h, self.hsig, (vel, sig), k, nv, ns, &mut unused);
+        }
+        let Some(nmid) = nmid.and_then(wide::pairs_of) else {
             return false;
         };
-        let mut scratch = [[0.0; 2]; WIDE];
-        let nmid = match nmid.filter(|_| mid) {
-            Some(m) => match pairs_of::<T, D>(m) {
-                Some(m) => Some(m),
-                None => return false,
-            },
-            None => None,
-        };
-        if mid {
-            let Some(m) = nmid else {
-                return false;
-            };
-            wide::second::<true>(&row, self.hvel, self.hsig, (vel, sig), self.k, nv, ns, m)
-        } else {
-            wide::second::<false>(
-                &row,
-                self.hvel,
-                self.hsig,
-                (vel, sig),
-                self.k,
-                nv,
-                ns,
-                &mut scratch,
-            )
-        }
+        wide::second::<true>(&row, h, self.hsig, (vel, sig), k, nv, ns, nmid)
     }
-}
-
-/// `WIDE` velocity slots as the pairs of `f64` they are (`T` is `f64`,
-/// `D` 2; `None` otherwise).
-fn pairs_of<T: Real, const D: usize>(v: &mut [SVector<T, D>]) -> Option<&mut [[f64; 2]; WIDE]> {
-    use std::any::Any;
-    let v = <&mut [SVector<T, D>; WIDE]>::try_from(v).ok()?;
-    let v = (v as &mut dyn Any).downcast_mut::<[SVector<f64, 2>; WIDE]>()?;
-    Some(bytemuck::cast_mut(v))
 }
 
 /// `∇̃v^{n+½}` and `∇̃·σ^{n+½}` of one row, and with `MID` its

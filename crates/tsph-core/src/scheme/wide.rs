@@ -1,6 +1,6 @@
-//! The first step's interior runs of [`WIDE`] rows in 512-bit vectors
+//! Both steps' interior runs of [`WIDE`] rows in 512-bit vectors
 //! (AVX-512F): 2D plane strain in double precision, the step of the
-//! shear band and of `tsph bench --dimension 2`.
+//! shear band and of `tsph bench --dimension 2` ([`applies`] says when).
 //!
 //! A run is [`WIDE`] consecutive interior rows of one pattern, row `b`
 //! reading the sources of the first shifted by `b`
@@ -24,10 +24,13 @@
 //! product may form `0 + v g`), but an accumulator starts at `+0` and a
 //! sum that starts at `+0` is never `−0`, so every sum is the same
 //! (`super::gather`'s tests pin the general walk to the same argument;
-//! `tests::a_wide_run_is_each_rows_own_walk` pins this one, bit for
-//! bit, against the walk of each row alone).
+//! `tests::a_wide_run_is_each_rows_own_{first,second}_step` pin these,
+//! bit for bit, against the walk and the update of each row alone).
 
-use tsph_kernels::Row;
+use super::Coefficients;
+use tsph_kernels::nalgebra::SVector;
+use tsph_kernels::{Operator, Real, Row};
+use tsph_materials::{IsotropicElastic, StressState};
 
 /// The rows of a run stepped at a time: the lanes of a 512-bit vector of
 /// `f64`.
@@ -37,18 +40,68 @@ pub(super) const WIDE: usize = 8;
 /// (`crate::state::stored_components::<2>()`: `σxx, σyy, σzz, σxy`).
 pub(super) const S: usize = 4;
 
-/// The constants of a 2D plane strain first step (as the scalar step
-/// forms them from its [`super::Coefficients`]).
+/// Whether a step of coefficients `c` may take its interior runs wide:
+/// a CPU with AVX-512F ([`crate::isa::avx512`]), 2D plane strain, no
+/// body force (each step adds its own conditions).
+pub(super) fn applies<T: Real>(c: &Coefficients<T>) -> bool {
+    crate::isa::avx512() && !c.has_loads && c.stress_state == StressState::PlaneStrain
+}
+
+/// The constants of one step's update over the increment `dt` (`Δt/2`
+/// in the first step, `Δt` in the second), as the scalar step forms
+/// them.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Constants {
     /// Lamé's `λ` (Pa): `IsotropicElastic::lame_lambda`.
     pub lambda: f64,
     /// `2μ` (Pa): `2 × IsotropicElastic::shear_modulus`.
     pub two_mu: f64,
-    /// `Δt/2` (s).
-    pub half_dt: f64,
-    /// `Δt/(2ρ)` as the scalar step forms it, `(1/ρ) × Δt/2`.
+    /// The step's increment (s).
+    pub dt: f64,
+    /// `dt/ρ` as the scalar step forms it, `(1/ρ) × dt`.
     pub velocity_factor: f64,
+}
+
+impl Constants {
+    /// The constants of material `el` of inverse density `rho_inv`
+    /// (m³/kg) over `dt` (s) (exact conversions where `T` is `f64`, the
+    /// only type the runs take).
+    pub fn new<T: Real>(el: &IsotropicElastic<T>, rho_inv: T, dt: T) -> Self {
+        Self {
+            lambda: el.lame_lambda().to_f64(),
+            two_mu: (T::of(2.0) * el.shear_modulus()).to_f64(),
+            dt: dt.to_f64(),
+            velocity_factor: (rho_inv * dt).to_f64(),
+        }
+    }
+}
+
+/// The row of the run of [`WIDE`] interior rows of `op` from target `i0`,
+/// where they form one and every source of it is among the first `n`
+/// (particles, not images); `None` otherwise.
+#[inline]
+pub(super) fn run_of(op: &Operator<f64, 2>, i0: usize, n: usize) -> Option<Row<'_, f64, 2>> {
+    op.run_row(i0, WIDE).filter(|row| row.last() + WIDE - 1 < n)
+}
+
+/// `WIDE` velocity slots as the pairs of `f64` they are (`T` is `f64`,
+/// `D` 2; `None` otherwise, or for another count).
+pub(super) fn pairs_of<T: Real, const D: usize>(
+    v: &mut [SVector<T, D>],
+) -> Option<&mut [[f64; 2]; WIDE]> {
+    use std::any::Any;
+    let v = <&mut [SVector<T, D>; WIDE]>::try_from(v).ok()?;
+    let v = (v as &mut dyn Any).downcast_mut::<[SVector<f64, 2>; WIDE]>()?;
+    Some(bytemuck::cast_mut(v))
+}
+
+/// `WIDE` stored plane strain stress slots as the `f64` they are (`T` is
+/// `f64`; `None` otherwise, or for another length).
+pub(super) fn stresses_of<T: Real>(s: &mut [T]) -> Option<&mut [[f64; S]; WIDE]> {
+    use std::any::Any;
+    let s = <&mut [T; S * WIDE]>::try_from(s).ok()?;
+    let s = (s as &mut dyn Any).downcast_mut::<[f64; S * WIDE]>()?;
+    Some(bytemuck::cast_mut(s))
 }
 
 /// The first step (eq. 22) of the [`WIDE`] virtual particles of a run of
@@ -84,20 +137,6 @@ pub(super) fn step<const VP: bool>(
     false
 }
 
-/// The second step's constants of a 2D plane strain step (as the scalar
-/// step forms them from its [`super::Coefficients`]).
-#[derive(Clone, Copy, Debug)]
-pub(super) struct SecondConstants {
-    /// Lamé's `λ` (Pa).
-    pub lambda: f64,
-    /// `2μ` (Pa).
-    pub two_mu: f64,
-    /// `Δt` (s).
-    pub dt: f64,
-    /// `Δt/ρ` as the scalar step forms it, `(1/ρ) × Δt`.
-    pub velocity_factor: f64,
-}
-
 /// The second step's sums and elastic update (eq. 24) of the [`WIDE`]
 /// real particles of a run of interior rows from `row`, without body
 /// forces, damping or free faces: `vⁿ⁺¹ = vⁿ + Δt/ρ ∇̃·σ^{n+½}` into
@@ -113,7 +152,7 @@ pub(super) fn second<const MID: bool>(
     hvel: &[[f64; 2]],
     hsig: &[[f64; S]],
     own: (&[[f64; 2]; WIDE], &[[f64; S]; WIDE]),
-    k: SecondConstants,
+    k: Constants,
     nv: &mut [[f64; 2]; WIDE],
     ns: &mut [[f64; S]; WIDE],
     nmid: &mut [[f64; 2]; WIDE],
@@ -134,7 +173,7 @@ pub(super) fn second<const MID: bool>(
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{Constants, S, SecondConstants, WIDE};
+    use super::{Constants, S, WIDE};
     use std::arch::x86_64::*;
     use tsph_kernels::Row;
 
@@ -375,7 +414,7 @@ mod x86 {
         let o = sums::<true, true, VP>(row, vel, sig, src);
         let rate = rate(&o.l, k.lambda, k.two_mu);
         // σ^{n+½} = Ĩσ + D:ε̇ Δt/2 (+ ĨS Δt/2)
-        let h = _mm512_set1_pd(k.half_dt);
+        let h = _mm512_set1_pd(k.dt);
         let mut sig = [_mm512_setzero_pd(); S];
         for c in 0..S {
             sig[c] = _mm512_add_pd(o.s[c], _mm512_mul_pd(rate[c], h));
@@ -401,7 +440,7 @@ mod x86 {
         hvel: &[[f64; 2]],
         hsig: &[[f64; S]],
         (vel, sig): (&[[f64; 2]; WIDE], &[[f64; S]; WIDE]),
-        k: SecondConstants,
+        k: Constants,
         nv: &mut [[f64; 2]; WIDE],
         ns: &mut [[f64; S]; WIDE],
         nmid: &mut [[f64; 2]; WIDE],
@@ -436,8 +475,24 @@ mod tests {
     use crate::numerics::strain_rate;
     use crate::state::StressLayout;
     use proptest::prelude::*;
-    use tsph_kernels::nalgebra::SVector;
-    use tsph_materials::{IsotropicElastic, StressState};
+
+    /// `n` velocities from `next`, as vectors and as the pairs the runs
+    /// read.
+    fn velocities(
+        n: usize,
+        next: &mut impl FnMut() -> f64,
+    ) -> (Vec<SVector<f64, 2>>, Vec<[f64; 2]>) {
+        let v: Vec<SVector<f64, 2>> = (0..n)
+            .map(|_| SVector::<f64, 2>::new(next(), next()))
+            .collect();
+        let pairs = v.iter().map(|v| [v[0], v[1]]).collect();
+        (v, pairs)
+    }
+
+    /// `n` stored stresses from `next`.
+    fn stresses(n: usize, next: &mut impl FnMut() -> f64) -> Vec<[f64; S]> {
+        (0..n).map(|_| std::array::from_fn(|_| next())).collect()
+    }
 
     /// A row's pattern of `n` entries (columns skipping every fourth),
     /// its weights and gradients from `next`.
@@ -478,16 +533,9 @@ mod tests {
         let mut next = values(draw, 1);
         let n = 12;
         let total = n + 4 + WIDE + 1;
-        let vel: Vec<SVector<f64, 2>> = (0..total)
-            .map(|_| SVector::<f64, 2>::new(next(), next()))
-            .collect();
-        let pairs: Vec<[f64; 2]> = vel.iter().map(|v| [v[0], v[1]]).collect();
-        let sig: Vec<[f64; S]> = (0..total)
-            .map(|_| std::array::from_fn(|_| next()))
-            .collect();
-        let src: Vec<[f64; S]> = (0..total)
-            .map(|_| std::array::from_fn(|_| next()))
-            .collect();
+        let (vel, pairs) = velocities(total, &mut next);
+        let sig = stresses(total, &mut next);
+        let src = stresses(total, &mut next);
         let pattern = Pattern::new(n, &mut next);
         let row = pattern.row();
         let el = IsotropicElastic::new(youngs, poisson).expect("a material");
@@ -495,12 +543,7 @@ mod tests {
         // so that a product rounded with its sum (a fused multiply-add)
         // changes the bits
         let (half_dt, rho_inv) = (0.25 + next().abs() * 1e-3, 1.0 / 2.7);
-        let k = Constants {
-            lambda: el.lame_lambda(),
-            two_mu: 2.0 * el.shear_modulus(),
-            half_dt,
-            velocity_factor: rho_inv * half_dt,
-        };
+        let k = Constants::new(&el, rho_inv, half_dt);
         let (mut hv, mut hs) = ([[0.0; 2]; WIDE], [[0.0; S]; WIDE]);
         if !step::<VP>(&row, &pairs, &sig, &src, k, &mut hv, &mut hs) {
             eprintln!("this CPU has no AVX-512F: the wide runs are not taken here");
@@ -535,25 +578,15 @@ mod tests {
         let mut next = values(draw, 7);
         let n = 12;
         let total = n + 4 + WIDE + 1;
-        let hvel: Vec<SVector<f64, 2>> = (0..total)
-            .map(|_| SVector::<f64, 2>::new(next(), next()))
-            .collect();
-        let hpairs: Vec<[f64; 2]> = hvel.iter().map(|v| [v[0], v[1]]).collect();
-        let hsig: Vec<[f64; S]> = (0..total)
-            .map(|_| std::array::from_fn(|_| next()))
-            .collect();
+        let (hvel, hpairs) = velocities(total, &mut next);
+        let hsig = stresses(total, &mut next);
         let vel: [[f64; 2]; WIDE] = std::array::from_fn(|_| [next(), next()]);
         let sig: [[f64; S]; WIDE] = std::array::from_fn(|_| std::array::from_fn(|_| next()));
         let pattern = Pattern::new(n, &mut next);
         let row = pattern.row();
         let el = IsotropicElastic::new(youngs, poisson).expect("a material");
         let (dt, rho_inv) = (0.5 + next().abs() * 1e-3, 1.0 / 2.7);
-        let k = SecondConstants {
-            lambda: el.lame_lambda(),
-            two_mu: 2.0 * el.shear_modulus(),
-            dt,
-            velocity_factor: rho_inv * dt,
-        };
+        let k = Constants::new(&el, rho_inv, dt);
         let (mut nv, mut ns, mut nmid) = ([[0.0; 2]; WIDE], [[0.0; S]; WIDE], [[0.0; 2]; WIDE]);
         if !second::<MID>(
             &row,
