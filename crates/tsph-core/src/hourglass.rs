@@ -61,8 +61,19 @@ use tsph_kernels::nalgebra::SVector;
 use tsph_kernels::{CellList, CubicBSpline, Real, is_run, same_bits, snapped};
 
 /// The targets the assembled control sums at a time where their rows form
-/// a run ([`crate::scheme::CONTROL_LANES`]).
-const LANES: usize = crate::scheme::CONTROL_LANES;
+/// a run ([`crate::scheme::CONTROL_LANES`]): in 256-bit vectors (the
+/// portable and AVX2 copies of [`Hourglass::accelerate`]).
+const NARROW: usize = crate::scheme::CONTROL_LANES;
+/// The targets the AVX-512F copy of [`Hourglass::accelerate`] sums at a
+/// time, in hand-written 512-bit vectors in 2D double precision
+/// ([`crate::scheme::wide_control`]: the rows' sums and their `u_I` in
+/// eight registers each), and in a chunk that is not one run, runs of
+/// [`MIDDLE`] and then of [`NARROW`] rows. The sweep's additions (a
+/// subtraction and a sum per column and row) and its loads are what
+/// limit it; a wider run reads each column's value once for more rows.
+const WIDE: usize = 4 * NARROW;
+/// See [`WIDE`].
+const MIDDLE: usize = 2 * NARROW;
 
 /// Size of the fitted basis: `D` linear and `D(D+1)/2` quadratic terms.
 const fn basis_len(d: usize) -> usize {
@@ -326,11 +337,7 @@ impl<T: Real> Stencil<T> {
         u: &[T],
         k0: usize,
     ) -> Option<[SVector<T, D>; B]> {
-        let p = self.pattern.get(k0..k0 + B)?;
-        if !is_run(p, &self.first[k0..k0 + B]) {
-            return None;
-        }
-        let (first, entries) = self.row(k0)?;
+        let (first, entries) = self.run_row::<B>(k0)?;
         let ui = &u[k0 * D..(k0 + B) * D];
         let (cols, c) = (&self.columns[entries.clone()], &self.values[entries]);
         // The `B × D` sums of a column are one flat run of components, which
@@ -347,6 +354,18 @@ impl<T: Real> Stencil<T> {
             }
         }
         Some(f.map(SVector::from))
+    }
+
+    /// The row of the `B` rows of local indices `k0..k0 + B` where they
+    /// form a run (one pattern, consecutive firsts; `B = 1`: any built
+    /// row), as [`Self::row`] gives it for the first; `None` otherwise.
+    #[inline(always)]
+    fn run_row<const B: usize>(&self, k0: usize) -> Option<(usize, std::ops::Range<usize>)> {
+        let p = self.pattern.get(k0..k0 + B)?;
+        if !is_run(p, &self.first[k0..k0 + B]) {
+            return None;
+        }
+        self.row(k0)
     }
 
     /// The row of the particle of local index `k`: its first column (a
@@ -366,6 +385,51 @@ impl<T: Real> Stencil<T> {
             + size_of_val(self.starts.as_slice())
             + size_of_val(self.columns.as_slice())
             + size_of_val(self.values.as_slice())
+    }
+}
+
+/// The assembled control and the flat mid-step displacement as the
+/// double-precision 2D arrays they are, for the AVX-512F copy's runs
+/// ([`crate::scheme::wide_control`]).
+#[derive(Clone, Copy)]
+struct WideControl<'a> {
+    stencil: &'a Stencil<f64>,
+    u: &'a [f64],
+}
+
+impl<'a> WideControl<'a> {
+    /// The views of a 2D control in double precision; `None` otherwise.
+    /// `flat` is the vector, not a slice: a slice, unsized, has no
+    /// [`std::any::Any`] to downcast.
+    #[allow(clippy::ptr_arg)]
+    fn of<T: Real, const D: usize>(
+        stencil: Option<&'a Stencil<T>>,
+        flat: &'a Vec<T>,
+    ) -> Option<Self> {
+        use std::any::Any;
+        if D != 2 {
+            return None;
+        }
+        Some(Self {
+            stencil: (stencil? as &dyn Any).downcast_ref::<Stencil<f64>>()?,
+            u: (flat as &dyn Any).downcast_ref::<Vec<f64>>()?,
+        })
+    }
+
+    /// [`Stencil::forces`] of a run of `B` rows from local index `k0` in
+    /// 512-bit vectors, the same bits; `None` where they form no run or
+    /// the CPU has no AVX-512F.
+    #[inline(always)]
+    fn forces<const B: usize>(&self, k0: usize) -> Option<[[f64; 2]; B]> {
+        let (first, entries) = self.stencil.run_row::<B>(k0)?;
+        let st = self.stencil;
+        crate::scheme::wide_control::<B>(
+            self.u,
+            &st.columns[entries.clone()],
+            &st.values[entries],
+            first,
+            k0,
+        )
     }
 }
 
@@ -939,7 +1003,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         /// `g_I = Σ_J w_IJ φ(ξ_IJ)` stored at the build:
         /// the target's own fit once per row instead of once per pair, a third
         /// of the sweep's arithmetic. Allocates nothing.
-        pub fn accelerate / accelerate_avx2 / accelerate_portable(
+        pub fn accelerate / accelerate_avx2 / accelerate_avx512 / accelerate_portable(
             &mut self,
             u: &[SVector<T, D>],
             v: &[SVector<T, D>],
@@ -949,7 +1013,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             velocity: &mut [SVector<T, D>],
             fit: &crate::runs::Runs,
             targets: &crate::runs::Runs,
-        ) {
+        ) lanes(NARROW, WIDE) {
             let half = dt * T::of(0.5);
             let (mut mid, mut flat) = (std::mem::take(&mut self.mid), std::mem::take(&mut self.flat));
             let window = self.base..self.base + self.pattern.len();
@@ -975,7 +1039,8 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                 Some(st) => st.forces::<D, 1>(uf, i).map(|[f]| f),
                 None => this.pair_force(u, i),
             };
-            let run_force = |k0: usize| this.stencil.as_ref()?.forces::<D, LANES>(uf, k0);
+            // the AVX-512F copy's hand-written runs (2D, double precision)
+            let wide = if LANES == WIDE { WideControl::of::<T, D>(this.stencil.as_ref(), uf) } else { None };
             let span = targets.span();
             let (c0, c1) = (span.start / LANES, span.end.div_ceil(LANES));
             velocity
@@ -986,35 +1051,87 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
                 .with_min_len(256 / LANES)
                 .for_each(|(c, vs)| {
                     let i0 = c * LANES;
-                    let run = (vs.len() == LANES && targets.covers(i0..i0 + LANES))
-                        .then(|| this.local(i0).and_then(run_force))
-                        .flatten();
-                    if let Some(f) = run {
-                        // the scales first and the components then in one
-                        // flat run, so that the update's contiguous stores
-                        // ask the compiler for full-width vectors as the
-                        // sweep's sums do (per lane they asked for `D`-wide
-                        // ones, and the sums followed)
-                        let scale: [T; LANES] =
-                            std::array::from_fn(|b| dt / (density * volumes[i0 + b]));
-                        for b in 0..LANES {
-                            for d in 0..D {
-                                vs[b][d] += f[b][d] * scale[b];
+                    let run = |i0: usize, vs: &mut [SVector<T, D>], b: usize| {
+                        let args = (&uf[..], volumes, density, dt, targets, i0);
+                        vs.len() == b
+                            && match b {
+                                WIDE => this.run_into::<WIDE>(args, wide, vs),
+                                MIDDLE => this.run_into::<MIDDLE>(args, wide, vs),
+                                _ => this.run_into::<NARROW>(args, wide, vs),
                             }
-                        }
+                    };
+                    if run(i0, vs, LANES) {
                         return;
                     }
-                    for (b, vi) in vs.iter_mut().enumerate() {
-                        let i = i0 + b;
-                        if targets.contains(i)
-                            && let Some(f) = this.local(i).and_then(&force)
-                        {
-                            *vi += f * (dt / (density * volumes[i]));
+                    // a wide chunk that is not one run may still hold
+                    // narrower ones (a lattice row's end falls inside it)
+                    for (h, vs) in vs.chunks_mut(MIDDLE).enumerate() {
+                        let i0 = i0 + h * MIDDLE;
+                        if LANES > MIDDLE && run(i0, vs, MIDDLE) {
+                            continue;
+                        }
+                        for (q, vs) in vs.chunks_mut(NARROW).enumerate() {
+                            let i0 = i0 + q * NARROW;
+                            if LANES > NARROW && run(i0, vs, NARROW) {
+                                continue;
+                            }
+                            for (b, vi) in vs.iter_mut().enumerate() {
+                                let i = i0 + b;
+                                if targets.contains(i)
+                                    && let Some(f) = this.local(i).and_then(&force)
+                                {
+                                    *vi += f * (dt / (density * volumes[i]));
+                                }
+                            }
                         }
                     }
                 });
             (self.mid, self.flat) = (mid, flat);
         }
+    }
+
+    /// Adds `Δt f_I / (ρ Ω_I)` to `vs[b]`, the velocity of particle
+    /// `i0 + b`, for the `B` particles from `i0` when they are all targets
+    /// and their assembled rows form a run ([`Stencil::forces`]) at the
+    /// flat mid-step displacement `uf`; false (and `vs` untouched)
+    /// otherwise. Each lane's force and update are its row's alone, so
+    /// the same bits as one row at a time.
+    #[inline(always)]
+    fn run_into<const B: usize>(
+        &self,
+        (uf, volumes, density, dt, targets, i0): (&[T], &[T], T, T, &crate::runs::Runs, usize),
+        wide: Option<WideControl<'_>>,
+        vs: &mut [SVector<T, D>],
+    ) -> bool {
+        if !targets.covers(i0..i0 + B) {
+            return false;
+        }
+        let Some(k0) = self.local(i0) else {
+            return false;
+        };
+        let f = match wide.and_then(|w| w.forces::<B>(k0)) {
+            // `T` is `f64` here, and `of` the identity
+            Some(f) => std::array::from_fn(|b| SVector::<T, D>::from_fn(|d, _| T::of(f[b][d]))),
+            None => match self
+                .stencil
+                .as_ref()
+                .and_then(|st| st.forces::<D, B>(uf, k0))
+            {
+                Some(f) => f,
+                None => return false,
+            },
+        };
+        // the scales first and the components then in one flat run, so
+        // that the update's contiguous stores ask the compiler for
+        // full-width vectors as the sweep's sums do (per lane they asked
+        // for `D`-wide ones, and the sums followed)
+        let scale: [T; B] = std::array::from_fn(|b| dt / (density * volumes[i0 + b]));
+        for b in 0..B {
+            for d in 0..D {
+                vs[b][d] += f[b][d] * scale[b];
+            }
+        }
+        true
     }
 
     /// The pair form's force on the particle of local index `i` at the
@@ -1500,28 +1617,41 @@ mod tests {
         assert!(apart > near_a_side + (n - 16) * (n - 16) / 2, "{apart}");
     }
 
-    /// A run of assembled rows swept [`LANES`] at a time gives each target
-    /// the velocity its row alone gives, bit for bit: the whole lattice in
-    /// one sweep (its interior in runs) against two sweeps over the even
-    /// and the odd particles (no run: one row at a time). Also that a
-    /// lattice's interior does form runs, so that the comparison tests
-    /// them. Mutation: a lane summing its columns in another order (or
-    /// adding another lane's `u_I`) fails the bits.
+    /// A run of assembled rows swept [`NARROW`], [`MIDDLE`] or [`WIDE`] at
+    /// a time gives each target the velocity its row alone gives, bit for
+    /// bit:
+    /// the whole lattice in one sweep (its interior in runs) against two
+    /// sweeps over the even and the odd particles (no run: one row at a
+    /// time), with every copy of the sweep this CPU runs
+    /// ([`crate::isa`]: the AVX-512F copy takes runs of [`WIDE`], and of
+    /// [`MIDDLE`] and [`NARROW`] in a chunk that is not one run, in its
+    /// hand-written kernel), and the copies against each other. Also that a lattice's interior does form runs
+    /// of both widths, so that the comparison tests them. Mutation: a lane
+    /// summing its columns in another order (or adding another lane's
+    /// `u_I`) fails the bits.
     #[test]
     fn runs_of_assembled_rows_are_swept_as_one_row_at_a_time() {
-        let n = 30;
+        use crate::isa::{self, Isa};
+        let before = isa::isa();
+        let n = 80;
         let (p, vol) = lattice(n, 0.0);
         let (one, dx) = (SVector::repeat(1.0), 1.0 / (n - 1) as f64);
         let mut hg =
             Hourglass::build(&penalty(&p, &vol, 0.1, 1.2 * dx, &one, &pitch(n))).expect("built");
         let st = hg.stencil.as_ref().expect("assembled in 2D");
-        let runs = (0..p.len() / LANES)
-            .filter(|c| {
-                let r = c * LANES..(c + 1) * LANES;
-                is_run(&st.pattern[r.clone()], &st.first[r])
-            })
-            .count();
-        assert!(runs * LANES > p.len() / 4, "{runs} runs");
+        let runs = |lanes: usize| {
+            (0..p.len() / lanes)
+                .filter(|c| {
+                    let r = c * lanes..(c + 1) * lanes;
+                    is_run(&st.pattern[r.clone()], &st.first[r])
+                })
+                .count()
+        };
+        for lanes in [NARROW, MIDDLE, WIDE] {
+            let r = runs(lanes);
+            eprintln!("{r} runs of {lanes}: {} of {} rows", r * lanes, p.len());
+            assert!(r * lanes > p.len() / 4, "{r} runs of {lanes}");
+        }
         let u: Vec<SVector<f64, 2>> = p
             .iter()
             .map(|x| {
@@ -1535,21 +1665,48 @@ mod tests {
             .iter()
             .map(|x| SVector::<f64, 2>::new(x[1], -x[0]))
             .collect();
+        // volumes that differ from lane to lane, so that a lane scaled by
+        // another's fails the bits
+        let vol: Vec<f64> = (vol.iter().enumerate())
+            .map(|(i, v)| v * (1.0 + (i % 7) as f64 * 0.01))
+            .collect();
         let sweep = |hg: &mut Hourglass<f64, 2>, targets: &Runs| {
             let mut v = v0.clone();
             hg.accelerate(&u, &v0, &vol, 2000.0, 1e-4, &mut v, &all(p.len()), targets);
             v
         };
-        let whole = sweep(&mut hg, &all(p.len()));
         let parity = |k: usize| {
             let mask: Vec<bool> = (0..p.len()).map(|i| i % 2 == k).collect();
             Runs::from_mask(&mask)
         };
-        let (even, odd) = (sweep(&mut hg, &parity(0)), sweep(&mut hg, &parity(1)));
-        for i in 0..p.len() {
-            let alone = if i % 2 == 0 { even[i] } else { odd[i] };
-            assert_eq!(whole[i][0].to_bits(), alone[0].to_bits(), "particle {i}");
-            assert_eq!(whole[i][1].to_bits(), alone[1].to_bits(), "particle {i}");
+        let bits = |v: &[SVector<f64, 2>]| -> Vec<[u64; 2]> {
+            v.iter().map(|x| [x[0].to_bits(), x[1].to_bits()]).collect()
+        };
+        let mut first: Option<Vec<[u64; 2]>> = None;
+        for on in [Isa::Portable, Isa::Avx2, Isa::Avx512] {
+            if isa::choose(on).is_err() {
+                continue;
+            }
+            let whole = sweep(&mut hg, &all(p.len()));
+            let (even, odd) = (sweep(&mut hg, &parity(0)), sweep(&mut hg, &parity(1)));
+            for i in 0..p.len() {
+                let alone = if i % 2 == 0 { even[i] } else { odd[i] };
+                assert_eq!(
+                    whole[i][0].to_bits(),
+                    alone[0].to_bits(),
+                    "{on:?}: particle {i}"
+                );
+                assert_eq!(
+                    whole[i][1].to_bits(),
+                    alone[1].to_bits(),
+                    "{on:?}: particle {i}"
+                );
+            }
+            match &first {
+                None => first = Some(bits(&whole)),
+                Some(b) => assert!(*b == bits(&whole), "{on:?} differs from the portable sweep"),
+            }
         }
+        isa::choose(before).expect("the choice this process had");
     }
 }

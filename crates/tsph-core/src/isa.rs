@@ -1,7 +1,9 @@
 //! The step's hot stages compiled twice: for the portable x86-64 baseline
 //! (SSE2) and for AVX2 with FMA, the copy chosen at run time; and on a CPU
-//! with AVX-512F the first step's interior runs in 512-bit vectors too
-//! ([`Isa::Avx512`], `scheme/wide.rs`).
+//! with AVX-512F both steps' interior runs in 512-bit vectors too
+//! ([`Isa::Avx512`], `scheme/wide.rs`), and the hourglass sweep in a third
+//! copy that sums runs of 32, 16 or 8 rows in hand-written 512-bit
+//! vectors (`Hourglass::accelerate`, `scheme::wide_control`).
 //!
 //! A build for the machine (`-C target-cpu=x86-64-v3`) ran the viscoplastic
 //! step 1.10–1.27 times faster and gave the same bits in every output of
@@ -37,9 +39,9 @@ pub enum Isa {
     Portable,
     /// AVX2 and FMA (x86-64 only).
     Avx2,
-    /// The AVX2 copies, and the first step's interior runs of a 2D plane
-    /// strain step in double precision in 512-bit vectors (AVX-512F,
-    /// x86-64 only).
+    /// The AVX2 copies, both steps' interior runs of a 2D plane strain
+    /// step in double precision in 512-bit vectors, and the hourglass
+    /// sweep's AVX-512F copy (AVX-512F, x86-64 only).
     Avx512,
 }
 
@@ -134,7 +136,7 @@ pub fn avx2() -> bool {
     isa() != Isa::Portable
 }
 
-/// True when the first step's interior runs take 512-bit vectors
+/// True when the steps' interior runs take 512-bit vectors
 /// ([`isa`] is [`Isa::Avx512`]).
 #[inline]
 pub fn avx512() -> bool {
@@ -183,8 +185,11 @@ fn detected() -> Isa {
 }
 
 /// A stage compiled twice ([`crate::isa`]): a free function generic over
-/// `<T: Real, const D: usize>`, or a `&mut self` method with the names of
-/// its two copies (`fn name / name_avx2 / name_portable(&mut self, ...)`).
+/// `<T: Real, const D: usize>`, or a `&mut self` method compiled three
+/// times, with the names of its copies and the lanes each takes
+/// (`fn name / name_avx2 / name_avx512 / name_portable(&mut self, ...)
+/// lanes(narrow, wide) { ... }`: the body sees `const LANES`, `wide` in
+/// the AVX-512F copy and `narrow` in the others).
 /// Every parameter is a plain identifier; the stage returns nothing. A
 /// free function may start with `when(condition);`, an expression of its
 /// parameters: the AVX2 copy runs only where it holds too (where it was
@@ -214,24 +219,41 @@ macro_rules! dispatched {
             portable::<T, D>($($arg),*)
         }
     };
-    ($(#[$attr:meta])* $vis:vis fn $name:ident / $avx2:ident / $portable:ident (&mut $this:ident $(, $arg:ident: $ty:ty)* $(,)?) $body:block) => {
+    ($(#[$attr:meta])* $vis:vis fn $name:ident / $avx2:ident / $avx512:ident / $portable:ident (&mut $this:ident $(, $arg:ident: $ty:ty)* $(,)?) lanes($narrow:expr, $wide:expr) $body:block) => {
         $(#[$attr])*
         $vis fn $name(&mut $this, $($arg: $ty),*) {
             #[cfg(target_arch = "x86_64")]
-            if $crate::isa::avx2() {
-                // SAFETY: as in the free form
+            match $crate::isa::isa() {
+                // SAFETY: as in the free form; `isa` is `Avx512` only on a
+                // CPU with AVX-512F as well
                 #[allow(unsafe_code)]
-                return unsafe { $this.$avx2($($arg),*) };
+                $crate::isa::Isa::Avx512 => return unsafe { $this.$avx512($($arg),*) },
+                #[allow(unsafe_code)]
+                $crate::isa::Isa::Avx2 => return unsafe { $this.$avx2($($arg),*) },
+                $crate::isa::Isa::Portable => {}
             }
             $this.$portable($($arg),*)
         }
         /// The AVX2 copy of the method above.
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = "avx2,fma")]
-        fn $avx2(&mut $this, $($arg: $ty),*) $body
+        fn $avx2(&mut $this, $($arg: $ty),*) {
+            const LANES: usize = $narrow;
+            $body
+        }
+        /// The AVX-512F copy of the method above.
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2,fma,avx512f")]
+        fn $avx512(&mut $this, $($arg: $ty),*) {
+            const LANES: usize = $wide;
+            $body
+        }
         /// The portable copy of the method above.
         #[inline(always)]
-        fn $portable(&mut $this, $($arg: $ty),*) $body
+        fn $portable(&mut $this, $($arg: $ty),*) {
+            const LANES: usize = $narrow;
+            $body
+        }
     };
 }
 pub(crate) use dispatched;

@@ -1,9 +1,10 @@
 //! The step's copies of its hot stages (`tsph_core::isa`: portable, AVX2
-//! with FMA, and AVX-512 with the first step's 512-bit runs) give the same
-//! bits on the shipped scenes: 1D viscoplastic, the shear band
-//! (viscoplastic under the local return, the hourglass control: plane
-//! strain, so the 512-bit runs), the same band elastic (the elastic
-//! 512-bit runs), the cantilever (tractions, the hourglass control) and
+//! with FMA, and AVX-512 with the two steps' 512-bit runs and the
+//! hourglass sweep's runs of 8 to 32 rows) give the same bits on the shipped
+//! scenes: 1D viscoplastic, the shear band (viscoplastic under the local
+//! return, the hourglass control: plane strain, so the 512-bit runs), the
+//! same band at 61 x 121 (long enough rows for the sweep's runs of 16 and
+//! 32), the same band elastic (the elastic 512-bit runs), the cantilever (tractions, the hourglass control) and
 //! the 3D column in single precision, each run with one copy and then the
 //! others, compared through their checkpoints' JSON (which writes every
 //! bit, the sign of a zero included).
@@ -76,6 +77,18 @@ fn the_avx2_and_portable_stages_give_the_same_bits_on_the_bar() {
 #[test]
 fn the_avx2_and_portable_stages_give_the_same_bits_on_the_shear_band() {
     same_bits::<f64, 2>("shear-band.json", 60);
+}
+
+#[test]
+fn the_avx2_and_portable_stages_give_the_same_bits_on_a_finer_shear_band() {
+    // 61 x 121: lattice rows long enough for the hourglass sweep's runs
+    // of 16 and 32 rows in its AVX-512F copy (the shipped 21 x 41 has
+    // interiors of fewer than 16)
+    same_bits_with::<f64, 2>(
+        "shear-band.json",
+        &["geometry.lattice.real_counts=[61,121]".to_string()],
+        20,
+    );
 }
 
 #[test]

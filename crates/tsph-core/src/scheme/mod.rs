@@ -37,4 +37,6 @@ pub use first_step::{RealFields, first_step};
 pub(crate) use gather::CONTROL_LANES;
 pub use second_step::{SecondInputs, SecondOutputs, free_face_rate, second_step};
 pub use sources::{plastic_source, real_sources};
+/// The hourglass sweep's runs in 512-bit vectors ([`wide::control`]).
+pub(crate) use wide::control as wide_control;
 pub use workspace::{Half, Workspace};

@@ -1,6 +1,8 @@
 //! Both steps' interior runs of [`WIDE`] rows in 512-bit vectors
 //! (AVX-512F): 2D plane strain in double precision, the step of the
-//! shear band and of `tsph bench --dimension 2` ([`applies`] says when).
+//! shear band and of `tsph bench --dimension 2` ([`applies`] says when);
+//! and the assembled hourglass control's runs of 8, 16 or 32 rows
+//! ([`control`]).
 //!
 //! A run is [`WIDE`] consecutive interior rows of one pattern, row `b`
 //! reading the sources of the first shifted by `b`
@@ -25,7 +27,9 @@
 //! sum that starts at `+0` is never `−0`, so every sum is the same
 //! (`super::gather`'s tests pin the general walk to the same argument;
 //! `tests::a_wide_run_is_each_rows_own_{first,second}_step` pin these,
-//! bit for bit, against the walk and the update of each row alone).
+//! bit for bit, against the walk and the update of each row alone;
+//! `hourglass::tests::runs_of_assembled_rows_are_swept_as_one_row_at_a_time`
+//! pins [`control`] to the rows swept one at a time).
 
 use super::Coefficients;
 use tsph_kernels::nalgebra::SVector;
@@ -169,6 +173,46 @@ pub(super) fn second<const MID: bool>(
     }
     let _ = (row, hvel, hsig, own, k, nv, ns, nmid);
     false
+}
+
+/// The assembled hourglass control's forces on a run of `B` rows
+/// (`crate::hourglass`: one pattern of columns `cols` and values `c`, row
+/// `b` the target of local index `k0 + b` reading the columns of the
+/// first, `first + cols[m]`, shifted by `b`), at the mid-step displacement
+/// `u` (two components per particle of the window): `f_I = Σ_K c_IK (u_K
+/// − u_I)`, each lane summing its columns in the pattern's order with the
+/// difference, the product and the sum rounded apart, as the generic
+/// sweep does. `B` is 8, 16 or 32 (two, four or eight vectors of sums).
+/// `None`, computing nothing, where this CPU has no AVX-512F.
+///
+/// Hand-written because the compiler keeps the rows' `u_I` in memory and
+/// reads it again for every column (a load and a subtraction from
+/// memory per vector); here the `u_I` and the sums stay in registers. On
+/// the development machine a sweep of a 447 × 224 lattice's interior at
+/// 112 columns took 13.7 ns per row at sixteen rows and 11.7 at
+/// thirty-two, against 22.0 and 18.4 compiled (and 24.4 for the AVX2
+/// copy's eight rows).
+#[inline]
+pub(crate) fn control<const B: usize>(
+    u: &[f64],
+    cols: &[u32],
+    c: &[f64],
+    first: usize,
+    k0: usize,
+) -> Option<[[f64; 2]; B]> {
+    #[cfg(target_arch = "x86_64")]
+    if crate::isa::avx512() {
+        let mut f = [[0.0; 2]; B];
+        // SAFETY: `isa::avx512` is true only on a CPU with AVX-512F, the
+        // feature `x86::control` is compiled with
+        #[allow(unsafe_code)]
+        unsafe {
+            x86::control::<B>(u, cols, c, first, k0, &mut f)
+        };
+        return Some(f);
+    }
+    let _ = (u, cols, c, first, k0);
+    None
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -463,6 +507,43 @@ mod x86 {
         interleave(out, ns);
         if MID {
             pairs(o.v[0], o.v[1], nmid);
+        }
+    }
+
+    /// `super::control` on this CPU, into `f`.
+    #[target_feature(enable = "avx512f")]
+    pub(super) fn control<const B: usize>(
+        u: &[f64],
+        cols: &[u32],
+        c: &[f64],
+        first: usize,
+        k0: usize,
+        f: &mut [[f64; 2]; B],
+    ) {
+        const { assert!(B == 8 || B == 16 || B == 32) };
+        // the vectors of `B` rows' two components
+        let n = B / 4;
+        let ui = &u[k0 * 2..(k0 + B) * 2];
+        let mut own = [_mm512_setzero_pd(); 8];
+        for v in 0..n {
+            own[v] = load(ui[8 * v..8 * v + 8].try_into().expect("eight"));
+        }
+        let mut acc = [_mm512_setzero_pd(); 8];
+        for (&k, &ck) in cols.iter().zip(c) {
+            let k = first + k as usize;
+            let uk = &u[k * 2..(k + B) * 2];
+            let ck = _mm512_set1_pd(ck);
+            for v in 0..n {
+                let x = load(uk[8 * v..8 * v + 8].try_into().expect("eight"));
+                acc[v] = _mm512_add_pd(acc[v], _mm512_mul_pd(_mm512_sub_pd(x, own[v]), ck));
+            }
+        }
+        let out = f.as_flattened_mut();
+        for v in 0..n {
+            store(
+                (&mut out[8 * v..8 * v + 8]).try_into().expect("eight"),
+                acc[v],
+            );
         }
     }
 }
