@@ -4,7 +4,7 @@
 
 use super::coefficients::Coefficients;
 use super::gather::{SECOND_LANES as LANES, image, row_sums, source};
-use super::sources::{below_yield, plastic_source};
+use super::sources::{below_yield, plastic_source, plastic_sources};
 use super::wide::{self, WIDE};
 use super::workspace::{Half, chunks};
 use crate::boundary::mirror::Ghosts;
@@ -82,6 +82,20 @@ crate::isa::dispatched! {
         // a target's stress, ε̄vp and dissipation at n+1 from its trial
         // stress `sig` (`σⁿ + Δt D:ε̇`) and `sig_n`: its viscoplastic update
         // (the identity for an elastic material), into its slots
+        // a target's updated stress, ε̄vp and dissipation into its slots
+        let put = |i: usize,
+                   (sig, eq, dissipated): (Sym3<T>, T, Option<T>),
+                   ns: &mut [T],
+                   ne: Option<&mut T>,
+                   nd: Option<&mut T>| {
+            if let (Some(d), Some(nd)) = (dissipated, nd) {
+                *nd = d * input.volumes[i];
+            }
+            layout.store(ns, &sig);
+            if let Some(ne) = ne {
+                *ne = eq;
+            }
+        };
         let settle = |i: usize,
                       row: &Row<'_, T, D>,
                       sig: Sym3<T>,
@@ -91,14 +105,7 @@ crate::isa::dispatched! {
                       nd: Option<&mut T>| {
             // ε̄vp only for a viscoplastic material (an elastic state has none)
             let eq_n = input.state.eq_vp_strain.get(i).copied().unwrap_or(T::zero());
-            let (sig, eq, dissipated) = viscoplastic_update(c, row, half, gv, sig, eq_n, sig_n);
-            if let (Some(d), Some(nd)) = (dissipated, nd) {
-                *nd = d * input.volumes[i];
-            }
-            layout.store(ns, &sig);
-            if let Some(ne) = ne {
-                *ne = eq;
-            }
+            put(i, viscoplastic_update(c, row, half, gv, sig, eq_n, sig_n), ns, ne, nd);
         };
         // a target's next state from the sums of its row: `∇̃v`, `∇̃·σ`
         let finish = |i: usize,
@@ -238,10 +245,37 @@ crate::isa::dispatched! {
             if let Some(ntf) = ntf {
                 ntf.fill(SVector::zeros());
             }
-            if c.material.viscoplastic.is_some() {
+            let (mut ne, mut nd) = (ne, nd);
+            if let (Some(vp), true) = (&c.material.viscoplastic, c.local_return()) {
+                // the local return of the run's trial stresses: each
+                // particle's `viscoplastic_update`, its sources formed
+                // side by side ([`plastic_sources`])
+                let sig: [Sym3<T>; WIDE] =
+                    std::array::from_fn(|b| layout.load(&ns[b * st..(b + 1) * st]));
+                let eq_n: [T; WIDE] = std::array::from_fn(|b| {
+                    (input.state.eq_vp_strain.get(i0 + b).copied()).unwrap_or(T::zero())
+                });
+                let below: [bool; WIDE] =
+                    std::array::from_fn(|b| below_yield(vp, &sig[b], eq_n[b]));
+                let source = if below.iter().all(|&x| x) {
+                    [(Sym3::zeros(), T::zero()); WIDE]
+                } else {
+                    plastic_sources(vp, &c.material, c.stress_state, &sig, &eq_n, c.dt, &below)
+                };
+                for b in 0..WIDE {
+                    let i = i0 + b;
+                    let sig_n = input.state.stress.get(i);
+                    put(
+                        i,
+                        returned(c, sig[b], eq_n[b], sig_n, below[b], source[b]),
+                        &mut ns[b * st..(b + 1) * st],
+                        ne.as_deref_mut().map(|h| &mut h[b]),
+                        nd.as_deref_mut().map(|h| &mut h[b]),
+                    );
+                }
+            } else if c.material.viscoplastic.is_some() {
                 // the trial stress's viscoplastic update, particle by
                 // particle, as `finish` makes it
-                let (mut ne, mut nd) = (ne, nd);
                 let row = input.v2r.row(i0);
                 for b in 0..WIDE {
                     let i = i0 + b;
@@ -500,20 +534,14 @@ fn viscoplastic_update<T: Real, const D: usize>(
         return (sig, eq, None);
     };
     let src = if c.local_return() {
-        if below_yield(vp, &sig, eq) {
-            // below the yield surface the return adds a zero source and
-            // removes no energy: the sums below with its zeros (a `−0`
-            // component becomes `+0`), without the energy product and its
-            // division (the account's exact sum skips zero terms)
-            sig += Sym3::zeros() * c.dt;
-            eq += T::zero() * c.dt;
-            return (sig, eq, Some(T::zero()));
-        }
+        let below = below_yield(vp, &sig, eq);
         // above it, the call without its own screen ([`screened_source`])
-        let (src, r) = plastic_source(vp, &c.material, c.stress_state, &sig, eq, Some(c.dt));
-        sig += src * c.dt;
-        eq += r * c.dt;
-        src
+        let source = if below {
+            (Sym3::zeros(), T::zero())
+        } else {
+            plastic_source(vp, &c.material, c.stress_state, &sig, eq, Some(c.dt))
+        };
+        return returned(c, sig, eq, sig_n, below, source);
     } else {
         let n_virt = half.velocity.len();
         let mut src = Sym3::<T>::zeros();
@@ -529,6 +557,35 @@ fn viscoplastic_update<T: Real, const D: usize>(
         eq += eqr * c.dt;
         src
     };
+    let mid = (sig_n + sig) * T::of(0.5);
+    let removed = -c.material.elastic.energy_bilinear(&mid, &(src * c.dt));
+    (sig, eq, Some(removed))
+}
+
+/// The local return's update of the trial stress `sig` at `ε̄vp = eq`
+/// (`sig_n`: the stress at tⁿ) into (σⁿ⁺¹, ε̄vpⁿ⁺¹, the energy it
+/// removes), given whether the trial stress is `below` the yield surface
+/// and, above it, its source `(S, ε̄̇vp)` ([`plastic_source`]).
+#[inline(always)]
+fn returned<T: Real>(
+    c: &Coefficients<T>,
+    mut sig: Sym3<T>,
+    mut eq: T,
+    sig_n: Sym3<T>,
+    below: bool,
+    (src, r): (Sym3<T>, T),
+) -> (Sym3<T>, T, Option<T>) {
+    if below {
+        // below the yield surface the return adds a zero source and
+        // removes no energy: the sums below with its zeros (a `−0`
+        // component becomes `+0`), without the energy product and its
+        // division (the account's exact sum skips zero terms)
+        sig += Sym3::zeros() * c.dt;
+        eq += T::zero() * c.dt;
+        return (sig, eq, Some(T::zero()));
+    }
+    sig += src * c.dt;
+    eq += r * c.dt;
     let mid = (sig_n + sig) * T::of(0.5);
     let removed = -c.material.elastic.energy_bilinear(&mid, &(src * c.dt));
     (sig, eq, Some(removed))

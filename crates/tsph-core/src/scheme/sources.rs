@@ -59,6 +59,68 @@ pub fn screened_source<T: Real>(
     plastic_source(vp, &c.material, c.stress_state, sigma, eq, implicit)
 }
 
+/// [`plastic_source`] in its implicit form over `dt` of the `L` stress
+/// points `sigma` at `ε̄vp = eq` whose lane is not `below` the yield
+/// surface (a lane that is gets nothing: the caller's screen,
+/// [`below_yield`]). Each lane makes the call's operations on the same
+/// values, so the same bits, but phase by phase over the lanes: the call
+/// is one chain of dependent divisions and square roots (about ten),
+/// and the lanes' chains, side by side, overlap where one call at a
+/// time waits on each.
+#[inline(always)]
+// the tests as the call writes them, `!(a <= b)`: not `a > b`, which
+// differs where a value is NaN
+#[allow(clippy::nonminimal_bool)]
+pub(super) fn plastic_sources<T: Real, const L: usize>(
+    vp: &Perzyna<T>,
+    m: &Material<T>,
+    st: StressState,
+    sigma: &[Sym3<T>; L],
+    eq: &[T; L],
+    dt: T,
+    below: &[bool; L],
+) -> [(Sym3<T>, T); L] {
+    use tsph_materials::{contract, deviator, von_mises};
+    let mut out = [(Sym3::zeros(), T::zero()); L];
+    // F, and the call's return below the yield surface
+    let f: [T; L] = std::array::from_fn(|b| von_mises(&sigma[b]));
+    let mut live: [bool; L] =
+        std::array::from_fn(|b| !below[b] && !(f[b] <= vp.current_yield(eq[b])));
+    // the flow direction `n` and `k = n : D : n`
+    let mut k = [T::zero(); L];
+    for b in 0..L {
+        if live[b] {
+            let n = deviator(&sigma[b]) * (T::of(1.5) / f[b]);
+            k[b] = contract(&n, &st.stress_rate(&m.elastic, &n));
+        }
+    }
+    // `Perzyna::flow_implicit`: its screen, then the increment
+    let mut de = [T::zero(); L];
+    for b in 0..L {
+        live[b] = live[b]
+            && !(f[b] <= vp.current_yield(eq[b])
+                || vp.fluidity == T::zero()
+                || !(k[b] > T::zero())
+                || !(dt > T::zero()));
+        if live[b] {
+            de[b] = vp
+                .closed_form_increment(f[b], eq[b], dt, k[b])
+                .unwrap_or_else(|| vp.bisected_increment(f[b], eq[b], dt, k[b]));
+        }
+    }
+    for b in 0..L {
+        if live[b] {
+            let rate = de[b] / dt;
+            if rate == T::zero() {
+                continue;
+            }
+            let strain_rate = deviator(&sigma[b]) * (rate * T::of(1.5) / f[b]);
+            out[b] = (-st.stress_rate(&m.elastic, &strain_rate), rate);
+        }
+    }
+    out
+}
+
 /// `F ≤ F0(ε̄vp)`: the test by which [`plastic_source`] returns no source,
 /// in both its forms (the same functions on the same values, so a screen
 /// built on it gives the call's bits).
@@ -163,6 +225,71 @@ mod tests {
             elastic: IsotropicElastic::new(1e8, 0.0).expect("elastic"),
             viscoplastic: Some(Perzyna::with_floor(1e5, -1e7, 1.0, 0.0, 0.1).expect("perzyna")),
         }
+    }
+
+    /// [`plastic_sources`] gives each lane the bits of its own call of
+    /// [`plastic_source`] (implicit), and nothing to a lane marked below
+    /// the surface: stress points from 0.3 to 3 `σY` in spread directions
+    /// and plastic strains up to past the floor, for the closed forms
+    /// (N = 1 softening and hardening, N = 0) and the bisection (N = 2),
+    /// in plane strain and in a bar, over three steps. Mutation: the rate's
+    /// `rate × 1.5 / F` as `rate × (1.5 / F)` fails the bits.
+    #[test]
+    fn the_batched_sources_are_each_points_own_call() {
+        let perzyna = [
+            Perzyna::with_floor(1e5, -1e7, 25.0, 1.0, 0.1),
+            Perzyna::with_floor(1e5, 2e6, 25.0, 1.0, 0.1),
+            Perzyna::with_floor(1e5, -1e7, 1.0, 0.0, 0.1),
+            Perzyna::with_floor(1e5, -1e7, 25.0, 2.0, 0.1),
+        ];
+        let mut above = 0;
+        for vp in perzyna.map(|p| p.expect("perzyna")) {
+            let m = Material {
+                density: 2000.0,
+                elastic: IsotropicElastic::new(1e8, 0.3).expect("elastic"),
+                viscoplastic: Some(vp),
+            };
+            for st in [StressState::PlaneStrain, StressState::UniaxialStress] {
+                for dt in [1e-5, 1e-3, 1e-1] {
+                    for block in 0..8 {
+                        let sig: [Sym3<f64>; 8] = std::array::from_fn(|b| {
+                            let i = (block * 8 + b) as f64;
+                            let a = i * 0.7;
+                            let mut s = Sym3::from_row_slice(&[
+                                a.cos(),
+                                (a + 2.1).cos(),
+                                (a + 4.2).cos(),
+                                0.2 * a.cos(),
+                                0.0,
+                                0.3 * a.sin(),
+                            ]);
+                            let scale = 0.3 + 2.7 * (i * 0.37).fract();
+                            s *= scale * 1e5 / tsph_materials::von_mises(&s);
+                            s[0] -= 1e4 * (i % 3.0);
+                            s
+                        });
+                        let eq: [f64; 8] = std::array::from_fn(|b| 2e-3 * ((block + b) % 6) as f64);
+                        // the screen, and one lane marked below whatever it is
+                        let below: [bool; 8] = std::array::from_fn(|b| {
+                            b == block % 8 || below_yield(&vp, &sig[b], eq[b])
+                        });
+                        let out = plastic_sources(&vp, &m, st, &sig, &eq, dt, &below);
+                        for b in 0..8 {
+                            let want = if below[b] {
+                                (Sym3::zeros(), 0.0)
+                            } else {
+                                above += 1;
+                                plastic_source(&vp, &m, st, &sig[b], eq[b], Some(dt))
+                            };
+                            let bits =
+                                |(s, r): (Sym3<f64>, f64)| (s.map(f64::to_bits), r.to_bits());
+                            assert_eq!(bits(out[b]), bits(want), "{vp:?} {st:?} dt {dt} lane {b}");
+                        }
+                    }
+                }
+            }
+        }
+        assert!(above > 500, "{above} lanes above the yield surface");
     }
 
     #[test]
