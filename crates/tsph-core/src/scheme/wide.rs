@@ -187,11 +187,9 @@ pub(super) fn second<const MID: bool>(
 ///
 /// Hand-written because the compiler keeps the rows' `u_I` in memory and
 /// reads it again for every column (a load and a subtraction from
-/// memory per vector); here the `u_I` and the sums stay in registers. On
-/// the development machine a sweep of a 447 × 224 lattice's interior at
-/// 112 columns took 13.7 ns per row at sixteen rows and 11.7 at
-/// thirty-two, against 22.0 and 18.4 compiled (and 24.4 for the AVX2
-/// copy's eight rows).
+/// memory per vector); here the `u_I` and the sums stay in registers
+/// (the control stage of `tsph bench --dimension 2 --viscoplastic`:
+/// README, "The hourglass sweep in 512-bit vectors").
 #[inline]
 pub(crate) fn control<const B: usize>(
     u: &[f64],
