@@ -1002,7 +1002,10 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         /// `f_I = Σ_J w_IJ (2 du_IJ + C_Jᵀ φ(−ξ_IJ)) − C_Iᵀ g_I` with
         /// `g_I = Σ_J w_IJ φ(ξ_IJ)` stored at the build:
         /// the target's own fit once per row instead of once per pair, a third
-        /// of the sweep's arithmetic. Allocates nothing.
+        /// of the sweep's arithmetic. Allocates nothing. On a CPU with
+        /// AVX-512F the assembled control (2D) takes the AVX-512F copy
+        /// (runs of 32, 16 and 8 rows); the pair form (3D), which it was
+        /// not measured to speed up, keeps the AVX2 one.
         pub fn accelerate / accelerate_avx2 / accelerate_avx512 / accelerate_portable(
             &mut self,
             u: &[SVector<T, D>],
@@ -1013,7 +1016,7 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
             velocity: &mut [SVector<T, D>],
             fit: &crate::runs::Runs,
             targets: &crate::runs::Runs,
-        ) lanes(NARROW, WIDE) {
+        ) lanes(NARROW, WIDE) wide_when(self.stencil.is_some()) {
             let half = dt * T::of(0.5);
             let (mut mid, mut flat) = (std::mem::take(&mut self.mid), std::mem::take(&mut self.flat));
             let window = self.base..self.base + self.pattern.len();

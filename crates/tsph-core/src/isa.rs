@@ -188,8 +188,10 @@ fn detected() -> Isa {
 /// `<T: Real, const D: usize>`, or a `&mut self` method compiled three
 /// times, with the names of its copies and the lanes each takes
 /// (`fn name / name_avx2 / name_avx512 / name_portable(&mut self, ...)
-/// lanes(narrow, wide) { ... }`: the body sees `const LANES`, `wide` in
-/// the AVX-512F copy and `narrow` in the others).
+/// lanes(narrow, wide) wide_when(condition) { ... }`: the body sees
+/// `const LANES`, `wide` in the AVX-512F copy and `narrow` in the others;
+/// the AVX-512F copy runs where the condition, an expression of `self`,
+/// holds too, the AVX2 copy elsewhere on such a CPU).
 /// Every parameter is a plain identifier; the stage returns nothing. A
 /// free function may start with `when(condition);`, an expression of its
 /// parameters: the AVX2 copy runs only where it holds too (where it was
@@ -219,7 +221,7 @@ macro_rules! dispatched {
             portable::<T, D>($($arg),*)
         }
     };
-    ($(#[$attr:meta])* $vis:vis fn $name:ident / $avx2:ident / $avx512:ident / $portable:ident (&mut $this:ident $(, $arg:ident: $ty:ty)* $(,)?) lanes($narrow:expr, $wide:expr) $body:block) => {
+    ($(#[$attr:meta])* $vis:vis fn $name:ident / $avx2:ident / $avx512:ident / $portable:ident (&mut $this:ident $(, $arg:ident: $ty:ty)* $(,)?) lanes($narrow:expr, $wide:expr) wide_when($when:expr) $body:block) => {
         $(#[$attr])*
         $vis fn $name(&mut $this, $($arg: $ty),*) {
             #[cfg(target_arch = "x86_64")]
@@ -227,9 +229,11 @@ macro_rules! dispatched {
                 // SAFETY: as in the free form; `isa` is `Avx512` only on a
                 // CPU with AVX-512F as well
                 #[allow(unsafe_code)]
-                $crate::isa::Isa::Avx512 => return unsafe { $this.$avx512($($arg),*) },
+                $crate::isa::Isa::Avx512 if $when => return unsafe { $this.$avx512($($arg),*) },
                 #[allow(unsafe_code)]
-                $crate::isa::Isa::Avx2 => return unsafe { $this.$avx2($($arg),*) },
+                $crate::isa::Isa::Avx512 | $crate::isa::Isa::Avx2 => {
+                    return unsafe { $this.$avx2($($arg),*) }
+                }
                 $crate::isa::Isa::Portable => {}
             }
             $this.$portable($($arg),*)
