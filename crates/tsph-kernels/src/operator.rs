@@ -276,6 +276,17 @@ impl<T, const D: usize> Row<'_, T, D> {
     pub fn is_empty(&self) -> bool {
         self.relative.is_empty()
     }
+
+    /// The row of target `b` of a run whose first target's row this is
+    /// ([`Operator::run_row`]): the same pattern, its sources shifted by
+    /// `b`.
+    #[inline(always)]
+    pub fn shifted(&self, b: usize) -> Self {
+        Self {
+            first: self.first + b as u32,
+            ..*self
+        }
+    }
 }
 
 /// The stretch of `settings` per axis and the isotropic settings of a

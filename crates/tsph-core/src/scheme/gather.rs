@@ -300,10 +300,7 @@ pub(super) mod tests {
         let run = sums::<D, S, LANES>(&row, &vel, &sig);
         let bits = |x: &[f64]| x.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         for (b, lane) in run.iter().enumerate() {
-            let row = Row {
-                first: row.first + b as u32,
-                ..row
-            };
+            let row = row.shifted(b);
             let [alone] = sums::<D, S, 1>(&row, &vel, &sig);
             let (v, s, l, div) = general(&row, &vel, &sig);
             for r in [lane, &alone] {

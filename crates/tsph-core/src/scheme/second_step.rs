@@ -196,10 +196,7 @@ crate::isa::dispatched! {
                     interiors::<T, D, false, LANES>(&row, &half.velocity, &half.stress)
                 };
                 for (b, g) in sums.into_iter().enumerate() {
-                    let row_b = Row {
-                        first: row.first + b as u32,
-                        ..row
-                    };
+                    let row_b = row.shifted(b);
                     each(b, &row_b, g);
                 }
                 return;
@@ -279,10 +276,7 @@ crate::isa::dispatched! {
                 let row = input.v2r.row(i0);
                 for b in 0..WIDE {
                     let i = i0 + b;
-                    let row_b = Row {
-                        first: row.first + b as u32,
-                        ..row
-                    };
+                    let row_b = row.shifted(b);
                     let slot = &mut ns[b * st..(b + 1) * st];
                     let sig = layout.load(slot);
                     settle(

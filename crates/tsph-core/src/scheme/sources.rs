@@ -169,17 +169,17 @@ crate::isa::dispatched! {
         // on the same values), so the bits are those of the call: zero when
         // `F ≤ F0` in both the explicit and the implicit forms. The screen's
         // independent square roots and divisions overlap, where the calls'
-        // dependent ones did not (the pass is latency-bound).
+        // dependent ones did not (the pass is latency-bound). A block with
+        // particles above it takes, in the implicit form, their sources side
+        // by side ([`plastic_sources`], each lane the call's bits).
         const B: usize = SCREEN_LANES;
         let stride = layout.stride();
         let span = targets.span();
         let (c0, c1) = (span.start / B, span.end.div_ceil(B));
-        let below = |i0: usize| {
-            let mut all = true;
-            for i in i0..i0 + B {
-                all &= below_yield(vp, &state.stress.get(i), state.eq_vp_strain[i]);
-            }
-            all
+        let below = |i0: usize| -> [bool; B] {
+            std::array::from_fn(|b| {
+                below_yield(vp, &state.stress.get(i0 + b), state.eq_vp_strain[i0 + b])
+            })
         };
         (
             source.as_mut_slice().par_chunks_mut(B * stride),

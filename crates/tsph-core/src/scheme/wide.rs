@@ -631,10 +631,7 @@ mod tests {
         let layout = StressLayout::<2>::of(StressState::PlaneStrain);
         let bits = |x: &[f64]| x.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         for b in 0..WIDE {
-            let row = Row {
-                first: row.first + b as u32,
-                ..row
-            };
+            let row = row.shifted(b);
             let [r] =
                 row_sums::<f64, 2, S, true, true, VP, false, 1>(&row, &vel, &sig, &src, &[], &[]);
             let rate = StressState::PlaneStrain.stress_rate(&el, &strain_rate(&r.l));
@@ -683,10 +680,7 @@ mod tests {
         let layout = StressLayout::<2>::of(StressState::PlaneStrain);
         let bits = |x: &[f64]| x.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         for b in 0..WIDE {
-            let row = Row {
-                first: row.first + b as u32,
-                ..row
-            };
+            let row = row.shifted(b);
             let [r] = row_sums::<f64, 2, S, MID, false, false, false, 1>(
                 &row,
                 &hvel,
