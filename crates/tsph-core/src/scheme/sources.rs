@@ -94,14 +94,12 @@ pub(super) fn plastic_sources<T: Real, const L: usize>(
             k[b] = contract(&n, &st.stress_rate(&m.elastic, &n));
         }
     }
-    // `Perzyna::flow_implicit`: its screen, then the increment
+    // `Perzyna::flow_implicit`: its screen (its yield test, the same as
+    // above, already holds), then the increment
     let mut de = [T::zero(); L];
     for b in 0..L {
-        live[b] = live[b]
-            && !(f[b] <= vp.current_yield(eq[b])
-                || vp.fluidity == T::zero()
-                || !(k[b] > T::zero())
-                || !(dt > T::zero()));
+        live[b] =
+            live[b] && !(vp.fluidity == T::zero() || !(k[b] > T::zero()) || !(dt > T::zero()));
         if live[b] {
             de[b] = vp
                 .closed_form_increment(f[b], eq[b], dt, k[b])
@@ -190,12 +188,26 @@ crate::isa::dispatched! {
             .skip(c0)
             .take(c1.saturating_sub(c0))
             .with_min_len(256 / B)
-            .for_each(|(c, (s, r))| {
-                let i0 = c * B;
-                if r.len() == B && targets.covers(i0..i0 + B) && below(i0) {
-                    s.fill(T::zero());
-                    r.fill(T::zero());
-                    return;
+            .for_each(|(k, (s, r))| {
+                let i0 = k * B;
+                if r.len() == B && targets.covers(i0..i0 + B) {
+                    let below = below(i0);
+                    if below.iter().all(|&x| x) {
+                        s.fill(T::zero());
+                        r.fill(T::zero());
+                        return;
+                    }
+                    if let Some(dt) = first_dt {
+                        let sig = std::array::from_fn(|b| state.stress.get(i0 + b));
+                        let eq = std::array::from_fn(|b| state.eq_vp_strain[i0 + b]);
+                        let m = &c.material;
+                        let out = plastic_sources(vp, m, c.stress_state, &sig, &eq, dt, &below);
+                        for ((s, r), (src, rate)) in s.chunks_exact_mut(stride).zip(r).zip(out) {
+                            layout.store(s, &src);
+                            *r = rate;
+                        }
+                        return;
+                    }
                 }
                 for (b, (s, r)) in s.chunks_exact_mut(stride).zip(r).enumerate() {
                     if targets.contains(i0 + b) {
@@ -324,9 +336,11 @@ mod tests {
     /// below the yield surface (written as zeros at once), blocks that mix
     /// particles below and above it, blocks cut by a gap in the targets and
     /// the last, short block, in the explicit and the implicit forms, with
-    /// softening (each particle's `F0` its own) and halo particles.
-    /// Mutation: a screen that writes a block as zeros when one of its
-    /// particles is above the yield surface (`|=` for `&=`) fails the bits.
+    /// softening (each particle's `F0` its own) and halo particles; in the
+    /// implicit form a whole mixed block takes [`plastic_sources`].
+    /// Mutations: a screen that writes a block as zeros when one of its
+    /// particles is above the yield surface (`any` for `all`), and a mixed
+    /// block's sources stored one lane off, each fail the bits.
     #[test]
     fn the_screened_sources_are_each_particles_own_bits() {
         let m = material();
