@@ -356,6 +356,33 @@ impl<T: Real> Stencil<T> {
         Some(f.map(SVector::from))
     }
 
+    /// The stored energies `¼ Σ_K c_IK |u_K − u_I|²` of the `B` rows of
+    /// local indices `k0..k0 + B` when they form a run (as
+    /// [`Self::forces`]; `B = 1`: any built row) at the displacement `u`
+    /// over the window; `None` otherwise. Each lane sums its columns in
+    /// its row's order, so a run gives each row the bits it gives alone;
+    /// the lanes' sums are independent chains, where one row's is a chain
+    /// of as many dependent additions as it has columns.
+    #[inline(always)]
+    fn energies<const D: usize, const B: usize>(
+        &self,
+        u: &[SVector<T, D>],
+        k0: usize,
+    ) -> Option<[T; B]> {
+        let (first, entries) = self.run_row::<B>(k0)?;
+        let (cols, c) = (&self.columns[entries.clone()], &self.values[entries]);
+        let ui: &[SVector<T, D>; B] = u[k0..k0 + B].try_into().ok()?;
+        let mut e = [T::zero(); B];
+        for (&k, &ck) in cols.iter().zip(c) {
+            let k = first + k as usize;
+            let uk: &[SVector<T, D>; B] = u[k..k + B].try_into().ok()?;
+            for ((e, x), y) in e.iter_mut().zip(uk).zip(ui) {
+                *e += ck * (x - y).norm_squared();
+            }
+        }
+        Some(e.map(|e| T::of(0.25) * e))
+    }
+
     /// The row of the `B` rows of local indices `k0..k0 + B` where they
     /// form a run (one pattern, consecutive firsts; `B = 1`: any built
     /// row), as [`Self::row`] gives it for the first; `None` otherwise.
@@ -424,6 +451,40 @@ impl<'a> WideControl<'a> {
         let (first, entries) = self.stencil.run_row::<B>(k0)?;
         let st = self.stencil;
         crate::scheme::wide_control::<B>(
+            self.u,
+            &st.columns[entries.clone()],
+            &st.values[entries],
+            first,
+            k0,
+        )
+    }
+
+    /// The views of a 2D control in double precision at the displacement
+    /// `u` as stored (a vector: see [`Self::of`]), `u` over the window
+    /// from `base`; `None` otherwise.
+    #[allow(clippy::ptr_arg)]
+    fn at<T: Real, const D: usize>(
+        stencil: Option<&'a Stencil<T>>,
+        u: &'a Vec<SVector<T, D>>,
+        window: std::ops::Range<usize>,
+    ) -> Option<Self> {
+        use std::any::Any;
+        let u = (u as &dyn Any).downcast_ref::<Vec<SVector<f64, 2>>>()?;
+        let flat: &[f64] = bytemuck::cast_slice(u.get(window)?);
+        Some(Self {
+            stencil: (stencil? as &dyn Any).downcast_ref::<Stencil<f64>>()?,
+            u: flat,
+        })
+    }
+
+    /// [`Stencil::energies`] of a run of `B` rows from local index `k0`
+    /// in 512-bit vectors, the same bits; `None` where they form no run
+    /// or the CPU has no AVX-512F.
+    #[inline(always)]
+    fn energies<const B: usize>(&self, k0: usize) -> Option<[f64; B]> {
+        let (first, entries) = self.stencil.run_row::<B>(k0)?;
+        let st = self.stencil;
+        crate::scheme::wide_control_energy::<B>(
             self.u,
             &st.columns[entries.clone()],
             &st.values[entries],
@@ -1284,22 +1345,76 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         u: &[SVector<T, D>],
         targets: &crate::runs::Runs,
     ) -> crate::exact::ExactSum {
+        self.energy_in(u, None, targets)
+    }
+
+    /// [`Hourglass::energy_of`] of the displacement as the state stores
+    /// it (a vector), which in 2D double precision on a CPU with AVX-512F
+    /// the assembled control's runs of 16 and 8 rows sum in 512-bit
+    /// vectors ([`crate::scheme::wide_control_energy`]): the same bits.
+    #[allow(clippy::ptr_arg)]
+    pub(crate) fn energy_of_stored(
+        &self,
+        u: &Vec<SVector<T, D>>,
+        targets: &crate::runs::Runs,
+    ) -> crate::exact::ExactSum {
+        let window = self.base..self.base + self.pattern.len();
+        let wide =
+            WideControl::at(self.stencil.as_ref(), u, window).filter(|_| crate::isa::avx512());
+        self.energy_in(u, wide, targets)
+    }
+
+    /// [`Hourglass::energy_of`], the runs through `wide` where it is given.
+    fn energy_in(
+        &self,
+        u: &[SVector<T, D>],
+        wide: Option<WideControl<'_>>,
+        targets: &crate::runs::Runs,
+    ) -> crate::exact::ExactSum {
         // `u` over the window, indexed as the rows' local partners are
         let u = &u[self.base..self.base + self.pattern.len()];
         if let Some(st) = &self.stencil {
-            // `¼ Σ_K c_IK |u_K − u_I|²` per target ([`Stencil`])
-            return crate::numerics::exact_over(targets, |i| {
-                let Some(k) = self.local(i) else { return 0.0 };
-                let Some((first, entries)) = st.row(k) else {
-                    return 0.0;
-                };
-                let (cols, c) = (&st.columns[entries.clone()], &st.values[entries]);
-                let mut e = T::zero();
-                for (&j, &cj) in cols.iter().zip(c) {
-                    e += cj * (u[first + j as usize] - u[k]).norm_squared();
-                }
-                (T::of(0.25) * e).to_f64()
-            });
+            // `¼ Σ_K c_IK |u_K − u_I|²` per target ([`Stencil::energies`]),
+            // `NARROW` targets at a time where their rows form a run
+            return targets.par_fold(
+                crate::numerics::CHUNK,
+                crate::exact::ExactSum::new,
+                |s, range| {
+                    let mut i = range.start;
+                    while i < range.end {
+                        let k = self.local(i);
+                        // the runs of the 512-bit kernel, widest first
+                        let left = range.end - i;
+                        let (w, k16) = (wide.as_ref(), k.filter(|_| left >= MIDDLE));
+                        if let Some(e) = w.zip(k16).and_then(|(w, k)| w.energies::<MIDDLE>(k)) {
+                            e.iter().for_each(|&e| s.add(e));
+                            i += MIDDLE;
+                            continue;
+                        }
+                        let k8 = k.filter(|_| left >= NARROW);
+                        if let Some(e) = w.zip(k8).and_then(|(w, k)| w.energies::<NARROW>(k)) {
+                            e.iter().for_each(|&e| s.add(e));
+                            i += NARROW;
+                            continue;
+                        }
+                        if i + NARROW <= range.end
+                            && let Some(e) = k.and_then(|k| st.energies::<D, NARROW>(u, k))
+                        {
+                            e.iter().for_each(|e| s.add(e.to_f64()));
+                            i += NARROW;
+                            continue;
+                        }
+                        if let Some([e]) = k.and_then(|k| st.energies::<D, 1>(u, k)) {
+                            s.add(e.to_f64());
+                        }
+                        i += 1;
+                    }
+                },
+                |mut a, b| {
+                    a.merge(&b);
+                    a
+                },
+            );
         }
         crate::numerics::exact_over(targets, |i| {
             let Some(row) = self.local(i).and_then(|k| self.row(k)) else {
@@ -1620,6 +1735,107 @@ mod tests {
         assert!(apart > near_a_side + (n - 16) * (n - 16) / 2, "{apart}");
     }
 
+    /// The stored energy of a run of assembled rows, summed [`MIDDLE`] or
+    /// [`NARROW`] rows at a time (the 512-bit kernel on a CPU with
+    /// AVX-512F, the compiled walk of [`Stencil::energies`] on any), is
+    /// each row's own, bit for bit; and the account's sum of the stored
+    /// displacement ([`Hourglass::energy_of_stored`]) is the generic one's
+    /// on the lattice and on its even and odd particles (no run). Also
+    /// that the lattice's interior forms runs of both widths. Mutations:
+    /// the kernel's product and sum fused into an FMA, or `|d|²` formed
+    /// as `2 d_x²`, fail the bits.
+    #[test]
+    fn runs_of_assembled_rows_store_each_rows_own_energy() {
+        let n = 80;
+        let (p, vol) = lattice(n, 0.0);
+        let (one, dx) = (SVector::repeat(1.0), 1.0 / (n - 1) as f64);
+        let hg =
+            Hourglass::build(&penalty(&p, &vol, 0.1, 1.2 * dx, &one, &pitch(n))).expect("built");
+        let st = hg.stencil.as_ref().expect("assembled in 2D");
+        let u: Vec<SVector<f64, 2>> = p
+            .iter()
+            .map(|x| {
+                SVector::<f64, 2>::new(
+                    f64::sin(7.0 * x[0] + 0.3) * 1e-3,
+                    f64::cos(5.0 * x[1] * x[0]) * 1e-3,
+                )
+            })
+            .collect();
+        let alone = |k: usize| st.energies::<2, 1>(&u, k).map(|[e]| e.to_bits());
+        let mut runs = 0;
+        for k0 in 0..p.len() {
+            if let Some(e) = st.energies::<2, NARROW>(&u, k0) {
+                runs += 1;
+                for (b, e) in e.iter().enumerate() {
+                    assert_eq!(
+                        Some(e.to_bits()),
+                        alone(k0 + b),
+                        "run of {NARROW} at {k0}, row {b}"
+                    );
+                }
+            }
+        }
+        assert!(runs > p.len() / 2, "{runs} runs of {NARROW}");
+        let parity = |k: usize| {
+            let mask: Vec<bool> = (0..p.len()).map(|i| i % 2 == k).collect();
+            Runs::from_mask(&mask)
+        };
+        let all = Runs::all(p.len());
+        let generic = hg.energy_of(&u, &all).value();
+        assert!(generic > 0.0);
+        // the kernel on this CPU, if it has AVX-512F (the choice is the
+        // process's: the sweep's test, which changes it too, waits)
+        let _one = ISA
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        let before = crate::isa::isa();
+        if crate::isa::choose(crate::isa::Isa::Avx512).is_ok() {
+            let w = WideControl::at(hg.stencil.as_ref(), &u, 0..p.len()).expect("2D f64");
+            let mut kernel = [0; 2];
+            for k0 in 0..p.len() {
+                if let Some(e) = w.energies::<MIDDLE>(k0) {
+                    kernel[0] += 1;
+                    for (b, e) in e.iter().enumerate() {
+                        assert_eq!(
+                            Some(e.to_bits()),
+                            alone(k0 + b),
+                            "kernel's {MIDDLE} at {k0}, {b}"
+                        );
+                    }
+                }
+                if let Some(e) = w.energies::<NARROW>(k0) {
+                    kernel[1] += 1;
+                    for (b, e) in e.iter().enumerate() {
+                        assert_eq!(
+                            Some(e.to_bits()),
+                            alone(k0 + b),
+                            "kernel's {NARROW} at {k0}, {b}"
+                        );
+                    }
+                }
+            }
+            assert!(
+                kernel[0] > p.len() / 2 && kernel[1] == runs,
+                "{kernel:?} {runs}"
+            );
+        }
+        for on in [crate::isa::Isa::Portable, crate::isa::Isa::Avx512] {
+            if crate::isa::choose(on).is_err() {
+                continue;
+            }
+            let stored = hg.energy_of_stored(&u, &all).value();
+            assert_eq!(stored.to_bits(), generic.to_bits(), "{on:?}");
+            let mut split = hg.energy_of_stored(&u, &parity(0));
+            split.merge(&hg.energy_of_stored(&u, &parity(1)));
+            assert_eq!(split.value().to_bits(), generic.to_bits(), "{on:?}");
+        }
+        crate::isa::choose(before).expect("the choice this process had");
+    }
+
+    /// The tests that change the process's choice of copies
+    /// ([`crate::isa::choose`]) and count on it hold this.
+    static ISA: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
     /// A run of assembled rows swept [`NARROW`], [`MIDDLE`] or [`WIDE`] at
     /// a time gives each target the velocity its row alone gives, bit for
     /// bit:
@@ -1635,6 +1851,9 @@ mod tests {
     #[test]
     fn runs_of_assembled_rows_are_swept_as_one_row_at_a_time() {
         use crate::isa::{self, Isa};
+        let _one = ISA
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
         let before = isa::isa();
         let n = 80;
         let (p, vol) = lattice(n, 0.0);

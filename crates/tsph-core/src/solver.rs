@@ -508,7 +508,7 @@ impl<T: Real, const D: usize> Solver<T, D> {
             *self.hourglass_energy.get_or_init(|| {
                 let u = &self.state.displacement;
                 let own = self.owned();
-                let part = crate::numerics::on_pool(|| h.energy_of(u, &own));
+                let part = crate::numerics::on_pool(|| h.energy_of_stored(u, &own));
                 self.reduce(&[part])[0]
             })
         })

@@ -39,4 +39,5 @@ pub use second_step::{SecondInputs, SecondOutputs, free_face_rate, second_step};
 pub use sources::{plastic_source, real_sources};
 /// The hourglass sweep's runs in 512-bit vectors ([`wide::control`]).
 pub(crate) use wide::control as wide_control;
+pub(crate) use wide::control_energy as wide_control_energy;
 pub use workspace::{Half, Workspace};

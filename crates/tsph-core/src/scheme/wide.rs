@@ -213,6 +213,41 @@ pub(crate) fn control<const B: usize>(
     None
 }
 
+/// The assembled hourglass control's stored energies on a run of `B`
+/// rows (as [`control`]: one pattern of columns `cols` and values `c`, row
+/// `b` the target of local index `k0 + b`) at the displacement `u` (two
+/// components per particle of the window): `¼ Σ_K c_IK |u_K − u_I|²`,
+/// each lane summing its columns in the pattern's order with the
+/// difference, the squares, their sum, the product and the sum rounded
+/// apart, as the generic walk does (`|d|²` as `d_x² + d_y²`). `B` is 8
+/// or 16. `None`, computing nothing, where this CPU has no AVX-512F.
+///
+/// Hand-written for the same reason as [`control`]: the compiled walk of
+/// a run (compiled once, for any CPU) took a third of a shear band's
+/// run, whose energy account is read every step.
+#[inline]
+pub(crate) fn control_energy<const B: usize>(
+    u: &[f64],
+    cols: &[u32],
+    c: &[f64],
+    first: usize,
+    k0: usize,
+) -> Option<[f64; B]> {
+    #[cfg(target_arch = "x86_64")]
+    if crate::isa::avx512() {
+        let mut e = [0.0; B];
+        // SAFETY: `isa::avx512` is true only on a CPU with AVX-512F, the
+        // feature `x86::control_energy` is compiled with
+        #[allow(unsafe_code)]
+        unsafe {
+            x86::control_energy::<B>(u, cols, c, first, k0, &mut e)
+        };
+        return Some(e);
+    }
+    let _ = (u, cols, c, first, k0);
+    None
+}
+
 #[cfg(target_arch = "x86_64")]
 mod x86 {
     use super::{Constants, S, WIDE};
@@ -542,6 +577,49 @@ mod x86 {
                 (&mut out[8 * v..8 * v + 8]).try_into().expect("eight"),
                 acc[v],
             );
+        }
+    }
+
+    /// `super::control_energy` on this CPU, into `e`.
+    #[target_feature(enable = "avx512f")]
+    pub(super) fn control_energy<const B: usize>(
+        u: &[f64],
+        cols: &[u32],
+        c: &[f64],
+        first: usize,
+        k0: usize,
+        e: &mut [f64; B],
+    ) {
+        const { assert!(B == 8 || B == 16) };
+        // the vectors of `B` rows' two components (four rows a vector)
+        let n = B / 4;
+        let ui = &u[k0 * 2..(k0 + B) * 2];
+        let mut own = [_mm512_setzero_pd(); 4];
+        for v in 0..n {
+            own[v] = load(ui[8 * v..8 * v + 8].try_into().expect("eight"));
+        }
+        // each row's sum twice, in both slots of its pair
+        let mut acc = [_mm512_setzero_pd(); 4];
+        for (&k, &ck) in cols.iter().zip(c) {
+            let k = first + k as usize;
+            let uk = &u[k * 2..(k + B) * 2];
+            let ck = _mm512_set1_pd(ck);
+            for v in 0..n {
+                let x = load(uk[8 * v..8 * v + 8].try_into().expect("eight"));
+                let d = _mm512_sub_pd(x, own[v]);
+                let sq = _mm512_mul_pd(d, d);
+                // d_x² + d_y² in both slots (the sum commutes exactly)
+                let norm = _mm512_add_pd(sq, _mm512_permute_pd::<0x55>(sq));
+                acc[v] = _mm512_add_pd(acc[v], _mm512_mul_pd(ck, norm));
+            }
+        }
+        let quarter = _mm512_set1_pd(0.25);
+        for v in 0..n {
+            let mut out = [0.0; 8];
+            store(&mut out, _mm512_mul_pd(quarter, acc[v]));
+            for r in 0..4 {
+                e[4 * v + r] = out[2 * r];
+            }
         }
     }
 }
