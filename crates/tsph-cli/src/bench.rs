@@ -254,13 +254,16 @@ type StageSeconds = Vec<(&'static str, f64)>;
 
 /// Times steps of `solver` on the current pool: warm-up, then `samples`
 /// samples of as many steps as fill `sample_time`. Per-step seconds of
-/// every sample, the steps per sample and the mean seconds per step of
-/// each stage over the samples.
+/// every sample, the steps per sample, the mean seconds per step of
+/// each stage over the samples, and the median seconds of a read of the
+/// energy account after a step (`samples` more steps, each read once):
+/// what a run that writes a history row every step (`probe_every` 1)
+/// pays besides the step, the hourglass control's stored energy.
 fn time_steps(
     solver: &mut dyn SceneSolver,
     samples: usize,
     sample_time: f64,
-) -> anyhow::Result<(Vec<f64>, u64, StageSeconds)> {
+) -> anyhow::Result<(Vec<f64>, u64, StageSeconds, f64)> {
     let step = |s: &mut dyn SceneSolver| -> anyhow::Result<()> {
         s.step().map_err(|e| {
             anyhow::anyhow!("the bench problem went unstable at step {}: {e}", s.steps())
@@ -286,7 +289,14 @@ fn time_steps(
     }
     let stages = solver.stage_seconds();
     solver.time_stages(false);
-    Ok((out, k, stages))
+    let mut read = Vec::with_capacity(samples);
+    for _ in 0..samples {
+        step(solver)?;
+        let t = Instant::now();
+        std::hint::black_box(solver.energy());
+        read.push(t.elapsed().as_secs_f64());
+    }
+    Ok((out, k, stages, median(&mut read)))
 }
 
 fn bench_size(
@@ -313,7 +323,7 @@ fn bench_size(
     let mut per_thread = Vec::new();
     let mut medians = Vec::new();
     for (k, (n, pool)) in pools.iter().enumerate() {
-        let (mut t, steps_per_sample, stage_s) =
+        let (mut t, steps_per_sample, stage_s, read_s) =
             pool.install(|| time_steps(solver.as_mut(), args.samples, args.sample_time))?;
         // each stage in the step's order: its time per real particle and
         // its bytes (`Solver::step_traffic`) over that time
@@ -342,6 +352,7 @@ fn bench_size(
             "bandwidth_bound_s": bound,
             "time_over_bound": med / bound,
             "by_stage": by_stage,
+            "account_read_ns_per_real_particle": read_s / nr as f64 * 1e9,
         }));
     }
     let level = crate::frame_level(args.frame_compression);
@@ -603,6 +614,14 @@ fn table_row(row: &Value) -> String {
         s.push_str(&format!(
             "\n          ns per particle-step: {}",
             parts.join(", ")
+        ));
+    }
+    if let Some(t) = row["threads"].as_array().and_then(|t| t.last()) {
+        s.push_str(&format!(
+            "\n          the energy account read after a step: {:.1} ns per particle",
+            t["account_read_ns_per_real_particle"]
+                .as_f64()
+                .unwrap_or(f64::NAN)
         ));
     }
     s.push_str(&format!(

@@ -53,6 +53,10 @@ pub trait SceneSolver: Send + Sync {
     /// The steps to reach `end_time` (s), checked against `max_steps`
     /// ([`crate::build::step_count`]).
     fn step_count(&self, end_time: f64, max_steps: u64, file: &Path) -> Result<u64, SceneError>;
+    /// The energy account at the current time ([`Solver::energy`]): what
+    /// a history row reads, the hourglass control's stored energy
+    /// evaluated once per state.
+    fn energy(&self) -> tsph_core::EnergyAccount;
     /// Times the step's stages from now on (`true`) or stops (`false`).
     fn time_stages(&mut self, on: bool);
     /// The seconds per step of each stage since [`SceneSolver::time_stages`]
@@ -129,6 +133,9 @@ impl<T: Real, const D: usize> SceneSolver for Solver<T, D> {
     }
     fn stage_seconds(&self) -> Vec<(&'static str, f64)> {
         self.stage_times().map(|t| t.per_step()).unwrap_or_default()
+    }
+    fn energy(&self) -> tsph_core::EnergyAccount {
+        Solver::energy(self)
     }
     fn step_traffic(&self) -> StepTraffic {
         Solver::step_traffic(self)
