@@ -4,7 +4,7 @@
 
 use super::coefficients::Coefficients;
 use super::gather::{SECOND_LANES as LANES, image, row_sums, source};
-use super::sources::{below_yield, plastic_source, plastic_sources};
+use super::sources::{below_yield, plastic_source, plastic_sources, screen};
 use super::wide::{self, WIDE};
 use super::workspace::{Half, chunks};
 use crate::boundary::mirror::Ghosts;
@@ -79,9 +79,6 @@ crate::isa::dispatched! {
         let layout = out.next.stress.layout();
         let st = layout.stride();
         let gv = input.images;
-        // a target's stress, ε̄vp and dissipation at n+1 from its trial
-        // stress `sig` (`σⁿ + Δt D:ε̇`) and `sig_n`: its viscoplastic update
-        // (the identity for an elastic material), into its slots
         // a target's updated stress, ε̄vp and dissipation into its slots
         let put = |i: usize,
                    (sig, eq, dissipated): (Sym3<T>, T, Option<T>),
@@ -96,6 +93,9 @@ crate::isa::dispatched! {
                 *ne = eq;
             }
         };
+        // a target's stress, ε̄vp and dissipation at n+1 from its trial
+        // stress `sig` (`σⁿ + Δt D:ε̇`) and `sig_n`: its viscoplastic update
+        // (the identity for an elastic material), into its slots
         let settle = |i: usize,
                       row: &Row<'_, T, D>,
                       sig: Sym3<T>,
@@ -252,12 +252,12 @@ crate::isa::dispatched! {
                 let eq_n: [T; WIDE] = std::array::from_fn(|b| {
                     (input.state.eq_vp_strain.get(i0 + b).copied()).unwrap_or(T::zero())
                 });
-                let below: [bool; WIDE] =
-                    std::array::from_fn(|b| below_yield(vp, &sig[b], eq_n[b]));
+                let (f, below) = screen::<T, WIDE>(vp, |b| (sig[b], eq_n[b]));
                 let source = if below.iter().all(|&x| x) {
                     [(Sym3::zeros(), T::zero()); WIDE]
                 } else {
-                    plastic_sources(vp, &c.material, c.stress_state, &sig, &eq_n, c.dt, &below)
+                    let (m, st) = (&c.material, c.stress_state);
+                    plastic_sources(vp, m, st, &sig, &eq_n, (&f, &below), c.dt)
                 };
                 for b in 0..WIDE {
                     let i = i0 + b;

@@ -59,14 +59,33 @@ pub fn screened_source<T: Real>(
     plastic_source(vp, &c.material, c.stress_state, sigma, eq, implicit)
 }
 
+/// The yield test of `L` stress points (lane `b` at `σ, ε̄vp = point(b)`),
+/// as [`below_yield`] makes it (the same functions on the same values),
+/// with the `F` it computes: `(F, F ≤ F0)`, the screen
+/// [`plastic_sources`] takes.
+#[inline(always)]
+pub(super) fn screen<T: Real, const L: usize>(
+    vp: &Perzyna<T>,
+    point: impl Fn(usize) -> (Sym3<T>, T),
+) -> ([T; L], [bool; L]) {
+    let mut f = [T::zero(); L];
+    let mut below = [false; L];
+    for b in 0..L {
+        let (sigma, eq) = point(b);
+        f[b] = tsph_materials::von_mises(&sigma);
+        below[b] = f[b] <= vp.current_yield(eq);
+    }
+    (f, below)
+}
+
 /// [`plastic_source`] in its implicit form over `dt` of the `L` stress
 /// points `sigma` at `ε̄vp = eq` whose lane is not `below` the yield
-/// surface (a lane that is gets nothing: the caller's screen,
-/// [`below_yield`]). Each lane makes the call's operations on the same
-/// values, so the same bits, but phase by phase over the lanes: the call
-/// is one chain of dependent divisions and square roots (about ten),
-/// and the lanes' chains, side by side, overlap where one call at a
-/// time waits on each.
+/// surface, given their `F` (`f`): the caller's [`screen`] (a lane marked
+/// below gets nothing; every lane the screen finds below must be marked).
+/// Each lane makes the call's operations on the same values, so the
+/// same bits, but phase by phase over the lanes: the call is one chain of
+/// dependent divisions and square roots (about ten), and the lanes'
+/// chains, side by side, overlap where one call at a time waits on each.
 #[inline(always)]
 // the tests as the call writes them, `!(a <= b)`: not `a > b`, which
 // differs where a value is NaN
@@ -77,15 +96,13 @@ pub(super) fn plastic_sources<T: Real, const L: usize>(
     st: StressState,
     sigma: &[Sym3<T>; L],
     eq: &[T; L],
+    (f, below): (&[T; L], &[bool; L]),
     dt: T,
-    below: &[bool; L],
 ) -> [(Sym3<T>, T); L] {
-    use tsph_materials::{contract, deviator, von_mises};
+    use tsph_materials::{contract, deviator};
     let mut out = [(Sym3::zeros(), T::zero()); L];
-    // F, and the call's return below the yield surface
-    let f: [T; L] = std::array::from_fn(|b| von_mises(&sigma[b]));
-    let mut live: [bool; L] =
-        std::array::from_fn(|b| !below[b] && !(f[b] <= vp.current_yield(eq[b])));
+    // the call's return below the yield surface: the screen's
+    let mut live: [bool; L] = std::array::from_fn(|b| !below[b]);
     // the flow direction `n` and `k = n : D : n`
     let mut k = [T::zero(); L];
     for b in 0..L {
@@ -174,11 +191,6 @@ crate::isa::dispatched! {
         let stride = layout.stride();
         let span = targets.span();
         let (c0, c1) = (span.start / B, span.end.div_ceil(B));
-        let below = |i0: usize| -> [bool; B] {
-            std::array::from_fn(|b| {
-                below_yield(vp, &state.stress.get(i0 + b), state.eq_vp_strain[i0 + b])
-            })
-        };
         (
             source.as_mut_slice().par_chunks_mut(B * stride),
             eq_rate.par_chunks_mut(B),
@@ -191,7 +203,8 @@ crate::isa::dispatched! {
             .for_each(|(k, (s, r))| {
                 let i0 = k * B;
                 if r.len() == B && targets.covers(i0..i0 + B) {
-                    let below = below(i0);
+                    let point = |b: usize| (state.stress.get(i0 + b), state.eq_vp_strain[i0 + b]);
+                    let (f, below) = screen::<T, B>(vp, point);
                     if below.iter().all(|&x| x) {
                         s.fill(T::zero());
                         r.fill(T::zero());
@@ -200,8 +213,8 @@ crate::isa::dispatched! {
                     if let Some(dt) = first_dt {
                         let sig = std::array::from_fn(|b| state.stress.get(i0 + b));
                         let eq = std::array::from_fn(|b| state.eq_vp_strain[i0 + b]);
-                        let m = &c.material;
-                        let out = plastic_sources(vp, m, c.stress_state, &sig, &eq, dt, &below);
+                        let (m, st) = (&c.material, c.stress_state);
+                        let out = plastic_sources(vp, m, st, &sig, &eq, (&f, &below), dt);
                         for ((s, r), (src, rate)) in s.chunks_exact_mut(stride).zip(r).zip(out) {
                             layout.store(s, &src);
                             *r = rate;
@@ -282,10 +295,12 @@ mod tests {
                         });
                         let eq: [f64; 8] = std::array::from_fn(|b| 2e-3 * ((block + b) % 6) as f64);
                         // the screen, and one lane marked below whatever it is
+                        let (f, screened) = screen::<f64, 8>(&vp, |b| (sig[b], eq[b]));
                         let below: [bool; 8] = std::array::from_fn(|b| {
-                            b == block % 8 || below_yield(&vp, &sig[b], eq[b])
+                            assert_eq!(screened[b], below_yield(&vp, &sig[b], eq[b]));
+                            b == block % 8 || screened[b]
                         });
-                        let out = plastic_sources(&vp, &m, st, &sig, &eq, dt, &below);
+                        let out = plastic_sources(&vp, &m, st, &sig, &eq, (&f, &below), dt);
                         for b in 0..8 {
                             let want = if below[b] {
                                 (Sym3::zeros(), 0.0)
