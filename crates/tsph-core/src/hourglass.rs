@@ -448,15 +448,17 @@ impl<'a> WideControl<'a> {
     /// the CPU has no AVX-512F.
     #[inline(always)]
     fn forces<const B: usize>(&self, k0: usize) -> Option<[[f64; 2]; B]> {
-        let (first, entries) = self.stencil.run_row::<B>(k0)?;
+        let (cols, c, first) = self.run::<B>(k0)?;
+        crate::scheme::wide_control::<B>(self.u, cols, c, first, k0)
+    }
+
+    /// The columns, values and first column of the run of `B` rows from
+    /// local index `k0` ([`Stencil::run_row`]).
+    #[inline(always)]
+    fn run<const B: usize>(&self, k0: usize) -> Option<(&'a [u32], &'a [f64], usize)> {
         let st = self.stencil;
-        crate::scheme::wide_control::<B>(
-            self.u,
-            &st.columns[entries.clone()],
-            &st.values[entries],
-            first,
-            k0,
-        )
+        let (first, entries) = st.run_row::<B>(k0)?;
+        Some((&st.columns[entries.clone()], &st.values[entries], first))
     }
 
     /// The views of a 2D control in double precision at the displacement
@@ -482,15 +484,8 @@ impl<'a> WideControl<'a> {
     /// or the CPU has no AVX-512F.
     #[inline(always)]
     fn energies<const B: usize>(&self, k0: usize) -> Option<[f64; B]> {
-        let (first, entries) = self.stencil.run_row::<B>(k0)?;
-        let st = self.stencil;
-        crate::scheme::wide_control_energy::<B>(
-            self.u,
-            &st.columns[entries.clone()],
-            &st.values[entries],
-            first,
-            k0,
-        )
+        let (cols, c, first) = self.run::<B>(k0)?;
+        crate::scheme::wide_control_energy::<B>(self.u, cols, c, first, k0)
     }
 }
 
@@ -1374,47 +1369,39 @@ impl<T: Real, const D: usize> Hourglass<T, D> {
         // `u` over the window, indexed as the rows' local partners are
         let u = &u[self.base..self.base + self.pattern.len()];
         if let Some(st) = &self.stencil {
-            // `¼ Σ_K c_IK |u_K − u_I|²` per target ([`Stencil::energies`]),
-            // `NARROW` targets at a time where their rows form a run
-            return targets.par_fold(
-                crate::numerics::CHUNK,
-                crate::exact::ExactSum::new,
-                |s, range| {
-                    let mut i = range.start;
-                    while i < range.end {
-                        let k = self.local(i);
-                        // the runs of the 512-bit kernel, widest first
-                        let left = range.end - i;
-                        let (w, k16) = (wide.as_ref(), k.filter(|_| left >= MIDDLE));
-                        if let Some(e) = w.zip(k16).and_then(|(w, k)| w.energies::<MIDDLE>(k)) {
-                            e.iter().for_each(|&e| s.add(e));
-                            i += MIDDLE;
-                            continue;
-                        }
-                        let k8 = k.filter(|_| left >= NARROW);
-                        if let Some(e) = w.zip(k8).and_then(|(w, k)| w.energies::<NARROW>(k)) {
-                            e.iter().for_each(|&e| s.add(e));
-                            i += NARROW;
-                            continue;
-                        }
-                        if i + NARROW <= range.end
-                            && let Some(e) = k.and_then(|k| st.energies::<D, NARROW>(u, k))
-                        {
-                            e.iter().for_each(|e| s.add(e.to_f64()));
-                            i += NARROW;
-                            continue;
-                        }
+            // `¼ Σ_K c_IK |u_K − u_I|²` per target ([`Stencil::energies`]):
+            // runs of 16 and 8 rows in the 512-bit kernel, or of 8 in the
+            // compiled walk, then single rows
+            return crate::numerics::exact_fold(targets, |s, range| {
+                let mut i = range.start;
+                while i < range.end {
+                    let (k, left) = (self.local(i), range.end - i);
+                    let run = |b: usize| k.filter(|_| left >= b);
+                    let mut add = |e: &[f64]| {
+                        e.iter().for_each(|&e| s.add(e));
+                        e.len()
+                    };
+                    let taken = match &wide {
+                        Some(w) => run(MIDDLE)
+                            .and_then(|k| w.energies::<MIDDLE>(k))
+                            .map(|e| add(&e))
+                            .or_else(|| {
+                                run(NARROW)
+                                    .and_then(|k| w.energies::<NARROW>(k))
+                                    .map(|e| add(&e))
+                            }),
+                        None => run(NARROW)
+                            .and_then(|k| st.energies::<D, NARROW>(u, k))
+                            .map(|e| add(&e.map(T::to_f64))),
+                    };
+                    i += taken.unwrap_or_else(|| {
                         if let Some([e]) = k.and_then(|k| st.energies::<D, 1>(u, k)) {
-                            s.add(e.to_f64());
+                            add(&[e.to_f64()]);
                         }
-                        i += 1;
-                    }
-                },
-                |mut a, b| {
-                    a.merge(&b);
-                    a
-                },
-            );
+                        1
+                    });
+                }
+            });
         }
         crate::numerics::exact_over(targets, |i| {
             let Some(row) = self.local(i).and_then(|k| self.row(k)) else {

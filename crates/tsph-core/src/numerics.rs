@@ -35,17 +35,21 @@ pub fn on_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
 /// split between them or between ranks; each thread accumulates its terms
 /// exactly ([`ExactSum`]) and the total is rounded once, when read.
 pub(crate) fn exact_over<F: Fn(usize) -> f64 + Sync>(targets: &Runs, f: F) -> ExactSum {
+    exact_fold(targets, |s, range| range.for_each(|i| s.add(f(i))))
+}
+
+/// [`exact_over`] of a pass that adds the terms of a range of targets
+/// itself (`add(s, range)`), several at a time where it can.
+pub(crate) fn exact_fold<F>(targets: &Runs, add: F) -> ExactSum
+where
+    F: Fn(&mut ExactSum, std::ops::Range<usize>) + Sync + Send,
+{
     // one accumulator per chunk, filled in place (a fold would move the
     // 0.5 kB accumulator once per term)
-    targets.par_fold(
-        CHUNK,
-        ExactSum::new,
-        |s, range| range.for_each(|i| s.add(f(i))),
-        |mut a, b| {
-            a.merge(&b);
-            a
-        },
-    )
+    targets.par_fold(CHUNK, ExactSum::new, add, |mut a, b| {
+        a.merge(&b);
+        a
+    })
 }
 
 /// `ε̇ = sym(L)` of a `D × D` velocity gradient, as a 3D tensor.
